@@ -1,0 +1,98 @@
+"""The one exception tree of scanseg.
+
+Every error the project raises on purpose derives from :class:`ScansegError`, and mixes in the
+stdlib type that fits, so callers can catch either (``except TimeoutError`` works for
+:class:`ColaTimeoutError`).
+"""
+
+from __future__ import annotations
+
+
+class ScansegError(Exception):
+    """Root of every error scanseg raises on purpose."""
+
+
+class ConfigError(ScansegError, ValueError):
+    """A setting, flag or configuration file is invalid (bad usage: CLI exit status 2)."""
+
+
+# --- CoLa protocol --------------------------------------------------------------------------
+
+
+class ColaError(ScansegError):
+    """Anything that went wrong speaking CoLa."""
+
+
+class ProtocolError(ColaError):
+    """Bytes or telegrams that break the CoLa rules."""
+
+
+class LocalProtocolError(ProtocolError, ValueError):
+    """We were asked to send something that is not valid CoLa (our bug or bad arguments)."""
+
+
+class RemoteProtocolError(ProtocolError):
+    """The peer sent something that is not valid CoLa (a bad frame, checksum or layout)."""
+
+
+class FramingError(RemoteProtocolError):
+    """A stretch of the byte stream could not be framed (garbage, bad checksum, bad length)."""
+
+
+class DecodeError(RemoteProtocolError, ValueError):
+    """A well-framed telegram whose arguments do not match the expected layout."""
+
+
+class ColaTimeoutError(ColaError, TimeoutError):
+    """No answer (or no scan) within the allowed time."""
+
+
+class SopasError(ColaError):
+    """The device answered ``sFA`` with an error code.
+
+    ``code`` is the numeric code and ``name`` its SOPAS name (e.g. 3, ``VARIABLE_UNKNOWNINDEX``).
+    """
+
+    def __init__(self, code: int, name: str, request: str | None = None) -> None:
+        self.code = code
+        self.name = name
+        self.request = request
+        where = f" to {request!r}" if request else ""
+        super().__init__(f"device answered sFA {code} ({name}){where}")
+
+
+# --- device session -------------------------------------------------------------------------
+
+
+class DeviceError(ScansegError):
+    """The device refused or failed a step of the session."""
+
+
+class AccessDeniedError(DeviceError, PermissionError):
+    """Login refused (wrong password or level)."""
+
+
+class ConfigurationRejectedError(DeviceError, ValueError):
+    """The device refused a configuration (mLMPsetscancfg status code, invalid combination)."""
+
+
+class TransportError(ScansegError, ConnectionError):
+    """The link to the sensor failed: refused, reset, closed, or a serial port error."""
+
+
+class TransportClosedError(TransportError):
+    """The peer closed the connection (EOF)."""
+
+
+# --- captures and recordings ----------------------------------------------------------------
+
+
+class CaptureError(ScansegError, ValueError):
+    """A capture or recording file is unreadable or of an unknown format."""
+
+
+# --- segmentation ---------------------------------------------------------------------------
+
+
+class SegmenterError(ScansegError, ValueError):
+    """Invalid segmentation input or parameters."""

@@ -1,0 +1,42 @@
+"""``scanseg bench KIND [FILE] [--json]``: benchmarks that print real, measured numbers.
+
+Each kind lives next to the code it measures, in a module with ``add_arguments(parser)`` and
+``run(args) -> int``; this module only dispatches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+NAME = "bench"
+HELP = "benchmarks with real numbers (segment, decode, pipeline, fuzz, soak)"
+
+#: kind -> module that implements it
+KINDS: dict[str, str] = {
+    "decode": "driver.cola.bench",
+    "segment": "segmenter.bench",
+    "pipeline": "service.bench",
+    "fuzz": "driver.cola.fuzz",
+    "soak": "service.soak",
+    "driver": "driver.bench",
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="kind", metavar="KIND", required=True)
+    for kind, module_name in KINDS.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name == module_name:
+                continue
+            raise
+        summary = module.__doc__.strip().splitlines()[0] if module.__doc__ else kind
+        p = sub.add_parser(kind, help=summary)
+        module.add_arguments(p)
+        p.set_defaults(_bench=module)
+
+
+def run(args: argparse.Namespace) -> int:
+    return int(args._bench.run(args) or 0)
