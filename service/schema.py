@@ -1,0 +1,537 @@
+"""The zenoh message schema of scanseg (version 1): the one module subscribers import.
+
+Every payload is a msgpack map with ``"v"`` (schema version, 1), ``"sensor"`` (the sensor name),
+``"seq"`` (per-sensor counter of the stream) and ``"stamp"`` (host time, float seconds since the
+Unix epoch, at which the scan's telegram was received; latency is measured from it).
+
+Keys (``<prefix>`` defaults to ``scanseg/<name>``):
+
+==================  ==============  ==========================================================
+key                 message         encoding
+==================  ==============  ==========================================================
+``<prefix>/scan``   :class:`ScanMsg`     ``application/msgpack;scanseg.scan.v1``
+``<prefix>/lines``  :class:`LinesMsg`    ``application/msgpack;scanseg.lines.v1``
+``<prefix>/status`` :class:`StatusMsg`   ``application/msgpack;scanseg.status.v1``
+==================  ==============  ==========================================================
+
+Arrays travel as little-endian float32 bytes (msgpack ``bin``): ``ranges`` in metres with NaN
+where there was no echo. Unknown extra fields are ignored on unpack (the schema may grow); a missing
+field, a wrong type or another version raises :class:`SchemaError`.
+
+Use::
+
+    from service import schema
+    msg = schema.unpack(sample.key_expr, sample.payload.to_bytes())   # ScanMsg | LinesMsg | ...
+    ranges = msg.ranges                                                # (N,) float32, m
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol
+
+import msgpack
+import numpy as np
+
+from driver.errors import ConfigError, ScansegError
+from driver.scan import Scan
+
+#: The schema version this module writes and reads.
+SCHEMA_VERSION = 1
+#: The zenoh encoding (MIME type) of every payload; the schema name follows after ``;``.
+MIME = "application/msgpack"
+SCAN_SCHEMA = "scanseg.scan.v1"
+LINES_SCHEMA = "scanseg.lines.v1"
+STATUS_SCHEMA = "scanseg.status.v1"
+CONFIG_SCHEMA = "scanseg.config.v1"
+
+_F32 = np.dtype("<f4")
+
+
+class SchemaError(ScansegError, ValueError):
+    """A payload that is not a valid scanseg message of this schema version."""
+
+
+# --- helpers ----------------------------------------------------------------------------------
+
+
+def _f32_bytes(a: np.ndarray) -> bytes:
+    return np.ascontiguousarray(a, dtype=_F32).tobytes()
+
+
+def _f32_array(raw: object, name: str) -> np.ndarray:
+    if not isinstance(raw, bytes | bytearray | memoryview):
+        raise SchemaError(
+            f"{name}: expected bytes (little-endian float32), got {type(raw).__name__}"
+        )
+    if len(raw) % 4:
+        raise SchemaError(f"{name}: {len(raw)} bytes is not a whole number of float32 values")
+    return np.frombuffer(raw, dtype=_F32)
+
+
+def _get(m: Mapping[str, Any], name: str, kinds: type | tuple[type, ...]) -> Any:
+    try:
+        value = m[name]
+    except KeyError:
+        raise SchemaError(f"missing field {name!r}") from None
+    # msgpack gives int for whole floats written by other languages; accept int where float is due
+    if kinds is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(value, bool) and kinds in (int, float):
+        raise SchemaError(f"field {name!r}: expected {kinds.__name__}, got bool")
+    if not isinstance(value, kinds):
+        want = kinds.__name__ if isinstance(kinds, type) else "/".join(k.__name__ for k in kinds)
+        raise SchemaError(f"field {name!r}: expected {want}, got {type(value).__name__}")
+    return value
+
+
+def _header(m: object, kind: str) -> Mapping[str, Any]:
+    if not isinstance(m, Mapping):
+        raise SchemaError(f"{kind}: payload is not a msgpack map")
+    v = m.get("v")
+    if v != SCHEMA_VERSION:
+        raise SchemaError(f"{kind}: schema version {v!r}, this reader knows {SCHEMA_VERSION}")
+    return m
+
+
+def _loads(payload: bytes | bytearray | memoryview, kind: str) -> Mapping[str, Any]:
+    try:
+        m = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except (msgpack.UnpackException, ValueError, TypeError) as exc:
+        raise SchemaError(f"{kind}: not valid msgpack ({exc})") from exc
+    return _header(m, kind)
+
+
+def _point(raw: object, name: str) -> tuple[float, float]:
+    if not isinstance(raw, list | tuple) or len(raw) != 2:
+        raise SchemaError(f"{name}: expected [x, y]")
+    try:
+        x, y = float(raw[0]), float(raw[1])
+    except (TypeError, ValueError) as exc:
+        raise SchemaError(f"{name}: expected numbers, got {raw!r}") from exc
+    return (x, y)
+
+
+# --- scan -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class ScanMsg:
+    """One scan on ``<prefix>/scan``.
+
+    ``ranges`` ``(N,)`` float32 m (NaN = no echo), beam ``i`` at ``angle_min + i *
+    angle_increment`` rad in the sensor frame (x forward, y left, counter-clockwise).
+    ``intensities`` ``(N,)`` float32 (raw remission) or ``None``. Times in seconds; ``stamp`` and
+    ``scan_time`` are host Unix times; ``device_time_us`` is the device clock (us since power-up).
+    """
+
+    sensor: str
+    seq: int
+    stamp: float
+    scan_time: float
+    time_increment: float
+    scan_period: float
+    device_time_us: int
+    scan_counter: int
+    angle_min: float
+    angle_increment: float
+    range_max: float
+    ranges: np.ndarray
+    intensities: np.ndarray | None = None
+    v: int = SCHEMA_VERSION
+
+    SCHEMA: ClassVar[str] = SCAN_SCHEMA
+
+    @classmethod
+    def from_scan(cls, scan: Scan, sensor: str, seq: int | None = None) -> ScanMsg:
+        """The message of a driver :class:`~driver.scan.Scan` (``seq`` defaults to its seq)."""
+        return cls(
+            sensor=sensor,
+            seq=scan.seq if seq is None else seq,
+            stamp=scan.stamp,
+            scan_time=scan.scan_time,
+            time_increment=scan.time_increment,
+            scan_period=scan.scan_period,
+            device_time_us=scan.device_time_us,
+            scan_counter=scan.scan_counter,
+            angle_min=scan.angle_min,
+            angle_increment=scan.angle_increment,
+            range_max=scan.range_max,
+            ranges=scan.ranges,
+            intensities=scan.intensities,
+        )
+
+    @property
+    def angles(self) -> np.ndarray:
+        """``(N,)`` float64 beam angles, rad, sensor frame."""
+        return self.angle_min + self.angle_increment * np.arange(len(self.ranges), dtype=np.float64)
+
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "v": self.v,
+            "sensor": self.sensor,
+            "seq": int(self.seq),
+            "stamp": float(self.stamp),
+            "scan_time": float(self.scan_time),
+            "time_increment": float(self.time_increment),
+            "scan_period": float(self.scan_period),
+            "device_time_us": int(self.device_time_us),
+            "scan_counter": int(self.scan_counter),
+            "angle_min": float(self.angle_min),
+            "angle_increment": float(self.angle_increment),
+            "range_max": float(self.range_max),
+            "ranges": _f32_bytes(self.ranges),
+        }
+        if self.intensities is not None:
+            d["intensities"] = _f32_bytes(self.intensities)
+        return d
+
+    def to_msgpack(self) -> bytes:
+        return msgpack.packb(self.to_dict(), use_bin_type=True)
+
+    @classmethod
+    def from_dict(cls, m: Mapping[str, Any]) -> ScanMsg:
+        m = _header(m, "scan")
+        ranges = _f32_array(_get(m, "ranges", (bytes, bytearray)), "ranges")
+        raw_int = m.get("intensities")
+        intensities = None if raw_int is None else _f32_array(raw_int, "intensities")
+        if intensities is not None and intensities.shape != ranges.shape:
+            raise SchemaError(
+                f"intensities: {intensities.shape[0]} values for {ranges.shape[0]} ranges"
+            )
+        return cls(
+            sensor=_get(m, "sensor", str),
+            seq=_get(m, "seq", int),
+            stamp=_get(m, "stamp", float),
+            scan_time=_get(m, "scan_time", float),
+            time_increment=_get(m, "time_increment", float),
+            scan_period=_get(m, "scan_period", float),
+            device_time_us=_get(m, "device_time_us", int),
+            scan_counter=_get(m, "scan_counter", int),
+            angle_min=_get(m, "angle_min", float),
+            angle_increment=_get(m, "angle_increment", float),
+            range_max=_get(m, "range_max", float),
+            ranges=ranges,
+            intensities=intensities,
+        )
+
+    @classmethod
+    def from_msgpack(cls, payload: bytes | bytearray | memoryview) -> ScanMsg:
+        return cls.from_dict(_loads(payload, "scan"))
+
+
+# --- lines ------------------------------------------------------------------------------------
+
+
+class LineLike(Protocol):
+    """What :meth:`LineMsg.from_line` reads (``segmenter.Line`` fits)."""
+
+    start: tuple[float, float]
+    end: tuple[float, float]
+    rho: float
+    alpha: float
+    covariance: np.ndarray
+    n_inliers: int
+    rms: float
+    first_beam: int
+    last_beam: int
+
+
+@dataclass(frozen=True)
+class LineMsg:
+    """One extracted line: endpoints ``start``/``end`` ``[x, y]`` m (sensor frame), normal form
+    ``x cos(alpha) + y sin(alpha) = rho`` (rho m >= 0, alpha rad), ``covariance`` of
+    (rho, alpha) as ``[[m^2, m rad], [m rad, rad^2]]``, inlier count, rms orthogonal distance (m),
+    and the inlier beam index range ``first_beam..last_beam`` (inclusive) of the scan."""
+
+    start: tuple[float, float]
+    end: tuple[float, float]
+    rho: float
+    alpha: float
+    covariance: tuple[tuple[float, float], tuple[float, float]]
+    n_inliers: int
+    rms: float
+    first_beam: int
+    last_beam: int
+
+    @classmethod
+    def from_line(cls, line: LineLike) -> LineMsg:
+        c = np.asarray(line.covariance, dtype=np.float64).reshape(2, 2)
+        return cls(
+            start=(float(line.start[0]), float(line.start[1])),
+            end=(float(line.end[0]), float(line.end[1])),
+            rho=float(line.rho),
+            alpha=float(line.alpha),
+            covariance=((float(c[0, 0]), float(c[0, 1])), (float(c[1, 0]), float(c[1, 1]))),
+            n_inliers=int(line.n_inliers),
+            rms=float(line.rms),
+            first_beam=int(line.first_beam),
+            last_beam=int(line.last_beam),
+        )
+
+    @property
+    def length(self) -> float:
+        """m"""
+        return math.hypot(self.end[0] - self.start[0], self.end[1] - self.start[1])
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "start": list(self.start),
+            "end": list(self.end),
+            "rho": self.rho,
+            "alpha": self.alpha,
+            "covariance": [list(self.covariance[0]), list(self.covariance[1])],
+            "n_inliers": self.n_inliers,
+            "rms": self.rms,
+            "first_beam": self.first_beam,
+            "last_beam": self.last_beam,
+        }
+
+    @classmethod
+    def from_dict(cls, m: object) -> LineMsg:
+        if not isinstance(m, Mapping):
+            raise SchemaError("lines: each line must be a map")
+        cov = _get(m, "covariance", (list, tuple))
+        if len(cov) != 2:
+            raise SchemaError("covariance: expected [[a, b], [c, d]]")
+        r0, r1 = _point(cov[0], "covariance[0]"), _point(cov[1], "covariance[1]")
+        return cls(
+            start=_point(_get(m, "start", (list, tuple)), "start"),
+            end=_point(_get(m, "end", (list, tuple)), "end"),
+            rho=_get(m, "rho", float),
+            alpha=_get(m, "alpha", float),
+            covariance=(r0, r1),
+            n_inliers=_get(m, "n_inliers", int),
+            rms=_get(m, "rms", float),
+            first_beam=_get(m, "first_beam", int),
+            last_beam=_get(m, "last_beam", int),
+        )
+
+
+@dataclass(frozen=True)
+class LinesMsg:
+    """The lines of one scan on ``<prefix>/lines``; ``scan_seq`` is the ``seq`` of its scan
+    message, ``stamp``/``scan_time`` are those of the scan (host Unix seconds)."""
+
+    sensor: str
+    seq: int
+    stamp: float
+    scan_seq: int
+    scan_time: float
+    lines: tuple[LineMsg, ...]
+    v: int = SCHEMA_VERSION
+
+    SCHEMA: ClassVar[str] = LINES_SCHEMA
+
+    @classmethod
+    def from_lines(
+        cls, lines: Iterable[LineLike], scan: Scan, sensor: str, seq: int | None = None
+    ) -> LinesMsg:
+        """The message for a segmenter's lines of ``scan`` (``seq`` defaults to ``scan.seq``)."""
+        return cls(
+            sensor=sensor,
+            seq=scan.seq if seq is None else seq,
+            stamp=scan.stamp,
+            scan_seq=scan.seq,
+            scan_time=scan.scan_time,
+            lines=tuple(LineMsg.from_line(x) for x in lines),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "v": self.v,
+            "sensor": self.sensor,
+            "seq": int(self.seq),
+            "stamp": float(self.stamp),
+            "scan_seq": int(self.scan_seq),
+            "scan_time": float(self.scan_time),
+            "lines": [x.to_dict() for x in self.lines],
+        }
+
+    def to_msgpack(self) -> bytes:
+        return msgpack.packb(self.to_dict(), use_bin_type=True)
+
+    @classmethod
+    def from_dict(cls, m: Mapping[str, Any]) -> LinesMsg:
+        m = _header(m, "lines")
+        return cls(
+            sensor=_get(m, "sensor", str),
+            seq=_get(m, "seq", int),
+            stamp=_get(m, "stamp", float),
+            scan_seq=_get(m, "scan_seq", int),
+            scan_time=_get(m, "scan_time", float),
+            lines=tuple(LineMsg.from_dict(x) for x in _get(m, "lines", (list, tuple))),
+        )
+
+    @classmethod
+    def from_msgpack(cls, payload: bytes | bytearray | memoryview) -> LinesMsg:
+        return cls.from_dict(_loads(payload, "lines"))
+
+
+# --- status -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StatusMsg:
+    """Once a second on ``<prefix>/status``; ``stamp`` is the host time the status was made.
+
+    ``state``: the source's state (driver: ``connecting``, ``configuring``, ``waiting_ready``,
+    ``streaming``, ``backoff``, ``stopped``; the pipeline adds ``starting`` and ``failed``).
+    ``device``: identity map or ``None`` before the first connection. ``config``: the pipeline's
+    settings (as served on ``<prefix>/config``). ``scans_in_hz`` / ``lines_out_hz``: messages
+    per second over the last status period. ``drops``: counters of scans not segmented
+    (``mailbox``: replaced in the hand-off while the worker was busy; ``publish``: put failures).
+    ``reconnects``: the source's reconnect count. ``latency_ms``: telegram ``stamp`` -> lines
+    published, ``{"p50", "p99", "max", "n"}`` over the last ``n`` scans. ``cpu``: process CPU time
+    / wall time over the last period (1.0 = one core). ``rss_bytes``: resident memory.
+    ``source``: the source's stats counters. ``error``: the last error, or ``None``.
+    """
+
+    sensor: str
+    seq: int
+    stamp: float
+    state: str
+    device: dict[str, Any] | None
+    config: dict[str, Any]
+    scans_in_hz: float
+    lines_out_hz: float
+    scans_in: int
+    lines_out: int
+    drops: dict[str, int]
+    reconnects: int
+    latency_ms: dict[str, float]
+    cpu: float
+    rss_bytes: int
+    source: dict[str, Any] = field(default_factory=dict)
+    error: str | None = None
+    v: int = SCHEMA_VERSION
+
+    SCHEMA: ClassVar[str] = STATUS_SCHEMA
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "v": self.v,
+            "sensor": self.sensor,
+            "seq": int(self.seq),
+            "stamp": float(self.stamp),
+            "state": self.state,
+            "device": self.device,
+            "config": self.config,
+            "scans_in_hz": float(self.scans_in_hz),
+            "lines_out_hz": float(self.lines_out_hz),
+            "scans_in": int(self.scans_in),
+            "lines_out": int(self.lines_out),
+            "drops": {k: int(n) for k, n in self.drops.items()},
+            "reconnects": int(self.reconnects),
+            "latency_ms": {k: float(x) for k, x in self.latency_ms.items()},
+            "cpu": float(self.cpu),
+            "rss_bytes": int(self.rss_bytes),
+            "source": self.source,
+            "error": self.error,
+        }
+
+    def to_msgpack(self) -> bytes:
+        return msgpack.packb(self.to_dict(), use_bin_type=True)
+
+    @classmethod
+    def from_dict(cls, m: Mapping[str, Any]) -> StatusMsg:
+        m = _header(m, "status")
+        device = m.get("device")
+        if device is not None and not isinstance(device, Mapping):
+            raise SchemaError("field 'device': expected a map or nil")
+        error = m.get("error")
+        return cls(
+            sensor=_get(m, "sensor", str),
+            seq=_get(m, "seq", int),
+            stamp=_get(m, "stamp", float),
+            state=_get(m, "state", str),
+            device=None if device is None else dict(device),
+            config=dict(_get(m, "config", dict)),
+            scans_in_hz=_get(m, "scans_in_hz", float),
+            lines_out_hz=_get(m, "lines_out_hz", float),
+            scans_in=_get(m, "scans_in", int),
+            lines_out=_get(m, "lines_out", int),
+            drops=dict(_get(m, "drops", dict)),
+            reconnects=_get(m, "reconnects", int),
+            latency_ms=dict(_get(m, "latency_ms", dict)),
+            cpu=_get(m, "cpu", float),
+            rss_bytes=_get(m, "rss_bytes", int),
+            source=dict(m.get("source") or {}),
+            error=None if error is None else str(error),
+        )
+
+    @classmethod
+    def from_msgpack(cls, payload: bytes | bytearray | memoryview) -> StatusMsg:
+        return cls.from_dict(_loads(payload, "status"))
+
+
+Message = ScanMsg | LinesMsg | StatusMsg
+
+#: last key chunk -> message class
+KINDS: dict[str, type[ScanMsg] | type[LinesMsg] | type[StatusMsg]] = {
+    "scan": ScanMsg,
+    "lines": LinesMsg,
+    "status": StatusMsg,
+}
+
+
+def encoding(kind: str) -> str:
+    """The zenoh encoding string of a kind (``"scan"``, ``"lines"``, ``"status"``, ``"config"``)."""
+    schema = {"scan": SCAN_SCHEMA, "lines": LINES_SCHEMA, "status": STATUS_SCHEMA}.get(
+        kind, CONFIG_SCHEMA if kind == "config" else None
+    )
+    if schema is None:
+        raise SchemaError(f"unknown message kind {kind!r}")
+    return f"{MIME};{schema}"
+
+
+def kind_of(key: object) -> str:
+    """The message kind of a key (its last chunk): ``"scan"``, ``"lines"`` or ``"status"``."""
+    last = str(key).rsplit("/", 1)[-1]
+    if last not in KINDS:
+        raise SchemaError(f"{key}: not a scanseg message key (ends in scan, lines or status)")
+    return last
+
+
+def pack(msg: Message) -> bytes:
+    """msgpack bytes of a message."""
+    return msg.to_msgpack()
+
+
+def unpack(key: object, payload: bytes | bytearray | memoryview) -> Message:
+    """The message on ``key`` (a zenoh ``KeyExpr`` or str): its kind is the key's last chunk."""
+    return KINDS[kind_of(key)].from_msgpack(payload)
+
+
+def unpack_scan(payload: bytes | bytearray | memoryview) -> ScanMsg:
+    return ScanMsg.from_msgpack(payload)
+
+
+def unpack_lines(payload: bytes | bytearray | memoryview) -> LinesMsg:
+    return LinesMsg.from_msgpack(payload)
+
+
+def unpack_status(payload: bytes | bytearray | memoryview) -> StatusMsg:
+    return StatusMsg.from_msgpack(payload)
+
+
+def prefix_for(name: str) -> str:
+    """The default key prefix of a sensor name: ``scanseg/<name>``."""
+    return f"scanseg/{name}"
+
+
+def validate_name(name: str) -> str:
+    """A sensor name must be one zenoh key chunk: non-empty, no ``/ * $ ? #``, no spaces."""
+    if not name or any(c in name for c in "/*$?# \t\n") or name != name.strip():
+        raise ConfigError(f"sensor name {name!r}: use letters, digits, '-', '_' or '.'")
+    return name
+
+
+def validate_prefix(prefix: str) -> str:
+    """A key prefix: chunks separated by ``/``, no wildcards, no empty chunk."""
+    chunks: Sequence[str] = prefix.split("/")
+    if not prefix or any(not c or any(x in c for x in "*$?# ") for c in chunks):
+        raise ConfigError(f"key prefix {prefix!r}: use chunks like scanseg/front, no wildcards")
+    return prefix

@@ -1,0 +1,171 @@
+"""One zenoh session configuration from ``--zenoh-config FILE`` or ``--mode/--connect/--listen``.
+
+A file (JSON5) is passed to zenoh untouched: routers, TLS and access control are the user's. Without
+one, the flags build a config with multicast scouting off, ``scouting/delay`` 0 (start in any
+order: a peer whose endpoint is not up yet keeps retrying in the background) and an explicit
+``listen/endpoints`` (zenoh's default would listen on every interface). ``serve`` listens on
+:data:`DEFAULT_ENDPOINT` unless told otherwise; ``echo`` connects there.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import zenoh
+
+from driver.errors import ConfigError
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+MODES = ("peer", "client", "router")
+
+Role = Literal["serve", "echo"]
+
+
+@dataclass(frozen=True)
+class ZenohSettings:
+    """What a session is opened with: a JSON5 ``file`` (used as is) or mode and endpoints.
+
+    ``listen`` / ``connect`` of ``None`` mean "the role's default"; ``extra`` maps further
+    zenoh config keys (e.g. ``"transport/link/tx/lease"``) to JSON-serialisable values.
+    """
+
+    file: str | None = None
+    mode: str | None = None
+    connect: tuple[str, ...] | None = None
+    listen: tuple[str, ...] | None = None
+    multicast: bool = False
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def describe(self, role: Role) -> str:
+        """A one-line summary for logs."""
+        if self.file:
+            return f"zenoh config {self.file}"
+        listen, connect = self.endpoints(role)
+        return f"zenoh mode={self.mode or 'peer'} listen={list(listen)} connect={list(connect)}"
+
+    def endpoints(self, role: Role) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """``(listen, connect)`` after the role's defaults."""
+        if role == "serve":
+            listen = self.listen if self.listen is not None else (DEFAULT_ENDPOINT,)
+            connect = self.connect or ()
+        else:
+            listen = self.listen or ()
+            if self.connect is not None:
+                connect = self.connect
+            else:
+                # a subscriber next to a daemon that listens on the default endpoint
+                connect = () if (self.listen or self.mode == "router") else (DEFAULT_ENDPOINT,)
+        return tuple(listen), tuple(connect)
+
+
+def _check_endpoint(ep: str) -> str:
+    proto, sep, rest = ep.partition("/")
+    if not sep or not proto or not rest:
+        raise ConfigError(f"zenoh endpoint {ep!r}: expected PROTO/ADDRESS, e.g. {DEFAULT_ENDPOINT}")
+    return ep
+
+
+def build_config(settings: ZenohSettings, role: Role) -> zenoh.Config:
+    """The ``zenoh.Config`` for ``settings``; raises :class:`ConfigError` on bad input."""
+    if settings.file is not None:
+        if settings.mode is not None or settings.connect or settings.listen:
+            raise ConfigError(
+                "--zenoh-config cannot be combined with --mode/--connect/--listen: "
+                "put those into the zenoh config file"
+            )
+        if not os.path.isfile(settings.file):
+            raise ConfigError(f"zenoh config {settings.file}: no such file")
+        try:
+            return zenoh.Config.from_file(settings.file)
+        except zenoh.ZError as exc:
+            raise ConfigError(f"zenoh config {settings.file}: {exc}") from exc
+    mode = settings.mode or "peer"
+    if mode not in MODES:
+        raise ConfigError(f"zenoh mode {mode!r}: use one of {', '.join(MODES)}")
+    listen, connect = settings.endpoints(role)
+    for ep in (*listen, *connect):
+        _check_endpoint(ep)
+    if mode == "client" and not connect:
+        raise ConfigError("zenoh mode client needs --connect ENDPOINT (a router or a peer)")
+    conf = zenoh.Config()
+    try:
+        conf.insert_json5("mode", json.dumps(mode))
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(settings.multicast)))
+        conf.insert_json5("scouting/delay", json.dumps(0))
+        for key, value in settings.extra.items():
+            conf.insert_json5(key, json.dumps(value))
+    except zenoh.ZError as exc:
+        raise ConfigError(f"zenoh config: {exc}") from exc
+    return conf
+
+
+def open_session(settings: ZenohSettings, role: Role) -> zenoh.Session:
+    """Open the one session of a process; a failure to open is a :class:`ConfigError` when
+    the endpoints are unusable (e.g. the listen port is taken)."""
+    conf = build_config(settings, role)
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as exc:
+        raise ConfigError(
+            f"cannot open the zenoh session ({settings.describe(role)}): {exc}"
+        ) from exc
+
+
+def add_zenoh_arguments(parser: Any, role: Role) -> None:
+    """The standard flags: ``--zenoh-config``, ``--mode``, ``--connect`` and ``--listen``.
+
+    Every default is ``None`` so that a layer below the flags (a TOML file) can fill it in.
+    """
+    default = "listens on" if role == "serve" else "connects to"
+    parser.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        default=None,
+        help="zenoh JSON5 config file, used as is (routers, TLS, access control)",
+    )
+    parser.add_argument("--mode", choices=MODES, default=None, help="zenoh mode (default peer)")
+    parser.add_argument(
+        "--connect",
+        metavar="EP",
+        action="append",
+        default=None,
+        help="zenoh endpoint to connect to, e.g. tcp/10.0.0.2:7447 (repeatable)",
+    )
+    parser.add_argument(
+        "--listen",
+        metavar="EP",
+        action="append",
+        default=None,
+        help=f"zenoh endpoint to listen on (repeatable; by default {role} {default} "
+        f"{DEFAULT_ENDPOINT})",
+    )
+
+
+def settings_from_args(
+    args: Any, fallback: ZenohSettings | None = None, extra: Mapping[str, Any] | None = None
+) -> ZenohSettings:
+    """Flags (and ``SCANSEG_*`` variables, already in ``args``) over ``fallback`` (the file)."""
+    fb = fallback or ZenohSettings()
+    file = getattr(args, "zenoh_config", None)
+    mode = getattr(args, "mode", None)
+    connect = getattr(args, "connect", None)
+    listen = getattr(args, "listen", None)
+    flagged = file is not None or mode is not None or connect is not None or listen is not None
+    if flagged and file is None and fb.file is not None:
+        fb = ZenohSettings(multicast=fb.multicast, extra=fb.extra)  # flags replace the file's file
+    if file is not None:
+        fb = ZenohSettings(extra=fb.extra)  # a file on the command line replaces all the rest
+    return ZenohSettings(
+        file=file if file is not None else fb.file,
+        mode=mode if mode is not None else fb.mode,
+        connect=tuple(connect) if connect is not None else fb.connect,
+        listen=tuple(listen) if listen is not None else fb.listen,
+        multicast=fb.multicast,
+        extra={**fb.extra, **(extra or {})},
+    )

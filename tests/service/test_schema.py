@@ -1,0 +1,175 @@
+"""The message schema: round trips, the wire layout other languages read, typed errors."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import msgpack
+import numpy as np
+import pytest
+
+from driver.scan import Scan
+from service import schema
+from service.schema import LineMsg, LinesMsg, ScanMsg, SchemaError, StatusMsg
+
+
+def make_scan(n: int = 271, seq: int = 7, intensities: bool = True) -> Scan:
+    rng = np.random.default_rng(1)
+    ranges = rng.uniform(0.1, 19.0, n).astype(np.float32)
+    ranges[::17] = np.nan
+    return Scan(
+        ranges=ranges,
+        angle_min=-3 * math.pi / 4,
+        angle_increment=math.radians(1.0),
+        stamp=1_700_000_000.125,
+        scan_time=1_700_000_000.1,
+        time_increment=1 / 50 / 360,
+        scan_period=0.02,
+        device_time_us=123_456_789,
+        scan_counter=4242,
+        telegram_counter=4243,
+        intensities=rng.uniform(0, 255, n).astype(np.float32) if intensities else None,
+        seq=seq,
+    )
+
+
+@dataclass(frozen=True)
+class _Line:  # the segmenter's Line fields, without importing the segmenter
+    start: tuple[float, float]
+    end: tuple[float, float]
+    rho: float
+    alpha: float
+    covariance: np.ndarray
+    n_inliers: int
+    rms: float
+    first_beam: int
+    last_beam: int
+
+
+def test_scan_round_trip_keeps_every_field_and_nan():
+    scan = make_scan()
+    msg = ScanMsg.from_scan(scan, "front")
+    back = schema.unpack("scanseg/front/scan", msg.to_msgpack())
+    assert isinstance(back, ScanMsg)
+    assert back.sensor == "front" and back.seq == 7 and back.v == 1
+    for name in (
+        "stamp",
+        "scan_time",
+        "time_increment",
+        "scan_period",
+        "device_time_us",
+        "scan_counter",
+        "angle_min",
+        "angle_increment",
+        "range_max",
+    ):
+        assert getattr(back, name) == getattr(msg, name), name
+    assert back.ranges.dtype == np.dtype("<f4") and back.ranges.shape == (271,)
+    np.testing.assert_array_equal(back.ranges, scan.ranges)  # NaN positions equal too
+    assert np.isnan(back.ranges[0])
+    np.testing.assert_array_equal(back.intensities, scan.intensities)
+    np.testing.assert_allclose(back.angles, scan.angles)
+
+
+def test_scan_wire_layout_is_plain_msgpack_with_le_float32_bytes():
+    msg = ScanMsg.from_scan(make_scan(n=5, intensities=False), "lms100")
+    m = msgpack.unpackb(msg.to_msgpack())
+    assert m["v"] == 1 and m["sensor"] == "lms100"
+    assert isinstance(m["ranges"], bytes) and len(m["ranges"]) == 5 * 4
+    assert "intensities" not in m
+    assert m["ranges"][4:8] == msg.ranges[1:2].astype("<f4").tobytes()
+    assert isinstance(m["stamp"], float) and isinstance(m["device_time_us"], int)
+
+
+def test_lines_round_trip():
+    cov = np.array([[1e-4, 2e-6], [2e-6, 3e-5]])
+    lines = [
+        _Line((1.0, -0.5), (1.0, 0.5), 1.0, 0.0, cov, 30, 0.004, 10, 39),
+        _Line((0.0, 2.0), (-1.5, 2.0), 2.0, math.pi / 2, cov, 20, 0.006, 100, 119),
+    ]
+    scan = make_scan(seq=11)
+    msg = LinesMsg.from_lines(lines, scan, "front")
+    back = schema.unpack_lines(msg.to_msgpack())
+    assert back == msg
+    assert back.scan_seq == 11 and back.stamp == scan.stamp and back.scan_time == scan.scan_time
+    assert back.lines[0].start == (1.0, -0.5) and back.lines[0].end == (1.0, 0.5)
+    assert back.lines[0].covariance == ((1e-4, 2e-6), (2e-6, 3e-5))
+    assert back.lines[0].length == pytest.approx(1.0)
+    m = msgpack.unpackb(msg.to_msgpack())
+    assert set(m) == {"v", "sensor", "seq", "stamp", "scan_seq", "scan_time", "lines"}
+    assert set(m["lines"][0]) >= {"start", "end", "rho", "alpha", "covariance", "n_inliers", "rms"}
+
+
+def test_status_round_trip():
+    msg = StatusMsg(
+        sensor="front",
+        seq=3,
+        stamp=1.5,
+        state="streaming",
+        device={"serial_number": 123, "dialect": "A"},
+        config={"step_deg": 1.0},
+        scans_in_hz=50.0,
+        lines_out_hz=49.9,
+        scans_in=150,
+        lines_out=149,
+        drops={"mailbox": 1, "publish": 0},
+        reconnects=0,
+        latency_ms={"p50": 0.5, "p99": 1.25, "max": 2.0, "n": 149},
+        cpu=0.031,
+        rss_bytes=50_000_000,
+    )
+    assert schema.unpack("a/b/status", schema.pack(msg)) == msg
+
+
+def test_ints_written_for_floats_by_other_languages_are_accepted():
+    d = ScanMsg.from_scan(make_scan(n=3), "x").to_dict()
+    d["stamp"] = 1_700_000_000  # e.g. a JavaScript writer packs whole numbers as ints
+    back = ScanMsg.from_msgpack(msgpack.packb(d))
+    assert back.stamp == 1_700_000_000.0 and isinstance(back.stamp, float)
+
+
+@pytest.mark.parametrize(
+    "mutate, match",
+    [
+        (lambda d: d.update(v=2), "version"),
+        (lambda d: d.pop("v"), "version"),
+        (lambda d: d.pop("seq"), "missing field 'seq'"),
+        (lambda d: d.update(seq="7"), "expected int"),
+        (lambda d: d.update(seq=True), "bool"),
+        (lambda d: d.update(ranges=b"\x00\x00\x00"), "whole number"),
+        (lambda d: d.update(ranges=[1.0, 2.0]), "expected bytes"),
+        (lambda d: d.update(intensities=b"\x00" * 8), "intensities"),
+    ],
+)
+def test_bad_scan_payloads_raise_schema_error(mutate, match):
+    d = ScanMsg.from_scan(make_scan(n=3), "x").to_dict()
+    mutate(d)
+    with pytest.raises(SchemaError, match=match):
+        ScanMsg.from_msgpack(msgpack.packb(d))
+
+
+def test_garbage_and_wrong_keys_raise_schema_error():
+    with pytest.raises(SchemaError):
+        schema.unpack_scan(b"\xc1\xc1")
+    with pytest.raises(SchemaError):
+        schema.unpack_lines(msgpack.packb([1, 2, 3]))
+    with pytest.raises(SchemaError, match="not a scanseg message key"):
+        schema.unpack("scanseg/front/alive", b"")
+    assert isinstance(SchemaError("x"), ValueError)
+
+
+def test_encodings_and_names():
+    assert schema.encoding("scan") == "application/msgpack;scanseg.scan.v1"
+    assert schema.encoding("lines") == "application/msgpack;scanseg.lines.v1"
+    assert schema.prefix_for("lms100") == "scanseg/lms100"
+    with pytest.raises(ValueError):
+        schema.validate_name("a/b")
+    with pytest.raises(ValueError):
+        schema.validate_prefix("scanseg/*")
+    assert (
+        LineMsg.from_dict(
+            LineMsg.from_line(_Line((0, 0), (1, 0), 0.0, 1.0, np.eye(2), 2, 0.0, 0, 1)).to_dict()
+        ).n_inliers
+        == 2
+    )
