@@ -327,14 +327,20 @@ class LinesMsg:
 
     @classmethod
     def from_lines(
-        cls, lines: Iterable[LineLike], scan: Scan, sensor: str, seq: int | None = None
+        cls,
+        lines: Iterable[LineLike],
+        scan: Scan,
+        sensor: str,
+        seq: int | None = None,
+        scan_seq: int | None = None,
     ) -> LinesMsg:
-        """The message for a segmenter's lines of ``scan`` (``seq`` defaults to ``scan.seq``)."""
+        """The message of a segmenter's lines of ``scan``; ``seq`` and ``scan_seq`` default to
+        ``scan.seq``."""
         return cls(
             sensor=sensor,
             seq=scan.seq if seq is None else seq,
             stamp=scan.stamp,
-            scan_seq=scan.seq,
+            scan_seq=scan.seq if scan_seq is None else scan_seq,
             scan_time=scan.scan_time,
             lines=tuple(LineMsg.from_line(x) for x in lines),
         )
@@ -425,7 +431,7 @@ class StatusMsg:
             "lines_out": int(self.lines_out),
             "drops": {k: int(n) for k, n in self.drops.items()},
             "reconnects": int(self.reconnects),
-            "latency_ms": {k: float(x) for k, x in self.latency_ms.items()},
+            "latency_ms": {k: int(x) if k == "n" else float(x) for k, x in self.latency_ms.items()},
             "cpu": float(self.cpu),
             "rss_bytes": int(self.rss_bytes),
             "source": self.source,

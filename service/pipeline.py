@@ -1,0 +1,314 @@
+"""One sensor's pipeline: acquisition thread -> 1-slot latest-wins mailbox -> segmentation
+worker -> publishers, plus a 1 Hz status thread.
+
+The acquisition thread only reads scans from the source and drops them into the :class:`Mailbox`;
+it never waits on the worker or the network. When the worker is still busy with the previous scan
+the mailbox keeps the newest one and counts the one it replaced (``drops["mailbox"]``). The worker
+publishes the scan (``<prefix>/scan``) and its lines (``<prefix>/lines``); every put uses
+congestion control DROP, so a slow subscriber cannot stall it either.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import resource
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from typing import Any, Generic, TypeVar
+
+import numpy as np
+
+from driver.errors import ScansegError
+from driver.scan import Scan
+from service import schema
+from service.publisher import SensorPublisher
+from service.sources import Source, as_dict
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+#: ``segment(ranges (N,) float m, angles (N,) float rad) -> list of Line``
+Segment = Callable[[np.ndarray, np.ndarray], Sequence[Any]]
+
+
+class Mailbox(Generic[T]):
+    """A 1-slot hand-off where the newest item wins: :meth:`put` never blocks (beyond a short
+    lock) and counts every item it overwrites before it was taken in ``dropped``."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._item: T | None = None
+        self._full = False
+        self._closed = False
+        self.dropped = 0
+        self.taken = 0
+
+    def put(self, item: T) -> bool:
+        """Leave ``item``; False if it replaced one not taken yet (counted) or the box is closed."""
+        with self._cond:
+            if self._closed:
+                self.dropped += 1
+                return False
+            replaced = self._full
+            if replaced:
+                self.dropped += 1
+            self._item, self._full = item, True
+            self._cond.notify()
+        return not replaced
+
+    def get(self, timeout: float | None = None) -> T | None:
+        """The newest item; waits up to ``timeout`` s (None: until one comes or the box closes).
+        Returns None on timeout or once closed and empty."""
+        with self._cond:
+            if not self._full and not self._closed:
+                self._cond.wait_for(lambda: self._full or self._closed, timeout)
+            if not self._full:
+                return None
+            item, self._item, self._full = self._item, None, False
+            self.taken += 1
+            return item
+
+    def close(self) -> None:
+        """Wake the taker; an item still in the box is delivered first."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+
+class ProcessMeter:
+    """CPU (process time / wall time since the previous call; 1.0 = one core) and RSS (bytes)."""
+
+    def __init__(self) -> None:
+        self._wall = time.monotonic()
+        self._cpu = time.process_time()
+
+    def cpu(self) -> float:
+        wall, cpu = time.monotonic(), time.process_time()
+        dw = wall - self._wall
+        share = (cpu - self._cpu) / dw if dw > 0 else 0.0
+        self._wall, self._cpu = wall, cpu
+        return share
+
+    @staticmethod
+    def rss_bytes() -> int:
+        try:
+            with open("/proc/self/statm", "rb") as f:
+                return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+        except (OSError, ValueError, IndexError):  # not Linux: the peak is the best we have
+            return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
+
+
+def percentiles_ms(samples: Sequence[float]) -> dict[str, float]:
+    """``{"p50", "p99", "max", "n"}`` of latencies given in seconds, in milliseconds."""
+    if not samples:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan"), "n": 0}
+    a = np.asarray(samples, dtype=np.float64) * 1e3
+    p50, p99 = np.percentile(a, [50, 99])
+    return {"p50": float(p50), "p99": float(p99), "max": float(a.max()), "n": len(a)}
+
+
+class Pipeline:
+    """The pipeline of sensor ``name``: ``open_source()`` runs in the acquisition thread (it may
+    do I/O and block while connecting); ``segment`` is swapped at run time by :meth:`set_segment`.
+
+    ``publish_scans=False`` publishes only lines and status. ``latency_window`` scans make the
+    latency percentiles of the status. ``on_exit(pipeline)`` runs in the acquisition thread when
+    the source ends or fails (``pipeline.error`` says why).
+    """
+
+    def __init__(
+        self,
+        name: str,
+        open_source: Callable[[], Source],
+        publisher: SensorPublisher,
+        segment: Segment,
+        *,
+        publish_scans: bool = True,
+        status_period: float = 1.0,
+        latency_window: int = 1000,
+        on_exit: Callable[[Pipeline], None] | None = None,
+    ) -> None:
+        self.name = name
+        self.publisher = publisher
+        self.publish_scans = publish_scans
+        self.status_period = status_period
+        self.error: str | None = None
+        self.failed = False
+        self._open_source = open_source
+        self._segment = segment
+        self._on_exit = on_exit
+        self._source: Source | None = None
+        self._mailbox: Mailbox[tuple[int, Scan]] = Mailbox()
+        self._stop = threading.Event()
+        self._state = "starting"
+        self._scans_in = 0
+        self._lines_out = 0
+        self._scans_out = 0
+        self._segment_errors = 0
+        self._latency: deque[float] = deque(maxlen=latency_window)
+        self._status_seq = 0
+        self._meter = ProcessMeter()
+        self._last_rates = (time.monotonic(), 0, 0)
+        self._threads = [
+            threading.Thread(target=self._acquire, name=f"acquire {name}", daemon=True),
+            threading.Thread(target=self._work, name=f"segment {name}", daemon=True),
+            threading.Thread(target=self._report, name=f"status {name}", daemon=True),
+        ]
+        self._started = False
+
+    # -- control ---------------------------------------------------------------------------------
+
+    def start(self) -> Pipeline:
+        self._started = True
+        for t in self._threads:
+            t.start()
+        return self
+
+    def set_segment(self, segment: Segment) -> None:
+        """Use ``segment`` from the next scan on (thread-safe)."""
+        self._segment = segment
+
+    def request_stop(self) -> None:
+        """Ask the source to stop (returns at once; :meth:`join` waits)."""
+        self._stop.set()
+        source = self._source
+        if source is not None:
+            source.stop()
+
+    def join(self, timeout: float = 1.5) -> bool:
+        """Wait for the threads (sharing ``timeout`` s), publish a last status and undeclare the
+        sensor's keys. True if every thread ended in time."""
+        deadline = time.monotonic() + timeout
+        acquire, work, report = self._threads
+        if self._started:
+            acquire.join(max(0.0, deadline - time.monotonic()))
+            self._mailbox.close()
+            work.join(max(0.0, deadline - time.monotonic()))
+            report.join(max(0.0, deadline - time.monotonic()))
+        ended = not any(t.is_alive() for t in self._threads)
+        if self._state not in ("failed",):
+            self._state = "stopped"
+        self.publisher.put_status(self.status())
+        self.publisher.close()
+        return ended
+
+    def stop(self, timeout: float = 1.5) -> bool:
+        self.request_stop()
+        return self.join(timeout)
+
+    @property
+    def running(self) -> bool:
+        return self._threads[0].is_alive()
+
+    @property
+    def source(self) -> Source | None:
+        return self._source
+
+    # -- threads ---------------------------------------------------------------------------------
+
+    def _acquire(self) -> None:
+        try:
+            source = self._open_source()
+            self._source = source
+            if self._stop.is_set():
+                source.stop()
+            for seq, scan in enumerate(source.scans()):
+                self._scans_in += 1
+                self._mailbox.put((seq, scan))
+                if self._stop.is_set():
+                    source.stop()
+                    break
+            if not self._stop.is_set():
+                self.error = "the sensor's scan stream ended"
+        except Exception as exc:  # the source gave up: report it, keep the status going
+            self.failed = True
+            self._state = "failed"
+            self.error = f"{type(exc).__name__}: {exc}"
+            if isinstance(exc, ScansegError | OSError):
+                log.error("%s: %s", self.name, self.error)
+            else:
+                log.exception("%s: source failed", self.name)
+        finally:
+            self._mailbox.close()
+            if self._on_exit is not None and not self._stop.is_set():
+                self._on_exit(self)
+
+    def _work(self) -> None:
+        name, pub = self.name, self.publisher
+        while True:
+            item = self._mailbox.get()
+            if item is None:
+                return
+            seq, scan = item
+            if self.publish_scans:
+                pub.put_scan(schema.ScanMsg.from_scan(scan, name, seq))
+                self._scans_out += 1
+            try:
+                lines = self._segment(scan.ranges, scan.angles)
+            except ScansegError as exc:
+                self._segment_errors += 1
+                if self._segment_errors == 1 or self._segment_errors % 1000 == 0:
+                    log.warning("%s: segmentation failed (%d): %s", name, self._segment_errors, exc)
+                continue
+            msg = schema.LinesMsg.from_lines(lines, scan, name, seq=self._lines_out, scan_seq=seq)
+            if pub.put_lines(msg):
+                self._latency.append(time.time() - scan.stamp)
+            self._lines_out += 1
+
+    def _report(self) -> None:
+        while not self._stop.wait(self.status_period):
+            try:
+                self.publisher.put_status(self.status())
+            except Exception:  # a status must never take the pipeline down
+                log.exception("%s: status failed", self.name)
+
+    # -- status ----------------------------------------------------------------------------------
+
+    def status(self) -> schema.StatusMsg:
+        """A status snapshot; rates and CPU are over the time since the previous call."""
+        source = self._source
+        stats = as_dict(source.stats) if source is not None else None
+        identity = as_dict(source.identity) if source is not None else None
+        now = time.monotonic()
+        t_prev, in_prev, out_prev = self._last_rates
+        scans_in, lines_out = self._scans_in, self._lines_out
+        dt = now - t_prev
+        self._last_rates = (now, scans_in, lines_out)
+        state = self._state
+        if state not in ("failed", "stopped") and stats is not None:
+            state = str(stats.get("state", "running"))
+        error = self.error or (stats or {}).get("last_error")
+        drops = {
+            "mailbox": self._mailbox.dropped,
+            "publish": self.publisher.put_errors,
+            "segment_errors": self._segment_errors,
+            "source_lost": int((stats or {}).get("lost_scans", 0) or 0),
+        }
+        self._status_seq += 1
+        return schema.StatusMsg(
+            sensor=self.name,
+            seq=self._status_seq,
+            stamp=time.time(),
+            state=state,
+            device=identity,
+            config=self.publisher.config.snapshot(),
+            scans_in_hz=(scans_in - in_prev) / dt if dt > 0 else 0.0,
+            lines_out_hz=(lines_out - out_prev) / dt if dt > 0 else 0.0,
+            scans_in=scans_in,
+            lines_out=lines_out,
+            drops=drops,
+            reconnects=int((stats or {}).get("reconnects", 0) or 0),
+            latency_ms=percentiles_ms(list(self._latency)),
+            cpu=self._meter.cpu(),
+            rss_bytes=ProcessMeter.rss_bytes(),
+            source=stats or {},
+            error=None if error is None else str(error),
+        )
