@@ -1,0 +1,51 @@
+"""The extracted line segment: normal form, covariance, endpoints, inliers."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True, eq=False, slots=True)
+class Line:
+    """One line segment in the sensor frame (x forward, y left; metres, radians).
+
+    The infinite line is ``x * cos(alpha) + y * sin(alpha) = rho`` with ``rho >= 0`` and
+    ``alpha`` in ``(-pi, pi]``. ``start`` / ``end`` are the projections onto that line of the
+    first / last inlier in beam order. ``covariance`` is the ``(2, 2)`` covariance of
+    ``(rho, alpha)`` in ``[m^2, m*rad; m*rad, rad^2]``. ``rms`` is the rms orthogonal distance
+    of the ``n_inliers`` inliers to the line (m); ``first_beam`` / ``last_beam`` index the input
+    arrays.
+    """
+
+    start: tuple[float, float]
+    end: tuple[float, float]
+    rho: float
+    alpha: float
+    covariance: np.ndarray
+    n_inliers: int
+    rms: float
+    first_beam: int
+    last_beam: int
+
+    @property
+    def length(self) -> float:
+        """Distance from ``start`` to ``end`` in metres."""
+        return math.hypot(self.end[0] - self.start[0], self.end[1] - self.start[1])
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready fields (floats and lists)."""
+        return {
+            "start": [self.start[0], self.start[1]],
+            "end": [self.end[0], self.end[1]],
+            "rho": self.rho,
+            "alpha": self.alpha,
+            "covariance": self.covariance.tolist(),
+            "n_inliers": self.n_inliers,
+            "rms": self.rms,
+            "first_beam": self.first_beam,
+            "last_beam": self.last_beam,
+            "length": self.length,
+        }

@@ -1,0 +1,268 @@
+"""The segmenters: the hybrid (robust split + RANSAC + merge) and the three baselines.
+
+All share one API: ``segmenter(ranges, angles) -> list[Line]`` with ``ranges`` ``(N,)`` m (NaN =
+no echo) and ``angles`` ``(N,)`` rad in the sensor frame.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from driver.errors import SegmenterError
+
+from .fit import Fit, moments
+from .line import Line
+from .merge import merge_adjacent
+from .params import Params, ransac_trials, scaled_count
+from .points import GeometryCache, Points, breaks, prepare
+from .ransac import ransac_groups, sequential_ransac
+from .split import concat_ranges, split
+
+METHODS: tuple[str, ...] = ("hybrid", "split", "split-merge", "ransac")
+
+_EMPTY_COV = np.zeros((2, 2))
+
+
+class Segmenter(Protocol):
+    """``(ranges (N,) m, angles (N,) rad) -> list[Line]``."""
+
+    def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]: ...
+
+
+def _group_lines(inliers: np.ndarray, line_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets of each line's inliers (``line_of`` sorted) and the line's inliers."""
+    n = int(line_of[-1]) + 1
+    counts = np.bincount(line_of, minlength=n)
+    return inliers, np.cumsum(counts) - counts
+
+
+class _Base:
+    """Shared state: parameters, random generator, per-geometry trig cache."""
+
+    method = ""
+
+    def __init__(self, params: Params, rng: np.random.Generator) -> None:
+        self.params = params
+        self.rng = rng
+        self._cache = GeometryCache()
+        self._lam = math.radians(params.gap_lambda_deg)
+
+    def __repr__(self) -> str:
+        return f"make_segmenter({self.method!r}, params={self.params!r})"
+
+    # --- steps ---------------------------------------------------------------------------
+    def _points(self, ranges: np.ndarray, angles: np.ndarray, isolated: int) -> Points:
+        p = self.params
+        return prepare(
+            ranges,
+            angles,
+            self._cache,
+            range_min=p.range_min,
+            range_max=p.range_max,
+            gap_lambda_deg=p.gap_lambda_deg,
+            gap_sigma=p.gap_sigma,
+            isolated_max=isolated,
+        )
+
+    def _n_min(self, pts: Points) -> int:
+        return scaled_count(self.params.n_min, pts.step, 4)
+
+    def _merge(
+        self, pts: Points, m: np.ndarray, first: np.ndarray, last: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        p = self.params
+        return merge_adjacent(
+            m,
+            first,
+            last,
+            pts,
+            chi2=p.merge_chi2,
+            gap_beams=scaled_count(p.merge_gap_beams, pts.step, 1),
+            gap=p.merge_gap,
+            lam=self._lam,
+            sigma_min=p.sigma_min,
+        )
+
+    def _lines(self, pts: Points, m: np.ndarray, first: np.ndarray, last: np.ndarray) -> list[Line]:
+        """Line objects from moments ``(6, L)`` and first/last inlier point indices ``(L,)``."""
+        if m.shape[1] == 0:
+            return []
+        fit = Fit(m)
+        cov = fit.covariance(self.params.sigma_min)
+        c, s, rho = fit.cos, fit.sin, fit.rho
+        xf, yf = pts.x[first], pts.y[first]
+        xl, yl = pts.x[last], pts.y[last]
+        df = xf * c + yf * s - rho
+        dl = xl * c + yl * s - rho
+        sx, sy = xf - df * c, yf - df * s
+        ex, ey = xl - dl * c, yl - dl * s
+        alpha = np.where(fit.alpha <= -math.pi, fit.alpha + 2.0 * math.pi, fit.alpha)
+        keep = np.isfinite(rho) & np.isfinite(alpha)
+        if self.params.min_length > 0.0:
+            keep &= np.hypot(ex - sx, ey - sy) >= self.params.min_length
+        out: list[Line] = []
+        rows = zip(
+            sx.tolist(),
+            sy.tolist(),
+            ex.tolist(),
+            ey.tolist(),
+            rho.tolist(),
+            alpha.tolist(),
+            cov,
+            m[0].astype(np.int64).tolist(),
+            fit.rms.tolist(),
+            pts.beam[first].tolist(),
+            pts.beam[last].tolist(),
+            keep.tolist(),
+            strict=True,
+        )
+        for a, b, c2, d, r, al, cv, n, rms, fb, lb, k in rows:
+            if k:
+                out.append(Line((a, b), (c2, d), r, al, cv, n, rms, fb, lb))
+        return out
+
+    def _from_inliers(
+        self, pts: Points, inliers: np.ndarray, line_of: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if inliers.shape[0] == 0:
+            e = np.empty(0, dtype=np.intp)
+            return np.empty((6, 0)), e, e
+        idx, ofs = _group_lines(inliers, line_of)
+        m = moments(pts.x, pts.y, idx, ofs)
+        first = np.minimum.reduceat(idx, ofs)
+        last = np.maximum.reduceat(idx, ofs)
+        order = np.argsort(first, kind="stable")
+        return m[:, order], first[order], last[order]
+
+    def _split(self, pts: Points, robust: bool) -> tuple[np.ndarray, np.ndarray]:
+        p = self.params
+        thr = p.d_max + p.d_max_per_m * pts.r if robust else np.full(pts.r.shape, p.d_max)
+        n_min = self._n_min(pts)
+        long = (pts.run_end - pts.run_start) >= n_min
+        return split(pts.x, pts.y, thr, pts.run_start[long], pts.run_end[long], robust=robust)
+
+
+class HybridSegmenter(_Base):
+    """The paper's split + RANSAC, with the robust split rule, isolated-point rejection, merge."""
+
+    method = "hybrid"
+
+    def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+        p = self.params
+        pts = self._points(ranges, angles, p.isolated_max)
+        if pts.x.shape[0] == 0:
+            return []
+        n_min = self._n_min(pts)
+        s, e = self._split(pts, robust=True)
+        big = (e - s) >= n_min
+        s, e = s[big], e[big]
+        if s.shape[0] == 0:
+            return []
+        idx, label, _ = concat_ranges(s, e)
+        eps = p.eps + p.eps_per_m * pts.r
+        inliers, line_of = ransac_groups(
+            pts.x,
+            pts.y,
+            eps,
+            idx,
+            label,
+            s.shape[0],
+            n_min=n_min,
+            trials=ransac_trials(p.s, p.e),
+            rounds=p.max_rounds,
+            rng=self.rng,
+        )
+        m, first, last = self._from_inliers(pts, inliers, line_of)
+        m, first, last = self._merge(pts, m, first, last)
+        return self._lines(pts, m, first, last)
+
+
+class SplitSegmenter(_Base):
+    """Pure recursive split (the paper's comparison): every subset is fitted as one line."""
+
+    method = "split"
+    merge = False
+
+    def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+        pts = self._points(ranges, angles, 0)
+        if pts.x.shape[0] == 0:
+            return []
+        n_min = self._n_min(pts)
+        s, e = self._split(pts, robust=False)
+        big = (e - s) >= n_min
+        s, e = s[big], e[big]
+        if s.shape[0] == 0:
+            return []
+        idx, _, ofs = concat_ranges(s, e)
+        m = moments(pts.x, pts.y, idx, ofs)
+        first, last = s, e - 1
+        if self.merge:
+            m, first, last = self._merge(pts, m, first, last)
+        return self._lines(pts, m, first, last)
+
+
+class SplitMergeSegmenter(SplitSegmenter):
+    """Classic split-and-merge: the pure split, then neighbouring collinear lines merged."""
+
+    method = "split-merge"
+    merge = True
+
+
+class RansacSegmenter(_Base):
+    """Sequential RANSAC over the whole scan, pairs drawn locally, contiguous pieces kept."""
+
+    method = "ransac"
+
+    def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+        p = self.params
+        pts = self._points(ranges, angles, 0)
+        if pts.x.shape[0] == 0:
+            return []
+        n_min = self._n_min(pts)
+        if pts.x.shape[0] < n_min:
+            return []
+        eps = p.eps + p.eps_per_m * pts.r
+        gap_beams = scaled_count(p.merge_gap_beams, pts.step, 1)
+
+        def piece_breaks(c: np.ndarray) -> np.ndarray:
+            b = breaks(pts.x[c], pts.y[c], pts.r[c], pts.theta[c], self._lam, p.gap_sigma)
+            return b | (np.diff(c) > gap_beams + 1)
+
+        inliers, line_of = sequential_ransac(
+            pts.x,
+            pts.y,
+            eps,
+            piece_breaks,
+            n_min=n_min,
+            trials=ransac_trials(p.s, p.e_scan),
+            window=2 * n_min,
+            rng=self.rng,
+        )
+        m, first, last = self._from_inliers(pts, inliers, line_of)
+        return self._lines(pts, m, first, last)
+
+
+_CLASSES: dict[str, type[_Base]] = {
+    "hybrid": HybridSegmenter,
+    "split": SplitSegmenter,
+    "split-merge": SplitMergeSegmenter,
+    "ransac": RansacSegmenter,
+}
+
+
+def make_segmenter(
+    method: str = "hybrid", *, rng: np.random.Generator | int | None = None, **params: object
+) -> Segmenter:
+    """A segmenter by method name (one of :data:`METHODS`).
+
+    ``rng`` seeds the RANSAC draws (a Generator, an int seed, or None for seed 0, so that runs
+    are reproducible by default). ``params`` override :class:`~segmenter.params.Params` fields.
+    """
+    cls = _CLASSES.get(method)
+    if cls is None:
+        raise SegmenterError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng or 0)
+    return cls(Params.from_kwargs(**params), gen)

@@ -1,0 +1,94 @@
+"""Segmentation parameters: one frozen set of defaults for every method and every resolution.
+
+Distances are in metres and angles in degrees where named so. Thresholds that must follow the beam
+spacing (point counts, gaps) are scaled with the angular step of the scan at run time, so the same
+defaults serve 271, 541 and 1081 beams.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+from driver.errors import SegmenterError
+
+#: The step at which the point-count parameters are given (deg); scaled with the real step.
+REFERENCE_STEP_DEG = 0.5
+
+
+@dataclass(frozen=True)
+class Params:
+    """Tunable parameters of the segmenters (metres, degrees, counts at 0.5 deg)."""
+
+    range_min: float = 0.05  # m, nearer returns are invalid
+    range_max: float = 20.0  # m, returns at or beyond are invalid
+    # --- runs (adaptive breakpoints, Borges & Aldon) ---------------------------------------
+    gap_lambda_deg: float = 10.0  # deg, smallest incidence to the wall still kept in one run
+    gap_sigma: float = 0.03  # m, added to the gap threshold (3 sigma of range noise)
+    isolated_max: int = 1  # runs of at most this many points are dropped (spurious, mixed)
+    # --- split -------------------------------------------------------------------------------
+    d_max: float = 0.05  # m, split threshold at range 0 ...
+    d_max_per_m: float = 0.002  # ... growing by this much per metre of range
+    # --- RANSAC ------------------------------------------------------------------------------
+    eps: float = 0.04  # m, inlier distance at range 0 ...
+    eps_per_m: float = 0.002  # ... growing by this much per metre of range
+    n_min: int = 6  # inliers for a line at 0.5 deg (scaled with the step, never under 4)
+    s: float = 0.99  # probability that one trial draws two inliers
+    e: float = 0.4  # outlier fraction assumed inside a split subset
+    e_scan: float = 0.8  # outlier fraction assumed by the whole-scan RANSAC baseline
+    max_rounds: int = 4  # RANSAC rounds per subset (one line accepted per round)
+    # --- merge -------------------------------------------------------------------------------
+    merge_chi2: float = 9.21  # chi-square(2 dof) bound on the (rho, alpha) difference (99 %)
+    merge_gap_beams: int = 4  # beams allowed between merged pieces at 0.5 deg (scaled)
+    merge_gap: float = 0.3  # m, endpoint gap allowed between merged pieces (plus beam spacing)
+    sigma_min: float = 0.008  # m, floor of the per-point noise used in the covariances
+    # --- output ------------------------------------------------------------------------------
+    min_length: float = 0.0  # m, shorter lines are dropped
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+                raise SegmenterError(f"parameter {f.name}={v!r} must be a finite number")
+        if not 0.0 <= self.range_min < self.range_max:
+            raise SegmenterError("need 0 <= range_min < range_max")
+        if not 0.0 < self.gap_lambda_deg < 90.0:
+            raise SegmenterError("gap_lambda_deg must be in (0, 90)")
+        for name in ("d_max", "eps"):
+            if getattr(self, name) <= 0:
+                raise SegmenterError(f"{name} must be > 0")
+        for name in ("d_max_per_m", "eps_per_m", "gap_sigma", "merge_gap", "min_length"):
+            if getattr(self, name) < 0:
+                raise SegmenterError(f"{name} must be >= 0")
+        if not 0.0 < self.s < 1.0 or not 0.0 <= self.e < 1.0 or not 0.0 <= self.e_scan < 1.0:
+            raise SegmenterError("need 0 < s < 1 and 0 <= e, e_scan < 1")
+        if self.n_min < 2 or self.max_rounds < 1 or self.isolated_max < 0:
+            raise SegmenterError("need n_min >= 2, max_rounds >= 1, isolated_max >= 0")
+        if self.merge_chi2 <= 0 or self.sigma_min <= 0 or self.merge_gap_beams < 0:
+            raise SegmenterError("need merge_chi2 > 0, sigma_min > 0, merge_gap_beams >= 0")
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: object) -> Params:
+        """Build from keyword arguments, with a clear error for an unknown name."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise SegmenterError(
+                f"unknown segmenter parameter(s) {', '.join(unknown)}; "
+                f"known: {', '.join(sorted(known))}"
+            )
+        return replace(cls(), **kwargs)  # type: ignore[arg-type]
+
+
+def ransac_trials(s: float, e: float) -> int:
+    """Trials ``m = log(1 - s) / log(1 - (1 - e)^2)`` so that one draws two inliers with prob. s."""
+    w = (1.0 - e) ** 2
+    if w >= 1.0:
+        return 1
+    return max(1, math.ceil(math.log(1.0 - s) / math.log(1.0 - w)))
+
+
+def scaled_count(count_at_ref: int, step_rad: float, floor: int) -> int:
+    """A point count given at 0.5 deg, scaled to the scan's step (never under ``floor``)."""
+    step_deg = math.degrees(abs(step_rad)) if step_rad else REFERENCE_STEP_DEG
+    return max(floor, round(count_at_ref * REFERENCE_STEP_DEG / step_deg))

@@ -1,0 +1,151 @@
+"""From a scan to points: validity, Cartesian coordinates, runs of consecutive valid beams.
+
+Everything is vectorised over the beams; the cos/sin of the beam angles are cached per geometry.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from driver.errors import SegmenterError
+
+
+class GeometryCache:
+    """Caches ``cos``/``sin`` of the last beam-angle array seen (one geometry at a time)."""
+
+    __slots__ = ("_angles", "_ref", "cos", "sin")
+
+    def __init__(self) -> None:
+        self._ref: np.ndarray | None = None
+        self._angles: np.ndarray = np.empty(0)
+        self.cos: np.ndarray = np.empty(0)
+        self.sin: np.ndarray = np.empty(0)
+
+    def update(self, angles: np.ndarray) -> np.ndarray:
+        """Make ``cos``/``sin`` match ``angles`` ``(N,)`` rad; return the cached float64 angles."""
+        if angles is self._ref and angles.shape == self._angles.shape:
+            return self._angles
+        if angles.shape != self._angles.shape or not np.array_equal(angles, self._angles):
+            a = np.array(angles, dtype=np.float64, copy=True)
+            if not np.all(np.isfinite(a)):
+                raise SegmenterError("beam angles must be finite")
+            self._angles = a
+            self.cos = np.cos(a)
+            self.sin = np.sin(a)
+        self._ref = angles
+        return self._angles
+
+
+@dataclass(frozen=True, eq=False)
+class Points:
+    """The valid beams of one scan, in beam order (``P`` points).
+
+    ``beam`` ``(P,)`` int: index into the input arrays; ``x``, ``y``, ``r`` ``(P,)`` float64 m;
+    ``theta`` ``(P,)`` rad. Runs of consecutive valid beams are ``[run_start[k], run_end[k])``.
+    ``step`` is the median angular step of the input (rad).
+    """
+
+    beam: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    r: np.ndarray
+    theta: np.ndarray
+    run_start: np.ndarray
+    run_end: np.ndarray
+    step: float
+
+
+def check_input(ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Validate shapes: two ``(N,)`` arrays of the same length; return them as ndarrays."""
+    r = np.asarray(ranges)
+    a = np.asarray(angles)
+    if r.ndim != 1 or a.shape != r.shape:
+        raise SegmenterError(
+            f"ranges and angles must be 1-D arrays of the same length, got {r.shape} and {a.shape}"
+        )
+    if r.dtype.kind not in "fiu" or a.dtype.kind not in "fiu":
+        raise SegmenterError("ranges and angles must be numeric arrays")
+    return r, a
+
+
+def scan_step(angles: np.ndarray) -> float:
+    """The beam spacing ``|angles[1] - angles[0]|`` in rad (0 for fewer than two beams)."""
+    if angles.shape[0] < 2:
+        return 0.0
+    return abs(float(angles[1] - angles[0]))
+
+
+def breaks(
+    x: np.ndarray, y: np.ndarray, r: np.ndarray, theta: np.ndarray, lam: float, sigma: float
+) -> np.ndarray:
+    """``(P-1,)`` bool: True where points ``k`` and ``k+1`` belong to different runs.
+
+    Adaptive breakpoint rule: a gap is allowed up to ``r * sin(dth) / sin(lam - dth) + sigma``,
+    the spacing of two beams ``dth`` apart on a wall seen at incidence ``90 deg - lam``.
+    """
+    dx = x[1:] - x[:-1]
+    dy = y[1:] - y[:-1]
+    dth = np.abs(theta[1:] - theta[:-1])
+    rmin = np.minimum(r[1:], r[:-1])
+    thr = rmin * np.sin(dth) / np.sin(np.maximum(lam - dth, 1e-3)) + sigma
+    return (dx * dx + dy * dy > thr * thr) | (dth >= lam)
+
+
+def _runs(brk: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    cut = np.flatnonzero(brk) + 1
+    start = np.concatenate(([0], cut))
+    end = np.concatenate((cut, [n]))
+    return start, end
+
+
+def prepare(
+    ranges: np.ndarray,
+    angles: np.ndarray,
+    cache: GeometryCache,
+    *,
+    range_min: float,
+    range_max: float,
+    gap_lambda_deg: float,
+    gap_sigma: float,
+    isolated_max: int,
+) -> Points:
+    """Valid beams of a scan as points with their runs.
+
+    Runs of at most ``isolated_max`` points (single spurious returns, mixed pixels between two
+    depth levels) are dropped and the runs recomputed, so a wall is not cut by them.
+    """
+    r_in, a_in = check_input(ranges, angles)
+    theta_all = cache.update(a_in)
+    r_all = r_in.astype(np.float64, copy=False)
+    valid = (r_all >= range_min) & (r_all < range_max)
+    beam = np.flatnonzero(valid)
+    r = r_all[beam]
+    theta = theta_all[beam]
+    x = r * cache.cos[beam]
+    y = r * cache.sin[beam]
+    lam = math.radians(gap_lambda_deg)
+    n = beam.shape[0]
+    step = scan_step(theta_all)
+    if n == 0:
+        e = np.empty(0, dtype=np.intp)
+        return Points(beam, x, y, r, theta, e, e, step)
+    brk = breaks(x, y, r, theta, lam, gap_sigma)
+    start, end = _runs(brk, n)
+    if isolated_max > 0:
+        short = (end - start) <= isolated_max
+        if short.any():
+            drop = np.zeros(n + 1, dtype=np.int8)
+            np.add.at(drop, start[short], 1)
+            np.add.at(drop, end[short], -1)
+            keep = np.cumsum(drop[:-1]) == 0
+            beam, x, y, r, theta = beam[keep], x[keep], y[keep], r[keep], theta[keep]
+            n = beam.shape[0]
+            if n == 0:
+                e = np.empty(0, dtype=np.intp)
+                return Points(beam, x, y, r, theta, e, e, step)
+            brk = breaks(x, y, r, theta, lam, gap_sigma)
+            start, end = _runs(brk, n)
+    return Points(beam, x, y, r, theta, start, end, step)

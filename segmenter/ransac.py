@@ -1,0 +1,194 @@
+"""RANSAC line search, vectorised: all hypotheses of all subsets scored as one array operation.
+
+A round draws ``m`` point pairs in every open subset, scores the ``(m, P)`` point-to-hypothesis
+distances at once, keeps each subset's best pair when it has at least ``n_min`` inliers, refits
+it by total least squares, takes the points within ``eps`` of that fit as the line's inliers and
+removes them; subsets with at least ``n_min`` points left go to the next round.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from .fit import Fit, moments
+
+
+def _group_offsets(label: np.ndarray, n_groups: int) -> tuple[np.ndarray, np.ndarray]:
+    counts = np.bincount(label, minlength=n_groups)
+    return counts, np.cumsum(counts) - counts
+
+
+def _relabel(label: np.ndarray, keep_group: np.ndarray) -> np.ndarray:
+    new = np.cumsum(keep_group) - 1
+    return new[label]
+
+
+def ransac_groups(
+    x: np.ndarray,
+    y: np.ndarray,
+    eps: np.ndarray,
+    idx: np.ndarray,
+    label: np.ndarray,
+    n_groups: int,
+    *,
+    n_min: int,
+    trials: int,
+    rounds: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Lines found by RANSAC inside each group of points.
+
+    ``idx`` ``(T,)`` are point indices grouped by ``label`` ``(T,)`` (sorted, ``0..n_groups-1``,
+    every group non-empty), ``eps`` ``(P,)`` the inlier distance per point (m).
+    Returns ``(inliers, line_of)``: the inlier point indices of all lines, and for each the line
+    number; lines are numbered in order of discovery and each line's inliers are in beam order.
+    """
+    out_idx: list[np.ndarray] = []
+    out_line: list[np.ndarray] = []
+    n_lines = 0
+    counts, offset = _group_offsets(label, n_groups)
+    ok = counts >= n_min
+    if not ok.all():
+        m = ok[label]
+        idx, label = idx[m], _relabel(label[m], ok)
+        counts = counts[ok]
+        offset = np.cumsum(counts) - counts
+    for _ in range(rounds):
+        g = counts.shape[0]
+        if g == 0:
+            break
+        u = rng.random((2, trials, g))
+        i1 = (u[0] * counts).astype(np.intp)
+        i2 = (u[1] * (counts - 1)).astype(np.intp)
+        i2 += i2 >= i1
+        a = idx[offset + i1]
+        b = idx[offset + i2]
+        ax = x[a]
+        ay = y[a]
+        nx = ay - y[b]
+        ny = x[b] - ax
+        norm = np.hypot(nx, ny)
+        good = norm > 1e-9
+        inv = np.where(good, 1.0 / np.where(good, norm, 1.0), 0.0)
+        nx *= inv
+        ny *= inv
+        c = np.where(good, nx * ax + ny * ay, np.inf)
+        px = x[idx]
+        py = y[idx]
+        dist = np.abs(px * nx[:, label] + py * ny[:, label] - c[:, label])
+        inl = dist < eps[idx]
+        score = np.add.reduceat(inl, offset, axis=1, dtype=np.intp)
+        best = np.argmax(score, axis=0)
+        accept = score[best, np.arange(g)] >= n_min
+        if not accept.any():
+            break
+        take = inl[best[label], np.arange(idx.shape[0])] & accept[label]
+        # total least squares over the hypothesis' inliers, then inliers of that fit
+        tl = label[take]
+        tcount = np.bincount(tl, minlength=g)
+        fitted = tcount > 0
+        fo = np.cumsum(tcount) - tcount
+        fit = Fit(moments(x, y, idx[take], fo[fitted]))
+        gi = np.cumsum(fitted) - 1
+        on = accept[label] & fitted[label]
+        d2 = np.full(idx.shape[0], np.inf)
+        d2[on] = fit.distance(gi[label[on]], px[on], py[on])
+        take = d2 < eps[idx]
+        tl = label[take]
+        tcount = np.bincount(tl, minlength=g)
+        accept &= tcount >= n_min
+        take &= accept[label]
+        if not accept.any():
+            break
+        line_no = np.cumsum(accept) - 1 + n_lines
+        out_idx.append(idx[take])
+        out_line.append(line_no[label[take]])
+        n_lines += int(accept.sum())
+        # the rest of the accepted groups goes on to the next round
+        rest = ~take & accept[label]
+        rl = label[rest]
+        rcount = np.bincount(rl, minlength=g)
+        more = rcount >= n_min
+        if not more.any():
+            break
+        keep = rest & more[label]
+        idx = idx[keep]
+        label = _relabel(label[keep], more)
+        counts = rcount[more]
+        offset = np.cumsum(counts) - counts
+    if not out_idx:
+        empty = np.empty(0, dtype=np.intp)
+        return empty, empty
+    inliers = np.concatenate(out_idx)
+    line_of = np.concatenate(out_line)
+    order = np.argsort(line_of, kind="stable")
+    return inliers[order], line_of[order]
+
+
+def sequential_ransac(
+    x: np.ndarray,
+    y: np.ndarray,
+    eps: np.ndarray,
+    piece_breaks: Callable[[np.ndarray], np.ndarray],
+    *,
+    n_min: int,
+    trials: int,
+    window: int,
+    rng: np.random.Generator,
+    max_lines: int = 64,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sequential RANSAC over all points: the best line, its largest contiguous piece, repeat.
+
+    Pairs are drawn with the second point at most ``window`` points from the first.
+    ``piece_breaks(inliers)`` gives ``(len-1,)`` bool breaks between consecutive inlier points.
+    Returns ``(inliers, line_of)`` like :func:`ransac_groups`.
+    """
+    remaining = np.arange(x.shape[0])
+    out_idx: list[np.ndarray] = []
+    out_line: list[np.ndarray] = []
+    while remaining.shape[0] >= n_min and len(out_idx) < max_lines:
+        n = remaining.shape[0]
+        i1 = rng.integers(0, n, trials)
+        off = rng.integers(1, window + 1, trials) * np.where(rng.random(trials) < 0.5, -1, 1)
+        i2 = np.clip(i1 + off, 0, n - 1)
+        i2 = np.where(i2 == i1, np.where(i1 > 0, i1 - 1, i1 + 1), i2)
+        a = remaining[i1]
+        b = remaining[i2]
+        nx = y[a] - y[b]
+        ny = x[b] - x[a]
+        norm = np.hypot(nx, ny)
+        good = norm > 1e-9
+        inv = np.where(good, 1.0 / np.where(good, norm, 1.0), 0.0)
+        nx *= inv
+        ny *= inv
+        c = np.where(good, nx * x[a] + ny * y[a], np.inf)
+        px = x[remaining]
+        py = y[remaining]
+        inl = np.abs(px * nx[:, None] + py * ny[:, None] - c[:, None]) < eps[remaining]
+        best = int(np.argmax(inl.sum(axis=1)))
+        cand = remaining[inl[best]]
+        if cand.shape[0] < n_min:
+            break
+        # the largest contiguous piece, refitted, and its inliers of the fit
+        cut = np.flatnonzero(piece_breaks(cand)) + 1
+        bounds = np.concatenate(([0], cut, [cand.shape[0]]))
+        p = int(np.argmax(np.diff(bounds)))
+        piece = cand[bounds[p] : bounds[p + 1]]
+        if piece.shape[0] < n_min:
+            break
+        fit = Fit(moments(x, y, piece, np.zeros(1, dtype=np.intp)))
+        lo, hi = piece[0], piece[-1]
+        span = remaining[(remaining >= lo) & (remaining <= hi)]
+        zero = np.zeros(span.shape[0], dtype=np.intp)
+        piece = span[fit.distance(zero, x[span], y[span]) < eps[span]]
+        if piece.shape[0] < n_min:
+            break
+        out_line.append(np.full(piece.shape[0], len(out_idx)))
+        out_idx.append(piece)
+        remaining = remaining[~np.isin(remaining, piece, assume_unique=True)]
+    if not out_idx:
+        empty = np.empty(0, dtype=np.intp)
+        return empty, empty
+    return np.concatenate(out_idx), np.concatenate(out_line)
