@@ -68,7 +68,7 @@ class _Base:
         )
 
     def _n_min(self, pts: Points) -> int:
-        return scaled_count(self.params.n_min, pts.step, 4)
+        return scaled_count(self.params.n_min, pts.step, self.params.n_min_floor)
 
     def _merge(
         self, pts: Points, m: np.ndarray, first: np.ndarray, last: np.ndarray
@@ -100,7 +100,7 @@ class _Base:
         sx, sy = xf - df * c, yf - df * s
         ex, ey = xl - dl * c, yl - dl * s
         alpha = np.where(fit.alpha <= -math.pi, fit.alpha + 2.0 * math.pi, fit.alpha)
-        keep = np.isfinite(rho) & np.isfinite(alpha)
+        keep = np.isfinite(rho) & np.isfinite(alpha) & (m[0] >= self._n_min(pts))
         if self.params.min_length > 0.0:
             keep &= np.hypot(ex - sx, ey - sy) >= self.params.min_length
         out: list[Line] = []
@@ -132,6 +132,25 @@ class _Base:
             return np.empty((6, 0)), e, e
         idx, ofs = _group_lines(inliers, line_of)
         m = moments(pts.x, pts.y, idx, ofs)
+        # a split vertex may be an inlier of both its lines: keep it in the nearer one
+        order = np.argsort(idx, kind="stable")
+        si = idx[order]
+        dup = np.flatnonzero(si[1:] == si[:-1])
+        if dup.shape[0]:
+            a, b = order[dup], order[dup + 1]
+            fit = Fit(m)
+            pa, pb = line_of[a], line_of[b]
+            xp, yp = pts.x[si[dup]], pts.y[si[dup]]
+            drop = np.where(fit.distance(pa, xp, yp) > fit.distance(pb, xp, yp), a, b)
+            keep = np.ones(idx.shape[0], dtype=bool)
+            keep[drop] = False
+            idx, line_of = idx[keep], line_of[keep]
+            counts = np.bincount(line_of, minlength=m.shape[1])
+            alive = counts > 0
+            line_of = (np.cumsum(alive) - 1)[line_of]
+            counts = counts[alive]
+            ofs = np.cumsum(counts) - counts
+            m = moments(pts.x, pts.y, idx, ofs)
         first = np.minimum.reduceat(idx, ofs)
         last = np.maximum.reduceat(idx, ofs)
         order = np.argsort(first, kind="stable")

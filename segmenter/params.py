@@ -23,7 +23,7 @@ class Params:
     range_min: float = 0.05  # m, nearer returns are invalid
     range_max: float = 20.0  # m, returns at or beyond are invalid
     # --- runs (adaptive breakpoints, Borges & Aldon) ---------------------------------------
-    gap_lambda_deg: float = 10.0  # deg, smallest incidence to the wall still kept in one run
+    gap_lambda_deg: float = 6.0  # deg, smallest incidence to the wall still kept in one run
     gap_sigma: float = 0.03  # m, added to the gap threshold (3 sigma of range noise)
     isolated_max: int = 1  # runs of at most this many points are dropped (spurious, mixed)
     # --- split -------------------------------------------------------------------------------
@@ -32,7 +32,8 @@ class Params:
     # --- RANSAC ------------------------------------------------------------------------------
     eps: float = 0.04  # m, inlier distance at range 0 ...
     eps_per_m: float = 0.002  # ... growing by this much per metre of range
-    n_min: int = 6  # inliers for a line at 0.5 deg (scaled with the step, never under 4)
+    n_min: int = 8  # inliers for a line at 0.5 deg (scaled with the step) ...
+    n_min_floor: int = 6  # ... but never fewer than this
     s: float = 0.99  # probability that one trial draws two inliers
     e: float = 0.4  # outlier fraction assumed inside a split subset
     e_scan: float = 0.8  # outlier fraction assumed by the whole-scan RANSAC baseline
@@ -62,8 +63,8 @@ class Params:
                 raise SegmenterError(f"{name} must be >= 0")
         if not 0.0 < self.s < 1.0 or not 0.0 <= self.e < 1.0 or not 0.0 <= self.e_scan < 1.0:
             raise SegmenterError("need 0 < s < 1 and 0 <= e, e_scan < 1")
-        if self.n_min < 2 or self.max_rounds < 1 or self.isolated_max < 0:
-            raise SegmenterError("need n_min >= 2, max_rounds >= 1, isolated_max >= 0")
+        if self.n_min < 2 or self.n_min_floor < 2 or self.max_rounds < 1 or self.isolated_max < 0:
+            raise SegmenterError("need n_min, n_min_floor >= 2, max_rounds >= 1, isolated_max >= 0")
         if self.merge_chi2 <= 0 or self.sigma_min <= 0 or self.merge_gap_beams < 0:
             raise SegmenterError("need merge_chi2 > 0, sigma_min > 0, merge_gap_beams >= 0")
 
