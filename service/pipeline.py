@@ -121,7 +121,9 @@ class Pipeline:
 
     ``publish_scans=False`` publishes only lines and status. ``latency_window`` scans make the
     latency percentiles of the status. ``on_exit(pipeline)`` runs in the acquisition thread when
-    the source ends or fails (``pipeline.error`` says why).
+    the source ends or fails (``pipeline.error`` says why). ``outputs`` (see
+    :mod:`service.output`) get ``publish(scan, lines, seq)`` after the zenoh puts, in the worker
+    thread; one that raises is logged, closed and dropped. They are closed in :meth:`join`.
     """
 
     def __init__(
@@ -135,16 +137,19 @@ class Pipeline:
         status_period: float = 1.0,
         latency_window: int = 1000,
         on_exit: Callable[[Pipeline], None] | None = None,
+        outputs: Sequence[Any] = (),
     ) -> None:
         self.name = name
         self.publisher = publisher
         self.publish_scans = publish_scans
         self.status_period = status_period
         self.error: str | None = None
+        self.exception: BaseException | None = None
         self.failed = False
         self._open_source = open_source
         self._segment = segment
         self._on_exit = on_exit
+        self._outputs = list(outputs)
         self._source: Source | None = None
         self._mailbox: Mailbox[tuple[int, Scan]] = Mailbox()
         self._stop = threading.Event()
@@ -198,6 +203,10 @@ class Pipeline:
             self._state = "stopped"
         self.publisher.put_status(self.status())
         self.publisher.close()
+        if not self._threads[1].is_alive():
+            for out in self._outputs:
+                self._close_output(out)
+            self._outputs.clear()
         return ended
 
     def stop(self, timeout: float = 1.5) -> bool:
@@ -230,6 +239,7 @@ class Pipeline:
                 self.error = "the sensor's scan stream ended"
         except Exception as exc:  # the source gave up: report it, keep the status going
             self.failed = True
+            self.exception = exc
             self._state = "failed"
             self.error = f"{type(exc).__name__}: {exc}"
             if isinstance(exc, ScansegError | OSError):
@@ -262,6 +272,19 @@ class Pipeline:
             if pub.put_lines(msg):
                 self._latency.append(time.time() - scan.stamp)
             self._lines_out += 1
+            for out in tuple(self._outputs):
+                try:
+                    out.publish(scan, lines, seq)
+                except Exception:
+                    log.exception("%s: output %s failed; closing it", name, type(out).__name__)
+                    self._outputs.remove(out)
+                    self._close_output(out)
+
+    def _close_output(self, out: Any) -> None:
+        try:
+            out.close()
+        except Exception:
+            log.exception("%s: closing output %s failed", self.name, type(out).__name__)
 
     def _report(self) -> None:
         while not self._stop.wait(self.status_period):

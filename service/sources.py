@@ -152,11 +152,14 @@ class SyntheticSource:
     def stop(self) -> None:
         self._stop.set()
 
-    def make_scan(self, index: int, stamp: float) -> Scan:
-        """Scan ``index`` of the simulation, stamped ``stamp`` (host Unix seconds)."""
+    def make_scan(self, index: int, stamp: float | None = None) -> Scan:
+        """Scan ``index`` of the simulation, stamped ``stamp`` (host Unix seconds; default: now,
+        after the simulation, as a driver stamps a telegram once it has arrived)."""
         synth = self._sim.scan(index)
         ranges = np.array(synth.ranges, dtype=np.float32)
         ranges.flags.writeable = False
+        if stamp is None:
+            stamp = time.time()
         period = 1.0 / self.rate_hz
         return Scan(
             ranges=ranges,
@@ -185,7 +188,7 @@ class SyntheticSource:
                     break
                 if delay < -1.0:  # fell a second behind (suspended): restart the schedule
                     t0 = time.monotonic() - index * period
-                scan = self.make_scan(index, time.time())
+                scan = self.make_scan(index)
                 self._scans += 1
                 index += 1
                 yield scan

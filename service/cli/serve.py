@@ -1,0 +1,200 @@
+"""``scanseg serve``: the daemon, sensor(s) -> segmentation -> zenoh.
+
+Settings come from flags over ``SCANSEG_*`` variables over the TOML file of ``--config`` (see
+:mod:`service.config`). All sensors share one zenoh session that listens on
+``tcp/127.0.0.1:7447`` unless told otherwise. SIGTERM / SIGINT stop the sensors and close the
+session within 2 s (exit status 0). A sensor whose source fails for good ends the daemon with
+status 1 (systemd's ``Restart=on-failure`` then restarts it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from driver.errors import ConfigError, ScansegError
+from service import config as config_mod
+from service import logs
+from service.pipeline import Pipeline, Segment
+from service.publisher import ConfigStore, SensorPublisher
+from service.sources import Source, open_source
+from service.zenoh_config import add_zenoh_arguments, open_session
+
+NAME = "serve"
+HELP = "the daemon: sensor -> segmentation -> zenoh (scan, lines, status, config)"
+
+log = logging.getLogger("scanseg.serve")
+
+#: time allowed from the signal to the closed session (s)
+STOP_BUDGET_S = 1.5
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    # every default is None: a value still None after parsing comes from the file (or default)
+    parser.add_argument(
+        "--sensor",
+        metavar="URL",
+        default=None,
+        help="tcp://HOST[:PORT], serial://DEVICE?baudrate=N, a pyserial URL, or "
+        "synthetic://SCENE?rate=HZ (a simulated sensor)",
+    )
+    parser.add_argument("--config", metavar="FILE", default=None, help="scanseg TOML settings")
+    parser.add_argument("--name", default=None, help="sensor name; keys under scanseg/NAME")
+    parser.add_argument(
+        "--frequency", type=float, choices=config_mod.FREQUENCIES_HZ, default=None, help="Hz"
+    )
+    parser.add_argument(
+        "--resolution", type=float, choices=config_mod.RESOLUTIONS_DEG, default=None, help="deg"
+    )
+    parser.add_argument(
+        "--step", type=float, default=None, metavar="DEG", help="output beam step (default 1)"
+    )
+    parser.add_argument(
+        "--dialect", choices=config_mod.DIALECTS, default=None, help="CoLa dialect (default auto)"
+    )
+    parser.add_argument("--method", default=None, help="segmentation method (default hybrid)")
+    add_zenoh_arguments(parser, "serve")
+    parser.add_argument(
+        "--allow-config-writes",
+        action="store_true",
+        default=None,
+        help="accept writes on <prefix>/config (read-only by default)",
+    )
+    parser.add_argument(
+        "--log-format", choices=config_mod.LOG_FORMATS, default=None, help="text (default) or json"
+    )
+
+
+def make_segment(method: str) -> Segment:
+    """The segmenter of ``method``; :class:`ConfigError` for an unknown one."""
+    from segmenter import METHODS, make_segmenter
+
+    if method not in METHODS:
+        raise ConfigError(f"segmentation method {method!r}: use one of {', '.join(METHODS)}")
+    return make_segmenter(method)
+
+
+def _check_method(value: Any) -> str:
+    if not isinstance(value, str):
+        raise ConfigError("method must be a string")
+    make_segment(value)
+    return value
+
+
+def _check_bool(value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError("publish_scans must be true or false")
+    return value
+
+
+def build_pipeline(
+    session: Any,
+    sensor: config_mod.SensorSettings,
+    *,
+    allow_config_writes: bool,
+    on_exit: Callable[[Pipeline], None] | None = None,
+    status_period: float = 1.0,
+) -> Pipeline:
+    """Declare one sensor's keys on ``session`` and make (not start) its pipeline."""
+    segment = make_segment(sensor.method)
+    store = ConfigStore(
+        sensor.public(), writable={"method": _check_method, "publish_scans": _check_bool}
+    )
+    publisher = SensorPublisher(
+        session, sensor.prefix, store, allow_config_writes=allow_config_writes
+    )
+
+    def opener() -> Source:
+        return open_source(
+            sensor.url or "",
+            dialect=sensor.dialect,
+            frequency_hz=sensor.frequency_hz,
+            resolution_deg=sensor.resolution_deg,
+            step_deg=sensor.step_deg,
+            password=sensor.password,
+        )
+
+    pipeline = Pipeline(
+        sensor.name,
+        opener,
+        publisher,
+        segment,
+        publish_scans=sensor.publish_scans,
+        status_period=status_period,
+        on_exit=on_exit,
+    )
+
+    def apply(changes: dict[str, Any]) -> None:
+        if "method" in changes:
+            pipeline.set_segment(make_segment(changes["method"]))
+        if "publish_scans" in changes:
+            pipeline.publish_scans = changes["publish_scans"]
+
+    store.on_change(apply)
+    return pipeline
+
+
+def run(args: argparse.Namespace) -> int:
+    settings = config_mod.resolve(args)
+    logs.configure(settings.log_format, debug=bool(getattr(args, "debug", False)))
+    for s in settings.sensors:
+        make_segment(s.method)  # bad usage before anything opens
+
+    wake = threading.Event()
+    signalled: list[int] = []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        signalled.append(signum)
+        wake.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    session = open_session(settings.zenoh, "serve")
+    pipelines: list[Pipeline] = []
+    try:
+        log.info("zenoh session %s: %s", session.zid(), settings.zenoh.describe("serve"))
+        for s in settings.sensors:
+            p = build_pipeline(
+                session,
+                s,
+                allow_config_writes=settings.allow_config_writes,
+                on_exit=lambda _p: wake.set(),
+            )
+            pipelines.append(p)
+            log.info(
+                "sensor %s: %s -> %s/{scan,lines,status} (method %s, step %g deg)%s",
+                s.name,
+                config_mod.redact_url(s.url or ""),
+                s.prefix,
+                s.method,
+                s.step_deg,
+                ", config writes allowed" if settings.allow_config_writes else "",
+            )
+        for p in pipelines:
+            p.start()
+        while not signalled:
+            wake.wait(1.0)
+            wake.clear()
+            if any(p.failed for p in pipelines) or all(not p.running for p in pipelines):
+                break
+    finally:
+        t0 = time.monotonic()
+        for p in pipelines:
+            p.request_stop()
+        for p in pipelines:
+            p.join(max(0.1, STOP_BUDGET_S - (time.monotonic() - t0)))
+        session.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        log.info("stopped in %.0f ms", (time.monotonic() - t0) * 1e3)
+    failed = [p for p in pipelines if p.failed]
+    if failed and not signalled:
+        names = "; ".join(f"sensor {p.name}: {p.error}" for p in failed)
+        if all(isinstance(p.exception, ConfigError) for p in failed):
+            raise ConfigError(names)
+        raise ScansegError(f"{names} (check the sensor address and the device)")
+    return 0

@@ -1,0 +1,323 @@
+"""Settings of ``scanseg serve``: a TOML file (``--config``) below ``SCANSEG_*`` variables below
+flags.
+
+:mod:`service.cli.main` already turns ``SCANSEG_<OPTION>`` into argparse defaults, and every
+``serve`` option defaults to ``None``, so an option that is still ``None`` after parsing was set
+neither by a flag nor by a variable: only then does the file's value apply, and after it the
+built-in default. The file may describe several sensors (``[[sensor]]`` tables), each with its own
+pipeline and key prefix, all on one zenoh session::
+
+    allow_config_writes = false       # the <prefix>/config queryable is read-only
+    log_format = "text"               # or "json"
+
+    [zenoh]                           # either a zenoh JSON5 file, used as is ...
+    # config = "/etc/scanseg/zenoh.json5"
+    mode = "peer"                     # ... or mode and endpoints
+    listen = ["tcp/127.0.0.1:7447"]
+    connect = []
+
+    [[sensor]]
+    name = "front"                    # keys under scanseg/front (or prefix = "...")
+    url = "tcp://192.168.0.1:2111"
+    dialect = "auto"                  # auto | a | b
+    frequency = 50                    # Hz, written to the device only if different
+    resolution = 0.5                  # deg, same
+    step = 1.0                        # deg between output beams (1.0, 0.5, 0.25)
+    method = "hybrid"                 # segmentation method
+    publish_scans = true              # also publish <prefix>/scan
+
+Sensor flags (``--sensor``, ``--name``) address the one sensor of a file with a single sensor (or
+make one); with several ``[[sensor]]`` tables they are a usage error. Device flags
+(``--frequency``, ``--resolution``, ``--step``, ``--dialect``, ``--method``) apply to every sensor.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from driver.errors import ConfigError
+from service import schema
+from service.zenoh_config import MODES, ZenohSettings, settings_from_args
+
+DIALECTS = ("auto", "a", "b")
+FREQUENCIES_HZ = (25.0, 50.0)
+RESOLUTIONS_DEG = (0.25, 0.5)
+STEPS_DEG = (0.25, 0.5, 1.0)
+LOG_FORMATS = ("text", "json")
+DEFAULT_NAME = "lms100"
+DEFAULT_METHOD = "hybrid"
+
+_TOP_KEYS = {"allow_config_writes", "log_format", "zenoh", "sensor"}
+_ZENOH_KEYS = {"config", "mode", "listen", "connect", "multicast", "lease_ms"}
+_SENSOR_KEYS = {
+    "name",
+    "url",
+    "prefix",
+    "dialect",
+    "frequency",
+    "resolution",
+    "step",
+    "method",
+    "password",
+    "publish_scans",
+}
+
+
+@dataclass(frozen=True)
+class SensorSettings:
+    """One sensor and its pipeline. ``frequency_hz`` / ``resolution_deg`` of ``None`` keep the
+    device's configuration; ``password`` (the device login) never appears in logs or status."""
+
+    name: str = DEFAULT_NAME
+    url: str | None = None
+    prefix: str = ""
+    dialect: str = "auto"
+    frequency_hz: float | None = None
+    resolution_deg: float | None = None
+    step_deg: float = 1.0
+    method: str = DEFAULT_METHOD
+    publish_scans: bool = True
+    password: str | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        schema.validate_name(self.name)
+        if not self.prefix:
+            object.__setattr__(self, "prefix", schema.prefix_for(self.name))
+        schema.validate_prefix(self.prefix)
+        if self.dialect not in DIALECTS:
+            raise ConfigError(f"sensor {self.name}: dialect {self.dialect!r}: use auto, a or b")
+        _choice(self.name, "frequency", self.frequency_hz, FREQUENCIES_HZ, "Hz", optional=True)
+        _choice(self.name, "resolution", self.resolution_deg, RESOLUTIONS_DEG, "deg", optional=True)
+        _choice(self.name, "step", self.step_deg, STEPS_DEG, "deg")
+        if self.resolution_deg is not None and self.step_deg < self.resolution_deg - 1e-9:
+            raise ConfigError(
+                f"sensor {self.name}: step {self.step_deg} deg is finer than the resolution "
+                f"{self.resolution_deg} deg"
+            )
+
+    def public(self) -> dict[str, Any]:
+        """The settings as served on ``<prefix>/config`` and in the status (no password)."""
+        return {
+            "name": self.name,
+            "prefix": self.prefix,
+            "url": redact_url(self.url or ""),
+            "dialect": self.dialect,
+            "frequency_hz": self.frequency_hz,
+            "resolution_deg": self.resolution_deg,
+            "step_deg": self.step_deg,
+            "method": self.method,
+            "publish_scans": self.publish_scans,
+        }
+
+
+@dataclass(frozen=True)
+class ServeSettings:
+    sensors: tuple[SensorSettings, ...]
+    zenoh: ZenohSettings = field(default_factory=ZenohSettings)
+    allow_config_writes: bool = False
+    log_format: str = "text"
+
+    def __post_init__(self) -> None:
+        if not self.sensors:
+            raise ConfigError(
+                "no sensor: give --sensor URL (e.g. tcp://192.168.0.1:2111) "
+                "or [[sensor]] tables in --config"
+            )
+        for s in self.sensors:
+            if not s.url:
+                raise ConfigError(f"sensor {s.name}: no url (give --sensor URL or url = ...)")
+        for what in ("name", "prefix"):
+            seen: set[str] = set()
+            for s in self.sensors:
+                value = getattr(s, what)
+                if value in seen:
+                    raise ConfigError(f"two sensors have the {what} {value!r}")
+                seen.add(value)
+        if self.log_format not in LOG_FORMATS:
+            raise ConfigError(f"log format {self.log_format!r}: use text or json")
+
+
+def redact_url(url: str) -> str:
+    """``url`` without a password (``tcp://user:secret@host`` -> ``tcp://user:***@host``)."""
+    scheme, sep, rest = url.partition("://")
+    if not sep or "@" not in rest.split("/", 1)[0]:
+        return url
+    cred, _, host = rest.partition("@")
+    user = cred.split(":", 1)[0]
+    return f"{scheme}://{user}:***@{host}" if ":" in cred else url
+
+
+def _choice(
+    sensor: str,
+    what: str,
+    value: float | None,
+    choices: tuple[float, ...],
+    unit: str,
+    *,
+    optional: bool = False,
+) -> None:
+    if value is None and optional:
+        return
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or not any(abs(float(value) - c) < 1e-9 for c in choices):
+        listed = ", ".join(f"{c:g}" for c in choices)
+        raise ConfigError(f"sensor {sensor}: {what} {value!r} {unit}: use one of {listed}")
+
+
+def _keys(table: Mapping[str, Any], allowed: set[str], where: str) -> None:
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {sorted(allowed)}")
+
+
+def _typed(table: Mapping[str, Any], key: str, kinds: type | tuple[type, ...], where: str) -> Any:
+    value = table[key]
+    bad_bool = isinstance(value, bool) and bool not in (
+        kinds if isinstance(kinds, tuple) else (kinds,)
+    )
+    if bad_bool or not isinstance(value, kinds):
+        raise ConfigError(f"{where}: {key} = {value!r} has the wrong type")
+    return value
+
+
+def _str_list(table: Mapping[str, Any], key: str, where: str) -> tuple[str, ...]:
+    value = table[key]
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise ConfigError(f"{where}: {key} must be a list of endpoint strings")
+    return tuple(value)
+
+
+def load_file(path: str) -> dict[str, Any]:
+    """The TOML document of ``--config``; :class:`ConfigError` when unreadable or invalid."""
+    try:
+        with open(path, "rb") as f:
+            doc = tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"config {path}: no such file") from None
+    except OSError as exc:
+        raise ConfigError(f"config {path}: {exc.strerror or exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config {path}: invalid TOML: {exc}") from exc
+    _keys(doc, _TOP_KEYS, f"config {path}")
+    return doc
+
+
+def zenoh_from_table(table: Mapping[str, Any], where: str) -> ZenohSettings:
+    _keys(table, _ZENOH_KEYS, where)
+    kw: dict[str, Any] = {}
+    if "config" in table:
+        kw["file"] = _typed(table, "config", str, where)
+    if "mode" in table:
+        mode = _typed(table, "mode", str, where)
+        if mode not in MODES:
+            raise ConfigError(f"{where}: mode {mode!r}: use one of {', '.join(MODES)}")
+        kw["mode"] = mode
+    for key in ("listen", "connect"):
+        if key in table:
+            kw[key] = _str_list(table, key, where)
+    if "multicast" in table:
+        kw["multicast"] = _typed(table, "multicast", bool, where)
+    if "lease_ms" in table:
+        lease = _typed(table, "lease_ms", int, where)
+        if lease < 100:
+            raise ConfigError(f"{where}: lease_ms must be >= 100")
+        kw["extra"] = {"transport/link/tx/lease": lease}
+    return ZenohSettings(**kw)
+
+
+def sensor_from_table(table: Mapping[str, Any], where: str) -> SensorSettings:
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"{where}: a [[sensor]] entry must be a table")
+    _keys(table, _SENSOR_KEYS, where)
+    number = (int, float)
+    kw: dict[str, Any] = {}
+    names = {
+        "name": ("name", str),
+        "url": ("url", str),
+        "prefix": ("prefix", str),
+        "dialect": ("dialect", str),
+        "frequency": ("frequency_hz", number),
+        "resolution": ("resolution_deg", number),
+        "step": ("step_deg", number),
+        "method": ("method", str),
+        "password": ("password", str),
+        "publish_scans": ("publish_scans", bool),
+    }
+    for key, (attr, kinds) in names.items():
+        if key in table:
+            value = _typed(table, key, kinds, where)
+            kw[attr] = float(value) if kinds is number else value
+    if "dialect" in kw:
+        kw["dialect"] = kw["dialect"].lower()
+    return SensorSettings(**kw)
+
+
+def resolve(args: Any) -> ServeSettings:
+    """The settings of ``serve``: flags and variables (in ``args``) over the file over defaults."""
+    doc: dict[str, Any] = {}
+    where = "config"
+    path = getattr(args, "config", None)
+    if path:
+        doc = load_file(path)
+        where = f"config {path}"
+
+    raw_sensors = doc.get("sensor", [])
+    if isinstance(raw_sensors, Mapping):  # a single [sensor] table
+        raw_sensors = [raw_sensors]
+    if not isinstance(raw_sensors, list):
+        raise ConfigError(f"{where}: sensor must be [[sensor]] tables")
+    sensors = [sensor_from_table(t, f"{where}: sensor {i + 1}") for i, t in enumerate(raw_sensors)]
+
+    url, name = getattr(args, "sensor", None), getattr(args, "name", None)
+    if url is not None or name is not None:
+        if len(sensors) > 1:
+            raise ConfigError(
+                f"{where} has {len(sensors)} sensors: --sensor/--name would be ambiguous; "
+                "set url/name in the file"
+            )
+        base = sensors[0] if sensors else SensorSettings()
+        changes: dict[str, Any] = {}
+        if url is not None:
+            changes["url"] = url
+        if name is not None:
+            changes["name"] = name
+            if not sensors or raw_sensors[0].get("prefix") is None:
+                changes["prefix"] = ""  # derive the prefix from the new name
+        sensors = [replace(base, **changes)]
+    device_flags = {
+        "dialect": getattr(args, "dialect", None),
+        "frequency_hz": getattr(args, "frequency", None),
+        "resolution_deg": getattr(args, "resolution", None),
+        "step_deg": getattr(args, "step", None),
+        "method": getattr(args, "method", None),
+    }
+    overrides = {k: v for k, v in device_flags.items() if v is not None}
+    if "dialect" in overrides:
+        overrides["dialect"] = str(overrides["dialect"]).lower()
+    sensors = [replace(s, **overrides) for s in sensors]
+
+    zenoh_table = doc.get("zenoh", {})
+    if not isinstance(zenoh_table, Mapping):
+        raise ConfigError(f"{where}: zenoh must be a table")
+    zenoh = settings_from_args(args, zenoh_from_table(zenoh_table, f"{where}: [zenoh]"))
+
+    allow = getattr(args, "allow_config_writes", None)
+    if allow is None:
+        allow = doc.get("allow_config_writes", False)
+        if not isinstance(allow, bool):
+            raise ConfigError(f"{where}: allow_config_writes must be true or false")
+    log_format = getattr(args, "log_format", None)
+    if log_format is None:
+        log_format = doc.get("log_format", "text")
+    return ServeSettings(
+        sensors=tuple(sensors),
+        zenoh=zenoh,
+        allow_config_writes=bool(allow),
+        log_format=str(log_format),
+    )
