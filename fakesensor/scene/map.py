@@ -1,0 +1,239 @@
+"""2D scene maps made of wall segments, and the primitives they are built from.
+
+A :class:`SceneMap` is a set of line segments (walls, furniture faces, pillar faces, chair legs)
+in a world frame, in metres, plus a few sensible sensor poses (the waypoints of a walk through the
+scene). Maps are built from primitives -- polylines, boxes, regular polygons -- by
+:class:`SceneBuilder`, which the built-in scenes and the JSON map files (:mod:`.mapfile`) share.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from driver.errors import ConfigError
+
+from .geometry import Pose
+
+#: Segments shorter than this (m) are dropped when a map is built.
+MIN_WALL_LENGTH = 1e-4
+
+
+@dataclass(frozen=True, eq=False)
+class SceneMap:
+    """A scene: ``walls`` is a read-only ``(M, 2, 2)`` float64 array of segment endpoints [m],
+    world frame (``walls[k, 0]`` and ``walls[k, 1]`` are the two ends of wall ``k``).
+
+    ``poses`` are sensible sensor poses in the scene (free space, facing something), in walking
+    order: the waypoints of :meth:`path`. ``kind`` names the scene family (for builtins, the name).
+    """
+
+    name: str
+    walls: np.ndarray
+    poses: tuple[Pose, ...] = ()
+    kind: str = ""
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        walls = np.array(self.walls, dtype=np.float64)
+        if walls.ndim != 3 or walls.shape[1:] != (2, 2):
+            raise ConfigError(f"scene {self.name!r}: walls must be (M, 2, 2), got {walls.shape}")
+        if walls.shape[0] == 0:
+            raise ConfigError(f"scene {self.name!r} has no walls")
+        if not np.all(np.isfinite(walls)):
+            raise ConfigError(f"scene {self.name!r}: wall coordinates must be finite")
+        lengths = np.hypot(*(walls[:, 1] - walls[:, 0]).T)
+        if np.any(lengths < MIN_WALL_LENGTH):
+            raise ConfigError(f"scene {self.name!r}: walls shorter than {MIN_WALL_LENGTH} m")
+        walls.setflags(write=False)
+        object.__setattr__(self, "walls", walls)
+        object.__setattr__(self, "poses", tuple(self.poses))
+        if not self.kind:
+            object.__setattr__(self, "kind", self.name)
+
+    @property
+    def n_walls(self) -> int:
+        return int(self.walls.shape[0])
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(x_min, y_min, x_max, y_max)`` of all wall endpoints (m)."""
+        pts = self.walls.reshape(-1, 2)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+    def wall_lengths(self) -> np.ndarray:
+        """``(M,)`` float64 wall lengths (m)."""
+        return np.hypot(*(self.walls[:, 1] - self.walls[:, 0]).T)
+
+    def with_walls(self, extra: np.ndarray, *, name: str | None = None) -> SceneMap:
+        """A copy with the ``(K, 2, 2)`` segments ``extra`` appended (indices of old walls kept)."""
+        extra = np.asarray(extra, dtype=np.float64).reshape(-1, 2, 2)
+        return SceneMap(
+            name=name or self.name,
+            walls=np.concatenate([self.walls, extra], axis=0),
+            poses=self.poses,
+            kind=self.kind,
+        )
+
+    def path(
+        self, spacing: float = 0.05, *, turn_step: float = math.radians(2.0), loop: str = "bounce"
+    ) -> tuple[Pose, ...]:
+        """A walk through :attr:`poses` (see :func:`interpolate_path`). The built-in scenes'
+        poses are chosen so that the straight legs between consecutive poses stay in free space,
+        hence the default ``loop="bounce"``: there and back."""
+        return interpolate_path(self.poses, spacing, turn_step=turn_step, loop=loop)
+
+
+def interpolate_path(
+    waypoints: Sequence[Pose],
+    spacing: float = 0.05,
+    *,
+    turn_step: float = math.radians(2.0),
+    loop: str = "open",
+) -> tuple[Pose, ...]:
+    """Poses along straight legs between ``waypoints``: at most ``spacing`` m and ``turn_step``
+    rad apart; headings interpolated the short way round. One waypoint gives itself.
+
+    ``loop``: ``"open"`` ends at the last waypoint; ``"closed"`` goes on back to the first (the
+    result, repeated, is a continuous round); ``"bounce"`` walks there and back (repeated, it is
+    continuous too, and never takes the last->first leg).
+    """
+    if spacing <= 0 or turn_step <= 0:
+        raise ConfigError("path spacing and turn step must be > 0")
+    if loop not in ("open", "closed", "bounce"):
+        raise ConfigError(f"loop must be 'open', 'closed' or 'bounce', got {loop!r}")
+    pts = list(waypoints)
+    if not pts:
+        raise ConfigError("a path needs at least one pose")
+    if len(pts) == 1:
+        return (pts[0],)
+    closed = loop != "open"
+    if loop == "bounce":
+        pts = pts + pts[-2::-1]
+    elif loop == "closed":
+        pts.append(pts[0])
+    out: list[Pose] = []
+    for a, b in itertools.pairwise(pts):
+        dist = math.hypot(b.x - a.x, b.y - a.y)
+        dth = (b.theta - a.theta + math.pi) % (2 * math.pi) - math.pi
+        n = max(1, math.ceil(dist / spacing), math.ceil(abs(dth) / turn_step))
+        for k in range(n):
+            f = k / n
+            out.append(Pose(a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), a.theta + f * dth))
+    if not closed:
+        out.append(pts[-1])
+    return tuple(out)
+
+
+class SceneBuilder:
+    """Collects wall segments from primitives; :meth:`build` makes the :class:`SceneMap`.
+
+    All coordinates in metres, angles in degrees (``angle_deg``) as in the map file format.
+    """
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self._segments: list[tuple[float, float, float, float]] = []
+        self._poses: list[Pose] = []
+
+    def wall(self, x1: float, y1: float, x2: float, y2: float) -> SceneBuilder:
+        """One segment from ``(x1, y1)`` to ``(x2, y2)``."""
+        if math.hypot(x2 - x1, y2 - y1) >= MIN_WALL_LENGTH:
+            self._segments.append((float(x1), float(y1), float(x2), float(y2)))
+        return self
+
+    def polyline(self, points: Iterable[Sequence[float]], *, closed: bool = False) -> SceneBuilder:
+        """Segments between consecutive ``points`` ``[[x, y], ...]``; ``closed`` adds the
+        last->first segment."""
+        pts = [(float(p[0]), float(p[1])) for p in points]
+        if len(pts) < 2:
+            raise ConfigError(f"scene {self.name!r}: a polyline needs >= 2 points")
+        if closed:
+            pts.append(pts[0])
+        for (x1, y1), (x2, y2) in itertools.pairwise(pts):
+            self.wall(x1, y1, x2, y2)
+        return self
+
+    def box(
+        self, cx: float, cy: float, width: float, depth: float, angle_deg: float = 0.0
+    ) -> SceneBuilder:
+        """A closed rectangle centred at ``(cx, cy)``, ``width`` along its x axis and ``depth``
+        along its y axis, turned by ``angle_deg`` counter-clockwise."""
+        if width <= 0 or depth <= 0:
+            raise ConfigError(f"scene {self.name!r}: box sizes must be > 0")
+        a = math.radians(angle_deg)
+        c, s = math.cos(a), math.sin(a)
+        hw, hd = width / 2, depth / 2
+        corners = [(-hw, -hd), (hw, -hd), (hw, hd), (-hw, hd)]
+        return self.polyline(
+            [(cx + c * u - s * v, cy + s * u + c * v) for u, v in corners], closed=True
+        )
+
+    def polygon(
+        self, cx: float, cy: float, radius: float, sides: int = 12, angle_deg: float = 0.0
+    ) -> SceneBuilder:
+        """A regular polygon (a round pillar, a bin, a gas bottle) of circumradius ``radius``."""
+        if radius <= 0 or sides < 3:
+            raise ConfigError(f"scene {self.name!r}: polygon needs radius > 0 and >= 3 sides")
+        a0 = math.radians(angle_deg)
+        pts = [
+            (
+                cx + radius * math.cos(a0 + 2 * math.pi * k / sides),
+                cy + radius * math.sin(a0 + 2 * math.pi * k / sides),
+            )
+            for k in range(sides)
+        ]
+        return self.polyline(pts, closed=True)
+
+    def pose(self, x: float, y: float, theta_deg: float) -> SceneBuilder:
+        """A sensible sensor pose (waypoint); heading in degrees."""
+        self._poses.append(Pose(float(x), float(y), math.radians(theta_deg)))
+        return self
+
+    def build(self, kind: str = "") -> SceneMap:
+        walls = merge_collinear(np.array(self._segments, dtype=np.float64).reshape(-1, 2, 2))
+        return SceneMap(name=self.name, walls=walls, poses=tuple(self._poses), kind=kind)
+
+
+def merge_collinear(walls: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+    """Join segments that lie on one line and touch or overlap into one segment.
+
+    Two pieces of one straight wall are one wall to a LIDAR, so ground truth must not split them.
+    ``walls`` ``(M, 2, 2)`` m; the result keeps first-seen order. ``tol`` in m (and rad-ish).
+    """
+    segs = [w.copy() for w in np.asarray(walls, dtype=np.float64)]
+    changed = True
+    while changed:
+        changed = False
+        i = 0
+        while i < len(segs):
+            j = i + 1
+            while j < len(segs):
+                merged = _try_merge(segs[i], segs[j], tol)
+                if merged is not None:
+                    segs[i] = merged
+                    del segs[j]
+                    changed = True
+                else:
+                    j += 1
+            i += 1
+    return np.array(segs, dtype=np.float64).reshape(-1, 2, 2)
+
+
+def _try_merge(a: np.ndarray, b: np.ndarray, tol: float) -> np.ndarray | None:
+    d = a[1] - a[0]
+    length = math.hypot(d[0], d[1])
+    u = d / length
+    n = np.array([-u[1], u[0]])
+    if abs(float((b[0] - a[0]) @ n)) > tol or abs(float((b[1] - a[0]) @ n)) > tol:
+        return None
+    ta = (0.0, length)
+    tb = sorted((float((b[0] - a[0]) @ u), float((b[1] - a[0]) @ u)))
+    if tb[0] > ta[1] + tol or tb[1] < ta[0] - tol:
+        return None
+    lo, hi = min(ta[0], tb[0]), max(ta[1], tb[1])
+    return np.array([a[0] + lo * u, a[0] + hi * u])

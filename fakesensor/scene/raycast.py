@@ -1,0 +1,39 @@
+"""Vectorised ray casting: every beam against every wall as one matrix operation."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def cast_rays(
+    origin: np.ndarray, directions: np.ndarray, walls: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest hit of each ray on the segments.
+
+    ``origin`` ``(2,)`` m, ``directions`` ``(N, 2)`` unit vectors, ``walls`` ``(M, 2, 2)`` m
+    (all in one frame). Returns ``(t, idx)``: ``(N,)`` float64 distance (m) to the nearest hit
+    along each ray (``inf`` where nothing is hit) and ``(N,)`` int64 index of that wall (-1 none).
+
+    Solves ``o + t d = p + u e`` for all (ray, wall) pairs at once: with ``w = p - o``,
+    ``t = (w x e) / (d x e)`` and ``u = (w x d) / (d x e)``; a hit needs ``t > 0``, ``0 <= u <= 1``.
+    """
+    o = np.asarray(origin, dtype=np.float64)
+    d = np.asarray(directions, dtype=np.float64)
+    p = walls[:, 0, :]
+    e = walls[:, 1, :] - p
+    w = p - o
+    dx, dy = d[:, 0:1], d[:, 1:2]  # (N, 1)
+    ex, ey = e[:, 0], e[:, 1]  # (M,)
+    wx, wy = w[:, 0], w[:, 1]
+    denom = dx * ey - dy * ex  # (N, M)
+    parallel = np.abs(denom) < 1e-12
+    denom = np.where(parallel, 1.0, denom)
+    inv = 1.0 / denom
+    t = (wx * ey - wy * ex) * inv  # (N, M)
+    u = (wx * dy - wy * dx) * inv
+    hit = ~parallel & (t > 1e-9) & (u >= -1e-12) & (u <= 1.0 + 1e-12)
+    t = np.where(hit, t, np.inf)
+    idx = np.argmin(t, axis=1)
+    tmin = t[np.arange(t.shape[0]), idx]
+    idx = np.where(np.isfinite(tmin), idx, -1)
+    return tmin, idx
