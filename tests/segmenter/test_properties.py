@@ -1,0 +1,52 @@
+"""Property tests: on random wall scenes every line is valid and its extreme inliers are inliers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from segmenter import METHODS, make_segmenter
+from segmenter.params import Params
+
+from .synth import angles, cast
+
+ANG = angles(0.5)
+
+coord = st.floats(-12.0, 12.0, allow_nan=False)
+wall = st.tuples(st.tuples(coord, coord), st.tuples(coord, coord)).filter(
+    lambda w: math.dist(w[0], w[1]) > 0.3
+)
+
+
+@settings(
+    max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
+@given(
+    walls=st.lists(wall, min_size=1, max_size=6),
+    sigma=st.floats(0.0, 0.03),
+    spurious=st.floats(0.0, 0.1),
+    seed=st.integers(0, 2**16),
+    method=st.sampled_from(METHODS),
+)
+def test_lines_are_valid_and_extreme_inliers_within_eps(walls, sigma, spurious, seed, method):
+    r = cast(walls, ANG, sigma=sigma, seed=seed)
+    rng = np.random.default_rng(seed)
+    hit = rng.random(r.shape[0]) < spurious
+    r[hit] = rng.uniform(0.05, 20.0, int(hit.sum()))
+    p = Params()
+    lines = make_segmenter(method, rng=seed)(r, ANG)
+    for ln in lines:
+        assert ln.rho >= 0 and -math.pi < ln.alpha <= math.pi
+        assert ln.covariance.shape == (2, 2) and np.all(np.isfinite(ln.covariance))
+        assert np.all(np.linalg.eigvalsh(ln.covariance) >= -1e-12)
+        assert 0 <= ln.first_beam <= ln.last_beam < r.shape[0]
+        assert ln.n_inliers <= ln.last_beam - ln.first_beam + 1
+        if method in ("hybrid", "ransac"):  # RANSAC inliers: within eps of the final fit
+            for b in (ln.first_beam, ln.last_beam):
+                x, y = r[b] * math.cos(ANG[b]), r[b] * math.sin(ANG[b])
+                d = abs(x * math.cos(ln.alpha) + y * math.sin(ln.alpha) - ln.rho)
+                assert d < p.eps + p.eps_per_m * r[b] + 1e-9
+            assert ln.rms < p.eps + p.eps_per_m * p.range_max
