@@ -1,0 +1,127 @@
+"""Segmenter speed: median ms per scan, one thread, warm (scenes or a capture).
+
+``scanseg bench segment [FILE] [--method NAME|all] [--json]``. Without FILE the scans come from
+the fake sensor's scene generator (every built-in scene with clutter, 2 % spurious returns, mixed
+pixels) at 271, 541 and 1081 beams; with FILE, from the capture's scans. Each scan is segmented
+once to warm up, then timed ``--repeat`` times; the median over all timed calls is reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import math
+import statistics
+import sys
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from driver.errors import ConfigError
+
+from . import METHODS, make_segmenter
+
+#: Beam counts of the scene benchmark, and their steps (deg).
+SCENE_STEPS: tuple[tuple[int, float], ...] = ((271, 1.0), (541, 0.5), (1081, 0.25))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", nargs="?", help="a capture file (default: synthetic scenes)")
+    parser.add_argument(
+        "--method", default="hybrid", choices=(*METHODS, "all"), help="method (default hybrid)"
+    )
+    parser.add_argument("--scans", type=int, default=40, help="scenes: scans per beam count")
+    parser.add_argument("--repeat", type=int, default=5, help="timed calls per scan")
+    parser.add_argument("--seed", type=int, default=0, help="RANSAC seed")
+    parser.add_argument("--json", action="store_true", help="one JSON object per line")
+
+
+def scene_scans(
+    n_beams: int, count: int, spurious: float = 0.02
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``count`` synthetic ``(ranges, angles)`` scans at ``n_beams``, spread over the scenes."""
+    from fakesensor.scene import (
+        SCENES,
+        BeamGeometry,
+        MeasurementModel,
+        SceneSimulator,
+        add_clutter,
+        builtin_scene,
+    )
+
+    step = dict(SCENE_STEPS).get(n_beams)
+    if step is None:
+        raise ConfigError(f"no scene geometry for {n_beams} beams")
+    geometry = BeamGeometry.lms100(step)
+    model = MeasurementModel(spurious_ratio=spurious)
+    per = max(1, math.ceil(count / len(SCENES)))
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    for i, name in enumerate(SCENES):
+        sim = SceneSimulator(add_clutter(builtin_scene(name), 100 + i), geometry, model, seed=i)
+        out.extend((s.ranges, s.angles) for s in sim.scans(0, per))
+    return out[:count]
+
+
+def capture_scans(path: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The ``(ranges, angles)`` of every scan of a capture (read with :mod:`driver.captures`)."""
+    from driver.captures import read_capture
+
+    return [(s.ranges, s.angles) for s in read_capture(path)]
+
+
+def time_scans(
+    method: str, scans: Sequence[tuple[np.ndarray, np.ndarray]], repeat: int, seed: int
+) -> dict[str, object]:
+    """Median wall time per call (ms) of ``method`` over ``scans`` after one warm-up pass."""
+    seg = make_segmenter(method, rng=seed)
+    for r, a in scans:  # warm: caches, allocator, branch predictors
+        seg(r, a)
+    times: list[float] = []
+    gc_was = gc.isenabled()
+    gc.disable()
+    try:
+        clock = time.perf_counter
+        for r, a in scans:
+            for _ in range(repeat):
+                t0 = clock()
+                seg(r, a)
+                times.append(clock() - t0)
+    finally:
+        if gc_was:
+            gc.enable()
+    ms = 1000.0 * statistics.median(times)
+    return {
+        "method": method,
+        "beams": int(scans[0][0].shape[0]) if scans else 0,
+        "scans": len(scans),
+        "ms_per_scan": round(ms, 4),
+        "scans_per_s": round(1000.0 / ms, 1) if ms > 0 else None,
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.scans < 1 or args.repeat < 1:
+        raise ConfigError("--scans and --repeat must be >= 1")
+    methods = list(METHODS) if args.method == "all" else [args.method]
+    if args.file:
+        sets = [capture_scans(args.file)]
+        if not sets[0]:
+            raise ConfigError(f"{args.file}: no scans in this capture")
+    else:
+        sets = [scene_scans(n, args.scans) for n, _ in SCENE_STEPS]
+    if not args.json:
+        print(f"{'method':12s} {'beams':>6s} {'scans':>6s} {'ms/scan':>9s} {'scans/s':>9s}")
+    for scans in sets:
+        for method in methods:
+            row = time_scans(method, scans, args.repeat, args.seed)
+            if args.json:
+                print(json.dumps(row))
+            else:
+                print(
+                    f"{row['method']:12s} {row['beams']:6d} {row['scans']:6d} "
+                    f"{row['ms_per_scan']:9.3f} {row['scans_per_s']:9.1f}"
+                )
+            sys.stdout.flush()
+    return 0
