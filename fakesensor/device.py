@@ -1,0 +1,811 @@
+"""The emulated LMS100: a device state machine on the codec's DEVICE role (cola-lms1xx.md 3, 5, 6).
+
+Sans-IO like the codec: no sockets, threads or clocks inside. The server passes the monotonic
+time ``now`` (s) into every call and holds :attr:`Device.lock` around them. Answers are
+:class:`~driver.cola.Telegram` objects with typed values; the codec encodes them per dialect, so
+there is no table of canned bytes anywhere.
+
+State per device: the EIHstCola dialect, the scan configuration (frequency 1/100 Hz, resolution
+1/10000 deg; a written one becomes active on ``Run`` or when the writer disconnects), the output
+range (stored verbatim, snapped to the angular grid when scans are made), LMDscandatacfg (which
+channels, 8/16-bit RSSI, time block, output interval), the measuring phase, telegram and scan
+counters, the device clock (us since power-up) and calendar (1970-01-01 at power-up), identity
+and the field configuration. What ``mEEwriteall`` saved survives a restart; the rest does not.
+
+State per connection (:class:`Session`): the access level and the subscriptions.
+
+Phases: ``boot`` (power-up warm-up) -> ``measuring``; ``LMCstopmeas`` / ``LMCstandby`` ->
+``stopped``; ``LMCstartmeas`` while stopped -> ``spinup`` -> ``measuring``; a new frequency or
+resolution (on ``Run``) -> ``spinup`` for ``respin_s``. STlms: boot 1, 2 then 4, 5, 6; spin-up 4,
+5, 6; measuring 7; stopped 3. SCdevicestate: 0 while the asking connection is logged in or the
+device is busy (boot / spin-up), else 1.
+
+Scan timing: scan ``k`` of a measuring run starts at device time ``t0 + k * 1e6 / f`` us (or at
+the recorded offsets of a replay) and is sent ``tx_delay_us`` (about 3.2 ms) later; deadlines are
+absolute on the monotonic clock, so there is no drift. The first ``startup_status_scans`` scans
+of a run carry device status ``01 00``. A new subscriber gets its first scan no earlier than
+``first_scan_delay_s`` (78 ms) after its ``sEA``.
+"""
+
+from __future__ import annotations
+
+import logging
+import random
+import re
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from driver.cola import (
+    REQUEST_KINDS,
+    DeviceTime,
+    Dialect,
+    ProtocolIssue,
+    Telegram,
+    answer,
+    sopas_error,
+)
+from driver.errors import ConfigError
+from fakesensor.faults import FaultPlan
+from fakesensor.fields import field_value
+from fakesensor.sources import (
+    DEVICE_START_ANGLE,
+    DEVICE_STOP_ANGLE,
+    ScanSource,
+    SourceFrame,
+    n_beams_for,
+)
+
+log = logging.getLogger("fakesensor.device")
+
+#: SetAccessMode level -> password hash (cola-lms1xx.md 3.1).
+PASSWORD_HASHES: dict[int, int] = {2: 0xB21ACE26, 3: 0xF4724744, 4: 0x81BE23AA}
+#: The user level protected writes and methods need ("acc3").
+CONFIG_LEVEL = 3
+#: Valid (frequency 1/100 Hz, resolution 1/10000 deg) pairs of the LMS1xx.
+VALID_SCAN_CONFIGS: frozenset[tuple[int, int]] = frozenset(
+    {(2500, 2500), (2500, 5000), (5000, 5000)}
+)
+_FREQS = frozenset({2500, 5000})
+_RESOLUTIONS = frozenset({2500, 5000})
+
+#: Answer latency of the real LMS111 (s), used when the server runs with ``latency=True``.
+LATENCY_S: dict[str, float] = {
+    "SetAccessMode": 0.0028,
+    "ODpwrc": 0.0026,
+    "LMCstartmeas": 0.0139,
+    "LFErec": 0.0020,
+    "LMDscandatacfg": 0.0039,
+}
+_DEFAULT_LATENCY_S = 0.0013
+
+_PROTECTED_WRITES = frozenset({"EIHstCola", "LMPoutputRange", "LMDscandatacfg", "LocationName"})
+_READ_ONLY = frozenset(
+    {"FirmwareVersion", "DeviceIdent", "SCdevicestate", "ODoprh", "ODpwrc", "LMPscancfg", "STlms"}
+    | {"LIDinputstate", "LIDoutputstate", "LMDscandata"}
+)
+_PROTECTED_METHODS = frozenset(
+    {"mLMPsetscancfg", "LMCstartmeas", "LMCstopmeas", "LMCstandby", "mEEwriteall"}
+)
+_EVENTS = frozenset({"LMDscandata", "LFErec", "LIDoutputstate", "LIDinputstate"})
+_FIELD = re.compile(r"field(\d{3})\Z")
+_US = 1_000_000
+_WRAP32 = 1 << 32
+
+
+@dataclass(frozen=True)
+class DeviceConfig:
+    """The device at power-up (what the CLI flags set).
+
+    ``frequency`` in 1/100 Hz, ``resolution`` in 1/10000 deg; delays in s; ``tx_delay_us`` the
+    scan start -> transmission time (us).
+    """
+
+    dialect: Dialect = Dialect.A
+    lenient: bool = False
+    frequency: int = 5000
+    resolution: int = 5000
+    warmup_s: float = 1.0
+    spinup_s: float = 0.5
+    respin_s: float = 2.0
+    first_scan_delay_s: float = 0.078
+    startup_status_scans: int = 7
+    tx_delay_us: int = 3200
+    serial_number: int = 11270483
+    device_name: str = "LMS10x_FieldEval"
+    device_version: str = "V1.36-21.10.2010"
+    firmware: str = "V1.80.2  "
+    location: str = "not defined"
+    operating_hours: int = 0x456  # 1/10 h
+    power_on_count: int = 0x3F
+    seed: int = 0
+
+    @classmethod
+    def from_options(
+        cls,
+        *,
+        dialect: str = "a",
+        frequency_hz: float = 50.0,
+        resolution_deg: float = 0.5,
+        **kw: Any,
+    ) -> DeviceConfig:
+        """From CLI-style values (``"a"``/``"b"``, Hz, deg); an invalid pair is a ConfigError."""
+        d = str(dialect).strip().upper()
+        if d not in ("A", "B"):
+            raise ConfigError(f"dialect must be a or b, not {dialect!r}")
+        freq = round(float(frequency_hz) * 100)
+        res = round(float(resolution_deg) * 10000)
+        if (freq, res) not in VALID_SCAN_CONFIGS:
+            raise ConfigError(
+                f"{frequency_hz} Hz / {resolution_deg} deg is not an LMS100 configuration "
+                "(25 Hz / 0.25, 25 Hz / 0.5, 50 Hz / 0.5)"
+            )
+        for key in ("warmup_s", "spinup_s", "respin_s", "first_scan_delay_s"):
+            if key in kw and not 0 <= float(kw[key]) <= 3600:
+                raise ConfigError(f"{key} must be 0..3600 s, got {kw[key]}")
+        return cls(dialect=Dialect(d), frequency=freq, resolution=res, **kw)
+
+
+@dataclass
+class Persistent:
+    """What a restart keeps (the EEPROM): written by ``mEEwriteall``."""
+
+    dialect: Dialect
+    frequency: int
+    resolution: int
+    output_range: tuple[int, ...]
+    scandatacfg: tuple[int, ...]
+    location: str
+
+
+@dataclass(eq=False)
+class Session:
+    """One client connection's state. ``transport`` is the server's handle (opaque here)."""
+
+    peer: str
+    level: int = 0
+    subscriptions: set[str] = field(default_factory=set)
+    stream_from: float = 0.0  # monotonic time before which no scan is streamed
+    stream_dialect: Dialect | None = None
+    ran: bool = False  # sent Run since the last login
+    wrote_config: bool = False
+    outputstate_due: float | None = None
+    transport: Any = None
+    closed: bool = False
+
+
+@dataclass(frozen=True)
+class Outgoing:
+    """An answer to send: ``telegram`` in ``dialect``, ideally after ``delay`` s."""
+
+    telegram: Telegram
+    dialect: Dialect
+    delay: float = 0.0
+
+
+@dataclass(frozen=True)
+class Delivery:
+    """One telegram (encoded once per dialect by the server) for several sessions."""
+
+    telegram: Telegram
+    dialect: Dialect
+    sessions: tuple[Session, ...]
+    is_scan: bool = True
+
+
+@dataclass
+class TickResult:
+    deliveries: list[Delivery] = field(default_factory=list)
+    scans_produced: int = 0
+    restart: float | None = None  # a restart fault fired: down time (s)
+
+
+class Device:
+    """The LMS100 model. Call every method with :attr:`lock` held."""
+
+    def __init__(
+        self,
+        config: DeviceConfig,
+        source: ScanSource,
+        faults: FaultPlan | None = None,
+        *,
+        now: float,
+    ) -> None:
+        self.config = config
+        self.source = source
+        self.faults = faults or FaultPlan()
+        self.lock = threading.RLock()
+        self.sessions: list[Session] = []
+        self.saved = Persistent(
+            dialect=config.dialect,
+            frequency=config.frequency,
+            resolution=config.resolution,
+            output_range=(1, config.resolution, DEVICE_START_ANGLE, DEVICE_STOP_ANGLE),
+            scandatacfg=(1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1),
+            location=config.location,
+        )
+        self.restarts = 0
+        self.telegram_counter = 0
+        self._paced_by_frequency = source.interval(0) is None
+        self._power_on(now)
+
+    # --- power --------------------------------------------------------------------------------
+
+    def _power_on(self, now: float) -> None:
+        s = self.saved
+        self.power_on_at = now
+        self.dialect = s.dialect
+        self.frequency, self.resolution = s.frequency, s.resolution  # active
+        self.pending_scancfg = (s.frequency, s.resolution)  # as written (LMPscancfg reads it)
+        self.output_range = s.output_range
+        self.scandatacfg = s.scandatacfg
+        self.location = s.location
+        self.telegram_counter = 0
+        self.scans_since_power = 0  # device-wide, for device faults
+        self.frame_index = 0  # source frames used since power-up
+        self.phase = "boot"
+        self.phase_started = now
+        self.ready_at: float | None = now + self.config.warmup_s
+        self.measure_start = 0.0
+        self.run_index = 0  # scans of the current measuring run
+        self.run_offset = 0.0  # s from measure_start to the next scan's start (replay pacing)
+        self.last_scan: Any = None
+        self._last: tuple[int, int, float, tuple[int, int]] | None = None
+        self.truths: OrderedDict[int, Any] = OrderedDict()
+        self._rng = random.Random(self.config.seed)
+
+    def reboot(self, now: float) -> None:
+        """Power-cycle: sessions are gone, counters and clocks reset, saved settings reloaded."""
+        self.restarts += 1
+        for s in self.sessions:
+            s.closed = True
+        self.sessions = []
+        self._power_on(now)
+
+    # --- clocks --------------------------------------------------------------------------------
+
+    def device_us(self, t: float) -> int:
+        """The device clock at monotonic time ``t``: us since power-up, wrapping at 2**32."""
+        return round((t - self.power_on_at) * _US) % _WRAP32
+
+    def calendar(self, t: float) -> DeviceTime:
+        """The device's calendar clock: 1970-01-01 00:00:00 at power-up."""
+        us = max(0, round((t - self.power_on_at) * _US))
+        secs, micro = divmod(us, _US)
+        days, secs = divmod(secs, 86400)
+        return DeviceTime(
+            1970, 1, 1 + min(days, 27), secs // 3600, secs // 60 % 60, secs % 60, micro
+        )
+
+    # --- phases --------------------------------------------------------------------------------
+
+    def _update(self, now: float) -> None:
+        if self.phase in ("boot", "spinup") and self.ready_at is not None and now >= self.ready_at:
+            self._start_measuring(self.ready_at)
+
+    def _start_measuring(self, t: float) -> None:
+        self.phase = "measuring"
+        self.phase_started = t
+        self.ready_at = None
+        self.measure_start = t
+        self.run_index = 0
+        self.run_offset = 0.0
+        self.truths.clear()
+        log.info("measuring at %.2f Hz / %.4f deg", self.frequency / 100, self.resolution / 1e4)
+
+    def _spin(self, now: float, seconds: float) -> None:
+        self.phase = "spinup"
+        self.phase_started = now
+        self.ready_at = now + seconds
+        if seconds <= 0:
+            self._start_measuring(now)
+
+    @property
+    def measuring(self) -> bool:
+        return self.phase == "measuring"
+
+    def stlms_status(self, now: float) -> int:
+        """STlms status code 0..7 (cola-lms1xx.md 3.8)."""
+        self._update(now)
+        if self.phase == "measuring":
+            return 7
+        if self.phase == "stopped":
+            return 3
+        total = (self.ready_at or now) - self.phase_started
+        frac = 1.0 if total <= 0 else (now - self.phase_started) / total
+        if self.phase == "boot":
+            if frac < 1 / 3:
+                return 1
+            if frac < 2 / 3:
+                return 2
+            frac = (frac - 2 / 3) * 3
+        if frac < 0.5:
+            return 4
+        return 5 if frac < 0.9 else 6
+
+    def device_state(self, session: Session, now: float) -> int:
+        """SCdevicestate for ``session``: 0 busy or logged in, 1 ready."""
+        self._update(now)
+        if session.level > 0 or self.phase in ("boot", "spinup"):
+            return 0
+        return 1
+
+    # --- sessions ------------------------------------------------------------------------------
+
+    def open_session(self, peer: str, now: float) -> Session:
+        s = Session(peer)
+        self.sessions.append(s)
+        return s
+
+    def close_session(self, session: Session, now: float) -> None:
+        if session.closed:
+            return
+        session.closed = True
+        if session in self.sessions:
+            self.sessions.remove(session)
+        if session.level > 0 and session.wrote_config:
+            self._apply_config(now)
+
+    # --- requests ------------------------------------------------------------------------------
+
+    def handle(
+        self, session: Session, event: Telegram | ProtocolIssue, now: float
+    ) -> list[Outgoing]:
+        """Answers to one request (or to a protocol issue: a malformed request gets an sFA)."""
+        self._update(now)
+        if isinstance(event, ProtocolIssue):
+            return self._malformed(session, event)
+        tel = event
+        if tel.dialect is not None and tel.dialect is not self.dialect and not self.config.lenient:
+            log.info(
+                "%s: %s in CoLa-%s ignored (device speaks CoLa-%s)",
+                session.peer,
+                tel.command,
+                tel.dialect.value,
+                self.dialect.value,
+            )
+            return []
+        dialect = tel.dialect or self.dialect
+        override = self.faults.answer_override(tel.kind, tel.name)
+        if override is not None:
+            action, code = override
+            if action == "drop":
+                return []
+            return [Outgoing(sopas_error(code), dialect)]
+        try:
+            reply = self._dispatch(session, tel, dialect, now)
+        except _Refusal as r:
+            reply = sopas_error(r.code)
+        if reply is None:
+            return []
+        return [Outgoing(reply, dialect, LATENCY_S.get(tel.name, _DEFAULT_LATENCY_S))]
+
+    def _malformed(self, session: Session, issue: ProtocolIssue) -> list[Outgoing]:
+        """A well-framed request whose arguments do not parse -> sFA; anything else: silence."""
+        raw = issue.raw
+        if raw.startswith(b"\x02\x02\x02\x02") and len(raw) >= 9:
+            dialect, payload = Dialect.B, raw[8:-1]
+        elif raw.startswith(b"\x02") and raw.endswith(b"\x03"):
+            dialect, payload = Dialect.A, raw[1:-1]
+        else:
+            return []
+        parts = payload.split(b" ", 2)
+        kind = parts[0].decode("latin-1")
+        if kind not in REQUEST_KINDS or len(parts) < 2:
+            return []  # not a request at all (e.g. sick-scan-tcp's repr copy): stay silent
+        if dialect is not self.dialect and not self.config.lenient:
+            return []
+        code = 8  # BUFFER_UNDERFLOW: arguments missing or too short
+        if dialect is Dialect.A and len(parts) == 3:
+            tokens = parts[2].split(b" ")
+            if any(not re.fullmatch(rb"[+-]?[0-9A-Fa-f]+", t) for t in tokens):
+                code = 17  # COLA_A_INVALID_CHARACTER
+        log.info(
+            "%s: malformed %s %s -> sFA %d",
+            session.peer,
+            kind,
+            parts[1][:40].decode("latin-1"),
+            code,
+        )
+        return [Outgoing(sopas_error(code), dialect)]
+
+    def _dispatch(self, s: Session, tel: Telegram, dialect: Dialect, now: float) -> Telegram | None:
+        kind, name = tel.kind, tel.name
+        if kind == "sRN":
+            return self._read(s, name, now)
+        if kind == "sWN":
+            return self._write(s, tel, dialect, now)
+        if kind == "sMN":
+            return self._method(s, tel, now)
+        if kind == "sEN":
+            return self._event(s, tel, dialect, now)
+        if kind == "sRI":
+            raise _Refusal(3)
+        raise _Refusal(12)
+
+    # --- sRN
+    def _read(self, s: Session, name: str, now: float) -> Telegram:
+        c = self.config
+        values: tuple[Any, ...]
+        if name == "SCdevicestate":
+            values = (self.device_state(s, now),)
+        elif name == "FirmwareVersion":
+            values = (c.firmware,)
+        elif name == "DeviceIdent":
+            values = (c.device_name, c.device_version)
+        elif name == "LocationName":
+            values = (self.location,)
+        elif name == "ODoprh":
+            values = (c.operating_hours + round((now - self.power_on_at) / 360),)
+        elif name == "ODpwrc":
+            values = (c.power_on_count + self.restarts,)
+        elif name == "EIHstCola":
+            values = (1 if self.dialect is Dialect.B else 0,)
+        elif name == "LMPoutputRange":
+            values = self.output_range
+        elif name == "LMPscancfg":
+            f, r = self.pending_scancfg
+            values = (f, 1, r, DEVICE_START_ANGLE, DEVICE_STOP_ANGLE)
+        elif name == "LMDscandatacfg":
+            values = self.scandatacfg
+        elif name == "STlms":
+            cal = self.calendar(now)
+            values = (
+                self.stlms_status(now),
+                0,
+                f"{cal.hour:02d}:{cal.minute:02d}:{cal.second:02d}",
+                f"{cal.day:02d}.{cal.month:02d}.{cal.year:04d}",
+                0,
+                0,
+                0,
+            )
+        elif name == "LIDinputstate":
+            values = (1, self.device_us(now), 0, 0, 0, 0, None)
+        elif name == "LIDoutputstate":
+            values = self._outputstate(now)
+        elif name == "LMDscandata":
+            return self._poll(now)
+        elif (m := _FIELD.match(name)) is not None:
+            fv = field_value(int(m.group(1)))
+            if fv is None:
+                raise _Refusal(3)
+            values = fv
+        else:
+            raise _Refusal(3)
+        return answer("sRA", name, *values)
+
+    def _outputstate(self, now: float) -> tuple[Any, ...]:
+        outputs = ((0, 0), (0, 0), (0, 0)) + ((2, 0),) * 8
+        return (1, self.device_us(now), outputs, None)
+
+    # --- sWN
+    def _write(self, s: Session, tel: Telegram, dialect: Dialect, now: float) -> Telegram:
+        name, args = tel.name, tel.args
+        if name not in _PROTECTED_WRITES:
+            raise _Refusal(10 if name in _READ_ONLY or _FIELD.match(name) else 3)
+        if s.level < CONFIG_LEVEL:
+            raise _Refusal(10)
+        if tel.raw is not None:
+            raise _Refusal(8)
+        if name == "EIHstCola":
+            if args[0] not in (0, 1):
+                raise _Refusal(4)
+            new = Dialect.B if args[0] else Dialect.A
+            if new is not self.dialect:
+                log.info("EIHstCola: CoLa-%s -> CoLa-%s", self.dialect.value, new.value)
+            self.dialect = new
+        elif name == "LMPoutputRange":
+            n, res, start, stop = ((*args, 0, 0, 0, 0))[:4]
+            if n != 1 or len(args) != 4:
+                raise _Refusal(4)
+            if not (DEVICE_START_ANGLE - res <= start < stop <= DEVICE_STOP_ANGLE + res):
+                raise _Refusal(4)
+            self.output_range = tuple(args)
+        elif name == "LMDscandatacfg":
+            if args[11] < 1 or args[0] & 0x03 == 0:
+                raise _Refusal(4)
+            self.scandatacfg = tuple(args)
+        elif name == "LocationName":
+            self.location = args[0]
+        s.wrote_config = True
+        return answer("sWA", name)
+
+    # --- sMN
+    def _method(self, s: Session, tel: Telegram, now: float) -> Telegram:
+        name, args = tel.name, tel.args
+        if name == "SetAccessMode":
+            level, pw = args
+            ok = PASSWORD_HASHES.get(level) == pw
+            if ok:
+                s.level, s.ran = level, False
+            log.info(
+                "%s: SetAccessMode level %d %s", s.peer, level, "accepted" if ok else "refused"
+            )
+            return answer("sAN", name, 1 if ok else 0)
+        if name == "Run":
+            was = s.level
+            s.level, s.ran = 0, True
+            if was > 0:
+                self._apply_config(now)
+            return answer("sAN", name, 1)
+        if name not in _PROTECTED_METHODS:
+            raise _Refusal(2)
+        if s.level < CONFIG_LEVEL:
+            raise _Refusal(1)
+        if name == "mLMPsetscancfg":
+            return self._set_scan_config(s, args)
+        if name == "LMCstartmeas":
+            if self.phase == "stopped":
+                self._spin(now, self.config.spinup_s)
+            return answer("sAN", name, 0)
+        if name in ("LMCstopmeas", "LMCstandby"):
+            self.phase = "stopped"
+            self.phase_started = now
+            self.ready_at = None
+            return answer("sAN", name, 0)
+        if name == "mEEwriteall":
+            f, r = self.pending_scancfg
+            self.saved = Persistent(
+                self.dialect, f, r, self.output_range, self.scandatacfg, self.location
+            )
+            return answer("sAN", name, 1)
+        raise _Refusal(2)
+
+    def _set_scan_config(self, s: Session, args: tuple[Any, ...]) -> Telegram:
+        if len(args) < 5:
+            raise _Refusal(8)
+        freq, n, res = args[0], args[1], args[2]
+        start, stop = args[3], args[4]
+        status = 0
+        if freq not in _FREQS:
+            status |= 1
+        if res not in _RESOLUTIONS:
+            status |= 2
+        if status == 0 and (freq, res) not in VALID_SCAN_CONFIGS:
+            status = 2  # 50 Hz needs 0.5 deg: the resolution is invalid at this frequency
+        if status == 0 and (n != 1 or not DEVICE_START_ANGLE <= start < stop <= DEVICE_STOP_ANGLE):
+            status = 4
+        if status == 0:
+            self.pending_scancfg = (freq, res)
+            s.wrote_config = True
+        f, r = self.pending_scancfg
+        log.info("%s: mLMPsetscancfg %d %d -> status %d", s.peer, freq, res, status)
+        return answer(
+            "sAN", "mLMPsetscancfg", status, f, 1, r, DEVICE_START_ANGLE, DEVICE_STOP_ANGLE
+        )
+
+    def _apply_config(self, now: float) -> None:
+        """Make the written scan configuration active (Run, or the writer leaving)."""
+        f, r = self.pending_scancfg
+        if (f, r) == (self.frequency, self.resolution):
+            return
+        self.frequency, self.resolution = f, r
+        if self.phase in ("measuring", "spinup"):
+            log.info("new scan configuration: re-spinning for %.2f s", self.config.respin_s)
+            self._spin(now, self.config.respin_s)
+
+    # --- sEN
+    def _event(self, s: Session, tel: Telegram, dialect: Dialect, now: float) -> Telegram:
+        name = tel.name
+        if name not in _EVENTS:
+            raise _Refusal(15)
+        on = bool(tel.args[0]) if tel.args and isinstance(tel.args[0], int) else None
+        if on is None:
+            raise _Refusal(8)
+        if on:
+            s.subscriptions.add(name)
+            if name == "LMDscandata":
+                s.stream_from = now + self.config.first_scan_delay_s
+                s.stream_dialect = dialect
+            if name == "LIDoutputstate":
+                s.outputstate_due = now + 0.2
+        else:
+            s.subscriptions.discard(name)
+            if name == "LIDoutputstate":
+                s.outputstate_due = None
+        return answer("sEA", name, 1 if on else 0)
+
+    # --- scans ---------------------------------------------------------------------------------
+
+    def _interval(self, index: int) -> float:
+        gap = self.source.interval(index)
+        return gap if gap is not None else 100.0 / self.frequency
+
+    def next_scan_due(self) -> float | None:
+        """Monotonic send time of the next scan (``None`` when not measuring)."""
+        if not self.measuring:
+            return None
+        return (
+            self.measure_start + self._start_offset(self.run_index) + self.config.tx_delay_us / _US
+        )
+
+    def _start_offset(self, k: int) -> float:
+        if self._paced_by_frequency:
+            return k * 100.0 / self.frequency  # an exact multiple: no accumulated error
+        return self.run_offset
+
+    def next_wakeup(self, now: float) -> float | None:
+        """When :meth:`tick` next has work: a scan, a phase change or an event."""
+        self._update(now)
+        times = [t for t in (self.next_scan_due(), self.ready_at) if t is not None]
+        times += [s.outputstate_due for s in self.sessions if s.outputstate_due is not None]
+        return min(times) if times else None
+
+    def tick(self, now: float) -> TickResult:
+        """Make every scan (and event) that is due at ``now``."""
+        result = TickResult()
+        self._update(now)
+        for s in self.sessions:
+            if s.outputstate_due is not None and s.outputstate_due <= now:
+                s.outputstate_due = None
+                tel = answer("sSN", "LIDoutputstate", *self._outputstate(now))
+                result.deliveries.append(
+                    Delivery(tel, s.stream_dialect or self.dialect, (s,), is_scan=False)
+                )
+        period = 100.0 / self.frequency
+        while self.measuring:
+            due = self.next_scan_due()
+            if due is None or due > now:
+                break
+            behind = now - due
+            if behind > 2 * period and self._paced_by_frequency:
+                # far behind (the process was paused): those scans were measured, not sent
+                skip = int(behind / period) - 1
+                self.run_index += skip
+                self.frame_index += skip
+                self.scans_since_power += skip
+                result.scans_produced += skip
+                continue
+            self._produce(due, result, send=True)
+            for spec in self.faults.device_actions(self.scans_since_power):
+                if spec.kind == "restart":
+                    result.restart = spec.down
+                    return result
+                if spec.kind == "dialect":
+                    self.dialect = Dialect(spec.to.upper())
+                    log.info("fault: EIHstCola -> CoLa-%s", self.dialect.value)
+        return result
+
+    def _produce(self, due: float, result: TickResult, *, send: bool) -> None:
+        k = self.run_index
+        start_t = due - self.config.tx_delay_us / _US
+        index = self.frame_index
+        gap = self._interval(index)
+        self.frame_index += 1
+        self.run_index += 1
+        self.run_offset += gap
+        self.scans_since_power += 1
+        result.scans_produced += 1
+        scan_counter = k % 65536
+        status = (1, 0) if k < self.config.startup_status_scans else (0, 0)
+        interval = max(1, self.scandatacfg[12] if len(self.scandatacfg) > 12 else 1)
+        receivers = tuple(
+            s
+            for s in self.sessions
+            if "LMDscandata" in s.subscriptions and s.stream_from <= due and not s.closed
+        )
+        # what a poll would answer; the scan itself is only made when someone gets it
+        self._last = (index, scan_counter, start_t, status)
+        self.last_scan = None
+        if not (send and receivers and k % interval == 0):
+            return
+        scan = self._scan_for(self._last, self.telegram_counter)
+        self.telegram_counter = (self.telegram_counter + 1) % 65536
+        by_dialect: dict[Dialect, list[Session]] = {}
+        for s in receivers:
+            d = (s.stream_dialect or self.dialect) if self.config.lenient else self.dialect
+            by_dialect.setdefault(d, []).append(s)
+        tel = answer("sSN", "LMDscandata", scan)
+        for d, sessions in by_dialect.items():
+            result.deliveries.append(Delivery(tel, d, tuple(sessions)))
+
+    def _scan_for(self, meta: tuple[int, int, float, tuple[int, int]], tel_counter: int) -> Any:
+        index, scan_counter, start_t, status = meta
+        frame = self.source.frame(index, self.resolution)
+        if frame.truth is not None:
+            self.truths[scan_counter] = frame.truth
+            while len(self.truths) > 4096:
+                self.truths.popitem(last=False)
+        scan = self._build_scan(frame, scan_counter, tel_counter, start_t, status)
+        self.last_scan = scan
+        return scan
+
+    def _poll(self, now: float) -> Telegram:
+        """``sRN LMDscandata``: the last scan measured (one made now if there is none yet)."""
+        counter = self.telegram_counter
+        self.telegram_counter = (self.telegram_counter + 1) % 65536
+        if self.last_scan is not None:
+            scan = self.last_scan.replace(telegram_counter=counter)
+        elif self._last is not None:
+            scan = self._scan_for(self._last, counter)
+        else:
+            scan = self._scan_for((self.frame_index, 0, now, (1, 0)), counter)
+            self.last_scan = None
+        return answer("sRA", "LMDscandata", scan)
+
+    def _build_scan(
+        self,
+        frame: SourceFrame,
+        scan_counter: int,
+        tel_counter: int,
+        t: float,
+        status: tuple[int, int],
+    ) -> Any:
+        from driver.cola.scandata import Channel, ScanData
+
+        start_us = self.device_us(t)
+        tx_us = (start_us + self.config.tx_delay_us + self._rng.randint(-100, 100)) % _WRAP32
+        cfg = self.scandatacfg
+        if frame.recorded is not None:
+            rec = frame.recorded
+            return rec.replace(
+                device_status=status,
+                telegram_counter=tel_counter,
+                scan_counter=scan_counter,
+                time_since_startup_us=start_us,
+                time_of_transmission_us=tx_us,
+                timestamp=self.calendar(t) if rec.timestamp is not None else None,
+            )
+        res = self.resolution
+        n = n_beams_for(res)
+        _, _, start, stop = self.output_range[:4]
+        i0 = min(n - 1, max(0, round((start - DEVICE_START_ANGLE) / res)))
+        i1 = min(n - 1, max(i0, round((stop - DEVICE_START_ANGLE) / res)))
+        start_angle = DEVICE_START_ANGLE + i0 * res
+        dist = frame.dist_mm if frame.dist_mm is not None else np.zeros(n, np.uint16)
+        dist = np.ascontiguousarray(dist[i0 : i1 + 1], dtype=np.uint16)
+        rssi = frame.rssi[i0 : i1 + 1] if frame.rssi is not None else np.zeros_like(dist)
+        echoes, remission, rssi16 = cfg[0], cfg[2], cfg[3]
+        ch16: list[Any] = []
+        ch8: list[Any] = []
+
+        def chan(name: str, values: np.ndarray, bits: int) -> Any:
+            values.setflags(write=False)
+            return Channel(name, 1.0, 0.0, start_angle, res, values, bits)
+
+        for echo in (1, 2):
+            if not echoes & echo:
+                continue
+            d = dist if echo == 1 else np.zeros_like(dist)
+            ch16.append(chan(f"DIST{echo}", d, 16))
+            if remission:
+                r = np.ascontiguousarray(rssi if echo == 1 else np.zeros_like(rssi), np.uint16)
+                if rssi16:
+                    ch16.append(chan(f"RSSI{echo}", r, 16))
+                else:
+                    ch8.append(chan(f"RSSI{echo}", (r >> 8).astype(np.uint8), 8))
+        return ScanData(
+            version=1,
+            device_number=1,
+            serial_number=self.config.serial_number,
+            device_status=status,
+            telegram_counter=tel_counter,
+            scan_counter=scan_counter,
+            time_since_startup_us=start_us,
+            time_of_transmission_us=tx_us,
+            inputs=(0, 0),
+            outputs=(0, 0),
+            reserved=0,
+            scan_frequency=self.frequency,
+            measurement_frequency=self.frequency * (3600000 // res) // 10000,
+            encoders=((0, 0),) if (cfg[5] or cfg[6]) else (),
+            channels16=tuple(ch16),
+            channels8=tuple(ch8),
+            position=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0) if cfg[7] else None,
+            device_name=self.location if cfg[8] else None,
+            comment="fakesensor" if cfg[9] else None,
+            timestamp=self.calendar(t) if cfg[10] else None,
+            event=None,
+        )
+
+    def truth(self, scan_counter: int) -> Any:
+        """Ground truth of the scan with ``scan_counter`` in the current run, or ``None``."""
+        return self.truths.get(scan_counter)
+
+
+class _Refusal(Exception):
+    def __init__(self, code: int) -> None:
+        self.code = code

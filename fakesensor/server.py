@@ -1,0 +1,502 @@
+"""The fake sensor's TCP server: every port serves the same :class:`~fakesensor.device.Device`.
+
+Threads: one acceptor (selectors over the listening sockets), one streamer (the device clock:
+scans at absolute monotonic deadlines), and per client a reader (bytes -> codec -> device ->
+answers) and a writer (one queue; each telegram goes out with one ``send()`` after the fault
+manipulator had its say). ``TCP_NODELAY`` is set on every client socket before anything is sent,
+so answers are never coalesced. EPIPE / ECONNRESET are a normal close, never a crash; SIGPIPE
+cannot kill Python (it ignores the signal and raises ``BrokenPipeError``).
+
+Python API for tests::
+
+    with FakeSensor(ports=(0, 0), dialect="b", warmup=0.05) as fs:
+        host, port = fs.host, fs.ports[0]
+        ...
+        fs.stats()          # counters (connections, scans produced / sent, commands, ...)
+        fs.faults.fired("garbage")
+        fs.truth(scan_counter)   # ground truth of an emitted synthetic scan
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import queue
+import selectors
+import socket
+import struct
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from driver.cola import ColaConnection, Dialect, Role
+from driver.errors import ConfigError
+from fakesensor.device import Device, DeviceConfig, Outgoing, Session
+from fakesensor.faults import Close, FaultPlan, FaultSpec, Send, Sleep, parse_faults
+from fakesensor.sources import ScanSource, SceneSource
+
+log = logging.getLogger("fakesensor")
+
+#: Scans waiting in one client's writer queue beyond this are dropped (a client that stops
+#: reading does not make the server buffer without bound).
+MAX_QUEUED_SCANS = 64
+
+
+@dataclass(frozen=True)
+class ServerStats:
+    """A snapshot of the server's counters."""
+
+    connections: int  # accepted since start
+    clients: int  # connected now
+    refused: int  # connects refused by a `refuse` / `restart` fault
+    commands: int  # requests handled
+    answers_sent: int
+    scans_produced: int  # by the device, since start (all power cycles)
+    scans_sent: int  # sSN LMDscandata telegrams written, all clients
+    scans_dropped: int  # by full writer queues or stalls
+    restarts: int
+    protocol_issues: int  # garbage / undecodable stretches received
+
+
+class _Client:
+    def __init__(self, server: FakeSensor, sock: socket.socket, peer: str, local_port: int) -> None:
+        self.server = server
+        self.sock = sock
+        self.peer = peer
+        self.local_port = local_port
+        self.codec = ColaConnection(Role.DEVICE)
+        self.session: Session = server.device.open_session(peer, time.monotonic())
+        self.session.transport = self
+        self.manip = server.faults.manipulator()
+        self.queue: queue.SimpleQueue[tuple[bytes, bool, bool] | None] = queue.SimpleQueue()
+        self.queued_scans = 0
+        self._qlock = threading.Lock()
+        self.closing = threading.Event()
+        self.reset = False
+        self.reader = threading.Thread(target=self._read_loop, name=f"fs-read-{peer}", daemon=True)
+        self.writer = threading.Thread(
+            target=self._write_loop, name=f"fs-write-{peer}", daemon=True
+        )
+
+    def start(self) -> None:
+        self.writer.start()
+        self.reader.start()
+
+    # -- writing
+    def enqueue(self, data: bytes, *, is_scan: bool, binary: bool) -> bool:
+        if self.closing.is_set():
+            return False
+        if is_scan:
+            with self._qlock:
+                if self.queued_scans >= MAX_QUEUED_SCANS:
+                    self.server._count("scans_dropped")
+                    return False
+                self.queued_scans += 1
+        self.queue.put((data, is_scan, binary))
+        return True
+
+    def _write_loop(self) -> None:
+        while True:
+            item = self.queue.get()
+            if item is None:
+                return
+            data, is_scan, binary = item
+            if is_scan:
+                with self._qlock:
+                    self.queued_scans -= 1
+            if self.closing.is_set():
+                continue
+            steps = self.manip.steps(data, is_scan=is_scan, binary=binary, now=time.monotonic())
+            if is_scan and not steps:
+                self.server._count("scans_dropped")
+            sent = False
+            for step in steps:
+                if isinstance(step, Send):
+                    try:
+                        self.sock.sendall(step.data)
+                        sent = True
+                    except OSError:  # EPIPE, ECONNRESET, closed: a normal end
+                        self.shutdown()
+                        break
+                elif isinstance(step, Sleep):
+                    if self.closing.wait(step.seconds):
+                        break
+                elif isinstance(step, Close):
+                    log.info("client %s: closing (fault)", self.peer)
+                    self.shutdown(reset=step.reset)
+                    break
+            if sent:
+                self.server._count("scans_sent" if is_scan else "answers_sent")
+
+    # -- reading
+    def _read_loop(self) -> None:
+        try:
+            while not self.closing.is_set():
+                try:
+                    data = self.sock.recv(65536)
+                except OSError:
+                    break
+                if not data:
+                    break
+                self.codec.receive_data(data)
+                for event in self.codec.events():
+                    self._handle(event)
+        finally:
+            self._finish()
+
+    def _handle(self, event: Any) -> None:
+        kind = getattr(event, "kind", None)
+        if kind is None:
+            self.server._count("protocol_issues")
+            log.info("client %s: skipped %d bytes: %s", self.peer, event.length, event.error)
+        else:
+            self.server._count("commands")
+            log.info("client %s: %s", self.peer, _describe(event))
+        now = time.monotonic()
+        with self.server.device.lock:
+            out = self.server.device.handle(self.session, event, now)
+        self.server._wake_streamer()
+        for item in out:
+            if self.server.latency and item.delay > 0:
+                time.sleep(item.delay)
+            self.send_telegram(item)
+
+    def send_telegram(self, item: Outgoing) -> None:
+        data = self.codec.send(item.telegram, item.dialect)
+        self.enqueue(data, is_scan=False, binary=item.dialect is Dialect.B)
+
+    # -- closing
+    def shutdown(self, *, reset: bool = False) -> None:
+        """Stop this client: the reader wakes, closes the socket (RST if ``reset``), cleans up."""
+        if reset:
+            self.reset = True
+        self.closing.set()
+        with contextlib.suppress(OSError):
+            self.sock.shutdown(socket.SHUT_RD if reset else socket.SHUT_RDWR)
+
+    def _finish(self) -> None:
+        self.closing.set()
+        self.queue.put(None)
+        if threading.current_thread() is not self.writer:
+            self.writer.join(timeout=5.0)
+        if self.reset:
+            with contextlib.suppress(OSError):
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        else:
+            with contextlib.suppress(OSError):
+                self.sock.shutdown(socket.SHUT_RDWR)
+        with contextlib.suppress(OSError):
+            self.sock.close()
+        with self.server.device.lock:
+            self.server.device.close_session(self.session, time.monotonic())
+        self.server._forget(self)
+        log.info("client %s: disconnected", self.peer)
+
+
+def _describe(tel: Any) -> str:
+    raw = tel.raw
+    if raw is not None:
+        return (
+            f"{tel.command} [{tel.dialect.value if tel.dialect else '?'}] (raw {raw.data[:40]!r})"
+        )
+    args = " ".join(_short(a) for a in tel.args)
+    return f"{tel.command} [{tel.dialect.value if tel.dialect else '?'}] {args}".rstrip()
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+class FakeSensor:
+    """An LMS100 emulator on TCP. ``ports``: the ports to listen on (0 = OS-picked; the actual
+    numbers are in :attr:`ports` after :meth:`start`). All ports serve one device.
+
+    ``source``: a :class:`~fakesensor.sources.ScanSource` (default: the ``office`` scene with
+    ``seed``). ``dialect``: the device's EIHstCola setting at power-up (``"a"`` / ``"b"``).
+    ``lenient``: answer each request in its own dialect. ``faults``: ``--fault`` specs (strings
+    or parsed). ``frequency`` (Hz) / ``resolution`` (deg): the scan configuration at power-up.
+    ``warmup`` / ``spinup`` / ``respin``: seconds from power-up to measuring, from LMCstartmeas
+    (while stopped) to measuring, and after a new frequency / resolution. ``latency``: sleep the
+    real device's answer latencies (1.2-14 ms) before answering.
+    """
+
+    def __init__(
+        self,
+        *,
+        host: str = "127.0.0.1",
+        ports: Sequence[int] = (0,),
+        dialect: str = "a",
+        lenient: bool = False,
+        source: ScanSource | None = None,
+        faults: Sequence[str | FaultSpec] = (),
+        frequency: float = 50.0,
+        resolution: float = 0.5,
+        seed: int = 0,
+        warmup: float = 1.0,
+        spinup: float = 0.5,
+        respin: float = 2.0,
+        first_scan_delay: float = 0.078,
+        latency: bool = False,
+        config: DeviceConfig | None = None,
+    ) -> None:
+        if not ports:
+            raise ConfigError("the fake sensor needs at least one port")
+        self.host = host
+        self._requested_ports = tuple(int(p) for p in ports)
+        self.ports: list[int] = []
+        specs = tuple(parse_faults([f])[0] if isinstance(f, str) else f for f in faults)
+        self.faults = FaultPlan(specs, seed=seed)
+        self.source = source if source is not None else SceneSource("office", seed=seed)
+        self.config = config or DeviceConfig.from_options(
+            dialect=dialect,
+            lenient=lenient,
+            frequency_hz=frequency,
+            resolution_deg=resolution,
+            warmup_s=warmup,
+            spinup_s=spinup,
+            respin_s=respin,
+            first_scan_delay_s=first_scan_delay,
+            seed=seed,
+        )
+        self.latency = latency
+        self.device = Device(self.config, self.source, self.faults, now=time.monotonic())
+        self._lock = threading.Lock()
+        self._clients: set[_Client] = set()
+        self._counters = dict.fromkeys(ServerStats.__dataclass_fields__, 0)
+        self._listeners: list[socket.socket] = []
+        self._stop = threading.Event()
+        self._streamer_wake = threading.Event()
+        self._sel: selectors.BaseSelector | None = None
+        self._wake_r: socket.socket | None = None
+        self._wake_w: socket.socket | None = None
+        self._threads: list[threading.Thread] = []
+        self._started_at = 0.0
+        self._refuse_until = 0.0
+        self._listening = False
+
+    # -- lifecycle
+    def __enter__(self) -> FakeSensor:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def start(self) -> None:
+        """Bind every port and start serving."""
+        for port in self._requested_ports:
+            self._listeners.append(self._bind(port))
+        self.ports = [s.getsockname()[1] for s in self._listeners]
+        self._listening = True
+        self._started_at = time.monotonic()
+        self._sel = selectors.DefaultSelector()
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._sel.register(self._wake_r, selectors.EVENT_READ, None)
+        for s in self._listeners:
+            self._sel.register(s, selectors.EVENT_READ, s)
+        self._threads = [
+            threading.Thread(target=self._accept_loop, name="fs-accept", daemon=True),
+            threading.Thread(target=self._stream_loop, name="fs-stream", daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+        log.info(
+            "fake LMS100 on %s ports %s, dialect %s%s",
+            self.host,
+            ",".join(map(str, self.ports)),
+            self.config.dialect.value,
+            " (lenient)" if self.config.lenient else "",
+        )
+
+    def close(self) -> None:
+        """Stop serving: close listeners and clients, join every thread."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self._streamer_wake.set()
+        self._poke_acceptor()
+        for t in self._threads:
+            t.join(timeout=5.0)
+        self._close_listeners()
+        for c in self._snapshot_clients():
+            c.shutdown()
+        for c in self._snapshot_clients():
+            c.reader.join(timeout=5.0)
+        if self._sel is not None:
+            self._sel.close()
+        for s in (self._wake_r, self._wake_w):
+            if s is not None:
+                s.close()
+
+    def _bind(self, port: int) -> socket.socket:
+        s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((self.host, port))
+        except OSError as exc:
+            s.close()
+            raise ConfigError(f"cannot listen on {self.host}:{port}: {exc.strerror}") from exc
+        s.listen(16)
+        s.setblocking(False)
+        return s
+
+    def _close_listeners(self) -> None:
+        for s in self._listeners:
+            if self._sel is not None:
+                with contextlib.suppress(KeyError, ValueError):
+                    self._sel.unregister(s)
+            s.close()
+        self._listeners = []
+        self._listening = False
+
+    def _reopen_listeners(self) -> None:
+        for port in self.ports:
+            s = self._bind(port)
+            self._listeners.append(s)
+            assert self._sel is not None
+            self._sel.register(s, selectors.EVENT_READ, s)
+        self._listening = True
+        log.info("listening again on %s", ",".join(map(str, self.ports)))
+
+    def _poke_acceptor(self) -> None:
+        if self._wake_w is not None:
+            with contextlib.suppress(OSError):
+                self._wake_w.send(b"x")
+
+    # -- accepting
+    def _refuse_window(self, now: float) -> float:
+        """The end of the refusal window ``now`` lies in (0 if none)."""
+        end = self._refuse_until if now < self._refuse_until else 0.0
+        for at, seconds in self.faults.refusals():
+            start = self._started_at + at
+            if start <= now < start + seconds:
+                end = max(end, start + seconds)
+        return end
+
+    def _accept_loop(self) -> None:
+        assert self._sel is not None
+        refusing_noted = False
+        while not self._stop.is_set():
+            now = time.monotonic()
+            end = self._refuse_window(now)
+            if end and self._listening:
+                log.info("refusing connections for %.2f s", end - now)
+                self._close_listeners()
+                if not refusing_noted:
+                    self.faults.note_refusal()
+                    refusing_noted = True
+            elif not end and not self._listening:
+                self._reopen_listeners()
+                refusing_noted = False
+            timeout = 0.5
+            if end:
+                timeout = min(timeout, max(0.0, end - now))
+            else:
+                for at, _ in self.faults.refusals():
+                    start = self._started_at + at
+                    if start > now:
+                        timeout = min(timeout, start - now)
+            for key, _ in self._sel.select(timeout):
+                if key.data is None:
+                    with contextlib.suppress(OSError):
+                        self._wake_r.recv(4096)  # type: ignore[union-attr]
+                    continue
+                lsock: socket.socket = key.data
+                try:
+                    sock, addr = lsock.accept()
+                except OSError:
+                    continue
+                self._serve(sock, addr, lsock.getsockname()[1])
+
+    def _serve(self, sock: socket.socket, addr: Any, local_port: int) -> None:
+        sock.setblocking(True)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        peer = f"{addr[0]}:{addr[1]}->{local_port}"
+        with self.device.lock:
+            client = _Client(self, sock, peer, local_port)
+        with self._lock:
+            self._clients.add(client)
+            self._counters["connections"] += 1
+        log.info("client %s: connected", peer)
+        client.start()
+
+    def _forget(self, client: _Client) -> None:
+        with self._lock:
+            self._clients.discard(client)
+
+    def _snapshot_clients(self) -> list[_Client]:
+        with self._lock:
+            return list(self._clients)
+
+    # -- streaming
+    def _wake_streamer(self) -> None:
+        self._streamer_wake.set()
+
+    def _stream_loop(self) -> None:
+        encoder = ColaConnection(Role.DEVICE)
+        while not self._stop.is_set():
+            now = time.monotonic()
+            with self.device.lock:
+                due = self.device.next_wakeup(now)
+            if due is None or due > now:
+                self._streamer_wake.clear()
+                wait = 0.5 if due is None else min(0.5, due - now)
+                self._streamer_wake.wait(wait)
+                continue
+            with self.device.lock:
+                result = self.device.tick(now)
+            self._counters["scans_produced"] += result.scans_produced
+            for delivery in result.deliveries:
+                data = encoder.send(delivery.telegram, delivery.dialect)
+                for session in delivery.sessions:
+                    client = session.transport
+                    if client is not None:
+                        client.enqueue(
+                            data, is_scan=delivery.is_scan, binary=delivery.dialect is Dialect.B
+                        )
+            if result.restart is not None:
+                self._restart(result.restart)
+
+    def _restart(self, down: float) -> None:
+        log.info("device restart (fault): dropping clients, down for %.2f s", down)
+        self._count("restarts")
+        self._refuse_until = time.monotonic() + down
+        self._poke_acceptor()
+        for c in self._snapshot_clients():
+            c.shutdown()
+        for c in self._snapshot_clients():
+            c.reader.join(timeout=5.0)
+        with self.device.lock:
+            self.device.reboot(time.monotonic() + down)
+
+    # -- queries
+    def _count(self, key: str, n: int = 1) -> None:
+        with self._lock:
+            self._counters[key] += n
+
+    def stats(self) -> ServerStats:
+        with self._lock:
+            counters = dict(self._counters)
+            counters["clients"] = len(self._clients)
+            counters["refused"] = self.faults.fired("refuse")
+        return ServerStats(**counters)
+
+    def truth(self, scan_counter: int) -> Any:
+        """The ground truth (``SyntheticScan``) of the emitted scan with this scan counter in the
+        current measurement run, or ``None``."""
+        with self.device.lock:
+            return self.device.truth(scan_counter)
+
+    def wait_for(self, predicate: Callable[[], bool], timeout: float = 5.0) -> bool:
+        """Poll ``predicate`` every 5 ms until true or ``timeout`` s; returns its last value."""
+        deadline = time.monotonic() + timeout
+        while True:
+            if predicate():
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.005)

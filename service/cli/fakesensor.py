@@ -1,0 +1,168 @@
+"""``scanseg fakesensor``: the LMS100 emulator on TCP (every port serves one device)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import signal
+import threading
+from typing import Any
+
+from driver.errors import ConfigError
+from fakesensor import faults as faults_mod
+
+NAME = "fakesensor"
+HELP = "the LMS100 emulator: CoLa-A/B over TCP, synthetic scenes or replays, fault injection"
+
+_FAULT_HELP = (
+    "inject a fault (repeatable). KIND[:KEY=VALUE,...]: disconnect:after=N[,rst], "
+    "stall:seconds=S[,after=N], garbage:every=N[,bytes=K], corrupt-checksum:every=N, "
+    "slow-write:bytes_per_s=R, partial-writes[:max=K], refuse:seconds=S[,at=T], "
+    "sfa:command=NAME[,code=C], drop:command=NAME, restart:after=N[,down=S], "
+    "dialect:after=N,to=a|b; after/every/count count scans (see fakesensor/faults.py)"
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = "fault grammar:\n" + (faults_mod.__doc__ or "").split("Grammar::", 1)[-1]
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    parser.add_argument(
+        "--port",
+        type=int,
+        action="append",
+        default=None,
+        help="port to listen on (repeatable; default 2111 and 2112; 0 = any free port)",
+    )
+    parser.add_argument(
+        "--dialect", choices=("a", "b"), default="a", help="EIHstCola at power-up (default a)"
+    )
+    parser.add_argument(
+        "--lenient", action="store_true", help="answer each request in its own dialect"
+    )
+    src = parser.add_mutually_exclusive_group()
+    src.add_argument("--scene", default=None, help="built-in scene name or map file (office)")
+    src.add_argument("--replay", default=None, metavar="FILE", help="replay a capture's scans")
+    parser.add_argument(
+        "--pace",
+        choices=("recorded", "frequency"),
+        default="recorded",
+        help="replay pacing: the recorded gaps or the configured frequency",
+    )
+    parser.add_argument(
+        "--pose", default=None, metavar="X,Y,DEG", help="sensor pose in the scene (m, m, deg)"
+    )
+    parser.add_argument(
+        "--walk", action="store_true", help="walk the scene's path, one pose per scan"
+    )
+    parser.add_argument("--fault", action="append", default=[], metavar="SPEC", help=_FAULT_HELP)
+    parser.add_argument(
+        "--frequency",
+        type=float,
+        choices=(25.0, 50.0),
+        default=50.0,
+        help="scan frequency at power-up (Hz)",
+    )
+    parser.add_argument(
+        "--resolution",
+        type=float,
+        choices=(0.25, 0.5),
+        default=0.5,
+        help="angular resolution at power-up (deg)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of scene noise and faults")
+    parser.add_argument(
+        "--warmup", type=float, default=2.0, help="s from power-up to measuring (default 2)"
+    )
+    parser.add_argument(
+        "--spinup",
+        type=float,
+        default=1.0,
+        help="s from LMCstartmeas (stopped) to measuring (default 1)",
+    )
+    parser.add_argument(
+        "--respin",
+        type=float,
+        default=3.0,
+        help="s of re-spin after a new frequency/resolution (real: ~30)",
+    )
+    parser.add_argument(
+        "--latency",
+        action="store_true",
+        help="answer after the real device's latencies (1.2-14 ms)",
+    )
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="stop after S seconds (default: run until Ctrl-C)",
+    )
+
+
+def _pose(text: str) -> Any:
+    from fakesensor.scene import Pose
+
+    try:
+        x, y, deg = (float(v) for v in text.split(","))
+    except ValueError as exc:
+        raise ConfigError(f"--pose {text!r}: need X,Y,DEG (m, m, deg)") from exc
+    return Pose(x, y, math.radians(deg))
+
+
+def build_source(args: argparse.Namespace) -> Any:
+    from fakesensor.sources import ReplaySource, SceneSource
+
+    if args.replay:
+        return ReplaySource(args.replay, pace=args.pace)
+    pose = _pose(args.pose) if args.pose else None
+    return SceneSource(args.scene or "office", pose=pose, walk=args.walk, seed=args.seed)
+
+
+def run(args: argparse.Namespace) -> int:
+    from fakesensor.server import FakeSensor
+
+    ports = args.port if args.port else [2111, 2112]
+    sensor = FakeSensor(
+        host=args.host,
+        ports=ports,
+        dialect=args.dialect,
+        lenient=args.lenient,
+        source=build_source(args),
+        faults=faults_mod.parse_faults(args.fault),
+        frequency=args.frequency,
+        resolution=args.resolution,
+        seed=args.seed,
+        warmup=args.warmup,
+        spinup=args.spinup,
+        respin=args.respin,
+        latency=args.latency,
+    )
+    stop = threading.Event()
+
+    def _stop(signum: int, frame: object) -> None:
+        stop.set()
+
+    old = signal.signal(signal.SIGTERM, _stop)
+    log = logging.getLogger("fakesensor")
+    with sensor:
+        print(
+            f"fakesensor: LMS100 on {args.host} port(s) {', '.join(map(str, sensor.ports))}, "
+            f"CoLa-{args.dialect.upper()}{' (lenient)' if args.lenient else ''}",
+            flush=True,
+        )
+        try:
+            stop.wait(args.duration)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            signal.signal(signal.SIGTERM, old)
+        st = sensor.stats()
+        log.info(
+            "stopping: %d connections, %d commands, %d scans produced, %d sent",
+            st.connections,
+            st.commands,
+            st.scans_produced,
+            st.scans_sent,
+        )
+    return 0
