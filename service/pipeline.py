@@ -189,8 +189,9 @@ class Pipeline:
             source.stop()
 
     def join(self, timeout: float = 1.5) -> bool:
-        """Wait for the threads (sharing ``timeout`` s), publish a last status and undeclare the
-        sensor's keys. True if every thread ended in time."""
+        """Stop (if not yet asked), wait for the threads (sharing ``timeout`` s), publish a last
+        status and undeclare the sensor's keys. True if every thread ended in time."""
+        self.request_stop()
         deadline = time.monotonic() + timeout
         acquire, work, report = self._threads
         if self._started:

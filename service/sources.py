@@ -4,7 +4,8 @@ simulated LMS100 in the process (a scene of :mod:`fakesensor.scene`, no TCP) for
 sites without hardware.
 
 ``open_source(url, ...)`` turns a ``--sensor`` URL into a source: ``synthetic://SCENE`` (query
-``rate`` Hz, default 50; ``seed``; ``count`` scans, default unlimited) or any driver URL
+``rate`` Hz, default 50; ``seed``; ``count`` scans, default unlimited; ``cache`` scans simulated
+once and cycled) or any driver URL
 (``tcp://``, ``serial://``, pyserial URLs), opened through the driver.
 """
 
@@ -95,8 +96,10 @@ class SyntheticIdentity:
 class SyntheticSource:
     """A simulated LMS100: scans of ``scene`` (a built-in name or a JSON map file) at ``rate_hz``,
     ``step_deg`` apart (1.0 / 0.5 / 0.25 deg: 271 / 541 / 1081 beams), ``count`` scans or
-    unlimited. Each scan is stamped with the host time at which it is handed out, as the driver
-    stamps a received telegram; the first beam is one scan period earlier."""
+    unlimited. ``cache`` > 0 simulates that many scans up front and cycles them (a cheap stream for
+    load tests: the simulation costs a few ms per scan). Each scan is stamped with the host time
+    at which it is handed out, as the driver stamps a received telegram; the first beam is one
+    scan period earlier."""
 
     def __init__(
         self,
@@ -107,9 +110,12 @@ class SyntheticSource:
         seed: int = 0,
         count: int | None = None,
         sigma: float = 0.012,
+        cache: int = 0,
     ) -> None:
         if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= 1000.0):
             raise ConfigError(f"synthetic rate must be in (0, 1000] Hz, got {rate_hz}")
+        if cache < 0:
+            raise ConfigError(f"synthetic cache must be >= 0, got {cache}")
         if count is not None and count < 0:
             raise ConfigError(f"synthetic count must be >= 0, got {count}")
         from fakesensor.scene import (  # lazy: the scene package is only needed here
@@ -127,6 +133,9 @@ class SyntheticSource:
         self.rate_hz = float(rate_hz)
         self.step_deg = float(step_deg)
         self.count = count
+        self._cache = [np.array(self._sim.scan(i).ranges, dtype=np.float32) for i in range(cache)]
+        for r in self._cache:
+            r.flags.writeable = False
         self._stop = threading.Event()
         self._scans = 0
         self._state = "streaming"
@@ -155,9 +164,11 @@ class SyntheticSource:
     def make_scan(self, index: int, stamp: float | None = None) -> Scan:
         """Scan ``index`` of the simulation, stamped ``stamp`` (host Unix seconds; default: now,
         after the simulation, as a driver stamps a telegram once it has arrived)."""
-        synth = self._sim.scan(index)
-        ranges = np.array(synth.ranges, dtype=np.float32)
-        ranges.flags.writeable = False
+        if self._cache:
+            ranges = self._cache[index % len(self._cache)]
+        else:
+            ranges = np.array(self._sim.scan(index).ranges, dtype=np.float32)
+            ranges.flags.writeable = False
         if stamp is None:
             stamp = time.time()
         period = 1.0 / self.rate_hz
@@ -197,15 +208,20 @@ class SyntheticSource:
 
 
 def parse_synthetic_url(url: str) -> dict[str, Any]:
-    """``synthetic://SCENE?rate=HZ&seed=N&count=N`` -> keyword arguments of SyntheticSource."""
+    """``synthetic://SCENE?rate=HZ&seed=N&count=N&cache=N`` -> SyntheticSource keywords."""
     parts = urllib.parse.urlsplit(url)
     scene = (parts.netloc + parts.path) or "office"
     query = urllib.parse.parse_qs(parts.query, keep_blank_values=True)
     kw: dict[str, Any] = {"scene": scene}
-    conv = {"rate": ("rate_hz", float), "seed": ("seed", int), "count": ("count", int)}
+    conv = {
+        "rate": ("rate_hz", float),
+        "seed": ("seed", int),
+        "count": ("count", int),
+        "cache": ("cache", int),
+    }
     for key, values in query.items():
         if key not in conv:
-            raise ConfigError(f"{url}: unknown parameter {key!r} (known: rate, seed, count)")
+            raise ConfigError(f"{url}: unknown parameter {key!r} (known: rate, seed, count, cache)")
         name, typ = conv[key]
         try:
             kw[name] = typ(values[-1])

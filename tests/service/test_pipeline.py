@@ -1,0 +1,168 @@
+"""The pipeline in-process: a synthetic LMS100 -> mailbox -> real segmenter -> real zenoh."""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import zenoh
+
+from segmenter import make_segmenter
+from service import schema
+from service.pipeline import Mailbox, Pipeline, percentiles_ms
+from service.publisher import ConfigStore, SensorPublisher
+from service.sources import SyntheticSource
+
+from .conftest import Collector, wait_matching
+
+
+def test_mailbox_keeps_the_newest_and_counts_what_it_replaced():
+    box: Mailbox[int] = Mailbox()
+    assert box.get(timeout=0) is None
+    assert box.put(1) is True
+    assert box.put(2) is False and box.put(3) is False
+    assert box.dropped == 2
+    assert box.get() == 3 and box.get(timeout=0) is None
+    box.put(4)
+    box.close()
+    assert box.get() == 4  # delivered before the close is seen
+    assert box.get() is None and box.closed
+    assert box.put(5) is False and box.dropped == 3
+
+
+def test_mailbox_put_does_not_wait_for_the_taker():
+    box: Mailbox[int] = Mailbox()
+    done = threading.Event()
+
+    def producer() -> None:
+        for i in range(10_000):
+            box.put(i)
+        done.set()
+
+    t = threading.Thread(target=producer)
+    t.start()
+    t.join(30)
+    assert done.is_set()  # nobody took anything, and the producer still finished
+    assert box.dropped == 9_999 and box.get() == 9_999
+
+
+def test_percentiles():
+    p = percentiles_ms([0.001] * 98 + [0.010, 0.020])
+    assert p["p50"] == 1.0 and p["max"] == 20.0 and p["n"] == 100
+    assert math.isnan(percentiles_ms([])["p50"])
+
+
+def _pipeline(session, source, prefix="scanseg/front", name="front", **kw):
+    store = ConfigStore({"name": name, "step_deg": source.step_deg})
+    pub = SensorPublisher(session, prefix, store)
+    return Pipeline(name, lambda: source, pub, make_segmenter("hybrid"), **kw), pub
+
+
+def test_lines_arrive_for_every_scan_with_fields_and_units(daemon_session, client_factory):
+    session, ep = daemon_session
+    client = client_factory(ep)
+    col = Collector()
+    client.declare_subscriber("scanseg/front/*", zenoh.handlers.Callback(col.on_sample))
+    n = 40
+    source = SyntheticSource("office", rate_hz=50, step_deg=1.0, count=n, cache=8)
+    pipeline, pub = _pipeline(session, source, status_period=0.2)
+    wait_matching(pub._lines)
+    wait_matching(pub._scan)
+    pipeline.start()
+    try:
+        assert col.wait_for(lambda c: len(c.of("/lines")) + pipeline._mailbox.dropped >= n)
+        assert col.wait_for(lambda c: len(c.of("/status")) >= 1)
+    finally:
+        assert pipeline.stop()
+    scans = {m.seq: m for m in (schema.unpack(k, b) for k, b, _ in col.of("/scan"))}
+    lines = [schema.unpack(k, b) for k, b, _ in col.of("/lines")]
+    dropped = pipeline._mailbox.dropped
+    assert pipeline._scans_in == n and len(lines) + dropped == n
+    assert {m.scan_seq for m in lines} == set(scans)  # a lines message for every scan sent
+    assert len(lines) >= 1
+    for msg in lines:
+        scan = scans[msg.scan_seq]
+        assert msg.v == 1 and msg.sensor == "front" and msg.seq == msg.scan_seq
+        assert msg.stamp == scan.stamp and msg.scan_time == scan.scan_time
+        assert scan.ranges.shape == (271,) and scan.ranges.dtype == np.float32
+        assert scan.angle_increment == math.radians(1.0)
+        assert scan.angle_min == -0.75 * math.pi and scan.range_max == 20.0
+        assert scan.scan_period == 0.02 and scan.scan_time < scan.stamp
+        assert len(msg.lines) >= 4  # the office has walls all around
+        xy = np.stack(
+            [scan.ranges * np.cos(scan.angles), scan.ranges * np.sin(scan.angles)], axis=1
+        )
+        for line in msg.lines:
+            # endpoints are metres in the sensor frame: near the scan's own points
+            for p in (line.start, line.end):
+                assert np.nanmin(np.hypot(*(xy - p).T)) < 0.1, (line, p)
+            assert 0 <= line.first_beam < line.last_beam < 271
+            assert line.n_inliers >= 2 and 0 <= line.rms < 0.1 and line.rho >= 0
+            assert -math.pi < line.alpha <= math.pi
+            c = np.array(line.covariance)
+            assert c.shape == (2, 2) and c[0, 0] >= 0 and c[1, 1] >= 0
+    status = [schema.unpack(k, b) for k, b, _ in col.of("/status")]
+    last = status[-1]
+    assert last.sensor == "front" and last.config["step_deg"] == 1.0
+    assert last.device is not None and last.device["device_name"].startswith("LMS100")
+    assert last.scans_in <= n and set(last.drops) >= {"mailbox", "publish"}
+    assert last.latency_ms["n"] >= 1 and last.latency_ms["p50"] > 0
+    assert last.rss_bytes > 10_000_000 and last.cpu >= 0
+
+
+def test_two_pipelines_share_one_session(daemon_session, client_factory):
+    session, ep = daemon_session
+    client = client_factory(ep)
+    col = Collector()
+    client.declare_subscriber("scanseg/**", zenoh.handlers.Callback(col.on_sample))
+    made = []
+    for name in ("front", "rear"):
+        src = SyntheticSource("corridor", rate_hz=50, step_deg=1.0, count=10, cache=4)
+        made.append(_pipeline(session, src, prefix=f"scanseg/{name}", name=name))
+    for p, pub in made:
+        wait_matching(pub._lines)
+        p.start()
+    try:
+        for name in ("front", "rear"):
+            assert col.wait_for(lambda c, name=name: len(c.of(f"{name}/lines")) >= 3)
+    finally:
+        for p, _ in made:
+            p.request_stop()
+        for p, _ in made:
+            assert p.join()
+    for name in ("front", "rear"):
+        msgs = [schema.unpack(k, b) for k, b, _ in col.of(f"scanseg/{name}/lines")]
+        assert {m.sensor for m in msgs} == {name}
+
+
+def test_stop_before_the_source_ends_is_clean(daemon_session):
+    session, _ = daemon_session
+    source = SyntheticSource("hall", rate_hz=50, step_deg=1.0, cache=2)  # endless
+    pipeline, pub = _pipeline(session, source)
+    pipeline.start()
+    assert pipeline.running
+    assert pipeline.stop(timeout=1.5)
+    assert not pipeline.running and source.stats.state == "stopped"
+    assert not pub._thread.is_alive()
+    st = pipeline.status()
+    assert st.state == "stopped" and st.error is None
+
+
+def test_a_failing_source_is_reported_in_status(daemon_session):
+    session, _ = daemon_session
+    store = ConfigStore({"name": "front"})
+    pub = SensorPublisher(session, "scanseg/front", store)
+    ended = threading.Event()
+
+    def opener():
+        return SyntheticSource("no-such-scene")
+
+    pipeline = Pipeline(
+        "front", opener, pub, make_segmenter("hybrid"), on_exit=lambda _p: ended.set()
+    )
+    pipeline.start()
+    assert ended.wait(10)
+    st = pipeline.status()
+    assert pipeline.failed and st.state == "failed" and "no-such-scene" in (st.error or "")
+    assert pipeline.join()
