@@ -1,0 +1,432 @@
+"""Accuracy of extracted lines against ground truth (pure numpy, no I/O).
+
+The rule (issue 7), with the numbers of :class:`MatchRule`:
+
+* A true segment (a visible run of one wall, e.g. a :class:`fakesensor.scene.TrueSegment`) is
+  *expected* when it was measured by at least 8 beams at 0.5 deg, a count scaled with the angular
+  step and never under 6 (6 at 1 deg, 8 at 0.5 deg, 16 at 0.25 deg), and is at least 0.4 m long.
+* Extracted segments shorter than 0.25 m are not counted at all.
+* An extracted segment *matches* an expected true segment when their directions differ by at most
+  3 deg, both extracted endpoints lie within 6 cm of the true (infinite) line, and they overlap on
+  at least 50 % of the true segment (overlap measured along the true segment, between the
+  projections of the extracted endpoints and the true endpoints).
+* Matching is one-to-one, greedy by overlap (largest overlap fraction first).
+* An unmatched extracted segment that lies on true segments that are *not* expected (real wall
+  pieces too short or too sparse: the direction and endpoint tests as above, and together they
+  cover at least half of the extracted segment) is not counted either.
+* TruePos = matched / expected; FalsePos = (counted - matched) / counted (Nguyen et al. 2005).
+
+Per match: the angle error (deg, between the directions) and the offset error (m, distance of
+the extracted segment's midpoint from the true line). The paper's metric: the mean orthogonal
+distance (m) of the measured points of each extracted line -- its inliers among the valid beams
+``first_beam .. last_beam`` -- to that line's ``(rho, alpha)`` (see :func:`point_distances`).
+
+Over a suite, :class:`Tally` sums counts (totals: sum matched / sum expected, never a mean of
+per-scan ratios).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Hashable, Iterable, Sequence
+from dataclasses import dataclass, fields
+from typing import Protocol
+
+import numpy as np
+
+from driver.errors import SegmenterError
+
+
+class LineLike(Protocol):
+    """What evaluation reads of an extracted line (:class:`segmenter.Line` has it all)."""
+
+    @property
+    def start(self) -> tuple[float, float]: ...
+    @property
+    def end(self) -> tuple[float, float]: ...
+    @property
+    def rho(self) -> float: ...
+    @property
+    def alpha(self) -> float: ...
+    @property
+    def first_beam(self) -> int: ...
+    @property
+    def last_beam(self) -> int: ...
+
+
+class TruthLike(Protocol):
+    """What evaluation reads of a true segment (:class:`fakesensor.scene.TrueSegment`)."""
+
+    @property
+    def start(self) -> tuple[float, float]: ...
+    @property
+    def end(self) -> tuple[float, float]: ...
+    @property
+    def n_beams(self) -> int: ...
+
+
+@dataclass(frozen=True)
+class MatchRule:
+    """The matching rule's numbers (m, deg, counts at ``reference_step_deg``)."""
+
+    angle_tol_deg: float = 3.0
+    dist_tol: float = 0.06
+    min_overlap: float = 0.5
+    min_true_length: float = 0.4
+    min_true_beams: int = 8
+    reference_step_deg: float = 0.5
+    min_true_beams_floor: int = 6
+    min_extracted_length: float = 0.25
+    range_min: float = 0.05
+    range_max: float = 20.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise SegmenterError(f"match rule {f.name}={v!r} must be a finite number")
+            if v < 0:
+                raise SegmenterError(f"match rule {f.name}={v!r} must be >= 0")
+        if not 0.0 < self.min_overlap <= 1.0:
+            raise SegmenterError("min_overlap must be in (0, 1]")
+        if self.reference_step_deg <= 0:
+            raise SegmenterError("reference_step_deg must be > 0")
+
+    def min_beams(self, angle_increment: float) -> int:
+        """Beams an expected true segment needs at a step of ``angle_increment`` rad."""
+        step = math.degrees(abs(angle_increment))
+        if not step > 0:
+            raise SegmenterError(f"angle increment must be non-zero, got {angle_increment}")
+        scaled = round(self.min_true_beams * self.reference_step_deg / step)
+        return max(self.min_true_beams_floor, scaled)
+
+    def is_expected(self, truth: TruthLike, angle_increment: float) -> bool:
+        return (
+            truth.n_beams >= self.min_beams(angle_increment)
+            and _length(truth.start, truth.end) >= self.min_true_length
+        )
+
+
+DEFAULT_RULE = MatchRule()
+
+
+@dataclass(frozen=True)
+class Match:
+    """Extracted line ``line`` (index) matched to true segment ``truth`` (index)."""
+
+    line: int
+    truth: int
+    overlap: float  # fraction of the true segment covered
+    angle_error_deg: float
+    offset_error: float  # m
+
+
+@dataclass(frozen=True)
+class ScanScore:
+    """The outcome of one scan. Indices refer to the ``lines`` / ``truths`` given."""
+
+    matches: tuple[Match, ...]
+    expected: tuple[int, ...]  # true segments that count
+    counted: tuple[int, ...]  # extracted lines that count (long enough, not on a minor piece)
+    ignored: tuple[int, ...]  # unmatched lines on a true piece too short or sparse
+    short: tuple[int, ...]  # lines under min_extracted_length
+    point_distance_sum: float  # m, paper metric numerator
+    n_points: int  # paper metric denominator
+
+    @property
+    def false_positives(self) -> tuple[int, ...]:
+        matched = {m.line for m in self.matches}
+        return tuple(i for i in self.counted if i not in matched)
+
+    @property
+    def missed(self) -> tuple[int, ...]:
+        matched = {m.truth for m in self.matches}
+        return tuple(i for i in self.expected if i not in matched)
+
+    def tally(self, seconds: float = 0.0) -> Tally:
+        """This scan as a one-scan :class:`Tally` (``seconds``: time the segmenter took)."""
+        return Tally(
+            scans=1,
+            expected=len(self.expected),
+            extracted=len(self.counted),
+            matched=len(self.matches),
+            ignored=len(self.ignored),
+            short=len(self.short),
+            angle_error_sum=sum(m.angle_error_deg for m in self.matches),
+            offset_error_sum=sum(m.offset_error for m in self.matches),
+            point_distance_sum=self.point_distance_sum,
+            points=self.n_points,
+            seconds=seconds,
+        )
+
+
+@dataclass(frozen=True)
+class Tally:
+    """Summed outcomes of many scans; ratios are of totals."""
+
+    scans: int = 0
+    expected: int = 0
+    extracted: int = 0  # counted extracted lines
+    matched: int = 0
+    ignored: int = 0
+    short: int = 0
+    angle_error_sum: float = 0.0  # deg
+    offset_error_sum: float = 0.0  # m
+    point_distance_sum: float = 0.0  # m
+    points: int = 0
+    seconds: float = 0.0  # segmenter time
+
+    def __add__(self, other: Tally) -> Tally:
+        if not isinstance(other, Tally):
+            return NotImplemented
+        return Tally(*(getattr(self, f.name) + getattr(other, f.name) for f in fields(self)))
+
+    @property
+    def true_pos(self) -> float:
+        """matched / expected (NaN when nothing was expected)."""
+        return self.matched / self.expected if self.expected else math.nan
+
+    @property
+    def false_pos(self) -> float:
+        """(extracted - matched) / extracted (0 when nothing was extracted)."""
+        return (self.extracted - self.matched) / self.extracted if self.extracted else 0.0
+
+    @property
+    def angle_error_deg(self) -> float:
+        """Mean angle error of the matches (deg)."""
+        return self.angle_error_sum / self.matched if self.matched else math.nan
+
+    @property
+    def offset_error(self) -> float:
+        """Mean offset error of the matches (m)."""
+        return self.offset_error_sum / self.matched if self.matched else math.nan
+
+    @property
+    def paper_metric(self) -> float:
+        """Mean orthogonal distance of measured points to their extracted line (m)."""
+        return self.point_distance_sum / self.points if self.points else math.nan
+
+    @property
+    def ms_per_scan(self) -> float:
+        return 1000.0 * self.seconds / self.scans if self.scans else math.nan
+
+    def to_dict(self) -> dict[str, float | int | None]:
+        """JSON-ready: the counts and the derived metrics (NaN as ``None``)."""
+        out: dict[str, float | int | None] = {
+            "scans": self.scans,
+            "expected": self.expected,
+            "extracted": self.extracted,
+            "matched": self.matched,
+            "ignored": self.ignored,
+            "short": self.short,
+        }
+        for name in (
+            "true_pos",
+            "false_pos",
+            "angle_error_deg",
+            "offset_error",
+            "paper_metric",
+            "ms_per_scan",
+        ):
+            v = float(getattr(self, name))
+            out[name] = None if math.isnan(v) else v
+        return out
+
+
+def aggregate(items: Iterable[tuple[Hashable, Tally]]) -> dict[Hashable, Tally]:
+    """Sum tallies by key (e.g. ``(method, beams, spurious)`` or ``(method, scene)``)."""
+    out: dict[Hashable, Tally] = {}
+    for key, tally in items:
+        out[key] = out.get(key, Tally()) + tally
+    return out
+
+
+# --- one scan -----------------------------------------------------------------------------
+
+
+def evaluate_scan(
+    lines: Sequence[LineLike],
+    truths: Sequence[TruthLike],
+    ranges: np.ndarray,
+    angles: np.ndarray,
+    *,
+    rule: MatchRule = DEFAULT_RULE,
+    angle_increment: float | None = None,
+) -> ScanScore:
+    """Score the ``lines`` extracted from one scan against its ``truths``.
+
+    ``ranges`` ``(N,)`` m (NaN = no echo) and ``angles`` ``(N,)`` rad are the scan the lines came
+    from (for the paper metric); ``angle_increment`` (rad) defaults to ``angles[1] - angles[0]``.
+    """
+    r = np.asarray(ranges, dtype=np.float64)
+    a = np.asarray(angles, dtype=np.float64)
+    if r.ndim != 1 or r.shape != a.shape:
+        raise SegmenterError(f"ranges {r.shape} and angles {a.shape} must be equal (N,) arrays")
+    if angle_increment is None:
+        if a.shape[0] < 2:
+            raise SegmenterError("need two beams or an angle_increment")
+        angle_increment = float(a[1] - a[0])
+    step = float(angle_increment)
+    expected = tuple(i for i, t in enumerate(truths) if rule.is_expected(t, step))
+    lengths = [_length(ln.start, ln.end) for ln in lines]
+    short = tuple(i for i, v in enumerate(lengths) if v < rule.min_extracted_length)
+    long_ = [i for i, v in enumerate(lengths) if v >= rule.min_extracted_length]
+
+    matches = match_lines([lines[i] for i in long_], [truths[j] for j in expected], rule)
+    matches = tuple(
+        Match(long_[m.line], expected[m.truth], m.overlap, m.angle_error_deg, m.offset_error)
+        for m in matches
+    )
+    matched = {m.line for m in matches}
+    expected_set = set(expected)
+    minor = [t for j, t in enumerate(truths) if j not in expected_set]
+    ignored = tuple(i for i in long_ if i not in matched and lies_on_minor(lines[i], minor, rule))
+    ignored_set = set(ignored)
+    counted = tuple(i for i in long_ if i not in ignored_set)
+    dist_sum, n_points = point_distances(lines, r, a, rule)
+    return ScanScore(
+        matches=matches,
+        expected=expected,
+        counted=counted,
+        ignored=ignored,
+        short=short,
+        point_distance_sum=dist_sum,
+        n_points=n_points,
+    )
+
+
+def match_lines(
+    lines: Sequence[LineLike], truths: Sequence[TruthLike], rule: MatchRule = DEFAULT_RULE
+) -> tuple[Match, ...]:
+    """One-to-one matches between ``lines`` and ``truths`` (all taken as eligible), greedy by
+    overlap fraction (ties: smaller angle error, then smaller indices)."""
+    candidates: list[tuple[float, float, int, int, Match]] = []
+    for i, ln in enumerate(lines):
+        for j, t in enumerate(truths):
+            m = pair_score(ln, t, rule)
+            if m is not None and m.overlap >= rule.min_overlap:
+                match = Match(i, j, m.overlap, m.angle_error_deg, m.offset_error)
+                candidates.append((-m.overlap, m.angle_error_deg, i, j, match))
+    candidates.sort(key=lambda c: c[:4])
+    used_lines: set[int] = set()
+    used_truths: set[int] = set()
+    out: list[Match] = []
+    for *_, i, j, m in candidates:
+        if i in used_lines or j in used_truths:
+            continue
+        used_lines.add(i)
+        used_truths.add(j)
+        out.append(m)
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class PairScore:
+    """Geometry of one (extracted, true) pair that passes the angle and distance tests."""
+
+    overlap: float  # fraction of the true segment
+    angle_error_deg: float
+    offset_error: float  # m, |distance of the extracted midpoint from the true line|
+    overlap_of_line: float  # fraction of the extracted segment
+
+
+def pair_score(
+    line: LineLike, truth: TruthLike, rule: MatchRule = DEFAULT_RULE
+) -> PairScore | None:
+    """``None`` unless the directions differ by <= ``angle_tol_deg`` and both extracted endpoints
+    are within ``dist_tol`` of the true line; else the overlaps and errors."""
+    s = np.asarray(truth.start, dtype=np.float64)
+    e = np.asarray(truth.end, dtype=np.float64)
+    length_t = float(np.hypot(*(e - s)))
+    if length_t <= 0.0:
+        return None
+    u = (e - s) / length_t
+    n = np.array([-u[1], u[0]])
+    p = np.asarray(line.start, dtype=np.float64)
+    q = np.asarray(line.end, dtype=np.float64)
+    length_l = float(np.hypot(*(q - p)))
+    if length_l <= 0.0:
+        return None
+    v = (q - p) / length_l
+    angle = math.degrees(math.acos(min(1.0, abs(float(u @ v)))))
+    if angle > rule.angle_tol_deg:
+        return None
+    dp, dq = float((p - s) @ n), float((q - s) @ n)
+    if abs(dp) > rule.dist_tol or abs(dq) > rule.dist_tol:
+        return None
+    tp, tq = float((p - s) @ u), float((q - s) @ u)
+    lo, hi = max(0.0, min(tp, tq)), min(length_t, max(tp, tq))
+    ov = max(0.0, hi - lo)
+    return PairScore(
+        overlap=ov / length_t,
+        angle_error_deg=angle,
+        offset_error=abs(0.5 * (dp + dq)),
+        overlap_of_line=min(1.0, ov / length_l),
+    )
+
+
+def lies_on_minor(
+    line: LineLike, minor: Sequence[TruthLike], rule: MatchRule = DEFAULT_RULE
+) -> bool:
+    """Whether ``line`` lies on real wall pieces that are not expected: the pieces that pass the
+    direction and endpoint tests with it cover (together) at least ``min_overlap`` of its
+    length. Together, because one wall seen between chair legs is several short pieces."""
+    p = np.asarray(line.start, dtype=np.float64)
+    q = np.asarray(line.end, dtype=np.float64)
+    length = float(np.hypot(*(q - p)))
+    if length <= 0.0:
+        return False
+    v = (q - p) / length
+    spans: list[tuple[float, float]] = []
+    for t in minor:
+        if pair_score(line, t, rule) is None:
+            continue
+        a = float((np.asarray(t.start, dtype=np.float64) - p) @ v)
+        b = float((np.asarray(t.end, dtype=np.float64) - p) @ v)
+        lo, hi = max(0.0, min(a, b)), min(length, max(a, b))
+        if hi > lo:
+            spans.append((lo, hi))
+    covered, reach = 0.0, 0.0
+    for lo, hi in sorted(spans):
+        lo = max(lo, reach)
+        if hi > lo:
+            covered += hi - lo
+            reach = hi
+    return covered >= rule.min_overlap * length
+
+
+def point_distances(
+    lines: Sequence[LineLike],
+    ranges: np.ndarray,
+    angles: np.ndarray,
+    rule: MatchRule = DEFAULT_RULE,
+) -> tuple[float, int]:
+    """Paper metric parts: the sum (m) and the count of the orthogonal distances of each line's
+    measured points to that line's ``(rho, alpha)``.
+
+    A line's points are its inliers: of the valid beams ``first_beam .. last_beam``, the
+    ``n_inliers`` nearest to the line (a line without ``n_inliers``: all of them). Taking every
+    beam of the span instead would let one spurious return inside a long wall (metres off)
+    dominate the metric and reward segmenters that cut lines at every outlier.
+    """
+    r = np.asarray(ranges, dtype=np.float64)
+    a = np.asarray(angles, dtype=np.float64)
+    n = r.shape[0]
+    total, count = 0.0, 0
+    for ln in lines:
+        i, j = int(ln.first_beam), int(ln.last_beam)
+        if not (0 <= i <= j < n):
+            raise SegmenterError(f"line beams {i}..{j} outside the scan's {n} beams")
+        rr, aa = r[i : j + 1], a[i : j + 1]
+        ok = np.isfinite(rr) & (rr >= rule.range_min) & (rr < rule.range_max)
+        d = np.abs(rr[ok] * np.cos(aa[ok] - ln.alpha) - ln.rho)
+        k = getattr(ln, "n_inliers", None)
+        if k is not None and 0 < int(k) < d.shape[0]:
+            d = np.partition(d, int(k) - 1)[: int(k)]
+        total += float(d.sum())
+        count += int(d.shape[0])
+    return total, count
+
+
+def _length(a: Sequence[float], b: Sequence[float]) -> float:
+    return math.hypot(b[0] - a[0], b[1] - a[1])
