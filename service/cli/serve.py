@@ -22,7 +22,7 @@ from service import config as config_mod
 from service import logs
 from service.pipeline import Pipeline, Segment
 from service.publisher import ConfigStore, SensorPublisher
-from service.sources import Source, open_source
+from service.sources import Source, open_source, parse_synthetic_url
 from service.zenoh_config import add_zenoh_arguments, open_session
 
 NAME = "serve"
@@ -142,8 +142,10 @@ def build_pipeline(
 def run(args: argparse.Namespace) -> int:
     settings = config_mod.resolve(args)
     logs.configure(settings.log_format, debug=bool(getattr(args, "debug", False)))
-    for s in settings.sensors:
-        make_segment(s.method)  # bad usage before anything opens
+    for s in settings.sensors:  # bad usage is reported before anything opens
+        make_segment(s.method)
+        if (s.url or "").startswith("synthetic:"):
+            parse_synthetic_url(s.url or "")
 
     wake = threading.Event()
     signalled: list[int] = []
