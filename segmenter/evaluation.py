@@ -267,29 +267,35 @@ def evaluate_scan(
             raise SegmenterError("need two beams or an angle_increment")
         angle_increment = float(a[1] - a[0])
     step = float(angle_increment)
-    expected = tuple(i for i, t in enumerate(truths) if rule.is_expected(t, step))
-    lengths = [_length(ln.start, ln.end) for ln in lines]
-    short = tuple(i for i, v in enumerate(lengths) if v < rule.min_extracted_length)
-    long_ = [i for i, v in enumerate(lengths) if v >= rule.min_extracted_length]
+    line_xy = _endpoints(lines)
+    truth_xy = _endpoints(truths)
+    lengths = np.hypot(*(line_xy[:, 1] - line_xy[:, 0]).T)
+    is_long = lengths >= rule.min_extracted_length
+    is_expected = np.array([rule.is_expected(t, step) for t in truths], dtype=bool)
+    pairs = _pairs(line_xy, truth_xy, rule)
 
-    matches = match_lines([lines[i] for i in long_], [truths[j] for j in expected], rule)
-    matches = tuple(
-        Match(long_[m.line], expected[m.truth], m.overlap, m.angle_error_deg, m.offset_error)
-        for m in matches
+    eligible = pairs.ok & is_long[:, None] & is_expected[None, :]
+    eligible &= pairs.overlap >= rule.min_overlap
+    matches = _greedy(pairs, eligible)
+    matched = np.zeros(len(lines), dtype=bool)
+    matched[[m.line for m in matches]] = True
+    # unmatched long lines on minor pieces (together covering min_overlap of the line)
+    candidates = np.flatnonzero(is_long & ~matched)
+    on_minor = pairs.ok & ~is_expected[None, :]
+    ignored = tuple(
+        int(i)
+        for i in candidates
+        if _covered(pairs.line_lo[i, on_minor[i]], pairs.line_hi[i, on_minor[i]])
+        >= rule.min_overlap * lengths[i]
     )
-    matched = {m.line for m in matches}
-    expected_set = set(expected)
-    minor = [t for j, t in enumerate(truths) if j not in expected_set]
-    ignored = tuple(i for i in long_ if i not in matched and lies_on_minor(lines[i], minor, rule))
     ignored_set = set(ignored)
-    counted = tuple(i for i in long_ if i not in ignored_set)
     dist_sum, n_points = point_distances(lines, r, a, rule)
     return ScanScore(
         matches=matches,
-        expected=expected,
-        counted=counted,
+        expected=tuple(int(j) for j in np.flatnonzero(is_expected)),
+        counted=tuple(int(i) for i in np.flatnonzero(is_long) if int(i) not in ignored_set),
         ignored=ignored,
-        short=short,
+        short=tuple(int(i) for i in np.flatnonzero(~is_long)),
         point_distance_sum=dist_sum,
         n_points=n_points,
     )
@@ -298,26 +304,10 @@ def evaluate_scan(
 def match_lines(
     lines: Sequence[LineLike], truths: Sequence[TruthLike], rule: MatchRule = DEFAULT_RULE
 ) -> tuple[Match, ...]:
-    """One-to-one matches between ``lines`` and ``truths`` (all taken as eligible), greedy by
-    overlap fraction (ties: smaller angle error, then smaller indices)."""
-    candidates: list[tuple[float, float, int, int, Match]] = []
-    for i, ln in enumerate(lines):
-        for j, t in enumerate(truths):
-            m = pair_score(ln, t, rule)
-            if m is not None and m.overlap >= rule.min_overlap:
-                match = Match(i, j, m.overlap, m.angle_error_deg, m.offset_error)
-                candidates.append((-m.overlap, m.angle_error_deg, i, j, match))
-    candidates.sort(key=lambda c: c[:4])
-    used_lines: set[int] = set()
-    used_truths: set[int] = set()
-    out: list[Match] = []
-    for *_, i, j, m in candidates:
-        if i in used_lines or j in used_truths:
-            continue
-        used_lines.add(i)
-        used_truths.add(j)
-        out.append(m)
-    return tuple(out)
+    """One-to-one matches between ``lines`` and ``truths`` (all taken as eligible, whatever their
+    length), greedy by overlap fraction (ties: smaller angle error, then smaller indices)."""
+    pairs = _pairs(_endpoints(lines), _endpoints(truths), rule)
+    return _greedy(pairs, pairs.ok & (pairs.overlap >= rule.min_overlap))
 
 
 @dataclass(frozen=True)
@@ -335,64 +325,111 @@ def pair_score(
 ) -> PairScore | None:
     """``None`` unless the directions differ by <= ``angle_tol_deg`` and both extracted endpoints
     are within ``dist_tol`` of the true line; else the overlaps and errors."""
-    s = np.asarray(truth.start, dtype=np.float64)
-    e = np.asarray(truth.end, dtype=np.float64)
-    length_t = float(np.hypot(*(e - s)))
-    if length_t <= 0.0:
+    p = _pairs(_endpoints([line]), _endpoints([truth]), rule)
+    if not p.ok[0, 0]:
         return None
-    u = (e - s) / length_t
-    n = np.array([-u[1], u[0]])
-    p = np.asarray(line.start, dtype=np.float64)
-    q = np.asarray(line.end, dtype=np.float64)
-    length_l = float(np.hypot(*(q - p)))
-    if length_l <= 0.0:
-        return None
-    v = (q - p) / length_l
-    angle = math.degrees(math.acos(min(1.0, abs(float(u @ v)))))
-    if angle > rule.angle_tol_deg:
-        return None
-    dp, dq = float((p - s) @ n), float((q - s) @ n)
-    if abs(dp) > rule.dist_tol or abs(dq) > rule.dist_tol:
-        return None
-    tp, tq = float((p - s) @ u), float((q - s) @ u)
-    lo, hi = max(0.0, min(tp, tq)), min(length_t, max(tp, tq))
-    ov = max(0.0, hi - lo)
+    length = math.hypot(line.end[0] - line.start[0], line.end[1] - line.start[1])
     return PairScore(
-        overlap=ov / length_t,
-        angle_error_deg=angle,
-        offset_error=abs(0.5 * (dp + dq)),
-        overlap_of_line=min(1.0, ov / length_l),
+        overlap=float(p.overlap[0, 0]),
+        angle_error_deg=float(p.angle[0, 0]),
+        offset_error=float(p.offset[0, 0]),
+        overlap_of_line=min(1.0, float(p.line_hi[0, 0] - p.line_lo[0, 0]) / length),
     )
 
 
-def lies_on_minor(
-    line: LineLike, minor: Sequence[TruthLike], rule: MatchRule = DEFAULT_RULE
-) -> bool:
-    """Whether ``line`` lies on real wall pieces that are not expected: the pieces that pass the
-    direction and endpoint tests with it cover (together) at least ``min_overlap`` of its
-    length. Together, because one wall seen between chair legs is several short pieces."""
-    p = np.asarray(line.start, dtype=np.float64)
-    q = np.asarray(line.end, dtype=np.float64)
-    length = float(np.hypot(*(q - p)))
-    if length <= 0.0:
-        return False
-    v = (q - p) / length
-    spans: list[tuple[float, float]] = []
-    for t in minor:
-        if pair_score(line, t, rule) is None:
+@dataclass(frozen=True)
+class _Pairs:
+    """All (line i, truth j) pairs at once; arrays ``(n_lines, n_truths)``."""
+
+    ok: np.ndarray  # bool: direction and endpoint tests pass
+    overlap: np.ndarray  # fraction of the true segment covered
+    angle: np.ndarray  # deg
+    offset: np.ndarray  # m
+    line_lo: np.ndarray  # m along the line: the overlap's interval on the extracted segment
+    line_hi: np.ndarray
+
+
+def _endpoints(items: Sequence[LineLike] | Sequence[TruthLike]) -> np.ndarray:
+    """``(K, 2, 2)`` float64 start/end points."""
+    if not items:
+        return np.zeros((0, 2, 2))
+    return np.array([(it.start, it.end) for it in items], dtype=np.float64).reshape(-1, 2, 2)
+
+
+def _pairs(line_xy: np.ndarray, truth_xy: np.ndarray, rule: MatchRule) -> _Pairs:
+    p, q = line_xy[:, None, 0, :], line_xy[:, None, 1, :]  # (n, 1, 2)
+    s, e = truth_xy[None, :, 0, :], truth_xy[None, :, 1, :]  # (1, m, 2)
+    len_t = np.hypot(*np.moveaxis(e - s, -1, 0))  # (1, m)
+    len_l = np.hypot(*np.moveaxis(q - p, -1, 0))  # (n, 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = (e - s) / len_t[..., None]  # (1, m, 2) true direction
+        v = (q - p) / len_l[..., None]  # (n, 1, 2) extracted direction
+        cos = np.abs(np.sum(u * v, axis=-1))
+        angle = np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))  # (n, m)
+        nrm = np.stack([-u[..., 1], u[..., 0]], axis=-1)
+        dp = np.sum((p - s) * nrm, axis=-1)
+        dq = np.sum((q - s) * nrm, axis=-1)
+        tp = np.sum((p - s) * u, axis=-1)
+        tq = np.sum((q - s) * u, axis=-1)
+        lo = np.maximum(0.0, np.minimum(tp, tq))
+        hi = np.minimum(len_t, np.maximum(tp, tq))
+        ov = np.maximum(0.0, hi - lo)
+        overlap = ov / len_t
+        # the same overlap as an interval along the extracted segment (for minor pieces)
+        a = np.sum((s - p) * v, axis=-1)
+        b = np.sum((e - p) * v, axis=-1)
+        line_lo = np.maximum(0.0, np.minimum(a, b))
+        line_hi = np.maximum(line_lo, np.minimum(len_l, np.maximum(a, b)))
+    ok = (
+        (len_t > 0)
+        & (len_l > 0)
+        & (angle <= rule.angle_tol_deg)
+        & (np.abs(dp) <= rule.dist_tol)
+        & (np.abs(dq) <= rule.dist_tol)
+    )
+    return _Pairs(
+        ok=ok,
+        overlap=np.where(ok, overlap, 0.0),
+        angle=angle,
+        offset=np.abs(0.5 * (dp + dq)),
+        line_lo=line_lo,
+        line_hi=line_hi,
+    )
+
+
+def _greedy(pairs: _Pairs, eligible: np.ndarray) -> tuple[Match, ...]:
+    ii, jj = np.nonzero(eligible)
+    order = np.lexsort((jj, ii, pairs.angle[ii, jj], -pairs.overlap[ii, jj]))
+    used_l: set[int] = set()
+    used_t: set[int] = set()
+    out: list[Match] = []
+    for k in order:
+        i, j = int(ii[k]), int(jj[k])
+        if i in used_l or j in used_t:
             continue
-        a = float((np.asarray(t.start, dtype=np.float64) - p) @ v)
-        b = float((np.asarray(t.end, dtype=np.float64) - p) @ v)
-        lo, hi = max(0.0, min(a, b)), min(length, max(a, b))
-        if hi > lo:
-            spans.append((lo, hi))
-    covered, reach = 0.0, 0.0
-    for lo, hi in sorted(spans):
-        lo = max(lo, reach)
-        if hi > lo:
-            covered += hi - lo
-            reach = hi
-    return covered >= rule.min_overlap * length
+        used_l.add(i)
+        used_t.add(j)
+        out.append(
+            Match(
+                line=i,
+                truth=j,
+                overlap=float(pairs.overlap[i, j]),
+                angle_error_deg=float(pairs.angle[i, j]),
+                offset_error=float(pairs.offset[i, j]),
+            )
+        )
+    return tuple(out)
+
+
+def _covered(lo: np.ndarray, hi: np.ndarray) -> float:
+    """Length of the union of intervals ``[lo, hi]``."""
+    covered, reach = 0.0, -math.inf
+    for a, b in sorted(zip(lo.tolist(), hi.tolist(), strict=True)):
+        a = max(a, reach)
+        if b > a:
+            covered += b - a
+            reach = b
+    return covered
 
 
 def point_distances(
