@@ -249,8 +249,18 @@ class Pipeline:
                 log.exception("%s: source failed", self.name)
         finally:
             self._mailbox.close()
+            self._close_source()
             if self._on_exit is not None and not self._stop.is_set():
                 self._on_exit(self)
+
+    def _close_source(self) -> None:
+        source = self._source
+        close = getattr(source, "close", None)  # the driver's clean stop on the wire
+        if close is not None:
+            try:
+                close()
+            except Exception as exc:
+                log.warning("%s: closing the sensor: %s", self.name, exc)
 
     def _work(self) -> None:
         name, pub = self.name, self.publisher
