@@ -1,0 +1,784 @@
+"""The SICK LMS100 (LMS1xx) driver: session, streaming, watchdog, reconnect, scans in SI units.
+
+::
+
+    from driver.lms100 import Lms100, DriverConfig
+    with Lms100.open("tcp://192.168.0.1:2111", frequency_hz=50, resolution_deg=0.5) as sensor:
+        print(sensor.identity)
+        for scan in sensor.scans():          # driver.scan.Scan; reconnects inside
+            ...                              # sensor.stop() from any thread ends the loop
+
+``open()`` connects and runs the whole start-up (cola-lms1xx.md 8.3): dialect probe, login,
+identity, configuration, LMCstartmeas, Run, SCdevicestate 1, ``sEN LMDscandata 1`` (or polling
+with ``sRN LMDscandata`` in ``mode="poll"``). If that fails for a reason a retry can cure (no
+connection, silence, an ``sFA``) and ``reconnect`` is on, ``open()`` returns anyway and
+:meth:`Lms100.scans` keeps trying with bounded, jittered exponential backoff. Errors no retry can
+cure are raised at once: a wrong password (:class:`~driver.errors.AccessDeniedError`), a rejected
+configuration (:class:`~driver.errors.ConfigurationRejectedError`), bad settings
+(:class:`~driver.errors.ConfigError`), a dialect mismatch (:class:`DialectMismatchError`).
+
+While streaming, a watchdog reconnects when no scan came for ``watchdog_periods`` scan periods, and
+the counters of :class:`DriverStats` say what happened.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import random
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field, replace
+from types import TracebackType
+from typing import Any, Self
+
+import numpy as np
+
+from driver.clock import ClockFilter, JitterStats
+from driver.cola import Dialect, Telegram
+from driver.errors import (
+    AccessDeniedError,
+    ColaTimeoutError,
+    ConfigError,
+    ConfigurationRejectedError,
+    DeviceError,
+    ScansegError,
+)
+from driver.scan import Scan
+from driver.session import (
+    ColaChannel,
+    Lms100Session,
+    ScanConfig,
+    ScanDataConfig,
+    TelegramHook,
+)
+from driver.transport import (
+    Transport,
+    make_transport,
+    output_interval_for_link,
+    parse_sensor_url,
+    scan_bytes_estimate,
+)
+
+log = logging.getLogger(__name__)
+
+#: LMS1xx scan configurations: frequency (Hz) -> allowed resolutions (deg)
+VALID_FREQUENCIES = (25.0, 50.0)
+VALID_RESOLUTIONS = (0.25, 0.5)
+VALID_STEPS = (0.25, 0.5, 1.0)
+STATES = ("connecting", "configuring", "waiting_ready", "streaming", "backoff", "stopped")
+#: device angles (deg) the LMS1xx covers
+DEVICE_ANGLE_MIN = -45.0
+DEVICE_ANGLE_MAX = 225.0
+
+
+class DialectMismatchError(DeviceError):
+    """The sensor speaks the other CoLa dialect than configured (and no switch was asked)."""
+
+
+#: errors no reconnect can cure: raised at once, whatever ``reconnect`` says
+FATAL_ERRORS: tuple[type[BaseException], ...] = (
+    ConfigError,
+    AccessDeniedError,
+    ConfigurationRejectedError,
+    DialectMismatchError,
+)
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """Everything the driver needs; validated on construction (:class:`ConfigError`).
+
+    Units: Hz, deg (device angles for ``output_range_deg``: -45..225, 90 = straight ahead), s.
+    ``frequency_hz`` / ``resolution_deg`` are written (mLMPsetscancfg) only when given and
+    different from the device's. ``step_deg`` is the output step: 1.0 gives 271 beams by taking
+    every n-th beam, 0.5 / 0.25 pass the native beams (the scan must have that resolution).
+    ``password`` is never logged or shown in ``repr``.
+    """
+
+    url: str = "tcp://127.0.0.1:2111"
+    dialect: str = "auto"
+    password: str = field(default="client", repr=False)
+    frequency_hz: float | None = None
+    resolution_deg: float | None = None
+    step_deg: float = 1.0
+    rssi: bool = False
+    output_range_deg: tuple[float, float] | None = None
+    request_timeout_s: float = 1.0
+    ready_timeout_s: float = 45.0
+    watchdog_periods: float = 5.0
+    reconnect: bool = True
+    backoff_initial_s: float = 0.1
+    backoff_max_s: float = 5.0
+    mode: str = "stream"
+    # --- additions to the contract ---
+    rssi_16bit: bool = False  #: RSSI as a 16-bit channel (else 8-bit)
+    time_block: bool = False  #: ask for the calendar time block in each scan
+    switch_dialect: bool = False  #: with dialect a|b: switch the device (EIHstCola) if needed
+    save_config: bool = False  #: mEEwriteall after configuring
+    stop_measurement: bool = False  #: LMCstopmeas on stop
+    connect_timeout_s: float = 3.0
+    ready_poll_s: float = 0.5  #: SCdevicestate poll interval
+    first_scan_timeout_s: float = 2.0  #: extra grace for the first scan after sEN (real: 78 ms)
+    output_interval: int | None = None  #: every n-th scan; None: 1 on TCP, fitted on serial
+    poll_interval_s: float | None = None  #: mode poll: time between polls (None: scan period)
+    max_attempts: int | None = None  #: give up after this many failed attempts in a row
+
+    def __post_init__(self) -> None:
+        parse_sensor_url(self.url)  # raises ConfigError
+        if self.dialect.lower() not in ("auto", "a", "b"):
+            raise ConfigError(f"dialect {self.dialect!r}: use auto, a or b")
+        object.__setattr__(self, "dialect", self.dialect.lower())
+        if self.mode not in ("stream", "poll"):
+            raise ConfigError(f"mode {self.mode!r}: use stream or poll")
+        if self.frequency_hz is not None and float(self.frequency_hz) not in VALID_FREQUENCIES:
+            raise ConfigError(f"frequency {self.frequency_hz!r} Hz: the LMS1xx runs 25 or 50 Hz")
+        if self.resolution_deg is not None and float(self.resolution_deg) not in VALID_RESOLUTIONS:
+            raise ConfigError(
+                f"resolution {self.resolution_deg!r} deg: the LMS1xx measures 0.25 or 0.5 deg"
+            )
+        if float(self.step_deg) not in VALID_STEPS:
+            raise ConfigError(f"step {self.step_deg!r} deg: use 1, 0.5 or 0.25")
+        if self.output_range_deg is not None:
+            try:
+                start, stop = (float(v) for v in self.output_range_deg)
+            except (TypeError, ValueError) as exc:
+                raise ConfigError("output range: give (start, stop) in device degrees") from exc
+            if not DEVICE_ANGLE_MIN <= start < stop <= DEVICE_ANGLE_MAX:
+                raise ConfigError(
+                    f"output range {start:g}..{stop:g} deg: need -45 <= start < stop <= 225 "
+                    "(device angles, 90 = straight ahead)"
+                )
+        for name in (
+            "request_timeout_s",
+            "ready_timeout_s",
+            "watchdog_periods",
+            "backoff_initial_s",
+            "backoff_max_s",
+            "connect_timeout_s",
+            "ready_poll_s",
+        ):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not value > 0 or math.isinf(value):
+                raise ConfigError(f"{name} must be a positive number of seconds, got {value!r}")
+        if self.backoff_max_s < self.backoff_initial_s:
+            raise ConfigError("backoff_max_s must be >= backoff_initial_s")
+        if self.output_interval is not None and not 1 <= int(self.output_interval) <= 0xFFFF:
+            raise ConfigError("output_interval must be 1..65535 (every n-th scan)")
+        if self.poll_interval_s is not None and not self.poll_interval_s > 0:
+            raise ConfigError("poll_interval_s must be positive")
+        if self.max_attempts is not None and self.max_attempts < 1:
+            raise ConfigError("max_attempts must be at least 1")
+
+    @property
+    def preferred_dialects(self) -> tuple[Dialect, ...]:
+        """Probe order: the configured dialect first; auto starts with B on 2112, else A."""
+        if self.dialect == "a":
+            return (Dialect.A, Dialect.B)
+        if self.dialect == "b":
+            return (Dialect.B, Dialect.A)
+        url = parse_sensor_url(self.url)
+        if url.scheme == "tcp" and url.port == 2112:
+            return (Dialect.B, Dialect.A)
+        return (Dialect.A, Dialect.B)
+
+
+@dataclass(frozen=True)
+class DeviceIdentity:
+    """What the sensor says it is and how it is set up (after the start-up)."""
+
+    device_name: str | None
+    device_version: str | None
+    firmware: str | None
+    serial_number: int | None
+    scan_frequency_hz: float
+    resolution_deg: float
+    output_range_deg: tuple[float, float]
+    dialect: str  #: "A" or "B"
+    output_interval: int = 1  #: every n-th scan is sent
+
+
+@dataclass(frozen=True)
+class DriverStats:
+    """A snapshot of the driver's counters (cumulative over reconnects)."""
+
+    state: str
+    scans: int = 0
+    reconnects: int = 0
+    corrupt_telegrams: int = 0
+    lost_scans: int = 0
+    timeouts: int = 0
+    last_error: str | None = None
+    # additions to the contract
+    sopas_errors: int = 0
+    late_answers: int = 0
+    duplicate_scans: int = 0
+    device_restarts: int = 0
+    connects: int = 0
+
+
+class Backoff:
+    """Bounded, jittered exponential backoff: delay n is ``min(max, initial * 2**n)`` times a
+    factor drawn uniformly from [0.5, 1] (never zero, never above ``max``)."""
+
+    def __init__(self, initial: float, maximum: float, rng: random.Random | None = None) -> None:
+        self.initial = initial
+        self.maximum = maximum
+        self.rng = rng or random.Random()
+        self.failures = 0
+
+    def next_delay(self) -> float:
+        base = min(self.maximum, self.initial * (2.0 ** min(self.failures, 60)))
+        self.failures += 1
+        return base * self.rng.uniform(0.5, 1.0)
+
+    def reset(self) -> None:
+        self.failures = 0
+
+
+class _Converter:
+    """ScanData (raw, device units) -> :class:`~driver.scan.Scan` (m, rad, s) for one step."""
+
+    def __init__(self, step_deg: float) -> None:
+        self.step = round(step_deg * 10000)
+
+    def decimation(self, native_step: int) -> int:
+        if native_step <= 0:
+            raise DeviceError(f"scan with a beam step of {native_step} (1/10000 deg)")
+        n, rem = divmod(self.step, native_step)
+        if n < 1 or rem:
+            raise ConfigError(
+                f"output step {self.step / 1e4:g} deg needs a scan resolution that divides it; "
+                f"the sensor scans at {native_step / 1e4:g} deg (set the resolution or the step)"
+            )
+        return n
+
+    def convert(
+        self,
+        data: Any,
+        *,
+        stamp: float,
+        scan_time: float,
+        clock_scale: float,
+        seq: int,
+    ) -> Scan:
+        dist = data.channel("DIST1")
+        if dist is None:
+            dists = [c for c in data.channels16 if c.name.startswith("DIST")]
+            if not dists:
+                raise DeviceError("scan without a DIST channel (check LMDscandatacfg)")
+            dist = dists[0]
+        n = self.decimation(int(dist.step))
+        raw = dist.values[::n] if n > 1 else dist.values
+        ranges = raw * np.float32(float(dist.scale) * 0.001)
+        if ranges.dtype != np.float32:
+            ranges = ranges.astype(np.float32)
+        if dist.offset:
+            ranges += np.float32(dist.offset)
+        ranges[raw == 0] = np.nan
+        ranges.flags.writeable = False
+        intensities = None
+        rssi = data.channel("RSSI1")
+        if rssi is not None and rssi.values.shape[0] == dist.values.shape[0]:
+            intensities = (rssi.values[::n] if n > 1 else rssi.values).astype(np.float32)
+            intensities.flags.writeable = False
+        freq = int(data.scan_frequency)
+        period = (100.0 / freq if freq > 0 else 0.02) * clock_scale
+        mf = int(data.measurement_frequency)
+        beam_dt = (1.0 / (mf * 100.0) if mf > 0 else period * dist.step / 3_600_000) * clock_scale
+        status = tuple(int(v) for v in data.device_status)
+        return Scan(
+            ranges=ranges,
+            angle_min=math.radians(dist.start_angle / 10000.0 - 90.0),
+            angle_increment=math.radians(dist.step * n / 10000.0),
+            stamp=stamp,
+            scan_time=scan_time,
+            time_increment=beam_dt * n,
+            scan_period=period,
+            device_time_us=int(data.time_since_startup_us),
+            scan_counter=int(data.scan_counter),
+            telegram_counter=int(data.telegram_counter),
+            serial_number=int(data.serial_number),
+            device_status=(status[0], status[1]) if len(status) == 2 else (0, 0),
+            intensities=intensities,
+            seq=seq,
+        )
+
+
+class Lms100:
+    """One LMS1xx sensor. Build with :meth:`open`; iterate :meth:`scans` or :meth:`run` a
+    callback; :meth:`stop` from any thread; :meth:`close` (or the ``with`` block) ends it all.
+
+    ``trace`` (optional) sees every received telegram and protocol issue with its receive time
+    (``scanseg record`` uses it).
+    """
+
+    def __init__(
+        self,
+        config: DriverConfig,
+        *,
+        trace: TelegramHook | None = None,
+        rng: random.Random | None = None,
+    ) -> None:
+        self.config = config
+        self.trace = trace
+        self._url = parse_sensor_url(config.url)
+        self._stop = threading.Event()
+        self._io = threading.RLock()
+        self._backoff = Backoff(config.backoff_initial_s, config.backoff_max_s, rng)
+        self._converter = _Converter(config.step_deg)
+        self._clock = ClockFilter()
+        self._transport: Transport | None = None
+        self._channel: ColaChannel | None = None
+        self._session: Lms100Session | None = None
+        self._identity: DeviceIdentity | None = None
+        self._state = "connecting"
+        self._subscribed = False
+        self._closed = False
+        self._failures_in_row = 0
+        self._retry_at = 0.0  # monotonic time of the next attempt
+        # per-connection scan tracking
+        self._last_counter: int | None = None
+        self._last_scan_mono = 0.0
+        self._got_scan = False
+        self._next_poll = 0.0
+        self._period_s = 0.02
+        # cumulative counters
+        self._scans = 0
+        self._reconnects = 0
+        self._corrupt_done = 0  # from channels already closed
+        self._timeouts_done = 0
+        self._sopas_done = 0
+        self._late_done = 0
+        self._watchdog_timeouts = 0
+        self._lost = 0
+        self._duplicates = 0
+        self._restarts = 0
+        self._connects = 0
+        self._last_error: str | None = None
+
+    # --- construction ---------------------------------------------------------------------
+
+    @classmethod
+    def open(
+        cls,
+        config: DriverConfig | str,
+        *,
+        trace: TelegramHook | None = None,
+        rng: random.Random | None = None,
+        **kwargs: Any,
+    ) -> Lms100:
+        """Connect and start streaming (see the module docstring for what fails here)."""
+        if isinstance(config, str):
+            config = DriverConfig(url=config, **kwargs)
+        elif kwargs:
+            config = replace(config, **kwargs)
+        sensor = cls(config, trace=trace, rng=rng)
+        try:
+            with sensor._io:
+                sensor._attempt()
+        except BaseException:
+            sensor.close()
+            raise
+        return sensor
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # --- public state -----------------------------------------------------------------------
+
+    @property
+    def identity(self) -> DeviceIdentity | None:
+        return self._identity
+
+    @property
+    def stats(self) -> DriverStats:
+        ch = self._channel
+        live = ch.stats if ch is not None else None
+        return DriverStats(
+            state=self._state,
+            scans=self._scans,
+            reconnects=self._reconnects,
+            corrupt_telegrams=self._corrupt_done + (live.protocol_issues if live else 0),
+            lost_scans=self._lost,
+            timeouts=self._timeouts_done + self._watchdog_timeouts + (live.timeouts if live else 0),
+            last_error=self._last_error,
+            sopas_errors=self._sopas_done + (live.sopas_errors if live else 0),
+            late_answers=self._late_done + (live.late_answers if live else 0),
+            duplicate_scans=self._duplicates,
+            device_restarts=self._restarts,
+            connects=self._connects,
+        )
+
+    def clock_jitter(self) -> JitterStats:
+        """Arrival jitter against the clock filter's estimate (see :mod:`driver.clock`)."""
+        return self._clock.jitter()
+
+    @property
+    def stopped(self) -> bool:
+        return self._stop.is_set()
+
+    # --- control ----------------------------------------------------------------------------
+
+    def stop(self) -> None:
+        """Ask :meth:`scans` / :meth:`run` to end (thread-safe, returns at once)."""
+        self._stop.set()
+
+    def close(self) -> None:
+        """Stop, then the clean stop on the wire (``sEN LMDscandata 0``, ...) and close."""
+        self._stop.set()
+        with self._io:
+            self._teardown(clean=True)
+            self._state = "stopped"
+            self._closed = True
+
+    def run(self, callback: Callable[[Scan], object]) -> None:
+        """Call ``callback(scan)`` for each scan until :meth:`stop` (blocks)."""
+        for scan in self.scans():
+            callback(scan)
+
+    def scans(self) -> Iterator[Scan]:
+        """Scans until :meth:`stop` or :meth:`close`; reconnects inside when ``reconnect``."""
+        try:
+            while not self._stop.is_set():
+                with self._io:
+                    if self._closed:
+                        return
+                    scan = self._step()
+                if scan is not None:
+                    yield scan
+        finally:
+            if self._stop.is_set():
+                with self._io:
+                    self._teardown(clean=True)
+                    self._state = "stopped"
+
+    # --- the loop ---------------------------------------------------------------------------
+
+    def _step(self) -> Scan | None:
+        """One bit of progress: connect, wait, or read up to one scan."""
+        if self._session is None:
+            wait = self._retry_at - time.monotonic()
+            if wait > 0:
+                self._state = "backoff"
+                self._stop.wait(min(wait, 0.1))
+                return None
+            self._attempt()
+            return None
+        try:
+            return self._read_scan()
+        except FATAL_ERRORS:
+            self._teardown(clean=False)
+            raise
+        except (ScansegError, OSError) as exc:
+            self._fail(exc)
+            return None
+
+    def _attempt(self) -> None:
+        """One connection + start-up attempt; failures go to :meth:`_fail` (fatal ones raise)."""
+        if self._connects > 0:
+            self._reconnects += 1
+        self._connects += 1
+        try:
+            self._connect()
+        except FATAL_ERRORS as exc:
+            self._last_error = str(exc)
+            self._teardown(clean=False)
+            raise
+        except (ScansegError, OSError) as exc:
+            self._fail(exc)
+
+    def _fail(self, exc: BaseException) -> None:
+        stopping = self._stop.is_set()
+        self._teardown(clean=False)
+        if stopping:
+            return
+        self._last_error = f"{type(exc).__name__}: {exc}"
+        self._failures_in_row += 1
+        limit = self.config.max_attempts
+        if not self.config.reconnect or (limit is not None and self._failures_in_row >= limit):
+            self._state = "stopped"
+            self._stop.set()
+            raise exc
+        delay = self._backoff.next_delay()
+        self._retry_at = time.monotonic() + delay
+        self._state = "backoff"
+        log.warning("%s: %s; reconnecting in %.2f s", self._url.describe(), exc, delay)
+
+    def _teardown(self, *, clean: bool) -> None:
+        """Close the connection; with ``clean`` first unsubscribe (and LMCstopmeas if asked)."""
+        session, ch, transport = self._session, self._channel, self._transport
+        self._session = None
+        if ch is not None:
+            if clean and session is not None:
+                try:
+                    session.shutdown(
+                        streaming=self._subscribed,
+                        stop_measurement=self.config.stop_measurement,
+                        password=self.config.password,
+                    )
+                except (ScansegError, OSError) as exc:  # pragma: no cover - shutdown is lenient
+                    log.info("clean stop failed: %s", exc)
+            self._corrupt_done += ch.stats.protocol_issues
+            self._timeouts_done += ch.stats.timeouts
+            self._sopas_done += ch.stats.sopas_errors
+            self._late_done += ch.stats.late_answers
+        self._channel = None
+        self._transport = None
+        self._subscribed = False
+        if transport is not None:
+            transport.close()
+
+    def _connect(self) -> None:
+        cfg = self.config
+        self._state = "connecting"
+        transport = make_transport(self._url, connect_timeout=cfg.connect_timeout_s)
+        self._transport = transport
+        transport.open()
+        log.info("connected to %s", self._url.describe())
+        ch = ColaChannel(
+            transport,
+            cfg.preferred_dialects[0],
+            request_timeout_s=cfg.request_timeout_s,
+            stop_event=self._stop,
+            on_telegram=self.trace,
+        )
+        self._channel = ch
+        session = Lms100Session(ch)
+        self._session = session
+        forced = {"a": Dialect.A, "b": Dialect.B}.get(cfg.dialect)
+        got, _ = session.probe_dialect(cfg.preferred_dialects, cfg.request_timeout_s)
+        if forced is not None and got is not forced:
+            if not cfg.switch_dialect:
+                raise DialectMismatchError(
+                    f"the sensor speaks CoLa-{got.value}, not CoLa-{forced.value} as configured "
+                    "(use dialect auto, or ask for the switch)"
+                )
+            session.switch_dialect(forced, cfg.password)
+            self._teardown(clean=False)
+            transport = make_transport(self._url, connect_timeout=cfg.connect_timeout_s)
+            self._transport = transport
+            transport.open()
+            ch = ColaChannel(
+                transport,
+                forced,
+                request_timeout_s=cfg.request_timeout_s,
+                stop_event=self._stop,
+                on_telegram=self.trace,
+            )
+            self._channel = ch
+            session = Lms100Session(ch)
+            self._session = session
+            got, _ = session.probe_dialect((forced,), cfg.request_timeout_s)
+        self._configure(session, got)
+
+    def _configure(self, session: Lms100Session, dialect: Dialect) -> None:
+        cfg = self.config
+        self._state = "configuring"
+        session.login(cfg.password)
+        ident = session.read_optional_text("DeviceIdent")
+        firmware = session.read_optional_text("FirmwareVersion")
+        scancfg = session.read_scan_config()
+        want_f = round(cfg.frequency_hz * 100) if cfg.frequency_hz is not None else None
+        want_r = round(cfg.resolution_deg * 10000) if cfg.resolution_deg is not None else None
+        if (want_f is not None and want_f != scancfg.frequency) or (
+            want_r is not None and want_r != scancfg.resolution
+        ):
+            f = want_f if want_f is not None else scancfg.frequency
+            r = want_r if want_r is not None else scancfg.resolution
+            log.info(
+                "setting the scan configuration to %g Hz / %g deg (was %g Hz / %g deg)",
+                f / 100,
+                r / 10000,
+                scancfg.frequency_hz,
+                scancfg.resolution_deg,
+            )
+            scancfg = session.set_scan_config(f, r)
+            scancfg = session.read_scan_config()
+        if cfg.output_range_deg is not None:
+            start, stop = (round(v * 10000) for v in cfg.output_range_deg)
+            session.set_output_range(scancfg.resolution, start, stop)
+        out_range = session.read_output_range()
+        # the output step must fit the scan (checked again on every scan's channel header)
+        self._converter.decimation(scancfg.resolution)
+        interval = self._output_interval(scancfg, out_range.degrees, dialect)
+        session.set_scan_data_config(
+            ScanDataConfig(
+                remission=cfg.rssi,
+                remission_16bit=cfg.rssi and cfg.rssi_16bit,
+                time=cfg.time_block,
+                output_interval=interval,
+            )
+        )
+        if cfg.save_config:
+            session.save_parameters()
+            log.info("parameters saved to the sensor's EEPROM (mEEwriteall)")
+        session.start_measurement()
+        session.logout()
+        self._state = "waiting_ready"
+        session.wait_ready(cfg.ready_timeout_s, poll_interval=cfg.ready_poll_s)
+        self._identity = DeviceIdentity(
+            device_name=ident[0] if ident else None,
+            device_version=ident[1] if ident and len(ident) > 1 else None,
+            firmware=firmware[0] if firmware else None,
+            serial_number=self._identity.serial_number if self._identity else None,
+            scan_frequency_hz=scancfg.frequency_hz,
+            resolution_deg=scancfg.resolution_deg,
+            output_range_deg=out_range.degrees,
+            dialect=dialect.value,
+            output_interval=interval,
+        )
+        self._period_s = interval / scancfg.frequency_hz if scancfg.frequency > 0 else 0.04
+        if cfg.mode == "stream":
+            session.subscribe_scans(True)
+            self._subscribed = True
+        self._last_counter = None
+        self._got_scan = False
+        self._last_scan_mono = time.monotonic()
+        self._next_poll = 0.0
+        self._state = "streaming"
+        log.info(
+            "streaming from %s: %s %s, firmware %s, CoLa-%s, %g Hz / %g deg, every %d. scan",
+            self._url.describe(),
+            self._identity.device_name or "LMS1xx",
+            self._identity.device_version or "",
+            self._identity.firmware or "?",
+            dialect.value,
+            scancfg.frequency_hz,
+            scancfg.resolution_deg,
+            interval,
+        )
+
+    def _output_interval(
+        self, scancfg: ScanConfig, out_range: tuple[float, float], dialect: Dialect
+    ) -> int:
+        cfg = self.config
+        if cfg.output_interval is not None:
+            return int(cfg.output_interval)
+        baud = self._transport.baudrate if self._transport is not None else None
+        if baud is None:
+            return 1
+        beams = int((out_range[1] - out_range[0]) / scancfg.resolution_deg) + 1
+        size = scan_bytes_estimate(
+            beams,
+            dialect_b=dialect is Dialect.B,
+            rssi_bits=(16 if cfg.rssi_16bit else 8) if cfg.rssi else 0,
+        )
+        n = output_interval_for_link(baud, scancfg.frequency_hz, size)
+        log.info(
+            "serial link at %d bit/s: ~%d bytes per scan, sending every %d. scan (%.1f Hz)",
+            baud,
+            size,
+            n,
+            scancfg.frequency_hz / n,
+        )
+        return n
+
+    # --- scans ------------------------------------------------------------------------------
+
+    def _watchdog_limit(self) -> float:
+        limit = self.config.watchdog_periods * self._period_s
+        if not self._got_scan:
+            limit += self.config.first_scan_timeout_s
+        return limit
+
+    def _read_scan(self) -> Scan | None:
+        ch = self._channel
+        assert ch is not None and self._session is not None
+        if self.config.mode == "poll":
+            return self._poll_scan()
+        limit = self._watchdog_limit()
+        left = self._last_scan_mono + limit - time.monotonic()
+        if left <= 0:
+            self._watchdog_timeouts += 1
+            raise ColaTimeoutError(f"no scan for {limit:.2f} s (watchdog)")
+        ev = ch.next_event(min(left, 0.1))
+        if ev is None:
+            return None
+        tel, t = ev
+        if tel.name != "LMDscandata":
+            log.debug("event %s", tel.command)
+            return None
+        return self._accept(tel, t)
+
+    def _poll_scan(self) -> Scan | None:
+        assert self._session is not None and self._channel is not None
+        now = time.monotonic()
+        if now < self._next_poll:
+            self._stop.wait(min(self._next_poll - now, 0.1))
+            return None
+        interval = self.config.poll_interval_s or self._period_s
+        self._next_poll = now + interval
+        limit = self._watchdog_limit() + interval
+        if now - self._last_scan_mono > limit:
+            self._watchdog_timeouts += 1
+            raise ColaTimeoutError(f"no new scan for {limit:.2f} s (polling)")
+        tel = self._session.poll_scan()
+        while self._channel.events:  # events are not expected while polling; drop them
+            self._channel.events.popleft()
+        return self._accept(tel, self._channel.answer_time)
+
+    def _accept(self, tel: Telegram, stamp: float) -> Scan | None:
+        if not tel.args or not hasattr(tel.args[0], "channels16"):
+            raise DeviceError(f"{tel.command} without scan data")
+        data = tel.args[0]
+        counter = int(data.scan_counter)
+        expected = self._identity.output_interval if self._identity else 1
+        if self._last_counter is not None:
+            delta = (counter - self._last_counter) & 0xFFFF
+            if delta == 0:
+                self._duplicates += 1
+                if self.config.mode == "stream":
+                    log.debug("duplicate scan %d dropped", counter)
+                return None
+            if delta >= 0x8000:
+                self._restarts += 1
+                log.warning(
+                    "scan counter went back from %d to %d: the sensor restarted",
+                    self._last_counter,
+                    counter,
+                )
+            elif self.config.mode == "stream" and delta > expected:
+                lost = max(0, round(delta / expected) - 1)
+                self._lost += lost
+                if lost:
+                    log.info("%d scan(s) lost before scan %d", lost, counter)
+        self._last_counter = counter
+        sample = self._clock.update(
+            int(data.time_since_startup_us), stamp, int(data.time_of_transmission_us)
+        )
+        scan = self._converter.convert(
+            data,
+            stamp=stamp,
+            scan_time=sample.scan_time,
+            clock_scale=self._clock.scale(),
+            seq=self._scans,
+        )
+        self._scans += 1
+        self._last_scan_mono = time.monotonic()
+        if not self._got_scan:
+            self._got_scan = True
+            self._failures_in_row = 0
+            self._backoff.reset()
+            if self._identity is not None and self._identity.serial_number != scan.serial_number:
+                self._identity = replace(self._identity, serial_number=scan.serial_number)
+        return scan
+
+
+__all__ = [
+    "Backoff",
+    "DeviceIdentity",
+    "DialectMismatchError",
+    "DriverConfig",
+    "DriverStats",
+    "Lms100",
+]
