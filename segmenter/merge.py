@@ -39,6 +39,7 @@ def merge_adjacent(
     gap: float,
     lam: float,
     sigma_min: float,
+    rms: float = 0.0,
     passes: int = 4,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Merge chains of beam-order neighbours that pass the test; refit from summed moments.
@@ -46,8 +47,13 @@ def merge_adjacent(
     ``m`` ``(6, L)`` line moments, ``first`` / ``last`` ``(L,)`` point index of each line's first
     and last inlier, lines sorted by ``first``. Neighbours merge when at most ``gap_beams`` beams
     lie between them, their facing endpoints are within ``gap`` m plus the adaptive beam spacing,
-    and ``chi2`` bounds the Mahalanobis distance of their ``(rho, alpha)``.
+    and no other run (an occluder) lies between their runs; and either ``chi2`` bounds the
+    Mahalanobis distance of their ``(rho, alpha)`` or the fit of their points together has an rms
+    of at most ``rms`` m (``rms`` 0: chi-square only).
     """
+    run_of = np.zeros(pts.x.shape[0], dtype=np.intp)
+    run_of[pts.run_start[1:]] = 1
+    run_of = np.cumsum(run_of)
     for _ in range(passes):
         n_lines = m.shape[1]
         if n_lines < 2:
@@ -63,12 +69,17 @@ def merge_adjacent(
         rmin = np.minimum(pts.r[fk], pts.r[lj])
         thr = gap + rmin * np.sin(dth) / np.sin(lam - dth)
         near = (db <= gap_beams) & (dx * dx + dy * dy <= thr * thr)
+        # across runs only from one run to the next: no other run (an occluder) in between
+        near &= run_of[fk] - run_of[lj] <= 1
         if not near.any():
             break
         fit = Fit(m)
         cov = fit.covariance(sigma_min)
         ok = near.copy()
-        ok[near] = _chi2(fit, cov, j[near], k[near]) <= chi2
+        jn, kn = j[near], k[near]
+        ok[near] = _chi2(fit, cov, jn, kn) <= chi2
+        if rms > 0.0:
+            ok[near] |= Fit(m[:, jn] + m[:, kn]).rms <= rms
         if not ok.any():
             break
         starts = np.flatnonzero(np.concatenate(([True], ~ok)))

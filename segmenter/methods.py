@@ -13,6 +13,7 @@ import numpy as np
 
 from driver.errors import SegmenterError
 
+from .corners import settle_corners
 from .fit import Fit, moments
 from .line import Line
 from .merge import merge_adjacent
@@ -84,6 +85,7 @@ class _Base:
             gap=p.merge_gap,
             lam=self._lam,
             sigma_min=p.sigma_min,
+            rms=p.merge_rms,
         )
 
     def _lines(self, pts: Points, m: np.ndarray, first: np.ndarray, last: np.ndarray) -> list[Line]:
@@ -101,6 +103,8 @@ class _Base:
         ex, ey = xl - dl * c, yl - dl * s
         alpha = np.where(fit.alpha <= -math.pi, fit.alpha + 2.0 * math.pi, fit.alpha)
         keep = np.isfinite(rho) & np.isfinite(alpha) & (m[0] >= self._n_min(pts))
+        if self.params.max_rms > 0.0:
+            keep &= fit.rms <= self.params.max_rms
         if self.params.min_length > 0.0:
             keep &= np.hypot(ex - sx, ey - sy) >= self.params.min_length
         out: list[Line] = []
@@ -125,36 +129,61 @@ class _Base:
         return out
 
     def _from_inliers(
-        self, pts: Points, inliers: np.ndarray, line_of: np.ndarray
+        self,
+        pts: Points,
+        inliers: np.ndarray,
+        line_of: np.ndarray,
+        eps: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Moments ``(6, L)`` and first / last inlier point of lines given by their inliers.
+
+        Lines come out in beam order. With ``eps`` ``(P,)``, corners are settled first
+        (:func:`~segmenter.corners.settle_corners`). A point that is an inlier of two lines (a
+        split vertex) stays only in the nearer one.
+        """
         if inliers.shape[0] == 0:
             e = np.empty(0, dtype=np.intp)
             return np.empty((6, 0)), e, e
         idx, ofs = _group_lines(inliers, line_of)
         m = moments(pts.x, pts.y, idx, ofs)
-        # a split vertex may be an inlier of both its lines: keep it in the nearer one
+        first = np.minimum.reduceat(idx, ofs)
+        last = np.maximum.reduceat(idx, ofs)
+        order = np.argsort(first, kind="stable")
+        rank = np.empty_like(order)
+        rank[order] = np.arange(order.shape[0])
+        line_of = rank[line_of]
+        s = np.argsort(line_of, kind="stable")
+        idx, line_of = idx[s], line_of[s]
+        m, first, last = m[:, order], first[order], last[order]
+        fit = Fit(m)
+        changed = False
+        if eps is not None:
+            idx, line_of = settle_corners(
+                pts, idx, line_of, fit, first, last, eps, reach=self.params.corner_reach
+            )
+            changed = True
         order = np.argsort(idx, kind="stable")
         si = idx[order]
         dup = np.flatnonzero(si[1:] == si[:-1])
         if dup.shape[0]:
             a, b = order[dup], order[dup + 1]
-            fit = Fit(m)
             pa, pb = line_of[a], line_of[b]
             xp, yp = pts.x[si[dup]], pts.y[si[dup]]
             drop = np.where(fit.distance(pa, xp, yp) > fit.distance(pb, xp, yp), a, b)
             keep = np.ones(idx.shape[0], dtype=bool)
             keep[drop] = False
             idx, line_of = idx[keep], line_of[keep]
+            changed = True
+        if changed:
             counts = np.bincount(line_of, minlength=m.shape[1])
             alive = counts > 0
             line_of = (np.cumsum(alive) - 1)[line_of]
             counts = counts[alive]
             ofs = np.cumsum(counts) - counts
             m = moments(pts.x, pts.y, idx, ofs)
-        first = np.minimum.reduceat(idx, ofs)
-        last = np.maximum.reduceat(idx, ofs)
-        order = np.argsort(first, kind="stable")
-        return m[:, order], first[order], last[order]
+            first = np.minimum.reduceat(idx, ofs)
+            last = np.maximum.reduceat(idx, ofs)
+        return m, first, last
 
     def _split(self, pts: Points, robust: bool) -> tuple[np.ndarray, np.ndarray]:
         p = self.params
@@ -194,7 +223,7 @@ class HybridSegmenter(_Base):
             rounds=p.max_rounds,
             rng=self.rng,
         )
-        m, first, last = self._from_inliers(pts, inliers, line_of)
+        m, first, last = self._from_inliers(pts, inliers, line_of, eps)
         m, first, last = self._merge(pts, m, first, last)
         return self._lines(pts, m, first, last)
 

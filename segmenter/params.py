@@ -30,21 +30,24 @@ class Params:
     d_max: float = 0.05  # m, split threshold at range 0 ...
     d_max_per_m: float = 0.002  # ... growing by this much per metre of range
     # --- RANSAC ------------------------------------------------------------------------------
-    eps: float = 0.04  # m, inlier distance at range 0 ...
-    eps_per_m: float = 0.002  # ... growing by this much per metre of range
+    eps: float = 0.03  # m, inlier distance at range 0 ...
+    eps_per_m: float = 0.001  # ... growing by this much per metre of range
     n_min: int = 8  # inliers for a line at 0.5 deg (scaled with the step) ...
     n_min_floor: int = 6  # ... but never fewer than this
     s: float = 0.99  # probability that one trial draws two inliers
-    e: float = 0.4  # outlier fraction assumed inside a split subset
+    e: float = 0.3  # outlier fraction assumed inside a split subset
     e_scan: float = 0.8  # outlier fraction assumed by the whole-scan RANSAC baseline
     max_rounds: int = 4  # RANSAC rounds per subset (one line accepted per round)
+    corner_reach: float = 0.15  # m, corners: intersection this near both facing line ends
     # --- merge -------------------------------------------------------------------------------
     merge_chi2: float = 9.21  # chi-square(2 dof) bound on the (rho, alpha) difference (99 %)
+    merge_rms: float = 0.0  # m, ... or when the merged fit's rms stays within this
     merge_gap_beams: int = 4  # beams allowed between merged pieces at 0.5 deg (scaled)
     merge_gap: float = 0.3  # m, endpoint gap allowed between merged pieces (plus beam spacing)
     sigma_min: float = 0.008  # m, floor of the per-point noise used in the covariances
     # --- output ------------------------------------------------------------------------------
     min_length: float = 0.0  # m, shorter lines are dropped
+    max_rms: float = 0.0  # m, lines fitting worse than this are dropped (0: keep all)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -58,7 +61,16 @@ class Params:
         for name in ("d_max", "eps"):
             if getattr(self, name) <= 0:
                 raise SegmenterError(f"{name} must be > 0")
-        for name in ("d_max_per_m", "eps_per_m", "gap_sigma", "merge_gap", "min_length"):
+        for name in (
+            "d_max_per_m",
+            "eps_per_m",
+            "gap_sigma",
+            "merge_gap",
+            "merge_rms",
+            "min_length",
+            "corner_reach",
+            "max_rms",
+        ):
             if getattr(self, name) < 0:
                 raise SegmenterError(f"{name} must be >= 0")
         if not 0.0 < self.s < 1.0 or not 0.0 <= self.e < 1.0 or not 0.0 <= self.e_scan < 1.0:

@@ -45,7 +45,7 @@ class Points:
 
     ``beam`` ``(P,)`` int: index into the input arrays; ``x``, ``y``, ``r`` ``(P,)`` float64 m;
     ``theta`` ``(P,)`` rad. Runs of consecutive valid beams are ``[run_start[k], run_end[k])``.
-    ``step`` is the median angular step of the input (rad).
+    ``step`` is the angular step of the input (rad).
     """
 
     beam: np.ndarray
@@ -114,8 +114,10 @@ def prepare(
 ) -> Points:
     """Valid beams of a scan as points with their runs.
 
-    Runs of at most ``isolated_max`` points (single spurious returns, mixed pixels between two
-    depth levels) are dropped and the runs recomputed, so a wall is not cut by them.
+    Runs of at most ``isolated_max`` points (a spurious return, a mixed pixel between two depth
+    levels: points far from both neighbours) are dropped and the runs recomputed, so a wall is
+    not cut by them. Longer runs in front of a wall (a post, a chair leg seen by two beams) stay:
+    they are real occluders.
     """
     r_in, a_in = check_input(ranges, angles)
     theta_all = cache.update(a_in)
@@ -135,12 +137,13 @@ def prepare(
     brk = breaks(x, y, r, theta, lam, gap_sigma)
     start, end = _runs(brk, n)
     if isolated_max > 0:
-        short = (end - start) <= isolated_max
+        lens = end - start
+        short = lens <= isolated_max
         if short.any():
-            drop = np.zeros(n + 1, dtype=np.int8)
-            np.add.at(drop, start[short], 1)
-            np.add.at(drop, end[short], -1)
-            keep = np.cumsum(drop[:-1]) == 0
+            keep = np.ones(n, dtype=bool)
+            for j in range(isolated_max):
+                sj = short & (lens > j)
+                keep[start[sj] + j] = False
             beam, x, y, r, theta = beam[keep], x[keep], y[keep], r[keep], theta[keep]
             n = beam.shape[0]
             if n == 0:

@@ -41,60 +41,60 @@ def split(
     ``robust`` only points that have a neighbour beyond the threshold on the same side count, so
     an isolated outlier never splits. The vertex ends one half and starts the other.
     Returns the final ``(start, end)`` sorted by start.
+
+    The scan is kept as one polyline: a boolean vertex mark per point (segment ends and split
+    vertices); each pass measures every point against the chord of the polyline edge it lies on
+    and marks at most one new vertex per edge. Points outside the given segments never count.
     """
-    done_s: list[np.ndarray] = []
-    done_e: list[np.ndarray] = []
-    s = np.asarray(start)
-    e = np.asarray(end)
-    while s.shape[0]:
-        short = (e - s) < 3
-        if short.any():
-            done_s.append(s[short])
-            done_e.append(e[short])
-            s = s[~short]
-            e = e[~short]
-            if not s.shape[0]:
-                break
-        idx, lab, ofs = concat_ranges(s, e)
-        xs = x[s]
-        ys = y[s]
-        nx = ys - y[e - 1]
-        ny = x[e - 1] - xs
+    n = x.shape[0]
+    if start.shape[0] == 0:
+        return start, end
+    vert = np.zeros(n, dtype=bool)
+    vert[start] = True
+    vert[end - 1] = True
+    mark = np.zeros(n + 1, dtype=np.int8)
+    np.add.at(mark, start, 1)
+    np.add.at(mark, end, -1)
+    alive = np.cumsum(mark[:-1]) > 0
+    thr = np.where(alive, threshold, np.inf)
+    q = np.zeros(n, dtype=bool)
+    while True:
+        v = np.flatnonzero(vert)
+        lab = np.cumsum(vert) - 1
+        b = np.empty_like(v)
+        b[:-1] = v[1:]
+        b[-1] = v[-1]
+        xa = x[v]
+        ya = y[v]
+        nx = ya - y[b]
+        ny = x[b] - xa
         inv = 1.0 / np.maximum(np.hypot(nx, ny), 1e-12)
         nx *= inv
         ny *= inv
-        d = (x[idx] - xs[lab]) * nx[lab] + (y[idx] - ys[lab]) * ny[lab]
+        c = nx * xa + ny * ya
+        d = x * nx[lab] + y * ny[lab] - c[lab]
         ad = np.abs(d)
-        over = ad > threshold[idx]
         if robust:
-            pos = over & (d > 0)
-            neg = over & (d < 0)
-            pair = ((pos[1:] & pos[:-1]) | (neg[1:] & neg[:-1])) & (lab[1:] == lab[:-1])
-            q = np.zeros_like(over)
+            sg = np.where(ad > thr, np.sign(d), 0.0)
+            pair = (sg[1:] == sg[:-1]) & (sg[1:] != 0.0)
             q[1:] = pair
+            q[0] = False
             q[:-1] |= pair
         else:
-            q = over
+            q = ad > thr
         score = np.where(q, ad, 0.0)
-        smax = np.maximum.reduceat(score, ofs)
-        go = smax > 0.0
-        if not go.all():
-            done_s.append(s[~go])
-            done_e.append(e[~go])
-            if not go.any():
-                break
-        cand = np.flatnonzero(q & (score == smax[lab]))
-        cl = lab[cand]
-        first = np.ones(cand.shape[0], dtype=bool)
-        first[1:] = cl[1:] != cl[:-1]
-        v = idx[cand[first]]
-        k = cl[first]
-        s = np.concatenate((s[k], v))
-        e = np.concatenate((v + 1, e[k]))
-    if not done_s:
-        empty = np.empty(0, dtype=np.intp)
-        return empty, empty
-    fs = np.concatenate(done_s)
-    fe = np.concatenate(done_e)
-    order = np.argsort(fs, kind="stable")
-    return fs[order], fe[order]
+        smax = np.maximum.reduceat(score, v)
+        hit = np.flatnonzero((score == smax[lab]) & q)
+        if hit.shape[0] == 0:
+            break
+        lh = lab[hit]
+        first = np.ones(hit.shape[0], dtype=bool)
+        first[1:] = lh[1:] != lh[:-1]
+        vert[hit[first]] = True
+    v = np.flatnonzero(vert)
+    # edges between consecutive vertices of one segment (not from one segment to the next)
+    a = v[:-1]
+    b = v[1:]
+    seg = np.searchsorted(start, v, side="right")
+    keep = alive[a] & alive[b] & (seg[:-1] == seg[1:])
+    return a[keep], b[keep] + 1

@@ -88,12 +88,26 @@ def test_collinear_pieces_across_a_small_gap_merge() -> None:
     a = ANG[(ANG > -1.0) & (ANG < 1.0)]
     r = cast([((3.0, -6.0), (3.0, 6.0))], a, sigma=0.01, seed=5)
     k = a.shape[0] // 2
-    r[k : k + 2] = np.nan  # two beams without echo
-    r[k + 2 : k + 4] = (1.0, 1.01)  # and two spurious returns next to them
+    r[k : k + 3] = np.nan  # three beams without echo
+    r[k + 3] = 1.0  # and a spurious return next to them
     lines = make_segmenter("hybrid", rng=0)(r, a)
     assert len(lines) == 1
     assert lines[0].first_beam == 0 and lines[0].last_beam == a.shape[0] - 1
     assert lines[0].rho == pytest.approx(3.0, abs=0.01)
+
+
+def test_a_post_in_front_of_a_wall_is_an_occluder_not_a_gap() -> None:
+    # a 5 cm post 1 m in front of the wall hides a few beams: the wall is seen as two pieces
+    a = ANG[(ANG > -1.0) & (ANG < 1.0)]
+    wall = ((3.0, -6.0), (3.0, 6.0))
+    post = ((2.0, -0.025), (2.0, 0.025))
+    r = cast([wall, post], a, sigma=0.005, seed=10)
+    hidden = np.flatnonzero(r < 2.5)
+    assert 2 <= hidden.shape[0] <= 4
+    lines = sorted(make_segmenter("hybrid", rng=0)(r, a), key=lambda ln: ln.first_beam)
+    assert len(lines) == 2
+    assert lines[0].last_beam == hidden[0] - 1 and lines[1].first_beam == hidden[-1] + 1
+    assert all(ln.rho == pytest.approx(3.0, abs=0.01) for ln in lines)
 
 
 def test_far_grazing_wall_stays_one_line() -> None:

@@ -1,0 +1,74 @@
+"""Corner settling: points near a corner go to the line on their side of the intersection.
+
+RANSAC inside a split subset takes every point within ``eps`` of its line, so a subset whose
+split vertex landed a few beams past a corner keeps the first points of the next wall. Where two
+neighbouring lines meet (they intersect near their facing ends), the bearing of the intersection
+divides the points: those beyond it move to the other line when they are its inliers, otherwise
+they are dropped.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .fit import Fit
+from .points import Points
+
+
+def settle_corners(
+    pts: Points,
+    idx: np.ndarray,
+    line_of: np.ndarray,
+    fit: Fit,
+    first: np.ndarray,
+    last: np.ndarray,
+    eps: np.ndarray,
+    *,
+    reach: float,
+    min_sin: float = 0.25,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Reassign inliers across the corners of beam-order neighbouring lines.
+
+    ``idx`` ``(T,)`` inlier point indices grouped by ``line_of`` (lines numbered in beam order),
+    ``fit`` their fits, ``first`` / ``last`` ``(L,)`` each line's first / last inlier point,
+    ``eps`` ``(P,)`` inlier distance (m). Two neighbours form a corner when the sine of their
+    angle exceeds ``min_sin`` and their intersection is within ``reach`` m (plus 2 % of the
+    range) of both facing end points. Returns the new ``(idx, line_of)``, same grouping.
+    """
+    n_lines = fit.rho.shape[0]
+    if n_lines < 2:
+        return idx, line_of
+    c, s, rho = fit.cos, fit.sin, fit.rho
+    det = c[:-1] * s[1:] - s[:-1] * c[1:]
+    ok = np.abs(det) > min_sin
+    if not ok.any():
+        return idx, line_of
+    inv = 1.0 / np.where(ok, det, 1.0)
+    cx = (rho[:-1] * s[1:] - rho[1:] * s[:-1]) * inv
+    cy = (c[:-1] * rho[1:] - c[1:] * rho[:-1]) * inv
+    lj = last[:-1]
+    fk = first[1:]
+    lim = reach + 0.02 * pts.r[lj]
+    ok &= np.hypot(cx - pts.x[lj], cy - pts.y[lj]) < lim
+    ok &= np.hypot(cx - pts.x[fk], cy - pts.y[fk]) < lim
+    if not ok.any():
+        return idx, line_of
+    phi = np.arctan2(cy, cx)
+    after = np.full(n_lines, np.inf)
+    after[:-1] = np.where(ok, phi, np.inf)
+    before = np.full(n_lines, -np.inf)
+    before[1:] = np.where(ok, phi, -np.inf)
+    th = pts.theta[idx]
+    fwd = th > after[line_of]
+    back = th < before[line_of]
+    moved = fwd | back
+    if not moved.any():
+        return idx, line_of
+    new = line_of + fwd - back
+    mi = idx[moved]
+    keep = np.ones(idx.shape[0], dtype=bool)
+    keep[moved] = fit.distance(new[moved], pts.x[mi], pts.y[mi]) < eps[mi]
+    idx = idx[keep]
+    new = new[keep]
+    order = np.argsort(new * (pts.x.shape[0] + 1) + idx, kind="stable")
+    return idx[order], new[order]
