@@ -80,9 +80,10 @@ class SceneMap:
         )
 
     def path(
-        self, spacing: float = 0.05, *, turn_step: float = math.radians(2.0), loop: str = "bounce"
+        self, spacing: float = 0.02, *, turn_step: float = math.radians(1.0), loop: str = "bounce"
     ) -> tuple[Pose, ...]:
-        """A walk through :attr:`poses` (see :func:`interpolate_path`). The built-in scenes'
+        """A walk through :attr:`poses` (see :func:`interpolate_path`); by default 2 cm and 1 deg
+        per pose, i.e. 1 m/s and 50 deg/s at one pose per scan at 50 Hz. The built-in scenes'
         poses are chosen so that the straight legs between consecutive poses stay in free space,
         hence the default ``loop="bounce"``: there and back."""
         return interpolate_path(self.poses, spacing, turn_step=turn_step, loop=loop)
