@@ -7,6 +7,7 @@ groups is adding their columns and refitting.
 from __future__ import annotations
 
 import math
+from functools import cached_property
 
 import numpy as np
 
@@ -25,38 +26,93 @@ def moments(x: np.ndarray, y: np.ndarray, idx: np.ndarray, offset: np.ndarray) -
     return np.add.reduceat(stack, offset, axis=1)
 
 
-class Fit:
-    """TLS fits of ``G`` groups: ``rho``, ``alpha``, ``rms``, ``cos``, ``sin`` ``(G,)``."""
+def label_moments(
+    x: np.ndarray, y: np.ndarray, idx: np.ndarray, label: np.ndarray, n_groups: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Moments ``(6, G)`` and first / last point index ``(G,)`` of groups given by labels.
 
-    __slots__ = ("alpha", "cos", "mean_sq", "n", "rho", "rms", "s_uu", "sin", "u_c")
+    ``idx`` ``(T,)`` point indices, ``label`` ``(T,)`` their group in ``0..n_groups-1`` (any
+    order). Empty groups have zero moments, ``first`` = ``len(x)`` and ``last`` = -1.
+    """
+    px = x[idx]
+    py = y[idx]
+    m = np.empty((6, n_groups))
+    m[0] = np.bincount(label, minlength=n_groups)
+    m[1] = np.bincount(label, px, n_groups)
+    m[2] = np.bincount(label, py, n_groups)
+    m[3] = np.bincount(label, px * px, n_groups)
+    m[4] = np.bincount(label, px * py, n_groups)
+    m[5] = np.bincount(label, py * py, n_groups)
+    first = np.full(n_groups, x.shape[0], dtype=np.intp)
+    np.minimum.at(first, label, idx)
+    last = np.full(n_groups, -1, dtype=np.intp)
+    np.maximum.at(last, label, idx)
+    return m, first, last
+
+
+class Fit:
+    """TLS fits of ``G`` groups from moments ``(6, G)``.
+
+    ``rho`` (m, >= 0), ``cos``/``sin`` of the normal angle are computed at once; ``alpha`` (rad),
+    ``rms`` (m) and the covariance terms on first use.
+    """
 
     def __init__(self, m: np.ndarray) -> None:
         n = m[0]
-        mx = m[1] / n
-        my = m[2] / n
-        cxx = m[3] / n - mx * mx
-        cxy = m[4] / n - mx * my
-        cyy = m[5] / n - my * my
-        half = 0.5 * (cxx + cyy)
-        rad = np.hypot(0.5 * (cxx - cyy), cxy)
+        inv = 1.0 / n
+        mx = m[1] * inv
+        my = m[2] * inv
+        cxx = m[3] * inv - mx * mx
+        cxy = m[4] * inv - mx * my
+        cyy = m[5] * inv - my * my
         a = 0.5 * np.arctan2(-2.0 * cxy, cyy - cxx)
         c = np.cos(a)
         s = np.sin(a)
         rho = mx * c + my * s
-        neg = rho < 0
-        rho = np.abs(rho)
-        c = np.where(neg, -c, c)
-        s = np.where(neg, -s, s)
-        a = np.arctan2(s, c)
+        flip = rho < 0
+        np.negative(c, out=c, where=flip)
+        np.negative(s, out=s, where=flip)
+        np.abs(rho, out=rho)
         self.n = n
         self.rho = rho
-        self.alpha = a
         self.cos = c
         self.sin = s
-        self.mean_sq = np.maximum(half - rad, 0.0)
-        self.rms = np.sqrt(self.mean_sq)
-        self.s_uu = n * (half + rad)  # sum of squared along-line offsets from the centroid
-        self.u_c = -mx * s + my * c  # centroid position along the line (m)
+        self._c = (mx, my, cxx, cxy, cyy)
+
+    @cached_property
+    def alpha(self) -> np.ndarray:
+        """``(G,)`` normal angle in rad, in ``[-pi, pi]``."""
+        return np.arctan2(self.sin, self.cos)
+
+    @cached_property
+    def _spread(self) -> tuple[np.ndarray, np.ndarray]:
+        _, _, cxx, cxy, cyy = self._c
+        half = 0.5 * (cxx + cyy)
+        rad = np.hypot(0.5 * (cxx - cyy), cxy)
+        return half, rad
+
+    @cached_property
+    def mean_sq(self) -> np.ndarray:
+        """``(G,)`` mean squared orthogonal residual (m^2)."""
+        half, rad = self._spread
+        return np.maximum(half - rad, 0.0)
+
+    @cached_property
+    def rms(self) -> np.ndarray:
+        """``(G,)`` rms orthogonal residual (m)."""
+        return np.sqrt(self.mean_sq)
+
+    @cached_property
+    def s_uu(self) -> np.ndarray:
+        """``(G,)`` sum of squared along-line offsets from the centroid (m^2)."""
+        half, rad = self._spread
+        return self.n * (half + rad)
+
+    @cached_property
+    def u_c(self) -> np.ndarray:
+        """``(G,)`` centroid position along the line direction ``(-sin, cos)`` (m)."""
+        mx, my = self._c[0], self._c[1]
+        return my * self.cos - mx * self.sin
 
     def distance(self, g: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Unsigned distances of points ``(x, y)`` to the lines ``g`` (same shapes)."""

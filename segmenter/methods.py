@@ -14,7 +14,7 @@ import numpy as np
 from driver.errors import SegmenterError
 
 from .corners import settle_corners
-from .fit import Fit, moments
+from .fit import Fit, label_moments, moments
 from .line import Line
 from .merge import merge_adjacent
 from .params import Params, ransac_trials, scaled_count
@@ -31,13 +31,6 @@ class Segmenter(Protocol):
     """``(ranges (N,) m, angles (N,) rad) -> list[Line]``."""
 
     def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]: ...
-
-
-def _group_lines(inliers: np.ndarray, line_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Offsets of each line's inliers (``line_of`` sorted) and the line's inliers."""
-    n = int(line_of[-1]) + 1
-    counts = np.bincount(line_of, minlength=n)
-    return inliers, np.cumsum(counts) - counts
 
 
 class _Base:
@@ -137,52 +130,50 @@ class _Base:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Moments ``(6, L)`` and first / last inlier point of lines given by their inliers.
 
-        Lines come out in beam order. With ``eps`` ``(P,)``, corners are settled first
-        (:func:`~segmenter.corners.settle_corners`). A point that is an inlier of two lines (a
+        ``inliers`` ``(T,)`` point indices and ``line_of`` ``(T,)`` their line numbers (any
+        order). Lines come out in beam order. With ``eps`` ``(P,)``, corners are settled first
+        (:func:`~segmenter.corners.settle_corners`) and a point that is an inlier of two lines (a
         split vertex) stays only in the nearer one.
         """
         if inliers.shape[0] == 0:
             e = np.empty(0, dtype=np.intp)
             return np.empty((6, 0)), e, e
-        idx, ofs = _group_lines(inliers, line_of)
-        m = moments(pts.x, pts.y, idx, ofs)
-        first = np.minimum.reduceat(idx, ofs)
-        last = np.maximum.reduceat(idx, ofs)
+        n_lines = int(line_of.max()) + 1
+        m, first, last = label_moments(pts.x, pts.y, inliers, line_of, n_lines)
         order = np.argsort(first, kind="stable")
+        if eps is None:
+            return m[:, order], first[order], last[order]
         rank = np.empty_like(order)
-        rank[order] = np.arange(order.shape[0])
+        rank[order] = np.arange(n_lines)
         line_of = rank[line_of]
-        s = np.argsort(line_of, kind="stable")
-        idx, line_of = idx[s], line_of[s]
-        m, first, last = m[:, order], first[order], last[order]
-        fit = Fit(m)
-        changed = False
-        if eps is not None:
-            idx, line_of = settle_corners(
-                pts, idx, line_of, fit, first, last, eps, reach=self.params.corner_reach
-            )
-            changed = True
-        order = np.argsort(idx, kind="stable")
-        si = idx[order]
-        dup = np.flatnonzero(si[1:] == si[:-1])
+        fit = Fit(m[:, order])
+        idx, line_of = settle_corners(
+            pts,
+            inliers,
+            line_of,
+            fit,
+            first[order],
+            last[order],
+            eps,
+            reach=self.params.corner_reach,
+        )
+        # a point in two lines (a split vertex): keep it in the nearer one
+        count = np.bincount(idx, minlength=pts.x.shape[0])
+        dup = (count[idx] > 1).nonzero()[0]
         if dup.shape[0]:
-            a, b = order[dup], order[dup + 1]
-            pa, pb = line_of[a], line_of[b]
-            xp, yp = pts.x[si[dup]], pts.y[si[dup]]
-            drop = np.where(fit.distance(pa, xp, yp) > fit.distance(pb, xp, yp), a, b)
+            di = idx[dup]
+            dist = fit.distance(line_of[dup], pts.x[di], pts.y[di])
+            o = np.lexsort((dist, di))
+            worse = np.ones(o.shape[0], dtype=bool)
+            worse[0] = False
+            worse[1:] = di[o][1:] == di[o][:-1]
             keep = np.ones(idx.shape[0], dtype=bool)
-            keep[drop] = False
+            keep[dup[o[worse]]] = False
             idx, line_of = idx[keep], line_of[keep]
-            changed = True
-        if changed:
-            counts = np.bincount(line_of, minlength=m.shape[1])
-            alive = counts > 0
-            line_of = (np.cumsum(alive) - 1)[line_of]
-            counts = counts[alive]
-            ofs = np.cumsum(counts) - counts
-            m = moments(pts.x, pts.y, idx, ofs)
-            first = np.minimum.reduceat(idx, ofs)
-            last = np.maximum.reduceat(idx, ofs)
+        m, first, last = label_moments(pts.x, pts.y, idx, line_of, n_lines)
+        alive = m[0] > 0
+        if not alive.all():
+            m, first, last = m[:, alive], first[alive], last[alive]
         return m, first, last
 
     def _split(self, pts: Points, robust: bool) -> tuple[np.ndarray, np.ndarray]:

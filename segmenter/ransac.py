@@ -43,7 +43,7 @@ def ransac_groups(
     ``idx`` ``(T,)`` are point indices grouped by ``label`` ``(T,)`` (sorted, ``0..n_groups-1``,
     every group non-empty), ``eps`` ``(P,)`` the inlier distance per point (m).
     Returns ``(inliers, line_of)``: the inlier point indices of all lines, and for each the line
-    number; lines are numbered in order of discovery and each line's inliers are in beam order.
+    number (lines numbered in order of discovery; inliers grouped by round, not by line).
     """
     out_idx: list[np.ndarray] = []
     out_line: list[np.ndarray] = []
@@ -121,10 +121,7 @@ def ransac_groups(
     if not out_idx:
         empty = np.empty(0, dtype=np.intp)
         return empty, empty
-    inliers = np.concatenate(out_idx)
-    line_of = np.concatenate(out_line)
-    order = np.argsort(line_of, kind="stable")
-    return inliers[order], line_of[order]
+    return np.concatenate(out_idx), np.concatenate(out_line)
 
 
 def sequential_ransac(
