@@ -59,7 +59,7 @@ class Fit:
 
     def __init__(self, m: np.ndarray) -> None:
         n = m[0]
-        inv = 1.0 / n
+        inv = 1.0 / np.maximum(n, 1.0)  # an empty group fits the line x = 0
         mx = m[1] * inv
         my = m[2] * inv
         cxx = m[3] * inv - mx * mx

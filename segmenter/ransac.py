@@ -12,12 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .fit import Fit, moments
-
-
-def _group_offsets(label: np.ndarray, n_groups: int) -> tuple[np.ndarray, np.ndarray]:
-    counts = np.bincount(label, minlength=n_groups)
-    return counts, np.cumsum(counts) - counts
+from .fit import Fit, label_moments, moments
 
 
 def _relabel(label: np.ndarray, keep_group: np.ndarray) -> np.ndarray:
@@ -48,17 +43,17 @@ def ransac_groups(
     out_idx: list[np.ndarray] = []
     out_line: list[np.ndarray] = []
     n_lines = 0
-    counts, offset = _group_offsets(label, n_groups)
+    counts = np.bincount(label, minlength=n_groups)
     ok = counts >= n_min
     if not ok.all():
         m = ok[label]
         idx, label = idx[m], _relabel(label[m], ok)
         counts = counts[ok]
-        offset = np.cumsum(counts) - counts
     for _ in range(rounds):
         g = counts.shape[0]
         if g == 0:
             break
+        offset = np.cumsum(counts) - counts
         u = rng.random((2, trials, g))
         i1 = (u[0] * counts).astype(np.intp)
         i2 = (u[1] * (counts - 1)).astype(np.intp)
@@ -71,45 +66,41 @@ def ransac_groups(
         ny = x[b] - ax
         norm = np.hypot(nx, ny)
         good = norm > 1e-9
-        inv = np.where(good, 1.0 / np.where(good, norm, 1.0), 0.0)
+        inv = 1.0 / np.where(good, norm, 1.0)
         nx *= inv
         ny *= inv
         c = np.where(good, nx * ax + ny * ay, np.inf)
         px = x[idx]
         py = y[idx]
-        dist = np.abs(px * nx[:, label] + py * ny[:, label] - c[:, label])
-        inl = dist < eps[idx]
+        ep = eps[idx]
+        dist = px * np.repeat(nx, counts, axis=1)
+        dist += py * np.repeat(ny, counts, axis=1)
+        dist -= np.repeat(c, counts, axis=1)
+        inl = np.abs(dist, out=dist) < ep
         score = np.add.reduceat(inl, offset, axis=1, dtype=np.intp)
         best = np.argmax(score, axis=0)
         accept = score[best, np.arange(g)] >= n_min
         if not accept.any():
             break
-        take = inl[best[label], np.arange(idx.shape[0])] & accept[label]
-        # total least squares over the hypothesis' inliers, then inliers of that fit
-        tl = label[take]
-        tcount = np.bincount(tl, minlength=g)
-        fitted = tcount > 0
-        fo = np.cumsum(tcount) - tcount
-        fit = Fit(moments(x, y, idx[take], fo[fitted]))
-        gi = np.cumsum(fitted) - 1
-        on = accept[label] & fitted[label]
-        d2 = np.full(idx.shape[0], np.inf)
-        d2[on] = fit.distance(gi[label[on]], px[on], py[on])
-        take = d2 < eps[idx]
-        tl = label[take]
-        tcount = np.bincount(tl, minlength=g)
-        accept &= tcount >= n_min
-        take &= accept[label]
-        if not accept.any():
+        acc = np.repeat(accept, counts)
+        take = inl[np.repeat(best, counts), np.arange(idx.shape[0])] & acc
+        # total least squares over the hypothesis' inliers, then the inliers of that fit
+        fm, _, _ = label_moments(x, y, idx[take], label[take], g)
+        fit = Fit(fm)
+        take = (fit.distance(label, px, py) < ep) & acc
+        tcount = np.bincount(label[take], minlength=g)
+        good_line = accept & (tcount >= n_min)
+        if not good_line.all():
+            take &= good_line[label]
+        if not good_line.any():
             break
-        line_no = np.cumsum(accept) - 1 + n_lines
+        line_no = np.cumsum(good_line) - 1 + n_lines
         out_idx.append(idx[take])
         out_line.append(line_no[label[take]])
-        n_lines += int(accept.sum())
-        # the rest of the accepted groups goes on to the next round
-        rest = ~take & accept[label]
-        rl = label[rest]
-        rcount = np.bincount(rl, minlength=g)
+        n_lines += int(good_line.sum())
+        # the rest of the groups that gave a line goes on to the next round
+        rest = ~take & good_line[label]
+        rcount = np.bincount(label[rest], minlength=g)
         more = rcount >= n_min
         if not more.any():
             break
@@ -117,7 +108,6 @@ def ransac_groups(
         idx = idx[keep]
         label = _relabel(label[keep], more)
         counts = rcount[more]
-        offset = np.cumsum(counts) - counts
     if not out_idx:
         empty = np.empty(0, dtype=np.intp)
         return empty, empty

@@ -52,17 +52,24 @@ def split(
     vert = np.zeros(n, dtype=bool)
     vert[start] = True
     vert[end - 1] = True
+    vert[0] = True  # so every point lies on an edge (points outside segments never count)
     mark = np.zeros(n + 1, dtype=np.int8)
-    np.add.at(mark, start, 1)
-    np.add.at(mark, end, -1)
+    mark[start] = 1
+    mark[end] -= 1
     alive = np.cumsum(mark[:-1]) > 0
     thr = np.where(alive, threshold, np.inf)
+    nthr = -thr
     q = np.zeros(n, dtype=bool)
+    bound = np.empty(0, dtype=np.intp)
     while True:
-        v = np.flatnonzero(vert)
-        lab = np.cumsum(vert) - 1
-        b = np.empty_like(v)
-        b[:-1] = v[1:]
+        v = vert.nonzero()[0]
+        k = v.shape[0]
+        if bound.shape[0] != k + 1:
+            bound = np.empty(k + 1, dtype=np.intp)
+        bound[:k] = v
+        bound[k] = n
+        lens = bound[1:] - v
+        b = bound[1:].copy()
         b[-1] = v[-1]
         xa = x[v]
         ya = y[v]
@@ -72,25 +79,22 @@ def split(
         nx *= inv
         ny *= inv
         c = nx * xa + ny * ya
-        d = x * nx[lab] + y * ny[lab] - c[lab]
-        ad = np.abs(d)
+        d = x * np.repeat(nx, lens) + y * np.repeat(ny, lens) - np.repeat(c, lens)
         if robust:
-            sg = np.where(ad > thr, np.sign(d), 0.0)
-            pair = (sg[1:] == sg[:-1]) & (sg[1:] != 0.0)
+            pos = d > thr
+            neg = d < nthr
+            pair = (pos[1:] & pos[:-1]) | (neg[1:] & neg[:-1])
             q[1:] = pair
-            q[0] = False
             q[:-1] |= pair
         else:
-            q = ad > thr
-        score = np.where(q, ad, 0.0)
+            q = (d > thr) | (d < nthr)
+        score = np.abs(d)
+        score *= q
         smax = np.maximum.reduceat(score, v)
-        hit = np.flatnonzero((score == smax[lab]) & q)
+        hit = ((score == np.repeat(smax, lens)) & q).nonzero()[0]
         if hit.shape[0] == 0:
             break
-        lh = lab[hit]
-        first = np.ones(hit.shape[0], dtype=bool)
-        first[1:] = lh[1:] != lh[:-1]
-        vert[hit[first]] = True
+        vert[hit] = True
     v = np.flatnonzero(vert)
     # edges between consecutive vertices of one segment (not from one segment to the next)
     a = v[:-1]
