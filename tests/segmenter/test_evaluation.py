@@ -236,3 +236,139 @@ def test_an_oracle_segmenter_scores_perfectly_on_a_synthetic_scan():
         assert tally.angle_error_deg < 1e-6 and tally.offset_error < 1e-9
         # inlier points: noise of 12 mm, mean |N(0, s)| = 0.8 s, fewer if outliers slip in
         assert 0.005 < tally.paper_metric < 0.015
+
+
+# --- scanseg eval ---------------------------------------------------------------------------
+
+
+def _strip_timing(doc):
+    if isinstance(doc, dict):
+        return {k: _strip_timing(v) for k, v in doc.items() if k != "ms_per_scan"}
+    if isinstance(doc, list):
+        return [_strip_timing(v) for v in doc]
+    return doc
+
+
+def test_eval_cli_json_is_complete_and_deterministic(capsys):
+    import json
+
+    from service.cli.main import main
+
+    argv = [
+        "eval",
+        "--suite",
+        "quick",
+        "--json",
+        "--method",
+        "hybrid",
+        "--method",
+        "ransac",
+        "--seed",
+        "3",
+    ]
+    assert main(argv) == 0
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    assert "eval: " in err and "(100%)" in err  # progress on stderr, not a tty here
+    assert doc["suite"] == "quick" and doc["seed"] == 3
+    assert doc["methods"] == ["hybrid", "ransac"]
+    assert doc["config"]["scans_per_method"] == 4 * 2 * 2 * 2
+    rows = doc["rows"]
+    assert {(r["method"], r["beams"], r["spurious"]) for r in rows} == {
+        (m, b, s) for m in ("hybrid", "ransac") for b in (271, 541) for s in (0.0, 0.05)
+    }
+    for r in rows:
+        assert r["scans"] == 8 and r["expected"] > 0
+        assert 0.0 <= r["true_pos"] <= 1.0 and 0.0 <= r["false_pos"] <= 1.0
+        assert r["ms_per_scan"] > 0
+    # totals are sums of the rows
+    hy = [r for r in rows if r["method"] == "hybrid"]
+    (tot,) = [t for t in doc["by_method"] if t["method"] == "hybrid"]
+    assert tot["expected"] == sum(r["expected"] for r in hy)
+    assert tot["true_pos"] == pytest.approx(sum(r["matched"] for r in hy) / tot["expected"])
+    assert {t["scene"] for t in doc["by_scene"]} == {"office", "corridor", "hall", "lab"}
+    assert main(argv) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert _strip_timing(again) == _strip_timing(doc)
+
+
+def test_eval_cli_table_and_usage_errors(capsys):
+    from service.cli.main import main
+
+    assert main(["eval", "--suite", "quick", "--method", "split", "--poses", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "TruePos" in out and "FalsePos" in out and "ms/scan" in out
+    assert out.count("\nsplit ") >= 4 + 1 + 4
+    assert main(["eval", "--method", "magic"]) == 2
+    assert "unknown method 'magic'" in capsys.readouterr().err
+    assert main(["eval", "--suite", "nope"]) == 2
+    assert main(["eval", "--seed", "-1"]) == 2
+
+
+def test_suite_uses_the_same_poses_for_every_configuration():
+    from service.cli.eval import SUITES, make_cases
+
+    cases = list(make_cases(SUITES["quick"], seed=5))
+    assert len(cases) == SUITES["quick"].n_scans
+    office = [c for c in cases if c.scene == "office"]
+    poses: dict[tuple, list] = {}
+    for c in office:
+        poses.setdefault((c.beams, c.spurious), []).append(c.scan.pose)
+    assert len(poses) == 4
+    first = next(iter(poses.values()))
+    assert all(p == first for p in poses.values())
+    again = list(make_cases(SUITES["quick"], seed=5))
+    np.testing.assert_array_equal(again[3].scan.ranges, cases[3].scan.ranges)
+    other = list(make_cases(SUITES["quick"], seed=6))
+    assert other[0].scan.pose != cases[0].scan.pose
+
+
+def test_run_suite_with_a_local_segmenter():
+    """The harness works with any segmenter of the API: here a crude one that fits one line
+    through each run of 10 consecutive valid beams."""
+    from service.cli.eval import Suite, run_suite
+
+    def factory(method, rng):
+        def segment(ranges, angles):
+            out = []
+            ok = np.isfinite(ranges)
+            for i in range(0, len(ranges) - 9, 10):
+                if ok[i : i + 10].all():
+                    r, a = ranges[i : i + 10], angles[i : i + 10]
+                    s = (float(r[0] * np.cos(a[0])), float(r[0] * np.sin(a[0])))
+                    e = (float(r[-1] * np.cos(a[-1])), float(r[-1] * np.sin(a[-1])))
+                    out.append(line(s, e, i, i + 9))
+            return out
+
+        return segment
+
+    suite = Suite("tiny", scenes=("corridor",), beams=(541,), spurious=(0.0,), poses=2)
+    res = run_suite(suite, ["chunks"], factory, seed=1)
+    t = res.by_config[("chunks", 541, 0.0)]
+    assert t.scans == 2 and t.expected > 0 and t.extracted > 0
+    assert t.matched < t.expected  # 10-beam chunks rarely cover half a wall
+    assert res.by_method["chunks"] == t == res.by_scene[("chunks", "corridor")]
+
+
+def test_progress_bar_on_a_terminal_and_in_a_log():
+    import io
+
+    from service.cli.eval import Progress
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    tty = Tty()
+    p = Progress(3, tty)
+    for _ in range(3):
+        p.step("hybrid office 541 2%")
+    p.done()
+    text = tty.getvalue()
+    assert text.startswith("\r[") and "3/3" in text and text.endswith("\n")
+    log = io.StringIO()
+    p = Progress(20, log)
+    for _ in range(20):
+        p.step()
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 10 and lines[-1].startswith("eval: 20/20 scans (100%)")

@@ -1,0 +1,350 @@
+"""``scanseg eval``: accuracy of every segmentation method against ground truth.
+
+A suite is made with the fake sensor's scene generator (:mod:`fakesensor.scene`): every scene kind
+(with random clutter added), at 271, 541 and 1081 beams, with 0, 2, 5 and 10 % spurious returns,
+mixed pixels on, from ``poses`` poses per scene picked along the scene's walk (the same poses and
+clutter for every configuration, so configurations compare). Every method of
+:data:`segmenter.METHODS` (or the ``--method`` ones) segments every scan; the matching rule and
+metrics are those of :mod:`segmenter.evaluation`. Deterministic for ``--seed``.
+
+Output: a table method x beams x spurious -> TruePos, FalsePos, angle and offset errors of the
+matches, the paper metric, ms per scan (the segmenter only, mean, one thread); then totals per
+method and per method x scene kind. ``--json`` prints one JSON object instead. A progress bar
+goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, TextIO
+
+import numpy as np
+
+from driver.errors import ConfigError
+
+NAME = "eval"
+HELP = "accuracy of every segmentation method against ground truth (synthetic scenes)"
+
+
+@dataclass(frozen=True)
+class Suite:
+    """What to evaluate: scene kinds x beam counts x spurious ratios, ``poses`` per scene."""
+
+    name: str
+    scenes: tuple[str, ...] = ("office", "corridor", "hall", "lab")
+    beams: tuple[int, ...] = (271, 541, 1081)
+    spurious: tuple[float, ...] = (0.0, 0.02, 0.05, 0.10)
+    poses: int = 10
+    clutter: int = 8  # random objects added to each scene
+    mixed_pixels: bool = True
+    dropout: float = 0.0
+    yaw_jitter_deg: float = 30.0  # headings vary around the walk's direction
+    description: str = ""
+
+    @property
+    def n_scans(self) -> int:
+        return len(self.scenes) * len(self.beams) * len(self.spurious) * self.poses
+
+
+SUITES: dict[str, Suite] = {
+    "default": Suite("default", description="4 scenes x 3 beam counts x 4 spurious ratios x 10"),
+    "full": Suite("full", poses=40, description="as default, 40 poses per scene"),
+    "quick": Suite(
+        "quick",
+        beams=(271, 541),
+        spurious=(0.0, 0.05),
+        poses=2,
+        description="a smoke test: 2 beam counts x 2 spurious ratios x 2 poses",
+    ),
+}
+
+_BEAMS_TO_STEP = {271: 1.0, 541: 0.5, 1081: 0.25}
+
+
+@dataclass(frozen=True, eq=False)
+class Case:
+    """One synthetic scan of the suite, with its configuration."""
+
+    scene: str
+    beams: int
+    spurious: float
+    pose_index: int
+    scan: Any  # fakesensor.scene.SyntheticScan
+
+
+@dataclass
+class Results:
+    """Tallies by (method, beams, spurious) and by (method, scene)."""
+
+    suite: Suite
+    seed: int
+    methods: tuple[str, ...]
+    by_config: dict[tuple[str, int, float], Any] = field(default_factory=dict)
+    by_scene: dict[tuple[str, str], Any] = field(default_factory=dict)
+    by_method: dict[str, Any] = field(default_factory=dict)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--suite",
+        default="default",
+        choices=sorted(SUITES),
+        help="which suite (default: default = 4 scenes x 271/541/1081 beams x 0/2/5/10 %% "
+        "spurious x 10 poses; quick; full = 40 poses)",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--method",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="evaluate only this method (repeatable; default: every method)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of scenes, noise and RANSAC")
+    parser.add_argument(
+        "--poses", type=int, default=None, help="poses per scene (default: the suite's)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    import segmenter  # lazy: only this command needs the segmenters
+
+    methods = tuple(args.method) if args.method else tuple(segmenter.METHODS)
+    unknown = [m for m in methods if m not in segmenter.METHODS]
+    if unknown:
+        raise ConfigError(f"unknown method {unknown[0]!r}; methods: {', '.join(segmenter.METHODS)}")
+    if args.seed < 0:
+        raise ConfigError(f"--seed must be >= 0, got {args.seed}")
+    suite = SUITES[args.suite]
+    if args.poses is not None:
+        if args.poses < 1:
+            raise ConfigError(f"--poses must be >= 1, got {args.poses}")
+        suite = replace(suite, poses=args.poses)
+
+    def factory(method: str, rng: np.random.Generator) -> Callable:
+        return segmenter.make_segmenter(method, rng=rng)
+
+    progress = Progress(len(methods) * suite.n_scans, sys.stderr)
+    results = run_suite(suite, methods, factory, seed=args.seed, progress=progress)
+    progress.done()
+    if args.json:
+        print(json.dumps(results_to_dict(results), indent=1))
+    else:
+        print(format_results(results))
+    return 0
+
+
+# --- the suite ------------------------------------------------------------------------------
+
+
+def make_cases(suite: Suite, seed: int = 0) -> Iterator[Case]:
+    """The suite's scans, scene by scene, then beams, then spurious ratio, then pose."""
+    from fakesensor.scene import (
+        BeamGeometry,
+        MeasurementModel,
+        Pose,
+        SceneSimulator,
+        add_clutter,
+        builtin_scene,
+    )
+
+    for k, name in enumerate(suite.scenes):
+        base = builtin_scene(name)
+        rng = np.random.default_rng([seed, k])
+        walk = base.path()
+        picks = np.sort(rng.choice(len(walk), size=min(suite.poses, len(walk)), replace=False))
+        jitter = np.radians(rng.uniform(-suite.yaw_jitter_deg, suite.yaw_jitter_deg, picks.size))
+        poses = [
+            Pose(walk[i].x, walk[i].y, walk[i].theta + float(d))
+            for i, d in zip(picks.tolist(), jitter, strict=True)
+        ]
+        scene = add_clutter(base, rng, suite.clutter, keep_clear=poses)
+        for beams in suite.beams:
+            geometry = BeamGeometry.lms100(_BEAMS_TO_STEP[beams])
+            for spurious in suite.spurious:
+                model = MeasurementModel(
+                    spurious_ratio=spurious,
+                    mixed_pixels=suite.mixed_pixels,
+                    dropout_ratio=suite.dropout,
+                )
+                sim = SceneSimulator(scene, geometry, model, path=poses, seed=seed)
+                for i in range(len(poses)):
+                    yield Case(name, beams, spurious, int(picks[i]), sim.scan(i))
+
+
+def run_suite(
+    suite: Suite,
+    methods: Sequence[str],
+    factory: Callable[[str, np.random.Generator], Callable],
+    *,
+    seed: int = 0,
+    progress: Progress | None = None,
+) -> Results:
+    """Segment every scan of ``suite`` with every method (``factory(method, rng)`` makes the
+    segmenter) and score it. One segmenter per (method, scene, beams, spurious), warmed up on its
+    first scan before timing."""
+    from segmenter.evaluation import Tally, evaluate_scan
+
+    res = Results(suite=suite, seed=seed, methods=tuple(methods))
+    group: list[Case] = []
+
+    def flush() -> None:
+        if not group:
+            return
+        c0 = group[0]
+        for m_index, method in enumerate(methods):
+            key = suite.scenes.index(c0.scene), c0.beams, round(c0.spurious * 1000), m_index
+            seg = factory(method, np.random.default_rng([seed, *key]))
+            seg(c0.scan.ranges, c0.scan.angles)  # warm-up: caches, first-call costs
+            tally = Tally()
+            for case in group:
+                s = case.scan
+                t0 = time.perf_counter()
+                lines = seg(s.ranges, s.angles)
+                dt = time.perf_counter() - t0
+                tally += evaluate_scan(lines, s.truth, s.ranges, s.angles).tally(dt)
+                if progress is not None:
+                    progress.step(f"{method} {case.scene} {case.beams} {case.spurious:.0%}")
+            for mapping, k in (
+                (res.by_config, (method, c0.beams, c0.spurious)),
+                (res.by_scene, (method, c0.scene)),
+                (res.by_method, method),
+            ):
+                mapping[k] = mapping.get(k, Tally()) + tally
+        group.clear()
+
+    for case in make_cases(suite, seed):
+        if group and (case.scene, case.beams, case.spurious) != (
+            group[0].scene,
+            group[0].beams,
+            group[0].spurious,
+        ):
+            flush()
+        group.append(case)
+    flush()
+    return res
+
+
+# --- output ---------------------------------------------------------------------------------
+
+
+def results_to_dict(res: Results) -> dict[str, Any]:
+    """JSON-ready results: the suite, per-config rows, per-scene and per-method totals."""
+    s = res.suite
+    return {
+        "suite": s.name,
+        "seed": res.seed,
+        "config": {
+            "scenes": list(s.scenes),
+            "beams": list(s.beams),
+            "spurious": list(s.spurious),
+            "poses_per_scene": s.poses,
+            "clutter_objects": s.clutter,
+            "mixed_pixels": s.mixed_pixels,
+            "dropout": s.dropout,
+            "scans_per_method": s.n_scans,
+        },
+        "methods": list(res.methods),
+        "rows": [
+            {"method": m, "beams": b, "spurious": sp, **t.to_dict()}
+            for (m, b, sp), t in res.by_config.items()
+        ],
+        "by_scene": [
+            {"method": m, "scene": sc, **t.to_dict()} for (m, sc), t in res.by_scene.items()
+        ],
+        "by_method": [{"method": m, **t.to_dict()} for m, t in res.by_method.items()],
+    }
+
+
+_HEAD = (
+    f"{'method':<12} {'beams':>8} {'spur':>5} {'TruePos':>7} {'FalsePos':>8} {'ang deg':>7} "
+    f"{'off mm':>6} {'paper mm':>8} {'ms/scan':>7} {'expected':>8}"
+)
+
+
+def _row(label: str, beams: str, spur: str, t: Any) -> str:
+    def f(v: float, scale: float = 1.0, fmt: str = ".3f") -> str:
+        return "-" if math.isnan(v) else format(v * scale, fmt)
+
+    return (
+        f"{label:<12} {beams:>8} {spur:>5} {f(t.true_pos):>7} {f(t.false_pos):>8} "
+        f"{f(t.angle_error_deg, fmt='.2f'):>7} {f(t.offset_error, 1000, '.1f'):>6} "
+        f"{f(t.paper_metric, 1000, '.1f'):>8} {f(t.ms_per_scan, fmt='.2f'):>7} {t.expected:>8}"
+    )
+
+
+def format_results(res: Results) -> str:
+    s = res.suite
+    lines = [
+        f"scanseg eval: suite {s.name!r}, seed {res.seed}: {', '.join(s.scenes)}; "
+        f"{s.poses} poses per scene, {s.clutter} clutter objects, mixed pixels "
+        f"{'on' if s.mixed_pixels else 'off'}; {s.n_scans} scans per method",
+        "",
+        _HEAD,
+    ]
+    for method in res.methods:
+        for beams in s.beams:
+            for sp in s.spurious:
+                t = res.by_config.get((method, beams, sp))
+                if t is not None:
+                    lines.append(_row(method, str(beams), f"{sp:.0%}", t))
+        lines.append("")
+    lines.append("totals per method (all beams, all spurious ratios):")
+    lines.append(_HEAD)
+    for method in res.methods:
+        lines.append(_row(method, "all", "all", res.by_method[method]))
+    lines.append("")
+    lines.append("per scene kind (all beams, all spurious ratios):")
+    lines.append(_HEAD.replace("beams", "scene", 1).replace(" spur", "     ", 1))
+    for method in res.methods:
+        for scene in s.scenes:
+            t = res.by_scene.get((method, scene))
+            if t is not None:
+                lines.append(_row(method, scene, "", t))
+    return "\n".join(lines)
+
+
+class Progress:
+    """A progress bar on ``stream``: one ``\\r`` line on a terminal, else a line every 10 %."""
+
+    def __init__(self, total: int, stream: TextIO, *, width: int = 30) -> None:
+        self.total = max(1, total)
+        self.stream = stream
+        self.width = width
+        self.count = 0
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self._t0 = time.monotonic()
+        self._last_decile = 0
+        self._last_draw = 0.0
+
+    def step(self, label: str = "") -> None:
+        self.count += 1
+        if self.tty:
+            now = time.monotonic()
+            if now - self._last_draw < 0.1 and self.count < self.total:
+                return
+            self._last_draw = now
+            filled = self.width * self.count // self.total
+            bar = "#" * filled + "." * (self.width - filled)
+            self.stream.write(f"\r[{bar}] {self.count}/{self.total} {label:<32.32}")
+            self.stream.flush()
+        else:
+            decile = 10 * self.count // self.total
+            if decile > self._last_decile:
+                self._last_decile = decile
+                elapsed = time.monotonic() - self._t0
+                self.stream.write(
+                    f"eval: {self.count}/{self.total} scans ({10 * decile}%), {elapsed:.1f} s\n"
+                )
+                self.stream.flush()
+
+    def done(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
