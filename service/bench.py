@@ -1,90 +1,228 @@
-"""Pipeline end to end: fake sensor -> scanseg serve -> zenoh -> a subscriber in another process.
+"""Pipeline end to end: fake sensor -> scanseg serve -> zenoh -> a subscriber in this process.
 
 ``scanseg bench pipeline [--duration S] [--frequency 50] [--resolution 0.5] [--step 0.5]
-[--sensor URL] [--json]`` starts ``scanseg fakesensor`` on a free loopback port (unless
-``--sensor`` names a sensor) and ``scanseg serve`` on it, each in its own process, and subscribes
-to ``<prefix>/lines`` here. It measures, over ``--duration`` seconds after the first lines:
+[--sensor URL] [--json]`` starts ``scanseg fakesensor`` (the office scene, walked; an OS-picked
+127.0.0.1 port) and ``scanseg serve --sensor tcp://... --step 0.5 --listen tcp/127.0.0.1:PORT``
+on it, each in its own process (unless ``--sensor`` names a sensor for serve), and subscribes to
+``<prefix>/lines``, ``<prefix>/scan`` and ``<prefix>/status`` here. The zenoh callbacks only take
+the receive time and the bytes; a thread of their own decodes. Measured over ``--duration``
+seconds after the first lines and one settling second:
 
-- latency: receive time here minus the message ``stamp`` (the host time the driver received the
-  scan's telegram; same host clock), p50 / p90 / p99 / max in ms;
-- loss: gaps in ``scan_seq`` (every scan the daemon took has a lines message) and the daemon's own
-  drop counters from its last status;
-- the daemon's CPU (utime + stime over wall time, % of one core) and resident memory (first and
-  last second, and the peak) from ``/proc``;
+- latency, telegram received -> lines delivered: receive time here minus the message ``stamp``
+  (the host time the daemon's driver received the scan's telegram; same host clock),
+  p50 / p90 / p99 / max in ms;
+- loss: ``lost_scans``, the device scan counters the window spans (unwrapped from the ``scan``
+  messages) minus the lines messages received for them; ``seq_gaps``, gaps in ``scan_seq`` (scans
+  the daemon acquired whose lines never arrived); ``scan_counter_gaps``, gaps in the device's
+  counter between consecutive acquired scans (lost before the daemon); the daemon's own drop
+  counters from its last status;
+- the daemon's CPU (utime + stime of ``/proc/<pid>/stat`` over wall time, % of one core) and
+  resident memory (``VmRSS`` of ``/proc/<pid>/status``: first and last second, and the peak);
 - how long the daemon took to exit after SIGTERM.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
+import math
 import os
+import re
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
-from typing import Any
+from collections import deque
+from dataclasses import dataclass
+from typing import IO, Any
 
 import numpy as np
-import zenoh
 
+from driver.errors import ConfigError, ScansegError
 from service import schema
-from service.zenoh_config import ZenohSettings, open_session
+
+#: the daemon's sensor name (keys under scanseg/bench)
+NAME = "bench"
+#: seconds after the first lines message before the window opens (imports, first connections)
+SETTLE_S = 1.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--duration", type=float, default=20.0, help="s measured (default 20)")
-    parser.add_argument("--frequency", type=float, choices=(25.0, 50.0), default=50.0)
-    parser.add_argument("--resolution", type=float, choices=(0.25, 0.5), default=0.5)
-    parser.add_argument("--step", type=float, default=0.5, help="output step, deg (0.5: 541)")
-    parser.add_argument("--method", default="hybrid", help="segmentation method")
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="measured seconds (default 30; issue 4's figure: 600)",
+    )
+    parser.add_argument("--frequency", type=float, choices=(25.0, 50.0), default=50.0, help="Hz")
+    parser.add_argument("--resolution", type=float, choices=(0.25, 0.5), default=0.5, help="deg")
+    parser.add_argument(
+        "--step", type=float, default=0.5, help="output step, deg (default 0.5: 541 beams)"
+    )
+    parser.add_argument("--method", default="hybrid", help="segmentation method (default hybrid)")
     parser.add_argument(
         "--sensor",
         metavar="URL",
         default=None,
         help="sensor for serve (default: a scanseg fakesensor started here)",
     )
-    parser.add_argument("--warmup", type=float, default=60.0, help="s to wait for the first lines")
-    parser.add_argument("--json", action="store_true", help="one JSON object")
+    parser.add_argument(
+        "--warmup", type=float, default=60.0, metavar="S", help="s to wait for the first lines"
+    )
+    parser.add_argument("--json", action="store_true", help="one JSON object instead of a table")
 
 
-def _free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+# --- /proc ------------------------------------------------------------------------------------
 
 
-def _proc_cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of process ``pid`` (s), from ``/proc/<pid>/stat``."""
+    with open(f"/proc/{pid}/stat", "rb") as f:
+        raw = f.read().decode()
+    fields = raw[raw.rindex(")") + 2 :].split()  # after "pid (comm) ", starting at field 3
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # fields 14, 15
 
 
-def _proc_rss(pid: int) -> int:
+def rss_bytes(pid: int) -> int:
+    """``VmRSS`` of process ``pid`` (bytes), from ``/proc/<pid>/status``."""
     with open(f"/proc/{pid}/status") as f:
         for line in f:
             if line.startswith("VmRSS:"):
                 return int(line.split()[1]) * 1024
-    return 0
+    raise ScansegError(f"/proc/{pid}/status has no VmRSS")
 
 
-def _scanseg(*argv: str) -> subprocess.Popen[str]:
+# --- the subscriber ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Received:
+    """One lines message: ``recv`` / ``stamp`` host Unix s, ``scan_seq``, line count."""
+
+    recv: float
+    stamp: float
+    scan_seq: int
+    n_lines: int
+
+
+class Collector:
+    """Callbacks only append ``(receive time, bytes)``; :meth:`drain` decodes (another thread)
+    and keeps only what the numbers need (a 10-minute run must not hold every payload)."""
+
+    def __init__(self) -> None:
+        self._lines_in: deque[tuple[float, bytes]] = deque()
+        self._scans_in: deque[bytes] = deque()
+        self._status_in: deque[bytes] = deque(maxlen=1)
+        self.lines: list[Received] = []
+        self.counters: dict[int, int] = {}  # scan seq -> device scan counter
+        self.status: schema.StatusMsg | None = None
+        self.errors = 0
+        self.first = threading.Event()
+
+    def on_lines(self, sample: Any) -> None:  # zenoh thread: stamp, copy, hand off
+        self._lines_in.append((time.time(), sample.payload.to_bytes()))
+        self.first.set()
+
+    def on_scan(self, sample: Any) -> None:
+        self._scans_in.append(sample.payload.to_bytes())
+
+    def on_status(self, sample: Any) -> None:
+        self._status_in.append(sample.payload.to_bytes())
+
+    def drain(self, limit: int = 64) -> int:
+        """Decode up to ``limit`` messages of each kind (short GIL holds); returns how many."""
+        n = 0
+        while self._lines_in and n < limit:
+            recv, payload = self._lines_in.popleft()
+            n += 1
+            try:
+                m = schema.unpack_lines(payload)
+            except schema.SchemaError:
+                self.errors += 1
+                continue
+            self.lines.append(Received(recv, m.stamp, m.scan_seq, len(m.lines)))
+        k = 0
+        while self._scans_in and k < limit:
+            payload = self._scans_in.popleft()
+            k += 1
+            try:
+                s = schema.unpack_scan(payload)
+            except schema.SchemaError:
+                self.errors += 1
+                continue
+            self.counters[s.seq] = s.scan_counter
+        while self._status_in:
+            try:
+                self.status = schema.unpack_status(self._status_in.popleft())
+            except schema.SchemaError:
+                self.errors += 1
+        return n + k
+
+    @property
+    def pending(self) -> bool:
+        return bool(self._lines_in or self._scans_in or self._status_in)
+
+
+def loss(lines: list[Received], counters: dict[int, int]) -> tuple[int, int, int]:
+    """``(lost_scans, seq_gaps, scan_counter_gaps)`` of a window's lines messages and the
+    ``scan seq -> scan_counter`` map of the scan messages (16-bit counters, unwrapped).
+
+    ``lost_scans``: device counters spanned by the scans of the window (first to last scan with a
+    known counter) minus the lines messages received for them; ``seq_gaps``: missing ``scan_seq``
+    values between received lines; ``scan_counter_gaps``: counter steps > 1 between scans with
+    consecutive ``seq`` (lost between sensor and daemon)."""
+    if not lines:
+        return 0, 0, 0
+    seqs = sorted({x.scan_seq for x in lines})
+    seq_gaps = sum(b - a - 1 for a, b in itertools.pairwise(seqs))
+    known = sorted(s for s in counters if seqs[0] <= s <= seqs[-1])
+    if len(known) < 2:
+        return seq_gaps, seq_gaps, 0
+    span = 0
+    counter_gaps = 0
+    for a, b in itertools.pairwise(known):
+        d = (counters[b] - counters[a]) % 65536
+        span += d
+        if b == a + 1 and d > 1:
+            counter_gaps += d - 1
+    delivered = sum(1 for s in seqs if known[0] <= s <= known[-1])
+    return max(0, span + 1 - delivered), seq_gaps, counter_gaps
+
+
+# --- processes --------------------------------------------------------------------------------
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _scanseg(argv: list[str], stdout: Any, stderr: IO[bytes]) -> subprocess.Popen[bytes]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("SCANSEG_")}
     return subprocess.Popen(
         [sys.executable, "-m", "service.cli.main", *argv],
         stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
+        stdout=stdout,
+        stderr=stderr,
         env=env,
     )
 
 
-def _stop(p: subprocess.Popen[str], timeout: float = 5.0) -> float:
+def _tail(f: IO[bytes], n: int = 6) -> str:
+    f.flush()
+    f.seek(0)
+    lines = [x.strip() for x in f.read().decode(errors="replace").splitlines() if x.strip()]
+    return " | ".join(lines[-n:]) or "(nothing on stderr)"
+
+
+def _stop(p: subprocess.Popen[bytes], timeout: float = 5.0) -> float:
+    """SIGTERM, wait (kill after ``timeout``); seconds until it exited."""
     t0 = time.monotonic()
     if p.poll() is None:
         p.send_signal(signal.SIGTERM)
@@ -96,126 +234,203 @@ def _stop(p: subprocess.Popen[str], timeout: float = 5.0) -> float:
     return time.monotonic() - t0
 
 
+def _start_fakesensor(
+    frequency: float, resolution: float, stderr: IO[bytes]
+) -> tuple[subprocess.Popen[bytes], int]:
+    """``scanseg fakesensor --port 0``; its port from the line it prints once it listens."""
+    argv = ["fakesensor", "--port", "0", "--walk", "--warmup", "0.2", "--spinup", "0.2"]
+    argv += ["--frequency", f"{frequency:g}", "--resolution", f"{resolution:g}"]
+    proc = _scanseg(argv, subprocess.PIPE, stderr)
+    assert proc.stdout is not None
+    line = proc.stdout.readline().decode(errors="replace")  # "... port(s) N, CoLa-A"
+    m = re.search(r"port\(s\) (\d+)", line)
+    if m is None:
+        _stop(proc)
+        raise ScansegError(f"scanseg fakesensor did not start: {line.strip() or _tail(stderr)}")
+    return proc, int(m.group(1))
+
+
+# --- the run ----------------------------------------------------------------------------------
+
+
 def measure(args: argparse.Namespace) -> dict[str, Any]:
-    fake = None
-    url = args.sensor
-    if url is None:
-        port = _free_port()
-        fake = _scanseg("fakesensor", "--port", str(port), "--warmup", "0", "--spinup", "0.2")
-        url = f"tcp://127.0.0.1:{port}"
-        time.sleep(0.5)
-    ep = f"tcp/127.0.0.1:{_free_port()}"
-    serve_argv = ["serve", "--sensor", url, "--listen", ep, "--step", str(args.step)]
-    serve_argv += ["--method", args.method, "--name", "bench"]
-    if not url.startswith("synthetic:"):
-        serve_argv += ["--frequency", str(args.frequency), "--resolution", str(args.resolution)]
-    serve = _scanseg(*serve_argv)
-    received: list[tuple[float, bytes]] = []
-    statuses: list[bytes] = []
-    lock = threading.Lock()
-    recording = threading.Event()
-    first = threading.Event()
+    """Run the benchmark; the result as a JSON-ready map."""
+    import zenoh
 
-    def on_lines(sample: zenoh.Sample) -> None:  # zenoh thread: stamp, copy, hand off
-        t = time.time()
-        first.set()
-        if recording.is_set():
-            payload = sample.payload.to_bytes()
-            with lock:
-                received.append((t, payload))
+    from service.zenoh_config import ZenohSettings, open_session
 
-    def on_status(sample: zenoh.Sample) -> None:
-        with lock:
-            statuses.append(sample.payload.to_bytes())
+    if not sys.platform.startswith("linux"):
+        raise ConfigError("bench pipeline reads /proc/<pid>: it runs on Linux only")
+    sys.setswitchinterval(0.0005)  # callbacks here get the GIL within 0.5 ms, not 5 ms
+    collector = Collector()
+    prefix = schema.prefix_for(NAME)
+    done = threading.Event()
 
-    result: dict[str, Any] = {"sensor": url}
-    session = open_session(ZenohSettings(connect=(ep,)), "echo")
-    try:
-        session.declare_subscriber("scanseg/bench/lines", zenoh.handlers.Callback(on_lines))
-        session.declare_subscriber("scanseg/bench/status", zenoh.handlers.Callback(on_status))
-        if not first.wait(args.warmup):
-            err = serve.stderr.read() if serve.poll() is not None and serve.stderr else ""
-            raise RuntimeError(f"no lines within {args.warmup:g} s from serve; {err[-500:]}")
-        time.sleep(1.0)  # let the first second (connections, caches) pass
-        rss: list[int] = []
-        cpu0, wall0 = _proc_cpu_s(serve.pid), time.monotonic()
-        recording.set()
-        end = wall0 + args.duration
-        while time.monotonic() < end:
-            time.sleep(min(1.0, max(0.0, end - time.monotonic())))
-            rss.append(_proc_rss(serve.pid))
-        recording.clear()
-        cpu1, wall1 = _proc_cpu_s(serve.pid), time.monotonic()
-    finally:
-        stop_s = _stop(serve)
-        session.close()
-        if fake is not None:
-            _stop(fake)
-    with lock:
-        rows = list(received)
-        last_status = schema.unpack_status(statuses[-1]) if statuses else None
-    lat, seqs = [], []
-    for t, payload in rows:
-        msg = schema.unpack_lines(payload)
-        lat.append(t - msg.stamp)
-        seqs.append(msg.scan_seq)
-    lat_ms = np.asarray(lat) * 1e3
-    seq = np.asarray(seqs)
-    gaps = int(np.sum(np.diff(seq) - 1)) if seq.size > 1 else 0
-    p50, p90, p99 = np.percentile(lat_ms, [50, 90, 99]) if lat_ms.size else (np.nan,) * 3
-    result.update(
-        {
-            "frequency_hz": args.frequency,
-            "step_deg": args.step,
-            "method": args.method,
-            "duration_s": wall1 - wall0,
-            "lines_msgs": len(rows),
-            "lines_per_s": len(rows) / (wall1 - wall0),
-            "seq_gaps": gaps,
-            "latency_ms": {
-                "p50": float(p50),
-                "p90": float(p90),
-                "p99": float(p99),
-                "max": float(lat_ms.max()) if lat_ms.size else float("nan"),
-            },
-            "daemon_cpu_pct": 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
-            "daemon_rss_mb": {
-                "first": rss[0] / 2**20 if rss else 0.0,
-                "last": rss[-1] / 2**20 if rss else 0.0,
-                "max": max(rss) / 2**20 if rss else 0.0,
-            },
-            "stop_s": stop_s,
-        }
-    )
-    if last_status is not None:
+    def consume() -> None:
+        while not done.wait(0.02):
+            while collector.drain():
+                time.sleep(0)
+        while collector.drain():
+            pass
+
+    with tempfile.TemporaryFile() as fake_err, tempfile.TemporaryFile() as serve_err:
+        fake = None
+        url = args.sensor
+        if url is None:
+            fake, port = _start_fakesensor(args.frequency, args.resolution, fake_err)
+            url = f"tcp://127.0.0.1:{port}"
+        ep = f"tcp/127.0.0.1:{_free_port()}"
+        argv = ["serve", "--sensor", url, "--listen", ep, "--step", f"{args.step:g}"]
+        argv += ["--method", args.method, "--name", NAME]
+        if not url.startswith("synthetic:"):
+            argv += ["--frequency", f"{args.frequency:g}", "--resolution", f"{args.resolution:g}"]
+        serve = _scanseg(argv, subprocess.DEVNULL, serve_err)
+        consumer = threading.Thread(target=consume, name="bench decode", daemon=True)
+        session = None
+        stop_s = math.nan
+        try:
+            session = open_session(ZenohSettings(connect=(ep,)), "echo")
+            cb = zenoh.handlers.Callback
+            subs = [
+                session.declare_subscriber(f"{prefix}/lines", cb(collector.on_lines)),
+                session.declare_subscriber(f"{prefix}/scan", cb(collector.on_scan)),
+                session.declare_subscriber(f"{prefix}/status", cb(collector.on_status)),
+            ]
+            consumer.start()
+            deadline = time.monotonic() + args.warmup
+            while not collector.first.wait(0.1):
+                if serve.poll() is not None:
+                    raise ScansegError(
+                        f"scanseg serve exited with status {serve.returncode}: {_tail(serve_err)}"
+                    )
+                if time.monotonic() > deadline:
+                    raise ScansegError(
+                        f"no lines from scanseg serve within {args.warmup:g} s: {_tail(serve_err)}"
+                    )
+            time.sleep(SETTLE_S)
+            t_start = time.time()
+            cpu0, wall0 = cpu_seconds(serve.pid), time.monotonic()
+            rss: list[int] = []
+            end = wall0 + args.duration
+            while (now := time.monotonic()) < end:
+                time.sleep(min(1.0, end - now))
+                if serve.poll() is not None:
+                    raise ScansegError(
+                        f"scanseg serve died during the run (status {serve.returncode}): "
+                        f"{_tail(serve_err)}"
+                    )
+                rss.append(rss_bytes(serve.pid))
+            cpu1, wall1 = cpu_seconds(serve.pid), time.monotonic()
+            t_end = time.time()
+            time.sleep(0.3)  # the window's last scans are still on their way
+            stop_s = _stop(serve)
+            for sub in subs:
+                sub.undeclare()
+        finally:
+            done.set()
+            if consumer.is_alive():
+                consumer.join(10.0)
+            if session is not None:
+                session.close()
+            if serve.poll() is None:
+                stop_s = _stop(serve)
+            if fake is not None:
+                _stop(fake)
+    duration = wall1 - wall0
+    window = [x for x in collector.lines if t_start <= x.stamp < t_end]
+    if not window:
+        raise ScansegError("no lines message arrived during the measurement")
+    lat = np.array([x.recv - x.stamp for x in window], dtype=np.float64) * 1e3
+    p50, p90, p99 = np.percentile(lat, [50, 90, 99])
+    lost, seq_gaps, counter_gaps = loss(window, collector.counters)
+    st = collector.status
+    beams = round(270.0 / args.step) + 1
+    result: dict[str, Any] = {
+        "kind": "pipeline",
+        "sensor": url if args.sensor is not None else "scanseg fakesensor (office, walked)",
+        "frequency_hz": args.frequency,
+        "step_deg": args.step,
+        "beams": beams,
+        "method": args.method,
+        "duration_s": duration,
+        "lines_msgs": len(window),
+        "lines_per_s": len(window) / duration,
+        "lines_per_scan": float(np.mean([x.n_lines for x in window])),
+        "latency_ms": {"p50": float(p50), "p90": float(p90), "p99": float(p99)}
+        | {"max": float(lat.max())},
+        "lost_scans": lost,
+        "seq_gaps": seq_gaps,
+        "scan_counter_gaps": counter_gaps,
+        "decode_errors": collector.errors,
+        "daemon_cpu_pct": 100.0 * (cpu1 - cpu0) / duration,
+        "daemon_rss_mb": {
+            "first": rss[0] / 2**20,
+            "last": rss[-1] / 2**20,
+            "max": max(rss) / 2**20,
+        },
+        "stop_s": stop_s,
+    }
+    if st is not None:
         result["daemon"] = {
-            "drops": last_status.drops,
-            "reconnects": last_status.reconnects,
-            "scans_in": last_status.scans_in,
-            "lines_out": last_status.lines_out,
-            "latency_ms_to_publish": last_status.latency_ms,
+            "drops": dict(st.drops),
+            "reconnects": st.reconnects,
+            "scans_in": st.scans_in,
+            "lines_out": st.lines_out,
+            "latency_ms_to_publish": dict(st.latency_ms),
         }
     return result
 
 
+def table(r: dict[str, Any]) -> str:
+    lat, rss = r["latency_ms"], r["daemon_rss_mb"]
+    rows = [
+        f"scanseg bench pipeline: {r['sensor']}, {r['frequency_hz']:g} Hz, {r['beams']} beams "
+        f"(step {r['step_deg']:g} deg), {r['method']}, {r['duration_s']:.1f} s measured",
+        f"  lines received       {r['lines_msgs']} ({r['lines_per_s']:.2f}/s), "
+        f"{r['lines_per_scan']:.1f} lines/scan",
+        f"  latency telegram -> subscriber  p50 {lat['p50']:.2f}  p90 {lat['p90']:.2f}  "
+        f"p99 {lat['p99']:.2f}  max {lat['max']:.2f} ms",
+        f"  scans lost           {r['lost_scans']} (scan_seq gaps {r['seq_gaps']}, "
+        f"scan_counter gaps {r['scan_counter_gaps']})",
+        f"  daemon CPU           {r['daemon_cpu_pct']:.1f} % of one core",
+        f"  daemon RSS           first {rss['first']:.1f} MB, last {rss['last']:.1f} MB, "
+        f"max {rss['max']:.1f} MB",
+    ]
+    d = r.get("daemon")
+    if d is not None:
+        p = d["latency_ms_to_publish"]
+        p99 = p.get("p99", math.nan)
+        rows.append(
+            f"  daemon counters      scans_in {d['scans_in']}, lines_out {d['lines_out']}, "
+            f"drops {d['drops']}, reconnects {d['reconnects']}, "
+            f"telegram -> published p99 {p99:.2f} ms"
+        )
+    rows.append(f"  SIGTERM -> exit      {r['stop_s'] * 1e3:.0f} ms")
+    return "\n".join(rows)
+
+
 def run(args: argparse.Namespace) -> int:
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError("--duration must be a positive number of seconds")
+    if not (math.isfinite(args.warmup) and args.warmup > 0):
+        raise ConfigError("--warmup must be a positive number of seconds")
+    from service.cli.serve import make_segment
+
+    make_segment(args.method)  # a bad method is a usage error here, not a dead daemon
     r = measure(args)
     if args.json:
-        print(json.dumps(r))
-        return 0
-    lat, rss = r["latency_ms"], r["daemon_rss_mb"]
-    print(f"pipeline bench: {r['sensor']}, {r['frequency_hz']:g} Hz, step {r['step_deg']:g} deg, "
-          f"method {r['method']}, {r['duration_s']:.1f} s")  # fmt: skip
-    print(f"  lines received      {r['lines_msgs']} ({r['lines_per_s']:.2f}/s), "
-          f"scan_seq gaps {r['seq_gaps']}")  # fmt: skip
-    print(f"  latency telegram -> subscriber  p50 {lat['p50']:.2f}  p90 {lat['p90']:.2f}  "
-          f"p99 {lat['p99']:.2f}  max {lat['max']:.2f} ms")  # fmt: skip
-    print(f"  daemon CPU          {r['daemon_cpu_pct']:.1f} % of one core")
-    print(f"  daemon RSS          first {rss['first']:.1f} MB, last {rss['last']:.1f} MB, "
-          f"max {rss['max']:.1f} MB")  # fmt: skip
-    if "daemon" in r:
-        d = r["daemon"]
-        print(f"  daemon counters     scans_in {d['scans_in']}, lines_out {d['lines_out']}, "
-              f"drops {d['drops']}, reconnects {d['reconnects']}")  # fmt: skip
-    print(f"  SIGTERM -> exit     {r['stop_s'] * 1e3:.0f} ms")
+        print(json.dumps(_finite(r), allow_nan=False))
+    else:
+        print(table(r))
     return 0
+
+
+def _finite(x: Any) -> Any:
+    """NaN / inf (e.g. a percentile of nothing) become ``null`` in the JSON."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite(v) for v in x]
+    return x

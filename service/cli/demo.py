@@ -1,0 +1,359 @@
+"""``scanseg demo [--duration S] [--scene NAME] [--frequency 25|50] [--step DEG]``: the whole
+stack on one machine, no hardware.
+
+In one process: the fake LMS100 (:mod:`fakesensor`, a synthetic scene walked along its path) on an
+OS-picked 127.0.0.1 port; the real service pipeline of ``scanseg serve`` (driver over TCP ->
+segmentation -> zenoh publishers listening on a free loopback port); and a live view on a second
+zenoh session that subscribes like any other client. On a terminal the view is a top-down plot of
+each scan's points and lines with a status row, redrawn at up to 10 Hz (Ctrl-C or ``q`` quits);
+without one it prints one plain line a second::
+
+    t=1.0s scans=50 (50.0/s) lines/scan=12.3 latency p50=0.8ms p99=2.1ms drops=0
+
+Latency is receive time - stamp (the host time the scan's telegram arrived at the driver).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import math
+import signal
+import socket
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Iterator
+from typing import Any, TextIO
+
+from driver.errors import ConfigError, ScansegError
+from service import config as config_mod
+from service.zenoh_config import ZenohSettings, open_session
+
+NAME = "demo"
+HELP = "fake sensor + service + live terminal view, one command, no hardware"
+
+log = logging.getLogger("scanseg.demo")
+
+#: the view's redraw period on a terminal (s): at most 10 Hz
+FRAME_PERIOD_S = 0.1
+#: the plain status period without a terminal (s)
+PLAIN_PERIOD_S = 1.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop after S seconds (default: run until Ctrl-C)",
+    )
+    parser.add_argument(
+        "--scene",
+        default="office",
+        help="built-in scene (office, corridor, hall, lab) or a JSON map file (default office)",
+    )
+    parser.add_argument(
+        "--frequency",
+        type=float,
+        choices=config_mod.FREQUENCIES_HZ,
+        default=None,
+        help="scan frequency in Hz (default 50; 25 with --step 0.25)",
+    )
+    parser.add_argument(
+        "--step",
+        type=float,
+        choices=config_mod.STEPS_DEG,
+        default=0.5,
+        metavar="DEG",
+        help="output beam step: 1, 0.5 (default) or 0.25 deg",
+    )
+    parser.add_argument("--method", default="hybrid", help="segmentation method (default hybrid)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the scene's noise")
+    parser.add_argument(
+        "--plain",
+        action="store_true",
+        help="print plain status lines even on a terminal",
+    )
+
+
+def scan_config(frequency: float | None, step: float) -> tuple[float, float]:
+    """``(frequency Hz, resolution deg)`` of the fake sensor for an output ``step`` (deg): the
+    LMS1xx measures 0.25 deg only at 25 Hz."""
+    if step < 0.5:
+        if frequency == 50.0:
+            raise ConfigError(
+                "--step 0.25 needs 0.25 deg scans, which the LMS100 makes only at 25 Hz: "
+                "use --frequency 25"
+            )
+        return 25.0, 0.25
+    return (50.0 if frequency is None else float(frequency)), 0.5
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def open_listening_session(attempts: int = 5) -> tuple[Any, str]:
+    """The daemon's zenoh session listening on a free loopback port, and that endpoint. zenoh
+    does not report the port it bound for ``:0``, so a free port is picked and, should another
+    process take it first, the next one is tried."""
+    last: ConfigError | None = None
+    for _ in range(attempts):
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        try:
+            return open_session(ZenohSettings(listen=(endpoint,)), "serve"), endpoint
+        except ConfigError as exc:
+            last = exc
+    assert last is not None
+    raise last
+
+
+class LogTap(logging.Handler):
+    """Keeps log records while the terminal view owns the screen; they are printed afterwards."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.records: deque[logging.LogRecord] = deque(maxlen=200)
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append(record)
+
+    @property
+    def last(self) -> str:
+        if not self.records:
+            return ""
+        r = self.records[-1]
+        return f"{r.levelname.lower()}: {r.getMessage()}"
+
+
+@contextlib.contextmanager
+def quiet_logs(level: int, tap: LogTap | None) -> Iterator[None]:
+    """Root logging at ``level`` (the fake sensor logs every command at INFO); with ``tap``, the
+    records go to it instead of the terminal."""
+    root = logging.getLogger()
+    old_level, old_handlers = root.level, list(root.handlers)
+    root.setLevel(level)
+    if tap is not None:
+        root.handlers = [tap]
+    try:
+        yield
+    finally:
+        root.handlers = old_handlers
+        root.setLevel(old_level)
+
+
+class Demo:
+    """The fake sensor, the service pipeline and the view; :meth:`close` ends all of them."""
+
+    def __init__(
+        self,
+        *,
+        scene: str,
+        frequency_hz: float,
+        resolution_deg: float,
+        step_deg: float,
+        method: str,
+        seed: int = 0,
+        name: str = "lms100",
+    ) -> None:
+        from fakesensor.server import FakeSensor
+        from fakesensor.sources import SceneSource
+        from service.cli.serve import build_pipeline, make_segment
+        from service.view import LiveView
+
+        make_segment(method)  # an unknown method is a usage error before anything starts
+        self.scene, self.frequency_hz, self.step_deg = scene, frequency_hz, step_deg
+        self.method = method
+        self.sensor: Any = None
+        self.daemon: Any = None
+        self.viewer: Any = None
+        self.pipeline: Any = None
+        self.view: Any = None
+        try:
+            source = SceneSource(scene, walk=True, seed=seed)
+            self.sensor = FakeSensor(
+                ports=(0,),
+                source=source,
+                frequency=frequency_hz,
+                resolution=resolution_deg,
+                seed=seed,
+                warmup=0.2,
+                spinup=0.2,
+            )
+            self.sensor.start()
+            self.sensor_url = f"tcp://127.0.0.1:{self.sensor.ports[0]}"
+            settings = config_mod.SensorSettings(
+                name=name,
+                url=self.sensor_url,
+                frequency_hz=frequency_hz,
+                resolution_deg=resolution_deg,
+                step_deg=step_deg,
+                method=method,
+            )
+            self.daemon, self.endpoint = open_listening_session()
+            self.pipeline = build_pipeline(self.daemon, settings, allow_config_writes=False)
+            self.viewer = open_session(ZenohSettings(connect=(self.endpoint,)), "echo")
+            self.view = LiveView(self.viewer, settings.prefix)
+            self.pipeline.start()
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def beams(self) -> int:
+        return round(270.0 / self.step_deg) + 1
+
+    @property
+    def title(self) -> str:
+        return (
+            f"scanseg demo | fake LMS100, scene {self.scene}, {self.frequency_hz:g} Hz, "
+            f"{self.beams} beams | {self.method} | zenoh {self.endpoint} | Ctrl-C or q quits"
+        )
+
+    def note(self, tap: LogTap | None) -> str:
+        """The last row of the view: the daemon's state, then the last warning if any."""
+        st = self.view.status
+        if st is None:
+            parts = ["daemon: starting"]
+        else:
+            parts = [
+                f"daemon: {st.state}, in {st.scans_in_hz:.0f}/s, cpu {100 * st.cpu:.0f}%, "
+                f"rss {st.rss_bytes / 2**20:.0f} MB"
+            ]
+            if st.error:
+                parts.append(st.error)
+        if tap is not None and tap.last:
+            parts.append(tap.last)
+        elif self.view.scan is None:
+            parts.append("waiting for the first scan")
+        else:
+            parts.append(f"also try: scanseg echo --connect {self.endpoint}")
+        return " | ".join(parts)
+
+    def close(self) -> None:
+        """Viewer first (nothing left to draw), then the pipeline, its session and the sensor."""
+        if self.view is not None:
+            self.view.close()
+        if self.viewer is not None:
+            self.viewer.close()
+            self.viewer = None
+        if self.pipeline is not None:
+            self.pipeline.stop(1.5)
+        if self.daemon is not None:
+            self.daemon.close()
+            self.daemon = None
+        if self.sensor is not None:
+            self.sensor.close()
+            self.sensor = None
+
+
+def _loop_plain(demo: Demo, out: TextIO, stop: threading.Event, deadline: float | None) -> None:
+    t0 = time.monotonic()
+    ticks = 1
+    while not stop.is_set():
+        due = t0 + ticks * PLAIN_PERIOD_S
+        if deadline is not None and due > deadline + 1e-3:
+            stop.wait(max(0.0, deadline - time.monotonic()))
+            break
+        if stop.wait(max(0.0, due - time.monotonic())):
+            break
+        demo.view.poll()
+        print(demo.view.stats.snapshot().plain(), file=out, flush=True)
+        ticks += 1
+        if demo.pipeline.failed:
+            break
+
+
+def _loop_tty(
+    demo: Demo, out: TextIO, stop: threading.Event, deadline: float | None, tap: LogTap
+) -> None:
+    from service.view import TerminalScreen, use_color
+
+    color = use_color(out)
+    with TerminalScreen(out, sys.stdin) as screen:
+        next_frame = time.monotonic()
+        while not stop.is_set():
+            demo.view.poll()
+            cols, rows = screen.size()
+            screen.draw(
+                demo.view.frame(cols, rows, title=demo.title, note=demo.note(tap), color=color)
+            )
+            if any(c in "qQ" for c in screen.key_pressed()):
+                break
+            if demo.pipeline.failed:
+                break
+            next_frame += FRAME_PERIOD_S
+            now = time.monotonic()
+            if deadline is not None and now >= deadline:
+                break
+            wait = max(0.0, next_frame - now)
+            if deadline is not None:
+                wait = min(wait, deadline - now)
+            if stop.wait(wait):
+                break
+            if next_frame < time.monotonic() - 1.0:
+                next_frame = time.monotonic()
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError("--duration must be a positive number of seconds")
+    frequency, resolution = scan_config(args.frequency, args.step)
+    debug = bool(getattr(args, "debug", False))
+    out = sys.stdout
+    tty = out.isatty() and not args.plain
+    tap = LogTap() if tty else None
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: object) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with quiet_logs(logging.DEBUG if debug else logging.WARNING, tap):
+            demo = Demo(
+                scene=args.scene,
+                frequency_hz=frequency,
+                resolution_deg=resolution,
+                step_deg=args.step,
+                method=args.method,
+                seed=args.seed,
+            )
+            try:
+                deadline = None if args.duration is None else time.monotonic() + args.duration
+                if tty:
+                    assert tap is not None
+                    _loop_tty(demo, out, stop, deadline, tap)
+                else:
+                    print(
+                        f"scanseg demo: fake LMS100 {demo.sensor_url} (scene {args.scene}, "
+                        f"{frequency:g} Hz, {demo.beams} beams) -> serve pipeline ({args.method}) "
+                        f"-> zenoh {demo.endpoint} -> view",
+                        file=out,
+                        flush=True,
+                    )
+                    _loop_plain(demo, out, stop, deadline)
+                demo.view.poll()
+                snap = demo.view.stats.snapshot()
+                failed, error = demo.pipeline.failed, demo.pipeline.error
+            finally:
+                demo.close()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if tap is not None:
+            for record in tap.records:
+                print(f"{record.levelname.lower()}: {record.getMessage()}", file=sys.stderr)
+    if tty:
+        print(f"scanseg demo: {snap.plain()}", file=out, flush=True)
+    if failed:
+        raise ScansegError(f"the demo pipeline failed: {error}")
+    return 0
