@@ -14,7 +14,8 @@ angles counter-clockwise)::
       "poses":     [[x, y, theta_deg], ...]  # sensible sensor poses, in walking order
     }
 
-Every key but the first three is optional, but the map needs at least one segment. ``closed``
+An example ships as ``fakesensor/scene/example_map.json`` (:data:`EXAMPLE_MAP`). Every key but
+the first three is optional, but the map needs at least one segment. ``closed``
 and ``angle_deg`` default to false and 0, ``sides`` to 12. A box of size ``[w, d]`` is ``w`` long
 along its own x axis (turned by ``angle_deg``) and ``d`` deep. Segments that lie on one line and
 touch or overlap are joined into one wall (one straight wall is one wall to a LIDAR). Unknown
@@ -33,6 +34,8 @@ from driver.errors import ConfigError
 from .builtin import SCENES, builtin_scene
 from .map import SceneBuilder, SceneMap
 
+#: The example map file shipped with the package.
+EXAMPLE_MAP = os.path.join(os.path.dirname(__file__), "example_map.json")
 FORMAT = "scanseg-scene"
 VERSION = 1
 _KEYS = {"format", "version", "name", "walls", "polylines", "boxes", "polygons", "poses"}

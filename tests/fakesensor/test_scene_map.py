@@ -23,8 +23,9 @@ from fakesensor.scene import (
     scene_from_dict,
     scene_to_dict,
 )
+from fakesensor.scene.mapfile import EXAMPLE_MAP
 
-EXAMPLE = Path(__file__).parents[2] / "fakesensor" / "scene" / "maps" / "example.json"
+EXAMPLE = Path(EXAMPLE_MAP)
 
 
 def _doc(**kw):
