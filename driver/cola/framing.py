@@ -1,0 +1,454 @@
+"""The sans-IO CoLa connection: bytes in -> telegrams out, telegrams in -> bytes out.
+
+One :class:`ColaConnection` per TCP connection (h11-style). The dialect is detected per telegram;
+the stream rules of cola-lms1xx.md 8.1 apply:
+
+* a bounded receive buffer with an offset pointer (compacted in place, never copied per frame);
+* bytes outside a frame are garbage: skipped, counted, reported as one :class:`ProtocolIssue`
+  per stretch;
+* CoLa-B: a LEN of 0 or above 64 KiB drops one byte and rescans; a good frame is consumed by its
+  length (payloads do contain ``02 02 02 02``); a frame failing its XOR is reported and dropped,
+  decoding resumes at its declared end when ``02 02 02 02`` follows there, else at the next
+  plausible ``02 02 02 02`` after its 8-byte header (a candidate must have a sane LEN and a
+  payload starting ``s[A-Z][A-Z] `` or ``sFA``);
+* CoLa-A: bytes 0x20..0x7E between ``02`` and ``03``; a new ``02`` restarts; 64 KiB bound.
+
+A well-framed telegram whose arguments fail their layout becomes a ProtocolIssue carrying a
+:class:`~driver.errors.DecodeError` and the frame bytes, never a half-decoded telegram.
+"""
+
+from __future__ import annotations
+
+import re
+import struct
+from collections import deque
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from driver.cola.layouts import decode_payload, encode_payload
+from driver.cola.telegram import DEVICE_KINDS, REQUEST_KINDS, Dialect, Role, Telegram
+from driver.errors import (
+    DecodeError,
+    FramingError,
+    LocalProtocolError,
+    RemoteProtocolError,
+)
+
+#: The largest CoLa-B LEN and CoLa-A telegram accepted (real frames reach 10 123 bytes).
+MAX_FRAME = 64 * 1024
+#: At most this many skipped bytes are kept in :attr:`ProtocolIssue.raw`.
+MAX_RAW_KEPT = 64 * 1024
+
+_B_HEADER = b"\x02\x02\x02\x02"
+_LEN = struct.Struct(">I")
+_NOT_PRINTABLE = re.compile(rb"[^\x20-\x7e]")
+_PLAUSIBLE_B = re.compile(rb"s[A-Z][A-Z] |sFA")
+
+
+class NEED_DATA:
+    """Sentinel from :meth:`ColaConnection.next_event`: feed more bytes."""
+
+
+class EOF:
+    """Sentinel from :meth:`ColaConnection.next_event`: the stream ended and is drained."""
+
+
+@dataclass(frozen=True)
+class ProtocolIssue:
+    """A stretch of the stream that was skipped; the stream goes on.
+
+    ``offset`` is the stream offset (bytes since the connection began) where it starts,
+    ``length`` the bytes skipped, ``raw`` the skipped bytes (at most 64 KiB kept).
+    """
+
+    offset: int
+    length: int
+    error: RemoteProtocolError
+    raw: bytes
+
+
+@dataclass
+class CodecStats:
+    """Cumulative counters of one connection."""
+
+    frames_a: int = 0
+    frames_b: int = 0
+    garbage_bytes: int = 0
+    bad_checksums: int = 0
+    bad_lengths: int = 0
+    decode_errors: int = 0
+    overflows: int = 0
+    truncated: int = 0
+
+
+def xor8(data: bytes) -> int:
+    """XOR of all bytes of ``data`` (numpy over a uint64 view, folded to one byte)."""
+    n = len(data)
+    if n < 48:
+        x = 0
+        for b in data:
+            x ^= b
+        return x
+    words = n >> 3
+    acc = int(np.bitwise_xor.reduce(np.frombuffer(data, dtype=np.uint64, count=words)))
+    acc ^= acc >> 32
+    acc ^= acc >> 16
+    acc ^= acc >> 8
+    x = acc & 0xFF
+    for b in data[words << 3 :]:
+        x ^= b
+    return x
+
+
+def frame_b(payload: bytes) -> bytes:
+    """Wrap a CoLa-B payload: ``02020202`` + LEN + payload + XOR."""
+    if not payload or len(payload) > MAX_FRAME:
+        raise LocalProtocolError(f"CoLa-B payload of {len(payload)} bytes")
+    return b"".join((_B_HEADER, _LEN.pack(len(payload)), payload, bytes((xor8(payload),))))
+
+
+def frame_a(payload: bytes) -> bytes:
+    """Wrap a CoLa-A payload in STX .. ETX."""
+    if len(payload) > MAX_FRAME or _NOT_PRINTABLE.search(payload):
+        raise LocalProtocolError("CoLa-A payload must be printable ASCII up to 64 KiB")
+    return b"\x02" + payload + b"\x03"
+
+
+def encode_telegram(telegram: Telegram, dialect: Dialect) -> bytes:
+    """The complete frame of ``telegram`` in ``dialect``."""
+    payload = encode_payload(telegram, dialect)
+    return frame_b(payload) if dialect is Dialect.B else frame_a(payload)
+
+
+class ColaConnection:
+    """Sans-IO CoLa for one connection; ``role`` says which telegram kinds are parsed."""
+
+    def __init__(self, role: Role, *, max_buffer: int = 1 << 20) -> None:
+        if max_buffer < 2 * MAX_FRAME:
+            raise ValueError(f"max_buffer must be at least {2 * MAX_FRAME}")
+        self.role = role
+        self.max_buffer = max_buffer
+        self.stats = CodecStats()
+        self._buf = bytearray()
+        self._pos = 0  # next unparsed byte in _buf
+        self._base = 0  # stream offset of _buf[0]
+        self._eof = False
+        self._pending: deque[Telegram | ProtocolIssue] = deque()
+        # garbage stretch being accumulated: start offset, length, kept bytes
+        self._g_start = -1
+        self._g_len = 0
+        self._g_raw = bytearray()
+        self._g_reason = ""
+        self._b_only_until = -1  # absolute offset: before it only CoLa-B headers are candidates
+        self._a_scanned = 0  # absolute offset up to which a pending CoLa-A candidate is checked
+        if role is Role.CLIENT:
+            self._accept = DEVICE_KINDS
+        elif role is Role.DEVICE:
+            self._accept = REQUEST_KINDS
+        else:
+            self._accept = DEVICE_KINDS | REQUEST_KINDS
+
+    # --- input ----------------------------------------------------------------------------
+
+    @property
+    def offset(self) -> int:
+        """Stream offset of the next unparsed byte."""
+        return self._base + self._pos
+
+    @property
+    def buffered(self) -> int:
+        """Bytes received but not yet parsed."""
+        return len(self._buf) - self._pos
+
+    def receive_data(self, data: bytes | bytearray | memoryview) -> None:
+        """Feed received bytes; ``b""`` means the peer closed (EOF)."""
+        if not data:
+            self._eof = True
+            return
+        if self._eof:
+            raise LocalProtocolError("receive_data after EOF")
+        buf = self._buf
+        if self._pos and (self._pos >= 65536 or self._pos * 2 >= len(buf)):
+            del buf[: self._pos]
+            self._base += self._pos
+            self._pos = 0
+        buf += data
+        over = len(buf) - self._pos - self.max_buffer
+        if over > 0:
+            self._overflow(over)
+
+    def _overflow(self, over: int) -> None:
+        """The buffer is full without a complete frame: drop to the next 02 past ``over``."""
+        self._flush_garbage()
+        buf, pos = self._buf, self._pos
+        cut = buf.find(b"\x02", pos + over)
+        if cut < 0:
+            cut = len(buf)
+        n = cut - pos
+        self.stats.overflows += 1
+        self.stats.garbage_bytes += n
+        self._pending.append(
+            ProtocolIssue(
+                self._base + pos,
+                n,
+                FramingError(f"receive buffer overflow: {n} bytes dropped"),
+                bytes(buf[pos : pos + min(n, MAX_RAW_KEPT)]),
+            )
+        )
+        self._pos = cut
+        self._a_scanned = 0
+
+    # --- output ---------------------------------------------------------------------------
+
+    def send(self, telegram: Telegram, dialect: Dialect) -> bytes:
+        """The frame bytes to write for ``telegram``; checks it suits our role."""
+        if self.role is Role.CLIENT and telegram.kind not in REQUEST_KINDS:
+            raise LocalProtocolError(f"a client does not send {telegram.kind}")
+        if self.role is Role.DEVICE and telegram.kind not in DEVICE_KINDS:
+            raise LocalProtocolError(f"a device does not send {telegram.kind}")
+        return encode_telegram(telegram, dialect)
+
+    # --- events ---------------------------------------------------------------------------
+
+    def events(self) -> Iterator[Telegram | ProtocolIssue]:
+        """Every telegram and issue available now."""
+        while True:
+            ev = self.next_event()
+            if ev is NEED_DATA or ev is EOF:
+                return
+            yield ev  # type: ignore[misc]
+
+    def next_event(self) -> Telegram | ProtocolIssue | type[NEED_DATA] | type[EOF]:
+        """The next telegram or issue, or ``NEED_DATA`` / ``EOF``."""
+        if self._pending:
+            return self._pending.popleft()
+        self._parse()
+        if self._pending:
+            return self._pending.popleft()
+        return EOF if self._eof else NEED_DATA
+
+    # --- garbage bookkeeping ------------------------------------------------------------------
+
+    def _garbage(self, start: int, stop: int, reason: str = "garbage") -> None:
+        """Mark buf[start:stop] skipped (merged into the current stretch)."""
+        n = stop - start
+        if n <= 0:
+            return
+        astart = self._base + start
+        if self._g_start >= 0 and self._g_start + self._g_len != astart:
+            self._flush_garbage()
+        if self._g_start < 0:
+            self._g_start = astart
+            self._g_reason = reason
+        self._g_len += n
+        keep = MAX_RAW_KEPT - len(self._g_raw)
+        if keep > 0:
+            self._g_raw += self._buf[start : start + min(n, keep)]
+        self.stats.garbage_bytes += n
+
+    def _flush_garbage(self) -> None:
+        if self._g_start < 0:
+            return
+        why = self._g_reason
+        msg = f"{self._g_len} bytes of garbage skipped" if why == "garbage" else why
+        self._pending.append(
+            ProtocolIssue(self._g_start, self._g_len, FramingError(msg), bytes(self._g_raw))
+        )
+        self._g_start = -1
+        self._g_len = 0
+        self._g_raw = bytearray()
+        self._g_reason = ""
+
+    # --- the parser -------------------------------------------------------------------------
+
+    def _parse(self) -> None:
+        """Advance until one event is pending or more data is needed."""
+        buf = self._buf
+        while not self._pending:
+            pos = self._pos
+            n = len(buf)
+            if pos >= n:
+                if self._eof:
+                    self._flush_garbage()
+                return
+            b_only = self._base + pos < self._b_only_until
+            if b_only:
+                i = buf.find(_B_HEADER, pos)
+                if i < 0 or self._base + i >= self._b_only_until:
+                    # no header inside the window: skip to its end (or what we have)
+                    stop = min(n, self._b_only_until - self._base)
+                    if i >= 0:
+                        stop = min(stop, i)
+                    if stop >= n and not self._eof:
+                        stop = max(pos, n - 3)  # a header may straddle the end
+                        self._garbage(pos, stop)
+                        self._pos = stop
+                        return
+                    self._garbage(pos, stop)
+                    self._pos = stop
+                    if stop >= self._b_only_until - self._base:
+                        self._b_only_until = -1
+                    continue
+            else:
+                i = buf.find(b"\x02", pos)
+                if i < 0:
+                    self._garbage(pos, n)
+                    self._pos = n
+                    continue
+            if i > pos:
+                self._garbage(pos, i)
+                self._pos = pos = i
+            # buf[i] == 0x02: a candidate frame
+            if i + 1 >= n:
+                if self._eof:
+                    self._truncated(i, n)
+                return
+            if buf[i + 1] == 0x02:
+                if not self._try_b(i, b_only):
+                    return
+            elif 0x20 <= buf[i + 1] <= 0x7E:
+                if not self._try_a(i):
+                    return
+            else:
+                self._garbage(i, i + 1)
+                self._pos = i + 1
+
+    def _truncated(self, i: int, n: int) -> None:
+        self.stats.truncated += 1
+        self._garbage(i, n, f"truncated frame at end of stream ({n - i} bytes)")
+        self._flush_garbage()
+        self._pos = n
+
+    def _try_b(self, i: int, resync: bool) -> bool:
+        """Handle a candidate ``02 02`` at ``i``. False when more data is needed."""
+        buf = self._buf
+        n = len(buf)
+        have = n - i
+        if have < 8:
+            k = min(have, 4)
+            if buf[i : i + k] != _B_HEADER[:k]:
+                self._garbage(i, i + 1)
+                self._pos = i + 1
+                return True
+            if self._eof:
+                self._truncated(i, n)
+                return True
+            return False
+        if buf[i : i + 4] != _B_HEADER:
+            self._garbage(i, i + 1)
+            self._pos = i + 1
+            return True
+        length = _LEN.unpack_from(buf, i + 4)[0]
+        if length == 0 or length > MAX_FRAME:
+            self.stats.bad_lengths += 1
+            self._garbage(i, i + 1)
+            self._pos = i + 1
+            return True
+        # plausibility of the payload start (real payloads start "sXX " or are "sFA" + u16);
+        # only candidates found while resyncing after a bad checksum are rejected on it
+        if resync:
+            need = min(4, length)
+            if n - (i + 8) < need:
+                if self._eof:
+                    self._truncated(i, n)
+                    return True
+                return False
+            if not _PLAUSIBLE_B.match(buf, i + 8, i + 8 + need):
+                self._garbage(i, i + 1)
+                self._pos = i + 1
+                return True
+        end = i + 8 + length + 1
+        if end > n:
+            if self._eof:
+                # the stream ended inside the frame: drop its header, look for frames inside
+                self.stats.truncated += 1
+                self._garbage(i, i + 8, f"truncated CoLa-B frame (LEN {length}) at end of stream")
+                self._flush_garbage()
+                self._pos = i + 8
+                self._b_only_until = self._base + end
+                return True
+            return False
+        payload = bytes(buf[i + 8 : end - 1])
+        crc = buf[end - 1]
+        computed = xor8(payload)
+        if computed != crc:
+            if buf[end : end + 4] == _B_HEADER or (end >= n and self._eof):
+                stop = end
+            elif end + 4 > n and not self._eof and buf[end:n] == _B_HEADER[: n - end]:
+                return False  # cannot tell yet whether a header follows the declared end
+            else:
+                stop = i + 8
+                self._b_only_until = self._base + end
+            self.stats.bad_checksums += 1
+            self._flush_garbage()
+            self._pending.append(
+                ProtocolIssue(
+                    self._base + i,
+                    stop - i,
+                    FramingError(
+                        f"CoLa-B checksum mismatch (LEN {length}, "
+                        f"got {crc:02X}, computed {computed:02X})"
+                    ),
+                    bytes(buf[i : i + min(end - i, MAX_RAW_KEPT)]),
+                )
+            )
+            self._pos = stop
+            return True
+        self._flush_garbage()
+        self._b_only_until = -1
+        self.stats.frames_b += 1
+        self._pos = end
+        self._emit(payload, Dialect.B, i, end)
+        return True
+
+    def _try_a(self, i: int) -> bool:
+        """Handle a candidate ``02 <printable>`` at ``i``. False when more data is needed."""
+        buf = self._buf
+        n = len(buf)
+        start = max(i + 1, self._a_scanned - self._base)
+        limit = min(n, i + 2 + MAX_FRAME)
+        m = _NOT_PRINTABLE.search(buf, start, limit)
+        if m is None:
+            if limit - i >= MAX_FRAME + 2:
+                self.stats.overflows += 1
+                self._garbage(i, limit, f"CoLa-A telegram longer than {MAX_FRAME} bytes")
+                self._pos = limit
+                self._a_scanned = 0
+                return True
+            if self._eof:
+                self._a_scanned = 0
+                self._truncated(i, n)
+                return True
+            self._a_scanned = self._base + n
+            return False
+        self._a_scanned = 0
+        k = m.start()
+        c = buf[k]
+        if c == 0x03:
+            payload = bytes(buf[i + 1 : k])
+            self._flush_garbage()
+            self.stats.frames_a += 1
+            self._pos = k + 1
+            self._emit(payload, Dialect.A, i, k + 1)
+        elif c == 0x02:
+            self._garbage(i, k)  # a new STX restarts the telegram there
+            self._pos = k
+        else:
+            self._garbage(i, k + 1)
+            self._pos = k + 1
+        return True
+
+    def _emit(self, payload: bytes, dialect: Dialect, start: int, stop: int) -> None:
+        try:
+            tel = decode_payload(payload, dialect)
+            if tel.kind not in self._accept:
+                raise DecodeError(f"{tel.kind} is not expected by a {self.role.value}")
+        except DecodeError as exc:
+            self.stats.decode_errors += 1
+            self._pending.append(
+                ProtocolIssue(self._base + start, stop - start, exc, bytes(self._buf[start:stop]))
+            )
+            return
+        self._pending.append(tel)
