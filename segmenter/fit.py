@@ -43,9 +43,11 @@ def label_moments(
     m[3] = np.bincount(label, px * px, n_groups)
     m[4] = np.bincount(label, px * py, n_groups)
     m[5] = np.bincount(label, py * py, n_groups)
-    first = np.full(n_groups, x.shape[0], dtype=np.intp)
+    first = np.empty(n_groups, dtype=np.intp)
+    first.fill(x.shape[0])
     np.minimum.at(first, label, idx)
-    last = np.full(n_groups, -1, dtype=np.intp)
+    last = np.empty(n_groups, dtype=np.intp)
+    last.fill(-1)
     np.maximum.at(last, label, idx)
     return m, first, last
 

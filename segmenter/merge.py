@@ -11,21 +11,20 @@ from .points import Points
 
 
 def _chi2(fit: Fit, cov: np.ndarray, j: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """Mahalanobis distance^2 of ``(rho, alpha)`` of lines j and k, covariances summed."""
+    """Mahalanobis distance^2 of ``(rho, alpha)`` of lines j and k, covariances summed.
+
+    Normals more than 90 deg apart are compared as ``(-rho, alpha + pi)``: near the origin the
+    same line may have either.
+    """
     s = cov[j] + cov[k]
-    det = s[:, 0, 0] * s[:, 1, 1] - s[:, 0, 1] * s[:, 1, 0]
-    det = np.maximum(det, 1e-300)
-    best = np.full(j.shape[0], np.inf)
-    for flip in (False, True):  # near the origin (rho ~ 0) the same line may flip by pi
-        if flip:
-            dr = fit.rho[j] + fit.rho[k]
-            da = wrap(fit.alpha[j] - fit.alpha[k] - math.pi)
-        else:
-            dr = fit.rho[j] - fit.rho[k]
-            da = wrap(fit.alpha[j] - fit.alpha[k])
-        q = (s[:, 1, 1] * dr * dr - 2.0 * s[:, 0, 1] * dr * da + s[:, 0, 0] * da * da) / det
-        np.minimum(best, q, out=best)
-    return best
+    rho, alpha = fit.rho, fit.alpha
+    da = wrap(alpha[j] - alpha[k])
+    flip = np.abs(da) > 0.5 * math.pi
+    dr = np.where(flip, rho[j] + rho[k], rho[j] - rho[k])
+    da = np.where(flip, wrap(da - math.pi), da)
+    s00, s01, s11 = s[:, 0, 0], s[:, 0, 1], s[:, 1, 1]
+    det = np.maximum(s00 * s11 - s01 * s01, 1e-300)
+    return (s11 * dr * dr - 2.0 * s01 * dr * da + s00 * da * da) / det
 
 
 def merge_adjacent(
@@ -41,7 +40,7 @@ def merge_adjacent(
     sigma_min: float,
     rms: float = 0.0,
     passes: int = 4,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, Fit | None]:
     """Merge chains of beam-order neighbours that pass the test; refit from summed moments.
 
     ``m`` ``(6, L)`` line moments, ``first`` / ``last`` ``(L,)`` point index of each line's first
@@ -49,41 +48,43 @@ def merge_adjacent(
     lie between them, their facing endpoints are within ``gap`` m plus the adaptive beam spacing,
     and no other run (an occluder) lies between their runs; and either ``chi2`` bounds the
     Mahalanobis distance of their ``(rho, alpha)`` or the fit of their points together has an rms
-    of at most ``rms`` m (``rms`` 0: chi-square only).
+    of at most ``rms`` m (``rms`` 0: chi-square only). Returns the merged ``(m, first, last)``
+    and their :class:`Fit` when one was computed for exactly these lines (else None).
     """
     run_of = np.zeros(pts.x.shape[0], dtype=np.intp)
     run_of[pts.run_start[1:]] = 1
-    run_of = np.cumsum(run_of)
+    run_of = run_of.cumsum()
+    fit: Fit | None = None
+    inv_sin = 1.0 / math.sin(lam)
     for _ in range(passes):
         n_lines = m.shape[1]
         if n_lines < 2:
             break
-        j = np.arange(n_lines - 1)
-        k = j + 1
-        lj = last[j]
-        fk = first[k]
-        db = pts.beam[fk] - pts.beam[lj] - 1
+        lj = last[:-1]
+        fk = first[1:]
         dx = pts.x[fk] - pts.x[lj]
         dy = pts.y[fk] - pts.y[lj]
-        dth = np.minimum(np.abs(pts.theta[fk] - pts.theta[lj]), lam - 1e-3)
-        rmin = np.minimum(pts.r[fk], pts.r[lj])
-        thr = gap + rmin * np.sin(dth) / np.sin(lam - dth)
-        near = (db <= gap_beams) & (dx * dx + dy * dy <= thr * thr)
+        # the adaptive beam spacing across the gap, as in the run breaks (small angles)
+        thr = gap + np.minimum(pts.r[fk], pts.r[lj]) * (pts.theta[fk] - pts.theta[lj]) * inv_sin
+        near = (pts.beam[fk] - pts.beam[lj] <= gap_beams + 1) & (dx * dx + dy * dy <= thr * thr)
         # across runs only from one run to the next: no other run (an occluder) in between
         near &= run_of[fk] - run_of[lj] <= 1
-        if not near.any():
+        jn = near.nonzero()[0]
+        if jn.shape[0] == 0:
             break
         fit = Fit(m)
         cov = fit.covariance(sigma_min)
-        ok = near.copy()
-        jn, kn = j[near], k[near]
-        ok[near] = _chi2(fit, cov, jn, kn) <= chi2
+        kn = jn + 1
+        good = _chi2(fit, cov, jn, kn) <= chi2
         if rms > 0.0:
-            ok[near] |= Fit(m[:, jn] + m[:, kn]).rms <= rms
-        if not ok.any():
+            good |= Fit(m[:, jn] + m[:, kn]).rms <= rms
+        if not good.any():
             break
-        starts = np.flatnonzero(np.concatenate(([True], ~ok)))
+        fit = None
+        ok = np.zeros(n_lines - 1, dtype=bool)
+        ok[jn[good]] = True
+        starts = np.concatenate(([True], ~ok)).nonzero()[0]
         m = np.add.reduceat(m, starts, axis=1)
         first = np.minimum.reduceat(first, starts)
         last = np.maximum.reduceat(last, starts)
-    return m, first, last
+    return m, first, last, fit

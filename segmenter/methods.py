@@ -66,7 +66,7 @@ class _Base:
 
     def _merge(
         self, pts: Points, m: np.ndarray, first: np.ndarray, last: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Fit | None]:
         p = self.params
         return merge_adjacent(
             m,
@@ -81,11 +81,19 @@ class _Base:
             rms=p.merge_rms,
         )
 
-    def _lines(self, pts: Points, m: np.ndarray, first: np.ndarray, last: np.ndarray) -> list[Line]:
+    def _lines(
+        self,
+        pts: Points,
+        m: np.ndarray,
+        first: np.ndarray,
+        last: np.ndarray,
+        fit: Fit | None = None,
+    ) -> list[Line]:
         """Line objects from moments ``(6, L)`` and first/last inlier point indices ``(L,)``."""
         if m.shape[1] == 0:
             return []
-        fit = Fit(m)
+        if fit is None:
+            fit = Fit(m)
         cov = fit.covariance(self.params.sigma_min)
         c, s, rho = fit.cos, fit.sin, fit.rho
         xf, yf = pts.x[first], pts.y[first]
@@ -215,8 +223,7 @@ class HybridSegmenter(_Base):
             rng=self.rng,
         )
         m, first, last = self._from_inliers(pts, inliers, line_of, eps)
-        m, first, last = self._merge(pts, m, first, last)
-        return self._lines(pts, m, first, last)
+        return self._lines(pts, *self._merge(pts, m, first, last))
 
 
 class SplitSegmenter(_Base):
@@ -226,7 +233,7 @@ class SplitSegmenter(_Base):
     merge = False
 
     def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
-        pts = self._points(ranges, angles, 0)
+        pts = self._points(ranges, angles, self.params.isolated_max if self.merge else 0)
         if pts.x.shape[0] == 0:
             return []
         n_min = self._n_min(pts)
@@ -239,12 +246,13 @@ class SplitSegmenter(_Base):
         m = moments(pts.x, pts.y, idx, ofs)
         first, last = s, e - 1
         if self.merge:
-            m, first, last = self._merge(pts, m, first, last)
+            return self._lines(pts, *self._merge(pts, m, first, last))
         return self._lines(pts, m, first, last)
 
 
 class SplitMergeSegmenter(SplitSegmenter):
-    """Classic split-and-merge: the pure split, then neighbouring collinear lines merged."""
+    """Classic split-and-merge: lone outliers dropped, the pure split, then neighbouring
+    collinear lines merged."""
 
     method = "split-merge"
     merge = True

@@ -16,7 +16,7 @@ from .fit import Fit, label_moments, moments
 
 
 def _relabel(label: np.ndarray, keep_group: np.ndarray) -> np.ndarray:
-    new = np.cumsum(keep_group) - 1
+    new = keep_group.cumsum() - 1
     return new[label]
 
 
@@ -53,7 +53,7 @@ def ransac_groups(
         g = counts.shape[0]
         if g == 0:
             break
-        offset = np.cumsum(counts) - counts
+        offset = counts.cumsum() - counts
         u = rng.random((2, trials, g))
         i1 = (u[0] * counts).astype(np.intp)
         i2 = (u[1] * (counts - 1)).astype(np.intp)
@@ -73,17 +73,17 @@ def ransac_groups(
         px = x[idx]
         py = y[idx]
         ep = eps[idx]
-        dist = px * np.repeat(nx, counts, axis=1)
-        dist += py * np.repeat(ny, counts, axis=1)
-        dist -= np.repeat(c, counts, axis=1)
+        dist = px * nx.repeat(counts, axis=1)
+        dist += py * ny.repeat(counts, axis=1)
+        dist -= c.repeat(counts, axis=1)
         inl = np.abs(dist, out=dist) < ep
         score = np.add.reduceat(inl, offset, axis=1, dtype=np.intp)
-        best = np.argmax(score, axis=0)
+        best = score.argmax(axis=0)
         accept = score[best, np.arange(g)] >= n_min
         if not accept.any():
             break
-        acc = np.repeat(accept, counts)
-        take = inl[np.repeat(best, counts), np.arange(idx.shape[0])] & acc
+        acc = accept.repeat(counts)
+        take = inl[best.repeat(counts), np.arange(idx.shape[0])] & acc
         # total least squares over the hypothesis' inliers, then the inliers of that fit
         fm, _, _ = label_moments(x, y, idx[take], label[take], g)
         fit = Fit(fm)
@@ -94,7 +94,7 @@ def ransac_groups(
             take &= good_line[label]
         if not good_line.any():
             break
-        line_no = np.cumsum(good_line) - 1 + n_lines
+        line_no = good_line.cumsum() - 1 + n_lines
         out_idx.append(idx[take])
         out_line.append(line_no[label[take]])
         n_lines += int(good_line.sum())

@@ -18,9 +18,9 @@ def concat_ranges(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.nd
     Every segment must be non-empty.
     """
     lens = end - start
-    offset = np.cumsum(lens) - lens
+    offset = lens.cumsum() - lens
     k = np.arange(lens.shape[0])
-    label = np.repeat(k, lens)
+    label = k.repeat(lens)
     idx = np.arange(label.shape[0]) + np.repeat(start - offset, lens)
     return idx, label, offset
 
@@ -79,7 +79,7 @@ def split(
         nx *= inv
         ny *= inv
         c = nx * xa + ny * ya
-        d = x * np.repeat(nx, lens) + y * np.repeat(ny, lens) - np.repeat(c, lens)
+        d = x * nx.repeat(lens) + y * ny.repeat(lens) - c.repeat(lens)
         if robust:
             pos = d > thr
             neg = d < nthr
@@ -91,7 +91,7 @@ def split(
         score = np.abs(d)
         score *= q
         smax = np.maximum.reduceat(score, v)
-        hit = ((score == np.repeat(smax, lens)) & q).nonzero()[0]
+        hit = ((score == smax.repeat(lens)) & q).nonzero()[0]
         if hit.shape[0] == 0:
             break
         vert[hit] = True
