@@ -20,6 +20,7 @@ import json
 import math
 import sys
 import time
+import zlib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, TextIO
@@ -88,6 +89,8 @@ class Results:
     by_config: dict[tuple[str, int, float], Any] = field(default_factory=dict)
     by_scene: dict[tuple[str, str], Any] = field(default_factory=dict)
     by_method: dict[str, Any] = field(default_factory=dict)
+    #: per scan: (method, scene, beams, spurious, pose index on the walk, missed, false pos.)
+    scans: list[tuple[str, str, int, float, int, int, int]] = field(default_factory=list)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -110,6 +113,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--poses", type=int, default=None, help="poses per scene (default: the suite's)"
     )
+    parser.add_argument(
+        "--scene",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="only this scene kind (repeatable: office, corridor, hall, lab)",
+    )
+    parser.add_argument(
+        "--step",
+        action="append",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="only scans at this angular step (repeatable: 1 = 271, 0.5 = 541, 0.25 = 1081 beams)",
+    )
+    parser.add_argument(
+        "--spurious",
+        action="append",
+        type=float,
+        default=None,
+        metavar="RATIO",
+        help="spurious-return ratios to use instead of the suite's (repeatable, 0..1)",
+    )
+    parser.add_argument(
+        "--worst",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also list the N scans per method with the most misses + false positives",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -121,11 +154,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"unknown method {unknown[0]!r}; methods: {', '.join(segmenter.METHODS)}")
     if args.seed < 0:
         raise ConfigError(f"--seed must be >= 0, got {args.seed}")
-    suite = SUITES[args.suite]
-    if args.poses is not None:
-        if args.poses < 1:
-            raise ConfigError(f"--poses must be >= 1, got {args.poses}")
-        suite = replace(suite, poses=args.poses)
+    suite = _configure(SUITES[args.suite], args)
 
     def factory(method: str, rng: np.random.Generator) -> Callable:
         return segmenter.make_segmenter(method, rng=rng)
@@ -134,10 +163,43 @@ def run(args: argparse.Namespace) -> int:
     results = run_suite(suite, methods, factory, seed=args.seed, progress=progress)
     progress.done()
     if args.json:
-        print(json.dumps(results_to_dict(results), indent=1))
+        doc = results_to_dict(results)
+        if args.worst:
+            doc["worst"] = worst_scans(results, args.worst)
+        print(json.dumps(doc, indent=1))
     else:
         print(format_results(results))
+        if args.worst:
+            print()
+            print(format_worst(worst_scans(results, args.worst)))
     return 0
+
+
+def _configure(suite: Suite, args: argparse.Namespace) -> Suite:
+    """The suite narrowed or changed by --poses, --scene, --step, --spurious."""
+    if args.poses is not None:
+        if args.poses < 1:
+            raise ConfigError(f"--poses must be >= 1, got {args.poses}")
+        suite = replace(suite, poses=args.poses)
+    if args.scene:
+        bad = [n for n in args.scene if n not in suite.scenes]
+        if bad:
+            raise ConfigError(f"unknown scene {bad[0]!r}; scenes: {', '.join(suite.scenes)}")
+        suite = replace(suite, scenes=tuple(dict.fromkeys(args.scene)))
+    if args.step:
+        steps = {v: k for k, v in _BEAMS_TO_STEP.items()}
+        bad = [x for x in args.step if x not in steps]
+        if bad:
+            raise ConfigError(f"--step must be 1, 0.5 or 0.25 deg, got {bad[0]}")
+        suite = replace(suite, beams=tuple(sorted({steps[x] for x in args.step})))
+    if args.spurious:
+        bad = [x for x in args.spurious if not 0.0 <= x <= 1.0]
+        if bad:
+            raise ConfigError(f"--spurious must be a ratio in [0, 1], got {bad[0]}")
+        suite = replace(suite, spurious=tuple(dict.fromkeys(args.spurious)))
+    if args.worst < 0:
+        raise ConfigError(f"--worst must be >= 0, got {args.worst}")
+    return suite
 
 
 # --- the suite ------------------------------------------------------------------------------
@@ -146,6 +208,7 @@ def run(args: argparse.Namespace) -> int:
 def make_cases(suite: Suite, seed: int = 0) -> Iterator[Case]:
     """The suite's scans, scene by scene, then beams, then spurious ratio, then pose."""
     from fakesensor.scene import (
+        SCENES,
         BeamGeometry,
         MeasurementModel,
         Pose,
@@ -154,9 +217,10 @@ def make_cases(suite: Suite, seed: int = 0) -> Iterator[Case]:
         builtin_scene,
     )
 
-    for k, name in enumerate(suite.scenes):
+    for name in suite.scenes:
         base = builtin_scene(name)
-        rng = np.random.default_rng([seed, k])
+        # seeded by the scene's own index: the same poses and clutter whatever else is chosen
+        rng = np.random.default_rng([seed, SCENES.index(name)])
         walk = base.path()
         picks = np.sort(rng.choice(len(walk), size=min(suite.poses, len(walk)), replace=False))
         jitter = np.radians(rng.uniform(-suite.yaw_jitter_deg, suite.yaw_jitter_deg, picks.size))
@@ -198,8 +262,8 @@ def run_suite(
         if not group:
             return
         c0 = group[0]
-        for m_index, method in enumerate(methods):
-            key = suite.scenes.index(c0.scene), c0.beams, round(c0.spurious * 1000), m_index
+        for method in methods:
+            key = _scene_index(c0.scene), c0.beams, round(c0.spurious * 1000), _method_key(method)
             seg = factory(method, np.random.default_rng([seed, *key]))
             seg(c0.scan.ranges, c0.scan.angles)  # warm-up: caches, first-call costs
             tally = Tally()
@@ -208,7 +272,19 @@ def run_suite(
                 t0 = time.perf_counter()
                 lines = seg(s.ranges, s.angles)
                 dt = time.perf_counter() - t0
-                tally += evaluate_scan(lines, s.truth, s.ranges, s.angles).tally(dt)
+                score = evaluate_scan(lines, s.truth, s.ranges, s.angles)
+                tally += score.tally(dt)
+                res.scans.append(
+                    (
+                        method,
+                        case.scene,
+                        case.beams,
+                        case.spurious,
+                        case.pose_index,
+                        len(score.missed),
+                        len(score.false_positives),
+                    )
+                )
                 if progress is not None:
                     progress.step(f"{method} {case.scene} {case.beams} {case.spurious:.0%}")
             for mapping, k in (
@@ -229,6 +305,17 @@ def run_suite(
         group.append(case)
     flush()
     return res
+
+
+def _scene_index(name: str) -> int:
+    from fakesensor.scene import SCENES
+
+    return SCENES.index(name)
+
+
+def _method_key(method: str) -> int:
+    """A stable number per method name (seeds its RNG whatever other methods run)."""
+    return zlib.crc32(method.encode())
 
 
 # --- output ---------------------------------------------------------------------------------
@@ -307,6 +394,41 @@ def format_results(res: Results) -> str:
             t = res.by_scene.get((method, scene))
             if t is not None:
                 lines.append(_row(method, scene, "", t))
+    return "\n".join(lines)
+
+
+def worst_scans(res: Results, n: int) -> list[dict[str, Any]]:
+    """The ``n`` scans per method with the most misses + false positives (ties: suite order)."""
+    out: list[dict[str, Any]] = []
+    for method in res.methods:
+        rows = [r for r in res.scans if r[0] == method]
+        rows.sort(key=lambda r: -(r[5] + r[6]))
+        for m, scene, beams, sp, pose, missed, fps in rows[:n]:
+            out.append(
+                {
+                    "method": m,
+                    "scene": scene,
+                    "beams": beams,
+                    "spurious": sp,
+                    "walk_index": pose,
+                    "missed": missed,
+                    "false_positives": fps,
+                }
+            )
+    return out
+
+
+def format_worst(rows: list[dict[str, Any]]) -> str:
+    lines = [
+        "worst scans (walk_index: the pose's index on the scene's walk, scene.path()):",
+        f"{'method':<12} {'scene':>8} {'beams':>5} {'spur':>5} {'walk_index':>10} "
+        f"{'missed':>6} {'false pos':>9}",
+    ]
+    for r in rows:
+        lines.append(
+            f"{r['method']:<12} {r['scene']:>8} {r['beams']:>5} {r['spurious']:>5.0%} "
+            f"{r['walk_index']:>10} {r['missed']:>6} {r['false_positives']:>9}"
+        )
     return "\n".join(lines)
 
 

@@ -372,3 +372,44 @@ def test_progress_bar_on_a_terminal_and_in_a_log():
         p.step()
     lines = log.getvalue().splitlines()
     assert len(lines) == 10 and lines[-1].startswith("eval: 20/20 scans (100%)")
+
+
+def test_eval_filters_pick_the_same_scans_as_the_whole_suite(capsys):
+    import json
+
+    from service.cli.eval import SUITES, Suite, make_cases
+    from service.cli.main import main
+
+    whole = [c for c in make_cases(SUITES["quick"], seed=2) if c.scene == "hall"]
+    only = list(
+        make_cases(Suite("x", scenes=("hall",), beams=(541,), spurious=(0.05,), poses=2), seed=2)
+    )
+    same = [c for c in whole if c.beams == 541 and c.spurious == 0.05]
+    assert [c.scan.pose for c in only] == [c.scan.pose for c in same]
+    np.testing.assert_array_equal(only[1].scan.ranges, same[1].scan.ranges)
+
+    argv = [
+        "eval",
+        "--suite",
+        "quick",
+        "--json",
+        "--method",
+        "hybrid",
+        "--scene",
+        "hall",
+        "--step",
+        "0.5",
+        "--spurious",
+        "0.05",
+        "--worst",
+        "2",
+    ]
+    assert main(argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert [(r["beams"], r["spurious"]) for r in doc["rows"]] == [(541, 0.05)]
+    assert doc["config"]["scenes"] == ["hall"]
+    assert len(doc["worst"]) == 2 and doc["worst"][0]["scene"] == "hall"
+    assert main(["eval", "--step", "0.3"]) == 2
+    assert main(["eval", "--spurious", "1.5"]) == 2
+    assert main(["eval", "--scene", "garage"]) == 2
+    assert main(["eval", "--poses", "0"]) == 2
