@@ -125,6 +125,14 @@ class LogTap(logging.Handler):
     def emit(self, record: logging.LogRecord) -> None:
         self.records.append(record)
 
+    def summary(self, limit: int = 20) -> list[tuple[str, int]]:
+        """The distinct messages kept (oldest first) and how often each came; at most ``limit``."""
+        counts: dict[str, int] = {}
+        for r in self.records:
+            text = f"{r.levelname.lower()}: {r.getMessage()}"
+            counts[text] = counts.get(text, 0) + 1
+        return list(counts.items())[-limit:]
+
     @property
     def last(self) -> str:
         if not self.records:
@@ -350,8 +358,8 @@ def run(args: argparse.Namespace) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         if tap is not None:
-            for record in tap.records:
-                print(f"{record.levelname.lower()}: {record.getMessage()}", file=sys.stderr)
+            for text, count in tap.summary():
+                print(text + (f" ({count} times)" if count > 1 else ""), file=sys.stderr)
     if tty:
         print(f"scanseg demo: {snap.plain()}", file=out, flush=True)
     if failed:
