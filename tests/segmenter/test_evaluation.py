@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from driver.errors import SegmenterError
 from segmenter.evaluation import (
@@ -413,3 +415,66 @@ def test_eval_filters_pick_the_same_scans_as_the_whole_suite(capsys):
     assert main(["eval", "--spurious", "1.5"]) == 2
     assert main(["eval", "--scene", "garage"]) == 2
     assert main(["eval", "--poses", "0"]) == 2
+
+
+def _moved(p, angle, dx, dy):
+    c, s = math.cos(angle), math.sin(angle)
+    return (c * p[0] - s * p[1] + dx, s * p[0] + c * p[1] + dy)
+
+
+_coord = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.tuples(_coord, _coord, _coord, _coord), min_size=1, max_size=5),
+    st.lists(
+        st.tuples(
+            st.floats(-0.08, 0.08),
+            st.floats(-0.08, 0.08),
+            st.floats(-0.6, 0.6),
+            st.floats(-0.6, 0.6),
+        ),
+        min_size=1,
+        max_size=5,
+    ),
+    st.floats(-math.pi, math.pi),
+    _coord,
+    _coord,
+)
+def test_matching_does_not_depend_on_the_frame(walls, noise, angle, dx, dy):
+    """Turning and moving the whole scene (lines and truths together) changes no match."""
+    truths = [
+        Truth((x0, y0), (x1, y1)) for x0, y0, x1, y1 in walls if math.hypot(x1 - x0, y1 - y0) > 0.5
+    ]
+    lines = []
+    for t, (a, b, c, d) in zip(truths, noise, strict=False):
+        lines.append(line((t.start[0] + a, t.start[1] + c), (t.end[0] + b, t.end[1] + d)))
+    s1 = score(lines, truths)
+    moved_truths = [
+        Truth(_moved(t.start, angle, dx, dy), _moved(t.end, angle, dx, dy)) for t in truths
+    ]
+    moved_lines = [
+        line(_moved(ln.start, angle, dx, dy), _moved(ln.end, angle, dx, dy)) for ln in lines
+    ]
+    s2 = score(moved_lines, moved_truths)
+    # tolerances are inclusive; allow pairs right at a threshold to flip by rounding
+    pairs1 = {(m.line, m.truth) for m in s1.matches}
+    pairs2 = {(m.line, m.truth) for m in s2.matches}
+    for m in s1.matches:
+        if (m.line, m.truth) not in pairs2:
+            assert _near_threshold(lines[m.line], truths[m.truth])
+    for m in s2.matches:
+        if (m.line, m.truth) not in pairs1:
+            assert _near_threshold(moved_lines[m.line], moved_truths[m.truth])
+    for m1 in s1.matches:
+        for m2 in s2.matches:
+            if (m1.line, m1.truth) == (m2.line, m2.truth):
+                assert m1.overlap == pytest.approx(m2.overlap, abs=1e-6)
+                assert m1.angle_error_deg == pytest.approx(m2.angle_error_deg, abs=1e-4)
+
+
+def _near_threshold(ln, t) -> bool:
+    loose = MatchRule(angle_tol_deg=3.001, dist_tol=0.06001, min_overlap=0.4999)
+    tight = MatchRule(angle_tol_deg=2.999, dist_tol=0.05999, min_overlap=0.5001)
+    return bool(match_lines([ln], [t], loose)) and not match_lines([ln], [t], tight)
