@@ -339,8 +339,14 @@ class LiveView:
     """Subscribes to ``prefix``'s lines (every message, for the rates), scan and status (newest
     only) on ``session``. Call :meth:`poll` from one thread; :meth:`close` undeclares."""
 
+    #: frames a smaller auto extent must persist before the view zooms in
+    SHRINK_AFTER = 20
+
     def __init__(self, session: Any, prefix: str, *, window_s: float = 1.0, backlog: int = 1024):
         import zenoh
+
+        self._extent = NICE_EXTENTS_M[0]
+        self._smaller = 0
 
         self.prefix = schema.validate_prefix(prefix)
         self.stats = ViewStats(window_s)
@@ -404,6 +410,20 @@ class LiveView:
                     return msg
         return self._recent[-1] if self._recent else None
 
+    def extent(self) -> float:
+        """The view's half-width (m): grows at once when the points need more room, shrinks only
+        after the scans fitted a smaller one for :attr:`SHRINK_AFTER` frames (no jumping)."""
+        if self.scan is None:
+            return self._extent
+        want = fit_extent(*scan_points(self.scan))
+        if want >= self._extent:
+            self._extent, self._smaller = want, 0
+        else:
+            self._smaller += 1
+            if self._smaller >= self.SHRINK_AFTER:
+                self._extent, self._smaller = want, 0
+        return self._extent
+
     def frame(self, cols: int, rows: int, *, title: str, note: str = "", color: bool = True) -> str:
         return render_frame(
             self.scan,
@@ -413,6 +433,7 @@ class LiveView:
             title=title,
             status=status_text(self.stats.snapshot()),
             note=note,
+            extent_m=self.extent(),
             color=color,
         )
 

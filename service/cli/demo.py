@@ -218,12 +218,20 @@ class Demo:
     def beams(self) -> int:
         return round(270.0 / self.step_deg) + 1
 
-    @property
-    def title(self) -> str:
-        return (
-            f"scanseg demo | fake LMS100, scene {self.scene}, {self.frequency_hz:g} Hz, "
-            f"{self.beams} beams | {self.method} | zenoh {self.endpoint} | Ctrl-C or q quits"
-        )
+    def title(self, width: int = 1000) -> str:
+        """The title row; parts are left out, least important first, to fit ``width``."""
+        parts = [
+            "scanseg demo",
+            f"fake LMS100, scene {self.scene}, {self.frequency_hz:g} Hz, {self.beams} beams",
+            self.method,
+            f"zenoh {self.endpoint}",
+            "Ctrl-C or q quits",
+        ]
+        for drop in ((), (2,), (2, 3), (1, 2, 3)):
+            text = " | ".join(p for i, p in enumerate(parts) if i not in drop)
+            if len(text) <= width:
+                return text
+        return "scanseg demo | q quits"
 
     def note(self, tap: LogTap | None) -> str:
         """The last row of the view: the daemon's state, then the last warning if any."""
@@ -290,9 +298,8 @@ def _loop_tty(
         while not stop.is_set():
             demo.view.poll()
             cols, rows = screen.size()
-            screen.draw(
-                demo.view.frame(cols, rows, title=demo.title, note=demo.note(tap), color=color)
-            )
+            title = demo.title(cols - 1)
+            screen.draw(demo.view.frame(cols, rows, title=title, note=demo.note(tap), color=color))
             if any(c in "qQ" for c in screen.key_pressed()):
                 break
             if demo.pipeline.failed:
@@ -325,6 +332,8 @@ def run(args: argparse.Namespace) -> int:
         stop.set()
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(0.001)  # sensor, daemon and view share one interpreter: hand over often
     try:
         with quiet_logs(logging.DEBUG if debug else logging.WARNING, tap):
             demo = Demo(
@@ -355,6 +364,7 @@ def run(args: argparse.Namespace) -> int:
             finally:
                 demo.close()
     finally:
+        sys.setswitchinterval(switch)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         if tap is not None:
