@@ -365,7 +365,8 @@ def _pairs(line_xy: np.ndarray, truth_xy: np.ndarray, rule: MatchRule) -> _Pairs
         u = (e - s) / len_t[..., None]  # (1, m, 2) true direction
         v = (q - p) / len_l[..., None]  # (n, 1, 2) extracted direction
         cos = np.abs(np.sum(u * v, axis=-1))
-        angle = np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))  # (n, m)
+        sin = np.abs(u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0])
+        angle = np.degrees(np.arctan2(sin, cos))  # (n, m), in [0, 90]
         nrm = np.stack([-u[..., 1], u[..., 0]], axis=-1)
         dp = np.sum((p - s) * nrm, axis=-1)
         dq = np.sum((q - s) * nrm, axis=-1)
@@ -399,7 +400,10 @@ def _pairs(line_xy: np.ndarray, truth_xy: np.ndarray, rule: MatchRule) -> _Pairs
 
 def _greedy(pairs: _Pairs, eligible: np.ndarray) -> tuple[Match, ...]:
     ii, jj = np.nonzero(eligible)
-    order = np.lexsort((jj, ii, pairs.angle[ii, jj], -pairs.overlap[ii, jj]))
+    # keys rounded so that float noise (e.g. of a change of frame) does not reorder ties
+    overlap = np.round(pairs.overlap[ii, jj], 9)
+    angle = np.round(pairs.angle[ii, jj], 6)
+    order = np.lexsort((jj, ii, angle, -overlap))
     used_l: set[int] = set()
     used_t: set[int] = set()
     out: list[Match] = []

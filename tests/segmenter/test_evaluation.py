@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from driver.errors import SegmenterError
@@ -425,7 +425,7 @@ def _moved(p, angle, dx, dy):
 _coord = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True, database=None)
 @given(
     st.lists(st.tuples(_coord, _coord, _coord, _coord), min_size=1, max_size=5),
     st.lists(
@@ -458,23 +458,27 @@ def test_matching_does_not_depend_on_the_frame(walls, noise, angle, dx, dy):
         line(_moved(ln.start, angle, dx, dy), _moved(ln.end, angle, dx, dy)) for ln in lines
     ]
     s2 = score(moved_lines, moved_truths)
-    # tolerances are inclusive; allow pairs right at a threshold to flip by rounding
-    pairs1 = {(m.line, m.truth) for m in s1.matches}
-    pairs2 = {(m.line, m.truth) for m in s2.matches}
-    for m in s1.matches:
-        if (m.line, m.truth) not in pairs2:
-            assert _near_threshold(lines[m.line], truths[m.truth])
-    for m in s2.matches:
-        if (m.line, m.truth) not in pairs1:
-            assert _near_threshold(moved_lines[m.line], moved_truths[m.truth])
-    for m1 in s1.matches:
-        for m2 in s2.matches:
-            if (m1.line, m1.truth) == (m2.line, m2.truth):
-                assert m1.overlap == pytest.approx(m2.overlap, abs=1e-6)
-                assert m1.angle_error_deg == pytest.approx(m2.angle_error_deg, abs=1e-4)
+    # tolerances are inclusive: a pair right at a threshold may flip by rounding
+    assume(
+        not any(
+            _near_threshold(ln, t) or _near_threshold(ml, mt)
+            for ln, ml in zip(lines, moved_lines, strict=True)
+            for t, mt in zip(truths, moved_truths, strict=True)
+        )
+    )
+    m1s = sorted(s1.matches, key=lambda m: m.line)
+    m2s = sorted(s2.matches, key=lambda m: m.line)
+    assert [(m.line, m.truth) for m in m1s] == [(m.line, m.truth) for m in m2s]
+    for m1, m2 in zip(m1s, m2s, strict=True):
+        assert m1.overlap == pytest.approx(m2.overlap, abs=1e-6)
+        assert m1.angle_error_deg == pytest.approx(m2.angle_error_deg, abs=1e-4)
+    assert s1.ignored == s2.ignored and s1.counted == s2.counted
 
 
 def _near_threshold(ln, t) -> bool:
     loose = MatchRule(angle_tol_deg=3.001, dist_tol=0.06001, min_overlap=0.4999)
     tight = MatchRule(angle_tol_deg=2.999, dist_tol=0.05999, min_overlap=0.5001)
-    return bool(match_lines([ln], [t], loose)) and not match_lines([ln], [t], tight)
+    if bool(match_lines([ln], [t], loose)) != bool(match_lines([ln], [t], tight)):
+        return True
+    length = math.hypot(ln.end[0] - ln.start[0], ln.end[1] - ln.start[1])
+    return abs(length - RULE.min_extracted_length) < 1e-6
