@@ -173,6 +173,7 @@ class Session:
     ran: bool = False  # sent Run since the last login
     wrote_config: bool = False
     outputstate_due: float | None = None
+    event_dialect: Dialect | None = None
     transport: Any = None
     closed: bool = False
 
@@ -224,7 +225,7 @@ class Device:
             frequency=config.frequency,
             resolution=config.resolution,
             output_range=(1, config.resolution, DEVICE_START_ANGLE, DEVICE_STOP_ANGLE),
-            scandatacfg=(1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1),
+            scandatacfg=(1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1),  # DIST1, every scan
             location=config.location,
         )
         self.restarts = 0
@@ -253,7 +254,8 @@ class Device:
         self.run_index = 0  # scans of the current measuring run
         self.run_offset = 0.0  # s from measure_start to the next scan's start (replay pacing)
         self.last_scan: Any = None
-        self._last: tuple[int, int, float, tuple[int, int]] | None = None
+        self._last: tuple[Any, ...] | None = None
+        self._measure_start_us = 0
         self.truths: OrderedDict[int, Any] = OrderedDict()
         self._rng = random.Random(self.config.seed)
 
@@ -291,6 +293,7 @@ class Device:
         self.phase_started = t
         self.ready_at = None
         self.measure_start = t
+        self._measure_start_us = self.device_us(t)
         self.run_index = 0
         self.run_offset = 0.0
         self.truths.clear()
@@ -302,6 +305,12 @@ class Device:
         self.ready_at = now + seconds
         if seconds <= 0:
             self._start_measuring(now)
+
+    def finish_delay(self, now: float) -> None:
+        """End the current warm-up or spin-up at ``now`` (tests and demos)."""
+        if self.phase in ("boot", "spinup"):
+            self.ready_at = now
+            self._update(now)
 
     @property
     def measuring(self) -> bool:
@@ -463,7 +472,7 @@ class Device:
                 0,
             )
         elif name == "LIDinputstate":
-            values = (1, self.device_us(now), 0, 0, 0, 0, None)
+            values = (1, 0, 2, 2, 2, 2, None)  # as the LMS111 answers: counter 0, inputs 2
         elif name == "LIDoutputstate":
             values = self._outputstate(now)
         elif name == "LMDscandata":
@@ -602,6 +611,7 @@ class Device:
                 s.stream_dialect = dialect
             if name == "LIDoutputstate":
                 s.outputstate_due = now + 0.2
+                s.event_dialect = dialect
         else:
             s.subscriptions.discard(name)
             if name == "LIDoutputstate":
@@ -642,9 +652,8 @@ class Device:
             if s.outputstate_due is not None and s.outputstate_due <= now:
                 s.outputstate_due = None
                 tel = answer("sSN", "LIDoutputstate", *self._outputstate(now))
-                result.deliveries.append(
-                    Delivery(tel, s.stream_dialect or self.dialect, (s,), is_scan=False)
-                )
+                d = s.event_dialect if self.config.lenient and s.event_dialect else self.dialect
+                result.deliveries.append(Delivery(tel, d, (s,), is_scan=False))
         period = 100.0 / self.frequency
         while self.measuring:
             due = self.next_scan_due()
@@ -681,14 +690,18 @@ class Device:
         result.scans_produced += 1
         scan_counter = k % 65536
         status = (1, 0) if k < self.config.startup_status_scans else (0, 0)
-        interval = max(1, self.scandatacfg[12] if len(self.scandatacfg) > 12 else 1)
+        interval = max(1, self.scandatacfg[11])
         receivers = tuple(
             s
             for s in self.sessions
             if "LMDscandata" in s.subscriptions and s.stream_from <= due and not s.closed
         )
         # what a poll would answer; the scan itself is only made when someone gets it
-        self._last = (index, scan_counter, start_t, status)
+        if self._paced_by_frequency:  # exactly +1e6/f us per scan
+            start_us = (self._measure_start_us + k * 100 * _US // self.frequency) % _WRAP32
+        else:
+            start_us = self.device_us(start_t)
+        self._last = (index, scan_counter, start_t, status, start_us)
         self.last_scan = None
         if not (send and receivers and k % interval == 0):
             return
@@ -702,14 +715,14 @@ class Device:
         for d, sessions in by_dialect.items():
             result.deliveries.append(Delivery(tel, d, tuple(sessions)))
 
-    def _scan_for(self, meta: tuple[int, int, float, tuple[int, int]], tel_counter: int) -> Any:
-        index, scan_counter, start_t, status = meta
+    def _scan_for(self, meta: tuple[Any, ...], tel_counter: int) -> Any:
+        index, scan_counter, start_t, status, start_us = meta
         frame = self.source.frame(index, self.resolution)
         if frame.truth is not None:
             self.truths[scan_counter] = frame.truth
             while len(self.truths) > 4096:
                 self.truths.popitem(last=False)
-        scan = self._build_scan(frame, scan_counter, tel_counter, start_t, status)
+        scan = self._build_scan(frame, scan_counter, tel_counter, start_t, start_us, status)
         self.last_scan = scan
         return scan
 
@@ -722,7 +735,7 @@ class Device:
         elif self._last is not None:
             scan = self._scan_for(self._last, counter)
         else:
-            scan = self._scan_for((self.frame_index, 0, now, (1, 0)), counter)
+            scan = self._scan_for((self.frame_index, 0, now, (1, 0), self.device_us(now)), counter)
             self.last_scan = None
         return answer("sRA", "LMDscandata", scan)
 
@@ -732,11 +745,11 @@ class Device:
         scan_counter: int,
         tel_counter: int,
         t: float,
+        start_us: int,
         status: tuple[int, int],
     ) -> Any:
         from driver.cola.scandata import Channel, ScanData
 
-        start_us = self.device_us(t)
         tx_us = (start_us + self.config.tx_delay_us + self._rng.randint(-100, 100)) % _WRAP32
         cfg = self.scandatacfg
         if frame.recorded is not None:

@@ -142,7 +142,10 @@ class _Client:
                     break
                 self.codec.receive_data(data)
                 for event in self.codec.events():
-                    self._handle(event)
+                    try:
+                        self._handle(event)
+                    except Exception:  # a bug must not kill the session; log it loudly
+                        log.exception("client %s: failed to handle %r", self.peer, event)
         finally:
             self._finish()
 
@@ -177,16 +180,15 @@ class _Client:
             self.sock.shutdown(socket.SHUT_RD if reset else socket.SHUT_RDWR)
 
     def _finish(self) -> None:
-        self.closing.set()
+        self.closing.set()  # the writer drops what is still queued
         self.queue.put(None)
-        if threading.current_thread() is not self.writer:
-            self.writer.join(timeout=5.0)
         if self.reset:
             with contextlib.suppress(OSError):
                 self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
         else:
-            with contextlib.suppress(OSError):
+            with contextlib.suppress(OSError):  # also unblocks a writer stuck in sendall
                 self.sock.shutdown(socket.SHUT_RDWR)
+        self.writer.join(timeout=5.0)
         with contextlib.suppress(OSError):
             self.sock.close()
         with self.server.device.lock:
@@ -447,9 +449,14 @@ class FakeSensor:
                 wait = 0.5 if due is None else min(0.5, due - now)
                 self._streamer_wake.wait(wait)
                 continue
-            with self.device.lock:
-                result = self.device.tick(now)
-            self._counters["scans_produced"] += result.scans_produced
+            try:
+                with self.device.lock:
+                    result = self.device.tick(now)
+            except Exception:  # never let the device clock die; the next tick tries again
+                log.exception("device tick failed")
+                self._stop.wait(0.1)
+                continue
+            self._count("scans_produced", result.scans_produced)
             for delivery in result.deliveries:
                 data = encoder.send(delivery.telegram, delivery.dialect)
                 for session in delivery.sessions:

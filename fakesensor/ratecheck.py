@@ -1,0 +1,98 @@
+"""How exact is the fake sensor's streaming rate? ``python -m fakesensor.ratecheck --seconds 60``.
+
+Starts a fake sensor on a free loopback port, subscribes as a CoLa-B client, and records the host
+arrival time (monotonic) and the device time stamp of every scan. Prints the mean period, its
+standard deviation, the min / max gap, and the drift: how far the arrivals stray from the ideal
+schedule ``t0 + i / f`` (a sender that sleeps relative to its last send would drift without
+bound; absolute deadlines keep it flat). Real numbers from a real run; nothing is simulated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import sys
+import time
+
+import numpy as np
+
+from driver.cola import ColaConnection, Dialect, Role, Telegram, encode_telegram, request_event
+from fakesensor.server import FakeSensor
+
+
+def measure(seconds: float, frequency: float = 50.0, resolution: float = 0.5) -> dict:
+    """Stream for ``seconds`` and return the statistics (periods in ms, drift in ms)."""
+    with FakeSensor(
+        ports=(0,), dialect="b", frequency=frequency, resolution=resolution, warmup=0.0
+    ) as fs:
+        fs.wait_for(lambda: fs.device.measuring)
+        sock = socket.create_connection(("127.0.0.1", fs.ports[0]), timeout=5.0)
+        codec = ColaConnection(Role.CLIENT)
+        arrivals: list[float] = []
+        device_us: list[int] = []
+        counters: list[int] = []
+        try:
+            sock.sendall(encode_telegram(request_event("LMDscandata", True), Dialect.B))
+            end = None
+            while end is None or time.monotonic() < end:
+                data = sock.recv(65536)
+                now = time.monotonic()
+                if not data:
+                    break
+                codec.receive_data(data)
+                for ev in codec.events():
+                    if isinstance(ev, Telegram) and ev.command == "sSN LMDscandata":
+                        scan = ev.args[0]
+                        if end is None:
+                            end = now + seconds
+                        arrivals.append(now)
+                        device_us.append(scan.time_since_startup_us)
+                        counters.append(scan.scan_counter)
+        finally:
+            sock.close()
+    t = np.asarray(arrivals)
+    period = 1.0 / frequency
+    gaps = np.diff(t)
+    idx = np.arange(t.size)
+    drift = t - (t[0] + idx * period)
+    dev = np.diff(np.asarray(device_us, dtype=np.int64)) % (1 << 32)
+    return {
+        "frequency_hz": frequency,
+        "duration_s": float(t[-1] - t[0]),
+        "scans": int(t.size),
+        "lost_scans": int(sum(np.diff(counters) - 1)),
+        "mean_period_ms": float(gaps.mean() * 1e3),
+        "std_period_ms": float(gaps.std() * 1e3),
+        "min_period_ms": float(gaps.min() * 1e3),
+        "max_period_ms": float(gaps.max() * 1e3),
+        "max_abs_drift_ms": float(np.abs(drift - drift.min()).max() * 1e3),
+        "end_drift_ms": float((drift[-1] - drift[0]) * 1e3),
+        "measured_rate_hz": float((t.size - 1) / (t[-1] - t[0])),
+        "device_period_us": sorted({int(x) for x in dev}),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m fakesensor.ratecheck", description=__doc__)
+    p.add_argument("--seconds", type=float, default=60.0)
+    p.add_argument("--frequency", type=float, choices=(25.0, 50.0), default=50.0)
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    r = measure(args.seconds, args.frequency)
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    print(
+        f"{r['scans']} scans over {r['duration_s']:.2f} s at {r['frequency_hz']:g} Hz "
+        f"(lost {r['lost_scans']}): rate {r['measured_rate_hz']:.4f} Hz\n"
+        f"period mean {r['mean_period_ms']:.4f} ms, std {r['std_period_ms']:.4f} ms, "
+        f"min {r['min_period_ms']:.3f} ms, max {r['max_period_ms']:.3f} ms\n"
+        f"drift from the ideal schedule: max {r['max_abs_drift_ms']:.3f} ms, "
+        f"end {r['end_drift_ms']:+.3f} ms; device stamps step {r['device_period_us']} us"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
