@@ -14,6 +14,7 @@ import numpy as np
 from driver.errors import SegmenterError
 
 from .corners import settle_corners
+from .extend import extend_lines
 from .fit import Fit, label_moments, moments
 from .line import Line
 from .merge import merge_adjacent
@@ -88,16 +89,23 @@ class _Base:
         first: np.ndarray,
         last: np.ndarray,
         fit: Fit | None = None,
+        grown: bool = False,
     ) -> list[Line]:
-        """Line objects from moments ``(6, L)`` and first/last inlier point indices ``(L,)``."""
+        """Line objects from moments ``(6, L)`` and first/last inlier point indices ``(L,)``.
+
+        ``first`` / ``last`` index the points of ``pts`` or, with ``grown``, all its valid points
+        (``pts.all_*``).
+        """
         if m.shape[1] == 0:
             return []
         if fit is None:
             fit = Fit(m)
+        if not grown:
+            first, last = pts.pos[first], pts.pos[last]
         cov = fit.covariance(self.params.sigma_min)
         c, s, rho = fit.cos, fit.sin, fit.rho
-        xf, yf = pts.x[first], pts.y[first]
-        xl, yl = pts.x[last], pts.y[last]
+        xf, yf = pts.all_x[first], pts.all_y[first]
+        xl, yl = pts.all_x[last], pts.all_y[last]
         df = xf * c + yf * s - rho
         dl = xl * c + yl * s - rho
         sx, sy = xf - df * c, yf - df * s
@@ -119,8 +127,8 @@ class _Base:
             cov,
             m[0].astype(np.int64).tolist(),
             fit.rms.tolist(),
-            pts.beam[first].tolist(),
-            pts.beam[last].tolist(),
+            pts.all_beam[first].tolist(),
+            pts.all_beam[last].tolist(),
             keep.tolist(),
             strict=True,
         )
@@ -223,7 +231,12 @@ class HybridSegmenter(_Base):
             rng=self.rng,
         )
         m, first, last = self._from_inliers(pts, inliers, line_of, eps)
-        return self._lines(pts, *self._merge(pts, m, first, last))
+        m, first, last, fit = self._merge(pts, m, first, last)
+        if not p.extend:
+            return self._lines(pts, m, first, last, fit)
+        first, last = pts.pos[first], pts.pos[last]
+        m, first, last, grew = extend_lines(pts, m, first, last, fit or Fit(m), p.eps, p.eps_per_m)
+        return self._lines(pts, m, first, last, None if grew else fit, grown=True)
 
 
 class SplitSegmenter(_Base):

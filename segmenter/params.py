@@ -39,10 +39,11 @@ class Params:
     e_scan: float = 0.8  # outlier fraction assumed by the whole-scan RANSAC baseline
     max_rounds: int = 4  # RANSAC rounds per subset (one line accepted per round)
     corner_reach: float = 0.15  # m, corners: intersection this near both facing line ends
+    extend: int = 1  # 1: grow lines over valid points that continue them (grazing walls)
     # --- merge -------------------------------------------------------------------------------
     merge_chi2: float = 9.21  # chi-square(2 dof) bound on the (rho, alpha) difference (99 %)
     merge_rms: float = 0.0  # m, ... or when the merged fit's rms stays within this
-    merge_gap_beams: int = 4  # beams allowed between merged pieces at 0.5 deg (scaled)
+    merge_gap_beams: int = 2  # beams allowed between merged pieces at 0.5 deg (scaled)
     merge_gap: float = 0.3  # m, endpoint gap allowed between merged pieces (plus beam spacing)
     sigma_min: float = 0.008  # m, floor of the per-point noise used in the covariances
     # --- output ------------------------------------------------------------------------------

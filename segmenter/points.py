@@ -45,7 +45,9 @@ class Points:
 
     ``beam`` ``(P,)`` int: index into the input arrays; ``x``, ``y``, ``r`` ``(P,)`` float64 m;
     ``theta`` ``(P,)`` rad. Runs of consecutive valid beams are ``[run_start[k], run_end[k])``.
-    ``step`` is the angular step of the input (rad).
+    ``step`` is the angular step of the input (rad). ``all_*`` are every valid beam, the
+    isolated points (which are not in ``beam``) included; ``pos`` ``(P,)`` is where each point
+    is in them.
     """
 
     beam: np.ndarray
@@ -56,6 +58,11 @@ class Points:
     run_start: np.ndarray
     run_end: np.ndarray
     step: float
+    all_beam: np.ndarray
+    all_x: np.ndarray
+    all_y: np.ndarray
+    all_r: np.ndarray
+    pos: np.ndarray
 
 
 def check_input(ranges: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -131,9 +138,11 @@ def prepare(
     lam = math.radians(gap_lambda_deg)
     n = beam.shape[0]
     step = scan_step(theta_all)
+    full = (beam, x, y, r)
+    pos = np.arange(n)
     if n == 0:
         e = np.empty(0, dtype=np.intp)
-        return Points(beam, x, y, r, theta, e, e, step)
+        return Points(beam, x, y, r, theta, e, e, step, *full, pos)
     brk = breaks(x, y, r, theta, lam, gap_sigma)
     start, end = _runs(brk, n)
     if isolated_max > 0:
@@ -145,10 +154,11 @@ def prepare(
                 sj = short & (lens > j)
                 keep[start[sj] + j] = False
             beam, x, y, r, theta = beam[keep], x[keep], y[keep], r[keep], theta[keep]
+            pos = keep.nonzero()[0]
             n = beam.shape[0]
             if n == 0:
                 e = np.empty(0, dtype=np.intp)
-                return Points(beam, x, y, r, theta, e, e, step)
+                return Points(beam, x, y, r, theta, e, e, step, *full, e)
             brk = breaks(x, y, r, theta, lam, gap_sigma)
             start, end = _runs(brk, n)
-    return Points(beam, x, y, r, theta, start, end, step)
+    return Points(beam, x, y, r, theta, start, end, step, *full, pos)
