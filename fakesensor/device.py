@@ -93,6 +93,8 @@ _PROTECTED_METHODS = frozenset(
 _EVENTS = frozenset({"LMDscandata", "LFErec", "LIDoutputstate", "LIDinputstate"})
 _FIELD = re.compile(r"field(\d{3})\Z")
 _US = 1_000_000
+#: The next scan's source frame is made this long (s) before its deadline.
+PREPARE_LEAD_S = 0.012
 _WRAP32 = 1 << 32
 
 
@@ -255,6 +257,7 @@ class Device:
         self.run_offset = 0.0  # s from measure_start to the next scan's start (replay pacing)
         self.last_scan: Any = None
         self._last: tuple[Any, ...] | None = None
+        self._frame_cache: tuple[tuple[int, int], SourceFrame] | None = None
         self._measure_start_us = 0
         self.truths: OrderedDict[int, Any] = OrderedDict()
         self._rng = random.Random(self.config.seed)
@@ -637,10 +640,38 @@ class Device:
             return k * 100.0 / self.frequency  # an exact multiple: no accumulated error
         return self.run_offset
 
+    def frame_needed(self, now: float) -> tuple[int, int] | None:
+        """``(frame index, resolution)`` of the next scan's source frame when it is due within
+        :data:`PREPARE_LEAD_S`, someone will get it, and it is not made yet; else ``None``.
+
+        The server makes that frame outside the lock and hands it over with :meth:`store_frame`,
+        so the (expensive) ray casting happens before the deadline, not at it."""
+        due = self.next_scan_due()
+        if due is None or due - now > PREPARE_LEAD_S or not self._has_subscribers():
+            return None
+        key = (self.frame_index, self.resolution)
+        return None if self._frame_cache and self._frame_cache[0] == key else key
+
+    def store_frame(self, key: tuple[int, int], frame: SourceFrame) -> None:
+        self._frame_cache = (key, frame)
+
+    def _has_subscribers(self) -> bool:
+        return any("LMDscandata" in s.subscriptions for s in self.sessions)
+
+    def _frame(self, index: int) -> SourceFrame:
+        key = (index, self.resolution)
+        if self._frame_cache and self._frame_cache[0] == key:
+            return self._frame_cache[1]
+        return self.source.frame(index, self.resolution)
+
     def next_wakeup(self, now: float) -> float | None:
-        """When :meth:`tick` next has work: a scan, a phase change or an event."""
+        """When :meth:`tick` (or :meth:`frame_needed`) next has work: a scan, a frame to prepare,
+        a phase change or an event."""
         self._update(now)
-        times = [t for t in (self.next_scan_due(), self.ready_at) if t is not None]
+        due = self.next_scan_due()
+        if due is not None and self.frame_needed(due) is not None:  # prepare it first
+            due -= PREPARE_LEAD_S
+        times = [t for t in (due, self.ready_at) if t is not None]
         times += [s.outputstate_due for s in self.sessions if s.outputstate_due is not None]
         return min(times) if times else None
 
@@ -717,7 +748,7 @@ class Device:
 
     def _scan_for(self, meta: tuple[Any, ...], tel_counter: int) -> Any:
         index, scan_counter, start_t, status, start_us = meta
-        frame = self.source.frame(index, self.resolution)
+        frame = self._frame(index)
         if frame.truth is not None:
             self.truths[scan_counter] = frame.truth
             while len(self.truths) > 4096:

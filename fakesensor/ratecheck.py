@@ -1,6 +1,7 @@
-"""How exact is the fake sensor's streaming rate? ``python -m fakesensor.ratecheck --seconds 60``.
+"""How exact is the fake sensor's streaming rate? ``python -m fakesensor.ratecheck``.
 
-Starts a fake sensor on a free loopback port, subscribes as a CoLa-B client, and records the host
+Starts ``scanseg fakesensor`` as a child process on a free loopback port, subscribes as a CoLa-B
+client (``--seconds``, default 60), and records the host
 arrival time (monotonic) and the device time stamp of every scan. Prints the mean period, its
 standard deviation, the min / max gap, and the drift: how far the arrivals stray from the ideal
 schedule ``t0 + i / f`` (a sender that sleeps relative to its last send would drift without
@@ -11,64 +12,81 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import socket
+import subprocess
 import sys
 import time
 
 import numpy as np
 
 from driver.cola import ColaConnection, Dialect, Role, Telegram, encode_telegram, request_event
-from fakesensor.server import FakeSensor
 
 
 def measure(seconds: float, frequency: float = 50.0, resolution: float = 0.5) -> dict:
-    """Stream for ``seconds`` and return the statistics (periods in ms, drift in ms)."""
-    with FakeSensor(
-        ports=(0,), dialect="b", frequency=frequency, resolution=resolution, warmup=0.0
-    ) as fs:
-        fs.wait_for(lambda: fs.device.measuring)
-        sock = socket.create_connection(("127.0.0.1", fs.ports[0]), timeout=5.0)
-        codec = ColaConnection(Role.CLIENT)
-        arrivals: list[float] = []
-        device_us: list[int] = []
-        counters: list[int] = []
-        try:
-            sock.sendall(encode_telegram(request_event("LMDscandata", True), Dialect.B))
-            end = None
-            while end is None or time.monotonic() < end:
-                data = sock.recv(65536)
-                now = time.monotonic()
-                if not data:
-                    break
-                codec.receive_data(data)
-                for ev in codec.events():
-                    if isinstance(ev, Telegram) and ev.command == "sSN LMDscandata":
-                        scan = ev.args[0]
-                        if end is None:
-                            end = now + seconds
-                        arrivals.append(now)
-                        device_us.append(scan.time_since_startup_us)
-                        counters.append(scan.scan_counter)
-        finally:
-            sock.close()
+    """Stream for ``seconds`` from a ``scanseg fakesensor`` child process; statistics in ms."""
+    cmd = [sys.executable, "-m", "service.cli.main", "fakesensor", "--port", "0"]
+    cmd += ["--dialect", "b", "--warmup", "0", "--frequency", str(frequency)]
+    cmd += ["--resolution", str(resolution)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        line = proc.stdout.readline() if proc.stdout else ""
+        m = re.search(r"port\(s\) (\d+)", line)
+        if not m:
+            raise RuntimeError(f"fakesensor did not start: {line!r}")
+        return _stream(int(m.group(1)), seconds, frequency)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def _stream(port: int, seconds: float, frequency: float) -> dict:
+    sock = socket.create_connection(("127.0.0.1", port), timeout=5.0)
+    codec = ColaConnection(Role.CLIENT)
+    arrivals: list[float] = []
+    device_us: list[int] = []
+    counters: list[int] = []
+    try:
+        sock.sendall(encode_telegram(request_event("LMDscandata", True), Dialect.B))
+        end = None
+        while end is None or time.monotonic() < end:
+            data = sock.recv(65536)
+            now = time.monotonic()
+            if not data:
+                break
+            codec.receive_data(data)
+            for ev in codec.events():
+                if isinstance(ev, Telegram) and ev.command == "sSN LMDscandata":
+                    scan = ev.args[0]
+                    if end is None:
+                        end = now + seconds
+                    arrivals.append(now)
+                    device_us.append(scan.time_since_startup_us)
+                    counters.append(scan.scan_counter)
+    finally:
+        sock.close()
     t = np.asarray(arrivals)
     period = 1.0 / frequency
     gaps = np.diff(t)
     idx = np.arange(t.size)
-    drift = t - (t[0] + idx * period)
+    # drift: arrival minus the ideal schedule t0 + i / f, with t0 the median offset
+    offset = t - idx * period
+    drift = offset - np.median(offset)
+    slope = float(np.polyfit(idx, t, 1)[0])
     dev = np.diff(np.asarray(device_us, dtype=np.int64)) % (1 << 32)
     return {
         "frequency_hz": frequency,
         "duration_s": float(t[-1] - t[0]),
         "scans": int(t.size),
-        "lost_scans": int(sum(np.diff(counters) - 1)),
+        "lost_scans": int(sum(np.diff(counters) % 65536 - 1)),
         "mean_period_ms": float(gaps.mean() * 1e3),
         "std_period_ms": float(gaps.std() * 1e3),
         "min_period_ms": float(gaps.min() * 1e3),
         "max_period_ms": float(gaps.max() * 1e3),
-        "max_abs_drift_ms": float(np.abs(drift - drift.min()).max() * 1e3),
-        "end_drift_ms": float((drift[-1] - drift[0]) * 1e3),
-        "measured_rate_hz": float((t.size - 1) / (t[-1] - t[0])),
+        "fitted_period_ms": slope * 1e3,
+        "max_abs_drift_ms": float(np.abs(drift).max() * 1e3),
+        "p99_abs_drift_ms": float(np.percentile(np.abs(drift), 99) * 1e3),
+        "end_drift_ms": float(np.median(drift[-50:]) * 1e3 - np.median(drift[:50]) * 1e3),
         "device_period_us": sorted({int(x) for x in dev}),
     }
 
@@ -85,11 +103,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(
         f"{r['scans']} scans over {r['duration_s']:.2f} s at {r['frequency_hz']:g} Hz "
-        f"(lost {r['lost_scans']}): rate {r['measured_rate_hz']:.4f} Hz\n"
+        f"(lost {r['lost_scans']}): fitted period {r['fitted_period_ms']:.5f} ms\n"
         f"period mean {r['mean_period_ms']:.4f} ms, std {r['std_period_ms']:.4f} ms, "
         f"min {r['min_period_ms']:.3f} ms, max {r['max_period_ms']:.3f} ms\n"
-        f"drift from the ideal schedule: max {r['max_abs_drift_ms']:.3f} ms, "
-        f"end {r['end_drift_ms']:+.3f} ms; device stamps step {r['device_period_us']} us"
+        f"drift from the ideal schedule: max {r['max_abs_drift_ms']:.3f} ms, p99 "
+        f"{r['p99_abs_drift_ms']:.3f} ms, start->end {r['end_drift_ms']:+.3f} ms; "
+        f"device stamps step {r['device_period_us']} us"
     )
     return 0
 

@@ -443,6 +443,18 @@ class FakeSensor:
         while not self._stop.is_set():
             now = time.monotonic()
             with self.device.lock:
+                need = self.device.frame_needed(now)
+            if need is not None:  # ray cast / look up the next frame before its deadline
+                try:
+                    frame = self.source.frame(*need)
+                except Exception:
+                    log.exception("scan source failed")
+                    self._stop.wait(0.1)
+                    continue
+                with self.device.lock:
+                    self.device.store_frame(need, frame)
+                now = time.monotonic()
+            with self.device.lock:
                 due = self.device.next_wakeup(now)
             if due is None or due > now:
                 self._streamer_wake.clear()
