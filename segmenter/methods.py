@@ -7,6 +7,7 @@ no echo) and ``angles`` ``(N,)`` rad in the sensor frame.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Protocol
 
 import numpy as np
@@ -19,7 +20,7 @@ from .fit import Fit, label_moments, moments
 from .line import Line
 from .merge import merge_adjacent
 from .params import Params, ransac_trials, scaled_count
-from .points import GeometryCache, Points, breaks, prepare
+from .points import GeometryCache, Points, breaks, prepare, trim_run_ends
 from .ransac import ransac_groups, sequential_ransac
 from .split import concat_ranges, split
 
@@ -211,6 +212,9 @@ class HybridSegmenter(_Base):
         if pts.x.shape[0] == 0:
             return []
         n_min = self._n_min(pts)
+        if p.trim_ends:
+            rs, re = trim_run_ends(pts, p.d_max + p.d_max_per_m * pts.r)
+            pts = replace(pts, run_start=rs, run_end=re)
         s, e = self._split(pts, robust=True)
         big = (e - s) >= n_min
         s, e = s[big], e[big]

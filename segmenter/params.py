@@ -26,6 +26,7 @@ class Params:
     gap_lambda_deg: float = 6.0  # deg, smallest incidence to the wall still kept in one run
     gap_sigma: float = 0.03  # m, added to the gap threshold (3 sigma of range noise)
     isolated_max: int = 1  # runs of at most this many points are dropped (spurious, mixed)
+    trim_ends: int = 1  # 1: drop a run's end point when it is off the run's line (hybrid)
     # --- split -------------------------------------------------------------------------------
     d_max: float = 0.05  # m, split threshold at range 0 ...
     d_max_per_m: float = 0.002  # ... growing by this much per metre of range

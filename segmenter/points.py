@@ -162,3 +162,25 @@ def prepare(
             brk = breaks(x, y, r, theta, lam, gap_sigma)
             start, end = _runs(brk, n)
     return Points(beam, x, y, r, theta, start, end, step, *full, pos)
+
+
+def trim_run_ends(pts: Points, tol: np.ndarray, reach: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Runs without an outlier at either end (a spurious return or mixed pixel at a run's end).
+
+    The end point of a run of more than ``reach + 1`` points is dropped when it lies farther than
+    ``tol`` ``(P,)`` m from the line through the points 1 and ``reach`` places inside. Returns the
+    new ``(run_start, run_end)`` (the dropped points stay in ``pts``, outside every run).
+    """
+    s, e = pts.run_start, pts.run_end
+    x, y = pts.x, pts.y
+    ok = (e - s) > reach + 1
+    if not ok.any():
+        return s, e
+    out = []
+    for c, b, a in ((e - 1, e - 2, e - 1 - reach), (s, s + 1, s + reach)):
+        c, b, a = np.where(ok, c, 0), np.where(ok, b, 0), np.where(ok, a, 0)
+        dx = x[b] - x[a]
+        dy = y[b] - y[a]
+        cross = np.abs(dx * (y[c] - y[a]) - dy * (x[c] - x[a]))
+        out.append(ok & (cross > tol[c] * np.hypot(dx, dy)))
+    return s + out[1], e - out[0]
