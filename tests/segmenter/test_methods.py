@@ -202,3 +202,41 @@ def test_geometry_cache_follows_new_angles() -> None:
     b = a + 0.3  # the same ranges seen with other angles: a rotated wall
     ln = seg(r, b)[0]
     assert ln.rho == pytest.approx(3.0, abs=1e-6) and ln.alpha == pytest.approx(0.3, abs=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_doorframe_step_does_not_bend_the_walls(seed: int) -> None:
+    # a 0.25 m step between two parallel walls (a door frame) seen at 1.5-2 m
+    walls = [((0.0, -1.75), (1.1, -1.75)), ((1.1, -1.75), (1.1, -1.5)), ((1.1, -1.5), (7.0, -1.5))]
+    r = cast(walls, ANG, sigma=0.012, seed=seed)
+    lines = make_segmenter("hybrid", rng=seed)(r, ANG)
+    directions = [0.0, math.pi / 2, 0.0]
+    for ln in lines:
+        if ln.length < 0.25:
+            continue
+        d = math.atan2(ln.end[1] - ln.start[1], ln.end[0] - ln.start[0]) % math.pi
+        err = [abs(d - w) % math.pi for w in directions]
+        assert min(min(e, math.pi - e) for e in err) < math.radians(3.0), ln
+    long = [ln for ln in lines if ln.length > 1.0]
+    assert sorted(ln.rho for ln in long) == pytest.approx([1.5, 1.75], abs=0.02)
+
+
+def test_sparse_far_end_of_a_grazing_wall_extends_the_line() -> None:
+    # beyond ~10 m the beams hit this wall more than a metre apart: isolated points, no run
+    a = angles(0.5)
+    r = cast([((1.0, -1.5), (19.0, -1.5))], a, sigma=0.012, seed=11)
+    far = np.flatnonzero(np.nan_to_num(r * np.cos(a)) > 12.0)
+    assert far.shape[0] >= 3
+    lines = make_segmenter("hybrid", rng=0)(r, a)
+    main = _main(lines)
+    assert main.end[0] > 15.0 or main.start[0] > 15.0
+    assert main.rho == pytest.approx(1.5, abs=0.02)
+
+
+def test_outlier_at_the_end_of_a_run_is_trimmed() -> None:
+    a = ANG[(ANG > -0.6) & (ANG < 0.6)]
+    r = cast([((2.0, -3.0), (2.0, 3.0))], a, sigma=0.005, seed=12)
+    r[-1] -= 0.12  # near enough to stay in the run, off the wall
+    lines = make_segmenter("hybrid", rng=0)(r, a)
+    assert len(lines) == 1
+    assert lines[0].first_beam == 0 and lines[0].last_beam == a.shape[0] - 2
