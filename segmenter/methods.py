@@ -7,7 +7,6 @@ no echo) and ``angles`` ``(N,)`` rad in the sensor frame.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from typing import Protocol
 
 import numpy as np
@@ -193,12 +192,12 @@ class _Base:
             m, first, last = m[:, alive], first[alive], last[alive]
         return m, first, last
 
-    def _split(self, pts: Points, robust: bool) -> tuple[np.ndarray, np.ndarray]:
-        p = self.params
-        thr = p.d_max + p.d_max_per_m * pts.r if robust else np.full(pts.r.shape, p.d_max)
-        n_min = self._n_min(pts)
-        long = (pts.run_end - pts.run_start) >= n_min
-        return split(pts.x, pts.y, thr, pts.run_start[long], pts.run_end[long], robust=robust)
+    def _split(
+        self, pts: Points, thr: np.ndarray, rs: np.ndarray, re: np.ndarray, robust: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Split the runs ``[rs, re)`` with split distances ``thr`` ``(P,)`` m."""
+        long = (re - rs) >= self._n_min(pts)
+        return split(pts.x, pts.y, thr, rs[long], re[long], robust=robust)
 
 
 class HybridSegmenter(_Base):
@@ -212,10 +211,12 @@ class HybridSegmenter(_Base):
         if pts.x.shape[0] == 0:
             return []
         n_min = self._n_min(pts)
+        thr = p.d_max + p.d_max_per_m * pts.r
         if p.trim_ends:
-            rs, re = trim_run_ends(pts, p.d_max + p.d_max_per_m * pts.r)
-            pts = replace(pts, run_start=rs, run_end=re)
-        s, e = self._split(pts, robust=True)
+            rs, re = trim_run_ends(pts, thr)
+        else:
+            rs, re = pts.run_start, pts.run_end
+        s, e = self._split(pts, thr, rs, re, robust=True)
         big = (e - s) >= n_min
         s, e = s[big], e[big]
         if s.shape[0] == 0:
@@ -254,7 +255,8 @@ class SplitSegmenter(_Base):
         if pts.x.shape[0] == 0:
             return []
         n_min = self._n_min(pts)
-        s, e = self._split(pts, robust=False)
+        thr = np.full(pts.r.shape, self.params.d_max)
+        s, e = self._split(pts, thr, pts.run_start, pts.run_end, robust=False)
         big = (e - s) >= n_min
         s, e = s[big], e[big]
         if s.shape[0] == 0:

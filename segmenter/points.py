@@ -93,11 +93,27 @@ def breaks(
     Adaptive breakpoint rule: a gap is allowed up to ``r * sin(dth) / sin(lam - dth) + sigma``,
     the spacing of two beams ``dth`` apart on a wall seen at incidence ``90 deg - lam``.
     """
-    dx = x[1:] - x[:-1]
-    dy = y[1:] - y[:-1]
-    dth = np.abs(theta[1:] - theta[:-1])
-    rmin = np.minimum(r[1:], r[:-1])
-    thr = rmin * np.sin(dth) / np.sin(np.maximum(lam - dth, 1e-3)) + sigma
+    return _gap_breaks(
+        x[:-1], y[:-1], r[:-1], theta[:-1], x[1:], y[1:], r[1:], theta[1:], lam, sigma
+    )
+
+
+def _gap_breaks(
+    xa: np.ndarray,
+    ya: np.ndarray,
+    ra: np.ndarray,
+    ta: np.ndarray,
+    xb: np.ndarray,
+    yb: np.ndarray,
+    rb: np.ndarray,
+    tb: np.ndarray,
+    lam: float,
+    sigma: float,
+) -> np.ndarray:
+    dx = xb - xa
+    dy = yb - ya
+    dth = np.abs(tb - ta)
+    thr = np.minimum(ra, rb) * np.sin(dth) / np.sin(np.maximum(lam - dth, 1e-3)) + sigma
     return (dx * dx + dy * dy > thr * thr) | (dth >= lam)
 
 
@@ -153,14 +169,20 @@ def prepare(
             for j in range(isolated_max):
                 sj = short & (lens > j)
                 keep[start[sj] + j] = False
-            beam, x, y, r, theta = beam[keep], x[keep], y[keep], r[keep], theta[keep]
             pos = keep.nonzero()[0]
-            n = beam.shape[0]
+            n = pos.shape[0]
             if n == 0:
                 e = np.empty(0, dtype=np.intp)
-                return Points(beam, x, y, r, theta, e, e, step, *full, e)
-            brk = breaks(x, y, r, theta, lam, gap_sigma)
-            start, end = _runs(brk, n)
+                return Points(beam[pos], x[pos], y[pos], r[pos], theta[pos], e, e, step, *full, e)
+            # breaks between kept neighbours: as before, except across the dropped points
+            nb = brk[pos[:-1]]
+            ji = ((pos[1:] - pos[:-1]) > 1).nonzero()[0]
+            ia, ib = pos[ji], pos[ji + 1]
+            nb[ji] = _gap_breaks(
+                x[ia], y[ia], r[ia], theta[ia], x[ib], y[ib], r[ib], theta[ib], lam, gap_sigma
+            )
+            beam, x, y, r, theta = beam[pos], x[pos], y[pos], r[pos], theta[pos]
+            start, end = _runs(nb, n)
     return Points(beam, x, y, r, theta, start, end, step, *full, pos)
 
 
@@ -172,15 +194,17 @@ def trim_run_ends(pts: Points, tol: np.ndarray, reach: int = 4) -> tuple[np.ndar
     new ``(run_start, run_end)`` (the dropped points stay in ``pts``, outside every run).
     """
     s, e = pts.run_start, pts.run_end
-    x, y = pts.x, pts.y
+    k = s.shape[0]
     ok = (e - s) > reach + 1
     if not ok.any():
         return s, e
-    out = []
-    for c, b, a in ((e - 1, e - 2, e - 1 - reach), (s, s + 1, s + reach)):
-        c, b, a = np.where(ok, c, 0), np.where(ok, b, 0), np.where(ok, a, 0)
-        dx = x[b] - x[a]
-        dy = y[b] - y[a]
-        cross = np.abs(dx * (y[c] - y[a]) - dy * (x[c] - x[a]))
-        out.append(ok & (cross > tol[c] * np.hypot(dx, dy)))
-    return s + out[1], e - out[0]
+    last = pts.x.shape[0] - 1
+    c = np.concatenate((e - 1, s))
+    b = np.concatenate((e - 2, s + 1)).clip(0, last)
+    a = np.concatenate((e - 1 - reach, s + reach)).clip(0, last)
+    x, y = pts.x, pts.y
+    xa, ya = x[a], y[a]
+    dx = x[b] - xa
+    dy = y[b] - ya
+    off = np.abs(dx * (y[c] - ya) - dy * (x[c] - xa)) > tol[c] * np.hypot(dx, dy)
+    return s + (off[k:] & ok), e - (off[:k] & ok)
