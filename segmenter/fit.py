@@ -27,12 +27,19 @@ def moments(x: np.ndarray, y: np.ndarray, idx: np.ndarray, offset: np.ndarray) -
 
 
 def label_moments(
-    x: np.ndarray, y: np.ndarray, idx: np.ndarray, label: np.ndarray, n_groups: int
+    x: np.ndarray,
+    y: np.ndarray,
+    idx: np.ndarray,
+    label: np.ndarray,
+    n_groups: int,
+    *,
+    ends: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Moments ``(6, G)`` and first / last point index ``(G,)`` of groups given by labels.
 
     ``idx`` ``(T,)`` point indices, ``label`` ``(T,)`` their group in ``0..n_groups-1`` (any
-    order). Empty groups have zero moments, ``first`` = ``len(x)`` and ``last`` = -1.
+    order). Empty groups have zero moments, ``first`` = ``len(x)`` and ``last`` = -1. Without
+    ``ends``, ``first`` and ``last`` are empty.
     """
     px = x[idx]
     py = y[idx]
@@ -43,6 +50,9 @@ def label_moments(
     m[3] = np.bincount(label, px * px, n_groups)
     m[4] = np.bincount(label, px * py, n_groups)
     m[5] = np.bincount(label, py * py, n_groups)
+    if not ends:
+        e = np.empty(0, dtype=np.intp)
+        return m, e, e
     first = np.empty(n_groups, dtype=np.intp)
     first.fill(x.shape[0])
     np.minimum.at(first, label, idx)

@@ -200,8 +200,8 @@ def trim_run_ends(pts: Points, tol: np.ndarray, reach: int = 4) -> tuple[np.ndar
         return s, e
     last = pts.x.shape[0] - 1
     c = np.concatenate((e - 1, s))
-    b = np.concatenate((e - 2, s + 1)).clip(0, last)
-    a = np.concatenate((e - 1 - reach, s + reach)).clip(0, last)
+    b = np.maximum(np.concatenate((e - 2, s + 1)), 0)
+    a = np.minimum(np.maximum(np.concatenate((e - 1 - reach, s + reach)), 0), last)
     x, y = pts.x, pts.y
     xa, ya = x[a], y[a]
     dx = x[b] - xa

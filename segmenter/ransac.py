@@ -85,19 +85,23 @@ def ransac_groups(
         acc = accept.repeat(counts)
         take = inl[best.repeat(counts), np.arange(idx.shape[0])] & acc
         # total least squares over the hypothesis' inliers, then the inliers of that fit
-        fm, _, _ = label_moments(x, y, idx[take], label[take], g)
-        fit = Fit(fm)
+        ti = take.nonzero()[0]
+        fit = Fit(label_moments(x, y, idx[ti], label[ti], g, ends=False)[0])
         take = (fit.distance(label, px, py) < ep) & acc
-        tcount = np.bincount(label[take], minlength=g)
+        ti = take.nonzero()[0]
+        tl = label[ti]
+        tcount = np.bincount(tl, minlength=g)
         good_line = accept & (tcount >= n_min)
-        if not good_line.all():
-            take &= good_line[label]
         if not good_line.any():
             break
+        if not good_line.all():
+            take &= good_line[label]
+            ti = take.nonzero()[0]
+            tl = label[ti]
         line_no = good_line.cumsum() - 1 + n_lines
-        out_idx.append(idx[take])
-        out_line.append(line_no[label[take]])
-        n_lines += int(good_line.sum())
+        out_idx.append(idx[ti])
+        out_line.append(line_no[tl])
+        n_lines += int(np.count_nonzero(good_line))
         # the rest of the groups that gave a line goes on to the next round
         rest = ~take & good_line[label]
         rcount = np.bincount(label[rest], minlength=g)
