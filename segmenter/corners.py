@@ -29,11 +29,11 @@ def settle_corners(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Reassign inliers across the corners of beam-order neighbouring lines.
 
-    ``idx`` ``(T,)`` inlier point indices grouped by ``line_of`` (lines numbered in beam order),
+    ``idx`` ``(T,)`` inlier point indices and ``line_of`` their lines (numbered in beam order),
     ``fit`` their fits, ``first`` / ``last`` ``(L,)`` each line's first / last inlier point,
     ``eps`` ``(P,)`` inlier distance (m). Two neighbours form a corner when the sine of their
     angle exceeds ``min_sin`` and their intersection is within ``reach`` m (plus 2 % of the
-    range) of both facing end points. Returns the new ``(idx, line_of)``, same grouping.
+    range) of both facing end points. Returns the new ``(idx, line_of)`` (not grouped).
     """
     n_lines = fit.rho.shape[0]
     if n_lines < 2:
@@ -65,10 +65,11 @@ def settle_corners(
     if not moved.any():
         return idx, line_of
     new = line_of + fwd - back
-    mi = idx[moved]
+    mv = moved.nonzero()[0]
+    mi = idx[mv]
+    far = fit.distance(new[mv], pts.x[mi], pts.y[mi]) >= eps[mi]
+    if not far.any():
+        return idx, new
     keep = np.ones(idx.shape[0], dtype=bool)
-    keep[moved] = fit.distance(new[moved], pts.x[mi], pts.y[mi]) < eps[mi]
-    idx = idx[keep]
-    new = new[keep]
-    order = np.argsort(new * (pts.x.shape[0] + 1) + idx, kind="stable")
-    return idx[order], new[order]
+    keep[mv[far]] = False
+    return idx[keep], new[keep]
