@@ -226,7 +226,7 @@ def render_frame(
     out = [bold + _fit_text(title, width) + reset]
     out += canvas.lines(color)
     out.append(_fit_text(status, width))
-    out.append(dim + _fit_text(f"{note}   {scale}" if note else scale, width) + reset)
+    out.append(dim + _fit_text(f"{scale} | {note}" if note else scale, width) + reset)
     erase = "\x1b[K"
     return "\r\n".join(line + erase for line in out[:rows])
 
@@ -269,7 +269,9 @@ class ViewSnapshot:
 
 
 class ViewStats:
-    """Rates and latency of the received lines messages over the last ``window_s`` seconds."""
+    """Rates and latency of the received lines messages over the last ``window_s`` seconds of
+    arrivals (host Unix time, the clock of the stamps); ``t`` of a snapshot runs on the monotonic
+    clock from ``start``."""
 
     def __init__(self, window_s: float = 1.0, start: float | None = None) -> None:
         self.window_s = window_s
@@ -278,20 +280,20 @@ class ViewStats:
         self.gaps = 0
         self.source_lost = 0
         self.daemon_drops = 0
+        self._first_arrival: float | None = None
         self._last_scan_seq: int | None = None
-        self._window: deque[tuple[float, int, float]] = deque()  # (monotonic, n lines, latency s)
+        self._window: deque[tuple[float, int, float]] = deque()  # (arrival, n lines, latency s)
 
-    def add_lines(self, msg: schema.LinesMsg, received: float, now: float | None = None) -> None:
-        """``received``: host Unix time of arrival; ``now``: monotonic time (default: now)."""
-        now = time.monotonic() if now is None else now
+    def add_lines(self, msg: schema.LinesMsg, received: float) -> None:
+        """``received``: host Unix time the message arrived."""
         self.scans += 1
-        if self._last_scan_seq is not None:
-            if msg.scan_seq > self._last_scan_seq + 1:
-                self.gaps += msg.scan_seq - self._last_scan_seq - 1
-            elif msg.scan_seq <= self._last_scan_seq:  # the daemon restarted its counters
-                pass
-        self._last_scan_seq = msg.scan_seq
-        self._window.append((now, len(msg.lines), received - msg.stamp))
+        if self._first_arrival is None:
+            self._first_arrival = received
+        last = self._last_scan_seq
+        if last is not None and msg.scan_seq > last + 1:
+            self.gaps += msg.scan_seq - last - 1
+        self._last_scan_seq = msg.scan_seq  # a lower scan_seq: the daemon restarted its counter
+        self._window.append((received, len(msg.lines), received - msg.stamp))
 
     def add_status(self, msg: schema.StatusMsg) -> None:
         self.source_lost = int(msg.drops.get("source_lost", 0) or 0)
@@ -301,15 +303,18 @@ class ViewStats:
     def drops(self) -> int:
         return self.gaps + self.source_lost
 
-    def snapshot(self, now: float | None = None) -> ViewSnapshot:
-        now = time.monotonic() if now is None else now
+    def snapshot(self, now: float | None = None, mono: float | None = None) -> ViewSnapshot:
+        """``now``: host Unix time (default: now); ``mono``: monotonic time for ``t``."""
+        now = time.time() if now is None else now
+        mono = time.monotonic() if mono is None else mono
         while self._window and self._window[0][0] < now - self.window_s:
             self._window.popleft()
         w = self._window
-        span = min(self.window_s, max(1e-9, now - self.start))
+        first = self._first_arrival
+        span = self.window_s if first is None else min(self.window_s, max(1e-3, now - first))
         lat = [x[2] for x in w]
         return ViewSnapshot(
-            t=now - self.start,
+            t=mono - self.start,
             scans=self.scans,
             rate_hz=len(w) / span,
             lines_per_scan=(sum(x[1] for x in w) / len(w)) if w else math.nan,

@@ -270,8 +270,9 @@ class Demo:
             self.sensor = None
 
 
-def _loop_plain(demo: Demo, out: TextIO, stop: threading.Event, deadline: float | None) -> None:
-    t0 = time.monotonic()
+def _loop_plain(
+    demo: Demo, out: TextIO, stop: threading.Event, t0: float, deadline: float | None
+) -> None:
     ticks = 1
     while not stop.is_set():
         due = t0 + ticks * PLAIN_PERIOD_S
@@ -345,7 +346,8 @@ def run(args: argparse.Namespace) -> int:
                 seed=args.seed,
             )
             try:
-                deadline = None if args.duration is None else time.monotonic() + args.duration
+                t0 = time.monotonic()
+                deadline = None if args.duration is None else t0 + args.duration
                 if tty:
                     assert tap is not None
                     _loop_tty(demo, out, stop, deadline, tap)
@@ -357,7 +359,7 @@ def run(args: argparse.Namespace) -> int:
                         file=out,
                         flush=True,
                     )
-                    _loop_plain(demo, out, stop, deadline)
+                    _loop_plain(demo, out, stop, t0, deadline)
                 demo.view.poll()
                 snap = demo.view.stats.snapshot()
                 failed, error = demo.pipeline.failed, demo.pipeline.error

@@ -82,7 +82,7 @@ def test_frame_of_a_known_scan_has_the_wall_in_the_right_cells():
     assert all(len(line) <= cols - 1 for line in lines)  # never the last column: no auto-wrap
     assert lines[0] == "scanseg demo"
     assert lines[-2] == "scans 1 (50.0/s)"
-    assert "view +-4 m" in lines[-1]
+    assert lines[-1].startswith("view +-4 m")
     plot = lines[1:-2]
     assert len(plot) == rows - 3
     # canvas 80 x 21 cells = 160 x 84 dots, 84 / 8 m = 10.5 dots/m, sensor at dot (80, 42)
@@ -120,18 +120,20 @@ def test_auto_extent_holds_the_points():
 
 def test_view_stats_rates_latency_and_drops():
     stats = view.ViewStats(window_s=1.0, start=0.0)
+    t0 = 1000.0  # the stamp of wall_lines
     for i, seq in enumerate([0, 1, 2, 4, 5]):  # scan 3 never arrived
-        msg = wall_lines(scan_seq=seq)
-        stats.add_lines(msg, received=msg.stamp + 0.001 * (i + 1), now=0.1 * (i + 1))
-    snap = stats.snapshot(now=1.0)
-    assert snap.scans == 5 and snap.drops == 1
+        stats.add_lines(wall_lines(scan_seq=seq), received=t0 + 0.2 * i)
+    snap = stats.snapshot(now=t0 + 1.0, mono=1.0)
+    assert snap.scans == 5 and snap.drops == 1 and snap.t == 1.0
     assert snap.lines_per_scan == 1.0
     assert snap.rate_hz == pytest.approx(5.0)
-    assert snap.p50_ms == pytest.approx(3.0)
+    assert snap.p50_ms == pytest.approx(400.0)  # receive - stamp of the middle one
     m = PLAIN.match(snap.plain())
     assert m is not None, snap.plain()
     assert m["scans"] == "5" and m["drops"] == "1"
-    later = stats.snapshot(now=5.0)  # the window emptied: no rate, no latency
+    half = stats.snapshot(now=t0 + 1.5)  # the window holds the arrivals at +0.6 and +0.8 s
+    assert half.rate_hz == pytest.approx(2.0)
+    later = stats.snapshot(now=t0 + 5.0)  # the window emptied: no rate, no latency
     assert later.rate_hz == 0.0 and math.isnan(later.p50_ms)
     assert PLAIN.match(later.plain())
 
@@ -154,3 +156,22 @@ def test_demo_rejects_bad_usage():
     )
     assert proc.returncode == 2
     assert "25 Hz" in proc.stderr
+
+
+def test_demo_without_a_terminal_prints_status_lines_and_exits_0():
+    proc = subprocess.run(
+        [sys.executable, "-m", "service.cli.main", "demo", "--duration", "3"],
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout.splitlines()
+    assert out[0].startswith("scanseg demo: fake LMS100 tcp://127.0.0.1:")
+    status = [PLAIN.match(line) for line in out[1:]]
+    assert status and all(status), out
+    last = status[-1]
+    assert int(last["scans"]) > 0, out
+    assert last["lps"] != "-" and float(last["lps"]) > 0, out
+    assert last["p50"] != "-", out

@@ -1,0 +1,62 @@
+"""``scanseg bench pipeline`` over the real chain: scanseg fakesensor (TCP, 50 Hz, 541 beams) ->
+scanseg serve (a subprocess) -> a zenoh subscriber. Sane values only; no speed is asserted."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+from service.bench import Received, loss
+
+
+def test_bench_pipeline_json_over_the_fake_sensor():
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "service.cli.main",
+            "bench",
+            "pipeline",
+            "--duration",
+            "3",
+            "--json",
+        ],
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(proc.stdout)
+    assert r["kind"] == "pipeline" and r["beams"] == 541 and r["frequency_hz"] == 50.0
+    assert 2.5 < r["duration_s"] < 10
+    assert r["lines_msgs"] > 0 and r["lines_per_s"] > 0 and r["lines_per_scan"] > 0
+    lat = r["latency_ms"]
+    assert 0 < lat["p50"] <= lat["p90"] <= lat["p99"] <= lat["max"] < 10_000
+    for key in ("lost_scans", "seq_gaps", "scan_counter_gaps", "decode_errors"):
+        assert isinstance(r[key], int) and r[key] >= 0, key
+    assert r["decode_errors"] == 0
+    assert 0 < r["daemon_cpu_pct"] < 400
+    rss = r["daemon_rss_mb"]
+    assert 10 < rss["first"] <= rss["max"] and rss["last"] <= rss["max"] < 4096
+    assert r["daemon"]["scans_in"] >= r["lines_msgs"]
+    assert r["daemon"]["reconnects"] == 0
+    assert math.isfinite(r["stop_s"]) and r["stop_s"] < 5
+
+
+def rx(seq: int) -> Received:
+    return Received(recv=1.0, stamp=1.0, scan_seq=seq, n_lines=3)
+
+
+def test_loss_counts_both_kinds_of_gap():
+    # scan 3 was dropped in the daemon; between seq 5 and 6 the device counter jumped by 3
+    lines = [rx(s) for s in (1, 2, 4, 5, 6)]
+    counters = {1: 65533, 2: 65534, 3: 65535, 4: 0, 5: 1, 6: 4}  # 16-bit wrap at 4
+    lost, seq_gaps, counter_gaps = loss(lines, counters)
+    assert seq_gaps == 1
+    assert counter_gaps == 2
+    assert lost == 3  # counters 65533..4 span 8 scans, 5 lines arrived
+    assert loss([], {}) == (0, 0, 0)
+    assert loss([rx(s) for s in range(10)], {s: s + 100 for s in range(10)}) == (0, 0, 0)
