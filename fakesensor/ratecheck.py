@@ -68,7 +68,8 @@ def _stream(port: int, seconds: float, frequency: float) -> dict:
     t = np.asarray(arrivals)
     period = 1.0 / frequency
     gaps = np.diff(t)
-    idx = np.arange(t.size)
+    # scan index from the scan counters (a scan lost in between keeps its slot in the schedule)
+    idx = np.concatenate([[0], np.cumsum(np.diff(np.asarray(counters)) % 65536)])
     # drift: arrival minus the ideal schedule t0 + i / f, with t0 the median offset
     offset = t - idx * period
     drift = offset - np.median(offset)
@@ -78,7 +79,7 @@ def _stream(port: int, seconds: float, frequency: float) -> dict:
         "frequency_hz": frequency,
         "duration_s": float(t[-1] - t[0]),
         "scans": int(t.size),
-        "lost_scans": int(sum(np.diff(counters) % 65536 - 1)),
+        "lost_scans": int(idx[-1] + 1 - t.size),
         "mean_period_ms": float(gaps.mean() * 1e3),
         "std_period_ms": float(gaps.std() * 1e3),
         "min_period_ms": float(gaps.min() * 1e3),

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -173,31 +173,83 @@ class ReplaySource:
 
 
 def load_recorded_scans(path: str) -> tuple[list[Any], list[float]]:
-    """The distinct recorded scans of a capture and their times (s), duplicates dropped."""
-    from driver import captures
-
+    """The distinct recorded scans (``ScanData``) of a capture and their times (s; NaN when the
+    format has none). A scan whose telegram repeats one of the previous 8 (a TCP retransmission
+    the capture saw) is dropped."""
     scans: list[Any] = []
     times: list[float] = []
     recent: list[bytes] = []
-    for item in captures.read_capture(path):
-        tel = getattr(item, "telegram", item)
-        if getattr(tel, "name", None) != "LMDscandata" or getattr(tel, "kind", "") not in (
-            "sSN",
-            "sRA",
-        ):
+    for t, tel in capture_telegrams(path):
+        if tel.name != "LMDscandata" or tel.kind not in ("sSN", "sRA") or not tel.args:
             continue
-        if not tel.args:
-            continue
-        key = getattr(item, "raw", None) or repr(_scan_key(tel.args[0]))
-        key = key if isinstance(key, bytes) else key.encode()
+        scan = tel.args[0]
+        key = repr(_scan_key(scan)).encode()
         if key in recent:
             continue
         recent.append(key)
         del recent[:-8]
-        scans.append(tel.args[0])
-        t = getattr(item, "time", None)
-        times.append(float(t) if t is not None else math.nan)
+        scans.append(scan)
+        times.append(math.nan if t is None else float(t))
     return scans, times
+
+
+def capture_telegrams(path: str) -> Iterator[tuple[float | None, Any]]:
+    """``(time s or None, Telegram)`` for every telegram of a capture, both directions.
+
+    Uses :mod:`driver.captures` when it offers telegram-level reading (pcap/pcapng need it);
+    sick_scan_xd ``pcapng.json`` files and raw CoLa byte streams are read here with the codec.
+    """
+    try:
+        from driver import captures
+    except ImportError:  # not built into this install
+        captures = None
+    reader = getattr(captures, "read_telegrams", None) if captures is not None else None
+    if reader is not None:
+        for item in reader(path):
+            if isinstance(item, tuple):
+                t, tel = item[0], item[-1]
+            else:
+                t, tel = getattr(item, "time", None), getattr(item, "telegram", item)
+            yield t, tel
+        return
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError as exc:
+        raise CaptureError(f"cannot read {path!r}: {exc.strerror}") from exc
+    if data.lstrip()[:1] == b"[":
+        yield from _json_telegrams(path, data)
+    elif data[:1] == b"\x02":
+        yield from ((None, tel) for tel in _stream_telegrams(data))
+    else:
+        raise CaptureError(
+            f"{path}: neither a sick_scan_xd pcapng.json nor a raw CoLa stream "
+            "(pcap files need driver.captures)"
+        )
+
+
+def _stream_telegrams(data: bytes) -> list[Any]:
+    from driver.cola import ColaConnection, Role, Telegram
+
+    conn = ColaConnection(Role.MONITOR)
+    conn.receive_data(data)
+    conn.receive_data(b"")
+    return [ev for ev in conn.events() if isinstance(ev, Telegram)]
+
+
+def _json_telegrams(path: str, data: bytes) -> Iterator[tuple[float | None, Any]]:
+    import json
+
+    try:
+        doc = json.loads(data)
+        for entry in doc:
+            tcp = entry["_source"]["layers"]["tcp"]
+            payload = bytes.fromhex(tcp["tcp.payload"].replace(":", ""))
+            t = float(tcp["Timestamps"]["tcp.time_relative"])
+            for tel in _stream_telegrams(payload):
+                yield t, tel
+    except (ValueError, KeyError, TypeError) as exc:
+        raise CaptureError(f"{path}: not a sick_scan_xd pcapng.json file: {exc}") from exc
 
 
 def _scan_key(scan: Any) -> tuple:
