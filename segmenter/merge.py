@@ -39,7 +39,7 @@ def merge_adjacent(
     lam: float,
     sigma_min: float,
     rms: float = 0.0,
-    passes: int = 4,
+    passes: int = 2,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Fit | None]:
     """Merge chains of beam-order neighbours that pass the test; refit from summed moments.
 
