@@ -33,40 +33,55 @@ def extend_lines(
     n = pts.all_x.shape[0]
     if n_lines == 0 or n == 0:
         return m, first, last, False
-    i = np.arange(n)
-    nxt = np.searchsorted(first, i, side="right")  # lines starting at or before each point
-    prev = nxt - 1
-    pl = np.where(prev >= 0, last[np.maximum(prev, 0)], -1)
-    gap = i > pl  # between the previous line's last inlier and the next line's first
-    x, y = pts.all_x, pts.all_y
-    tol = eps + eps_per_m * pts.all_r
-    # forward: points after line `prev`
+    # the points outside every line's span, in runs between consecutive lines
+    mark = np.zeros(n + 1, dtype=np.intp)
+    np.add.at(mark, first, 1)
+    np.add.at(mark, last + 1, -1)
+    gi = (mark[:-1].cumsum() == 0).nonzero()[0]
+    if gi.shape[0] == 0:
+        return m, first, last, False
+    nxt = np.searchsorted(first, gi)  # the line after each gap point
+    prev = nxt - 1  # and the one before
+    x, y = pts.all_x[gi], pts.all_y[gi]
+    tol = eps + eps_per_m * pts.all_r[gi]
     pc = np.maximum(prev, 0)
-    fwd = gap & (prev >= 0) & (np.abs(x * fit.cos[pc] + y * fit.sin[pc] - fit.rho[pc]) < tol)
-    bad = (~fwd).cumsum()
-    base = np.where(prev >= 0, bad[np.maximum(pl, 0)], 0)
-    fwd &= bad == base
-    # backward: points before line `nxt`
     nc = np.minimum(nxt, n_lines - 1)
-    bwd = gap & (nxt < n_lines) & (np.abs(x * fit.cos[nc] + y * fit.sin[nc] - fit.rho[nc]) < tol)
-    bad_b = (~bwd)[::-1].cumsum()[::-1]  # misses from each point to the end
-    nf = first[nc]
-    stop = np.where(nxt < n_lines, bad_b[np.minimum(nf, n - 1)], 0)
-    bwd &= bad_b == stop
+    df = np.abs(x * fit.cos[pc] + y * fit.sin[pc] - fit.rho[pc])
+    db = np.abs(x * fit.cos[nc] + y * fit.sin[nc] - fit.rho[nc])
+    # consecutive on-line points right after `prev` (forward) and right before `nxt` (backward);
+    # a gap point's neighbour in gi belongs to the same gap when it is the next valid point
+    new_gap = np.ones(gi.shape[0], dtype=bool)
+    new_gap[1:] = nxt[1:] != nxt[:-1]
+    miss = ~((prev >= 0) & (df < tol))
+    cm = miss.cumsum()
+    start_pos = np.maximum.accumulate(np.where(new_gap, np.arange(gi.shape[0]), 0))
+    fwd = (cm - cm[start_pos] + miss[start_pos]) == 0
+    fwd &= gi[start_pos] == np.where(prev >= 0, last[pc] + 1, 0)  # the gap starts at the line
+    miss_b = ~((nxt < n_lines) & (db < tol))
+    cb = miss_b[::-1].cumsum()[::-1]
+    end_gap = np.ones(gi.shape[0], dtype=bool)
+    end_gap[:-1] = new_gap[1:]
+    end_pos = np.minimum.accumulate(np.where(end_gap, np.arange(gi.shape[0]), gi.shape[0])[::-1])[
+        ::-1
+    ]
+    bwd = (cb - cb[end_pos] + miss_b[end_pos]) == 0
+    bwd &= gi[end_pos] == np.where(nxt < n_lines, first[nc] - 1, n - 1)  # ends at the line
     both = fwd & bwd
     if both.any():  # a point continuing both neighbours goes to the nearer one
-        df = np.abs(x * fit.cos[pc] + y * fit.sin[pc] - fit.rho[pc])
-        db = np.abs(x * fit.cos[nc] + y * fit.sin[nc] - fit.rho[nc])
-        fwd &= ~both | (df <= db)
-        bwd &= ~(both & (df <= db))
+        near_f = df <= db
+        fwd &= ~both | near_f
+        bwd &= ~both | ~near_f
     fi = fwd.nonzero()[0]
     bi = bwd.nonzero()[0]
+    pl, nl = prev[fi], nxt[bi]
+    fi, bi = gi[fi], gi[bi]
     if fi.shape[0] == 0 and bi.shape[0] == 0:
         return m, first, last, False
     m = m.copy()
     last = last.copy()
     first = first.copy()
-    for sel, lab in ((fi, prev[fi]), (bi, nxt[bi])):
+    x, y = pts.all_x, pts.all_y
+    for sel, lab in ((fi, pl), (bi, nl)):
         if sel.shape[0] == 0:
             continue
         px, py = x[sel], y[sel]
@@ -77,7 +92,7 @@ def extend_lines(
         m[4] += np.bincount(lab, px * py, n_lines)
         m[5] += np.bincount(lab, py * py, n_lines)
     if fi.shape[0]:
-        np.maximum.at(last, prev[fi], fi)
+        np.maximum.at(last, pl, fi)
     if bi.shape[0]:
-        np.minimum.at(first, nxt[bi], bi)
+        np.minimum.at(first, nl, bi)
     return m, first, last, True
