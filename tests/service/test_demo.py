@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+import signal
 import subprocess
 import sys
 
@@ -175,3 +176,27 @@ def test_demo_without_a_terminal_prints_status_lines_and_exits_0():
     assert int(last["scans"]) > 0, out
     assert last["lps"] != "-" and float(last["lps"]) > 0, out
     assert last["p50"] != "-", out
+
+
+def test_demo_stops_on_ctrl_c_with_status_0():
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "service.cli.main", "demo"],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        header = proc.stdout.readline()
+        assert header.startswith("scanseg demo: "), header
+        first = proc.stdout.readline()
+        assert PLAIN.match(first.strip()), first
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
