@@ -93,6 +93,10 @@ _PROTECTED_METHODS = frozenset(
 _EVENTS = frozenset({"LMDscandata", "LFErec", "LIDoutputstate", "LIDinputstate"})
 _FIELD = re.compile(r"field(\d{3})\Z")
 _US = 1_000_000
+#: Behind schedule by more than this (s), due scans are skipped rather than sent in a burst.
+MAX_CATCH_UP_S = 0.25
+#: Ground truths kept (the most recent emitted scans), for evaluation by scan counter.
+MAX_TRUTHS = 1024
 #: The next scan's source frame is made this long (s) before its deadline.
 PREPARE_LEAD_S = 0.012
 _WRAP32 = 1 << 32
@@ -685,15 +689,15 @@ class Device:
                 tel = answer("sSN", "LIDoutputstate", *self._outputstate(now))
                 d = s.event_dialect if self.config.lenient and s.event_dialect else self.dialect
                 result.deliveries.append(Delivery(tel, d, (s,), is_scan=False))
-        period = 100.0 / self.frequency
         while self.measuring:
             due = self.next_scan_due()
             if due is None or due > now:
                 break
             behind = now - due
-            if behind > 2 * period and self._paced_by_frequency:
-                # far behind (the process was paused): those scans were measured, not sent
-                skip = int(behind / period) - 1
+            if behind > MAX_CATCH_UP_S and self._paced_by_frequency:
+                # far behind (the process was paused): those scans were measured, not sent;
+                # a shorter hiccup of the host is caught up by sending the due scans at once
+                skip = int(behind * self.frequency / 100.0) - 1
                 self.run_index += skip
                 self.frame_index += skip
                 self.scans_since_power += skip
@@ -751,7 +755,7 @@ class Device:
         frame = self._frame(index)
         if frame.truth is not None:
             self.truths[scan_counter] = frame.truth
-            while len(self.truths) > 4096:
+            while len(self.truths) > MAX_TRUTHS:
                 self.truths.popitem(last=False)
         scan = self._build_scan(frame, scan_counter, tel_counter, start_t, start_us, status)
         self.last_scan = scan

@@ -6,6 +6,7 @@ import argparse
 import logging
 import math
 import signal
+import sys
 import threading
 from typing import Any
 
@@ -123,6 +124,9 @@ def run(args: argparse.Namespace) -> int:
     from fakesensor.server import FakeSensor
 
     ports = args.port if args.port else [2111, 2112]
+    # the streamer thread must get the GIL at its deadline even while a reader or the ray
+    # caster holds it: switch threads every 1 ms instead of every 5 ms (this process only)
+    sys.setswitchinterval(0.001)
     sensor = FakeSensor(
         host=args.host,
         ports=ports,

@@ -111,7 +111,7 @@ def test_slow_write(make_sensor):
 
 
 def test_refuse(make_sensor):
-    fs = make_sensor(dialect="a", faults=["refuse:seconds=0.6,at=0.2"])
+    fs = make_sensor(dialect="a", faults=["refuse:seconds=0.6,at=0.5"])
     with RawClient(fs.ports[0]) as c:  # before the window: accepted
         assert c.one_read(_stx("sRN SCdevicestate")).startswith(b"\x02sRA")
 
@@ -192,3 +192,29 @@ def test_dialect_change(make_sensor):
         # now the device answers CoLa-B only
         assert c.request(request_read("DeviceIdent"), Dialect.B).dialect is Dialect.B
     assert fs.device.dialect is Dialect.B
+
+
+def test_restart_keeps_only_what_mEEwriteall_saved(make_sensor):
+    fs = make_sensor(dialect="a", warmup=0.5, faults=["restart:after=25,down=0.1"])
+    with RawClient(fs.ports[0]) as c:
+        assert c.one_read(_stx("sMN SetAccessMode 3 F4724744")) == _stx("sAN SetAccessMode 1")
+        assert c.one_read(_stx("sWN LocationName B saved place")) == _stx("sWA LocationName")
+        assert c.one_read(_stx("sMN mEEwriteall")) == _stx("sAN mEEwriteall 1")
+        assert c.one_read(_stx("sWN LocationName 8 volatile")) == _stx("sWA LocationName")
+        assert c.one_read(_stx("sRN LocationName")) == _stx("sRA LocationName 8 volatile")
+        assert fs.stats().restarts == 0  # all of this happened before the restart
+        c.sock.settimeout(5.0)
+        assert c.sock.recv(100) == b""  # the restart drops the client
+    assert fs.wait_for(lambda: fs.stats().restarts == 1)
+    box: list[RawClient] = []
+
+    def connected() -> bool:
+        try:
+            box.append(RawClient(fs.ports[0]))
+        except ConnectionRefusedError:
+            return False
+        return True
+
+    assert fs.wait_for(connected, 5.0)
+    with box[0] as c:
+        assert c.one_read(_stx("sRN LocationName")) == _stx("sRA LocationName B saved place")

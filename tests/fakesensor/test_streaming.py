@@ -20,10 +20,11 @@ LOGIN = _stx("sMN SetAccessMode 03 F4724744")
 
 
 def test_stream_timing_fields_and_start_status(make_sensor):
-    fs = make_sensor(dialect="b", first_scan_delay=0.078, warmup=0.3)
+    fs = make_sensor(dialect="b", first_scan_delay=0.078, warmup=1.0)
     with RawClient(fs.ports[0]) as c:
         assert c.request(request_event("LMDscandata", True), Dialect.B).args == (1,)
         t_sea = time.monotonic()
+        assert not fs.device.measuring  # subscribed during the warm-up
         scans = c.scans(10)
         t_first = time.monotonic()
     assert t_first - t_sea >= 0.07  # the first scan no earlier than ~78 ms after sEA
