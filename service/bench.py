@@ -59,8 +59,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="measured seconds (default 30; issue 4's figure: 600)",
     )
-    parser.add_argument("--frequency", type=float, choices=(25.0, 50.0), default=50.0, help="Hz")
-    parser.add_argument("--resolution", type=float, choices=(0.25, 0.5), default=0.5, help="deg")
+    parser.add_argument(
+        "--frequency", type=float, choices=(25.0, 50.0), default=50.0, metavar="{25,50}", help="Hz"
+    )
+    parser.add_argument(
+        "--resolution",
+        type=float,
+        choices=(0.25, 0.5),
+        default=0.5,
+        metavar="{0.25,0.5}",
+        help="deg",
+    )
     parser.add_argument(
         "--step", type=float, default=0.5, help="output step, deg (default 0.5: 541 beams)"
     )

@@ -61,6 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         choices=config_mod.FREQUENCIES_HZ,
         default=None,
+        metavar="{25,50}",
         help="scan frequency in Hz (default 50; 25 with --step 0.25)",
     )
     parser.add_argument(
