@@ -1,0 +1,90 @@
+"""The device model without sockets or sleeps: time is passed in, so phases are exact."""
+
+from __future__ import annotations
+
+from driver.cola import Dialect, Telegram, request_event, request_method, request_read
+from fakesensor.device import Device, DeviceConfig
+from fakesensor.faults import FaultPlan, parse_fault
+from fakesensor.sources import SceneSource
+
+SRC = SceneSource("office", seed=1)
+
+
+def _device(**kw: object) -> Device:
+    opts: dict = {"warmup_s": 3.0, "spinup_s": 1.0, "respin_s": 2.0, **kw}
+    cfg = DeviceConfig(dialect=Dialect.B, **opts)
+    return Device(cfg, SRC, now=100.0)
+
+
+def _ask(dev: Device, session, tel: Telegram, now: float) -> Telegram:
+    out = dev.handle(session, Telegram(tel.kind, tel.name, tel.args, Dialect.B), now)
+    assert len(out) == 1
+    return out[0].telegram
+
+
+def test_boot_states_and_device_state():
+    dev = _device()
+    s = dev.open_session("t", 100.0)
+    times = (0, 1.1, 2.1, 2.6, 2.95)
+    stlms = [_ask(dev, s, request_read("STlms"), 100.0 + t).args[0] for t in times]
+    assert stlms == [1, 2, 4, 5, 6]
+    assert _ask(dev, s, request_read("SCdevicestate"), 101.0).args == (0,)  # busy booting
+    assert _ask(dev, s, request_read("STlms"), 103.0).args[0] == 7
+    assert _ask(dev, s, request_read("SCdevicestate"), 103.0).args == (1,)
+    assert dev.measure_start == 103.0  # measuring began exactly when the warm-up ended
+    login = request_method("SetAccessMode", 3, 0xF4724744)
+    assert _ask(dev, s, login, 103.1).args == (1,)
+    assert _ask(dev, s, request_read("SCdevicestate"), 103.2).args == (0,)  # logged in
+    # a new frequency re-spins on Run: 0 until measuring again, then 1
+    cfg = request_method("mLMPsetscancfg", 2500, 1, 5000, -450000, 2250000)
+    assert _ask(dev, s, cfg, 103.3).args[0] == 0
+    assert dev.frequency == 5000
+    assert _ask(dev, s, request_method("Run"), 103.4).args == (1,)
+    assert dev.frequency == 2500 and dev.phase == "spinup"
+    assert _ask(dev, s, request_read("SCdevicestate"), 104.0).args == (0,)
+    assert _ask(dev, s, request_read("SCdevicestate"), 105.4).args == (1,)
+
+
+def test_scan_schedule_is_absolute():
+    dev = _device(warmup_s=0.0, first_scan_delay_s=0.0)
+    s = dev.open_session("t", 100.0)
+    _ask(dev, s, request_event("LMDscandata", True), 100.0)
+    tx = dev.config.tx_delay_us / 1e6
+    due = [dev.next_scan_due()]
+    scans = []
+    for _ in range(6):
+        # tick late by a varying amount: the schedule does not move
+        result = dev.tick(due[-1] + 0.004)
+        scans += [d.telegram.args[0] for d in result.deliveries]
+        due.append(dev.next_scan_due())
+    assert [round(d - 100.0 - tx, 9) for d in due[:4]] == [0.0, 0.02, 0.04, 0.06]
+    assert [x.time_since_startup_us for x in scans[2:5]] == [40000, 60000, 80000]
+    # far behind (a paused process): measured scans are skipped, not burst out
+    before = dev.run_index
+    result = dev.tick(due[-1] + 1.0)
+    assert dev.run_index - before >= 50 and len(result.deliveries) <= 2
+
+
+def test_device_faults_fire_on_device_scans():
+    plan = FaultPlan([parse_fault("dialect:after=3,to=a"), parse_fault("restart:after=5,down=0.5")])
+    dev = Device(DeviceConfig(dialect=Dialect.B, warmup_s=0.0), SRC, plan, now=0.0)
+    r = dev.tick(0.0 + 3 * 0.02 + 0.01)
+    assert dev.dialect is Dialect.A and r.restart is None
+    r = dev.tick(0.2)
+    assert r.restart == 0.5
+    dev.reboot(1.0)
+    assert dev.phase == "boot" and dev.telegram_counter == 0 and dev.restarts == 1
+    dev.tick(1.0)
+    assert dev.phase == "measuring"  # after its (zero) warm-up
+    assert dev.dialect is Dialect.B  # back to what was saved
+
+
+def test_wrong_dialect_is_ignored_unless_lenient():
+    dev = _device()
+    s = dev.open_session("t", 100.0)
+    a_req = Telegram("sRN", "SCdevicestate", (), Dialect.A)
+    assert dev.handle(s, a_req, 100.0) == []
+    lenient = Device(DeviceConfig(dialect=Dialect.B, lenient=True), SRC, now=0.0)
+    s2 = lenient.open_session("t", 0.0)
+    out = lenient.handle(s2, a_req, 0.0)
+    assert out[0].dialect is Dialect.A
