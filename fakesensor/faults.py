@@ -25,10 +25,10 @@ kind and parameters                                effect (what a client observe
 ``corrupt-checksum:every=N[,after=A][,count=C]``   every N-th scan is damaged: CoLa-B: its XOR byte
                                                    is inverted; CoLa-A (no checksum): one byte in
                                                    the middle becomes 0x7F, which breaks framing
-``slow-write:bytes_per_s=R``                       everything sent on a connection is paced to R
+``slow-write:bytes_per_s=R[,count=K]``             everything sent on a connection is paced to R
                                                    bytes/s in small chunks (scans that pile up are
                                                    dropped, see the writer queue bound)
-``partial-writes[:max=K]``                         every telegram goes out in seeded pieces of
+``partial-writes[:max=K][,count=C]``               every telegram goes out in seeded pieces of
                                                    1..K bytes (default 7), one send() each, 1 ms
                                                    apart, so it arrives split
 ``refuse:seconds=S[,at=T]``                        the listening sockets are closed from T s
@@ -78,8 +78,8 @@ _KINDS: dict[str, tuple[frozenset[str], frozenset[str], frozenset[str]]] = {
     ),
     "garbage": (frozenset({"every", "bytes", "after", "count"}), frozenset({"every"}), frozenset()),
     "corrupt-checksum": (frozenset({"every", "after", "count"}), frozenset({"every"}), frozenset()),
-    "slow-write": (frozenset({"bytes_per_s"}), frozenset({"bytes_per_s"}), frozenset()),
-    "partial-writes": (frozenset({"max"}), frozenset(), frozenset()),
+    "slow-write": (frozenset({"bytes_per_s", "count"}), frozenset({"bytes_per_s"}), frozenset()),
+    "partial-writes": (frozenset({"max", "count"}), frozenset(), frozenset()),
     "refuse": (frozenset({"seconds", "at"}), frozenset({"seconds"}), frozenset()),
     "sfa": (frozenset({"command", "code", "after", "count"}), frozenset({"command"}), frozenset()),
     "drop": (frozenset({"command", "after", "count"}), frozenset({"command"}), frozenset()),
@@ -366,23 +366,22 @@ class ConnectionManipulator:
         return bytes(self.rng.choice(_GARBAGE_ALPHABET) for _ in range(n))
 
     def _write_steps(self, data: bytes) -> list[Step]:
-        for _, s in self._specs:
-            if s.kind == "slow-write":
+        for i, s in self._specs:
+            if s.kind == "slow-write" and self.plan._try_fire(i):
                 chunk = max(1, int(s.bytes_per_s * 0.01))
                 steps: list[Step] = []
                 for off in range(0, len(data), chunk):
                     piece = data[off : off + chunk]
                     steps += [Send(piece), Sleep(len(piece) / s.bytes_per_s)]
                 return steps
-        for _, s in self._specs:
-            if s.kind == "partial-writes":
+        for i, s in self._specs:
+            if s.kind == "partial-writes" and self.plan._try_fire(i):
                 steps = []
                 off = 0
                 while off < len(data):
                     size = self.rng.randint(1, s.max)
                     steps += [Send(data[off : off + size]), Sleep(0.001)]
                     off += size
-                self.plan._try_fire(self.plan.specs.index(s))
                 return steps[:-1]
         return [Send(data)]
 
