@@ -15,7 +15,8 @@ and the field configuration. What ``mEEwriteall`` saved survives a restart; the 
 State per connection (:class:`Session`): the access level and the subscriptions.
 
 Phases: ``boot`` (power-up warm-up) -> ``measuring``; ``LMCstopmeas`` / ``LMCstandby`` ->
-``stopped``; ``LMCstartmeas`` while stopped -> ``spinup`` -> ``measuring``; a new frequency or
+``stopped``; ``LMCstartmeas`` while stopped -> ``spinup`` -> ``measuring``, while measuring: a new
+measuring run at once (scan counter from 0, as the spinning LMS111 did); a new frequency or
 resolution (on ``Run``) -> ``spinup`` for ``respin_s``. STlms: boot 1, 2 then 4, 5, 6; spin-up 4,
 5, 6; measuring 7; stopped 3. SCdevicestate: 0 while the asking connection is logged in or the
 device is busy (boot / spin-up), else 1.
@@ -556,6 +557,8 @@ class Device:
         if name == "LMCstartmeas":
             if self.phase == "stopped":
                 self._spin(now, self.config.spinup_s)
+            elif self.phase == "measuring":  # already spinning: a new run at once (LMS111:
+                self._start_measuring(now)  # scan counter from 0, status 01 00 again)
             return answer("sAN", name, 0)
         if name in ("LMCstopmeas", "LMCstandby"):
             self.phase = "stopped"

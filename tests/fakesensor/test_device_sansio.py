@@ -88,3 +88,17 @@ def test_wrong_dialect_is_ignored_unless_lenient():
     s2 = lenient.open_session("t", 0.0)
     out = lenient.handle(s2, a_req, 0.0)
     assert out[0].dialect is Dialect.A
+
+
+def test_startmeas_while_measuring_starts_a_new_run():
+    dev = _device(warmup_s=0.0, first_scan_delay_s=0.0)
+    s = dev.open_session("t", 100.0)
+    _ask(dev, s, request_method("SetAccessMode", 3, 0xF4724744), 100.0)
+    _ask(dev, s, request_event("LMDscandata", True), 100.0)
+    dev.tick(100.5)
+    assert dev.run_index > 20
+    assert _ask(dev, s, request_method("LMCstartmeas"), 100.51).args == (0,)
+    assert dev.run_index == 0 and dev.measuring  # no spin-up, counters from 0
+    scans = [d.telegram.args[0] for d in dev.tick(100.51 + 0.2).deliveries]
+    assert [x.scan_counter for x in scans] == list(range(len(scans)))
+    assert scans[0].device_status == (1, 0)
