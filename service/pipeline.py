@@ -269,20 +269,23 @@ class Pipeline:
             if item is None:
                 return
             seq, scan = item
-            if self.publish_scans:
-                pub.put_scan(schema.ScanMsg.from_scan(scan, name, seq))
-                self._scans_out += 1
             try:
                 lines = self._segment(scan.ranges, scan.angles)
             except ScansegError as exc:
+                lines = None
                 self._segment_errors += 1
                 if self._segment_errors == 1 or self._segment_errors % 1000 == 0:
                     log.warning("%s: segmentation failed (%d): %s", name, self._segment_errors, exc)
+            if lines is not None:  # lines first: their latency is what subscribers wait for
+                msg = schema.LinesMsg.from_lines(lines, scan, name, seq=seq, scan_seq=seq)
+                if pub.put_lines(msg):
+                    self._latency.append(time.time() - scan.stamp)
+                self._lines_out += 1
+            if self.publish_scans:
+                pub.put_scan(schema.ScanMsg.from_scan(scan, name, seq))
+                self._scans_out += 1
+            if lines is None:
                 continue
-            msg = schema.LinesMsg.from_lines(lines, scan, name, seq=self._lines_out, scan_seq=seq)
-            if pub.put_lines(msg):
-                self._latency.append(time.time() - scan.stamp)
-            self._lines_out += 1
             for out in tuple(self._outputs):
                 try:
                     out.publish(scan, lines, seq)

@@ -313,7 +313,8 @@ class LineMsg:
 @dataclass(frozen=True)
 class LinesMsg:
     """The lines of one scan on ``<prefix>/lines``; ``scan_seq`` is the ``seq`` of its scan
-    message, ``stamp``/``scan_time`` are those of the scan (host Unix seconds)."""
+    message (the daemon sends ``seq == scan_seq``: a gap means scans it had to drop),
+    ``stamp``/``scan_time`` are those of the scan (host Unix seconds)."""
 
     sensor: str
     seq: int

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import logging
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -141,6 +142,9 @@ def build_pipeline(
 
 def run(args: argparse.Namespace) -> int:
     settings = config_mod.resolve(args)
+    # a 1 ms GIL switch interval (default 5 ms): the acquisition thread gets the GIL soon after
+    # its telegram arrives even while the worker segments, so stamps and hand-offs are prompt
+    sys.setswitchinterval(0.001)
     logs.configure(settings.log_format, debug=bool(getattr(args, "debug", False)))
     for s in settings.sensors:  # bad usage is reported before anything opens
         make_segment(s.method)
