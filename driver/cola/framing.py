@@ -83,23 +83,18 @@ class CodecStats:
     truncated: int = 0
 
 
+_xor_reduce = np.bitwise_xor.reduce
+_U8 = np.dtype(np.uint8)
+
+
 def xor8(data: bytes) -> int:
-    """XOR of all bytes of ``data`` (numpy over a uint64 view, folded to one byte)."""
-    n = len(data)
-    if n < 48:
+    """XOR of all bytes of ``data`` (a numpy reduce over a ``frombuffer`` view)."""
+    if len(data) < 32:
         x = 0
         for b in data:
             x ^= b
         return x
-    words = n >> 3
-    acc = int(np.bitwise_xor.reduce(np.frombuffer(data, dtype=np.uint64, count=words)))
-    acc ^= acc >> 32
-    acc ^= acc >> 16
-    acc ^= acc >> 8
-    x = acc & 0xFF
-    for b in data[words << 3 :]:
-        x ^= b
-    return x
+    return int(_xor_reduce(np.frombuffer(data, _U8)))
 
 
 def frame_b(payload: bytes) -> bytes:
@@ -336,7 +331,7 @@ class ColaConnection:
                 self._truncated(i, n)
                 return True
             return False
-        if buf[i : i + 4] != _B_HEADER:
+        if not buf.startswith(_B_HEADER, i):
             self._garbage(i, i + 1)
             self._pos = i + 1
             return True

@@ -25,7 +25,15 @@ import struct
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from driver.cola.telegram import ALL_KINDS, REQUEST_KINDS, DeviceTime, Dialect, RawArgs, Telegram
+from driver.cola.telegram import (
+    ALL_KINDS,
+    REQUEST_KINDS,
+    DeviceTime,
+    Dialect,
+    RawArgs,
+    Telegram,
+    fast_new,
+)
 from driver.cola.values import (
     format_a_float,
     format_a_int,
@@ -800,6 +808,7 @@ def register(kind: str, name: str, layout: Layout) -> None:
     if kind not in ALL_KINDS:
         raise ValueError(f"unknown kind {kind!r}")
     LAYOUTS[(kind, name)] = layout
+    _HEAD_CACHE.clear()
 
 
 def layout_for(kind: str, name: str) -> tuple[Layout | None, bool]:
@@ -829,11 +838,33 @@ def _kind_of(payload: bytes) -> str:
     return kind
 
 
+_HEAD_CACHE: dict[bytes, tuple[str, str, Layout | None, bool]] = {}
+
+
+def _head(head: bytes) -> tuple[str, str, Layout | None, bool]:
+    """``b"sSN LMDscandata"`` -> (kind, name, layout, strict), cached."""
+    hit = _HEAD_CACHE.get(head)
+    if hit is None:
+        kind = _kind_of(head)
+        if len(head) < 5 or head[3] != 0x20:
+            raise DecodeError(f"telegram {head[:40]!r} lacks '<kind> <name>'")
+        name = head[4:].decode("latin-1")
+        lay, strict = layout_for(kind, name)
+        hit = (kind, name, lay, strict)
+        if len(_HEAD_CACHE) < 4096:
+            _HEAD_CACHE[head] = hit
+    return hit
+
+
+def _raw(kind: str, name: str, payload: bytes, argpos: int, dialect: Dialect) -> Telegram:
+    rest = payload[argpos:]
+    return Telegram(kind, name, (RawArgs(dialect, rest),) if rest else (), dialect)
+
+
 def decode_payload(payload: bytes, dialect: Dialect) -> Telegram:
     """A telegram from its payload (CoLa-B: the LEN bytes; CoLa-A: between STX and ETX)."""
-    kind = _kind_of(payload)
     n = len(payload)
-    if kind == "sFA":
+    if payload[:3] == b"sFA":
         if dialect is Dialect.B:
             if n != 5:
                 raise DecodeError(f"CoLa-B sFA payload of {n} bytes (need 5)")
@@ -841,20 +872,15 @@ def decode_payload(payload: bytes, dialect: Dialect) -> Telegram:
         if n < 5 or payload[3] != 0x20:
             raise DecodeError(f"bad CoLa-A sFA {payload[:40]!r}")
         return Telegram("sFA", "", (parse_a_uint(payload[4:], 16),), Dialect.A)
-    if n < 5 or payload[3] != 0x20:
-        raise DecodeError(f"telegram {payload[:40]!r} lacks '<kind> <name>'")
     j = payload.find(b" ", 4)
     if j < 0:
-        name_end = argpos = n
+        kind, name, lay, strict = _head(payload)
+        argpos = n
     else:
-        name_end, argpos = j, j + 1
-    if name_end == 4:
-        raise DecodeError("empty telegram name")
-    name = payload[4:name_end].decode("latin-1")
-    lay, strict = layout_for(kind, name)
+        kind, name, lay, strict = _head(payload[:j])
+        argpos = j + 1
     if lay is None:
-        rest = payload[argpos:]
-        return Telegram(kind, name, (RawArgs(dialect, rest),) if rest else (), dialect)
+        return _raw(kind, name, payload, argpos, dialect)
     try:
         if dialect is Dialect.B:
             args = lay.decode_b(payload, argpos, n)
@@ -863,14 +889,12 @@ def decode_payload(payload: bytes, dialect: Dialect) -> Telegram:
     except DecodeError as exc:
         if strict:
             raise DecodeError(f"{kind} {name}: {exc}") from None
-        rest = payload[argpos:]
-        return Telegram(kind, name, (RawArgs(dialect, rest),) if rest else (), dialect)
+        return _raw(kind, name, payload, argpos, dialect)
     except (struct.error, ValueError, IndexError) as exc:
         if strict:
             raise DecodeError(f"{kind} {name}: {exc}") from None
-        rest = payload[argpos:]
-        return Telegram(kind, name, (RawArgs(dialect, rest),) if rest else (), dialect)
-    return Telegram(kind, name, args, dialect)
+        return _raw(kind, name, payload, argpos, dialect)
+    return fast_new(Telegram, {"kind": kind, "name": name, "args": args, "dialect": dialect})
 
 
 def encode_args(telegram: Telegram, dialect: Dialect) -> bytes:

@@ -39,6 +39,18 @@ ALL_KINDS: frozenset[str] = REQUEST_KINDS | DEVICE_KINDS
 ANSWER_KIND: dict[str, str] = {"sRN": "sRA", "sWN": "sWA", "sMN": "sAN", "sEN": "sEA", "sRI": "sRA"}
 
 
+_obj_new = object.__new__
+_obj_setattr = object.__setattr__
+
+
+def fast_new(cls: type, fields: dict[str, Any]) -> Any:
+    """Build a frozen (non-slots) dataclass instance from a complete field dict, skipping the
+    per-field ``object.__setattr__`` of the generated ``__init__`` (decoders' hot path only)."""
+    obj = _obj_new(cls)
+    _obj_setattr(obj, "__dict__", fields)
+    return obj
+
+
 @dataclass(frozen=True)
 class RawArgs:
     """Arguments kept as sent, when no layout is known for the telegram.

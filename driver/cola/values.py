@@ -56,8 +56,7 @@ def sopas_error_name(code: int) -> str:
     return SOPAS_ERRORS.get(code, f"UNKNOWN_SOPAS_ERROR_{code}")
 
 
-_HEXDIGITS = frozenset(b"0123456789ABCDEFabcdef")
-_DECDIGITS = frozenset(b"0123456789")
+_HEXCHARS = b"0123456789ABCDEFabcdef"
 
 
 def _parse_number(token: bytes) -> tuple[int, bool]:
@@ -67,18 +66,21 @@ def _parse_number(token: bytes) -> tuple[int, bool]:
     first = token[0]
     if first == 0x2B or first == 0x2D:  # '+' / '-': signed decimal
         digits = token[1:]
-        if not digits or not all(c in _DECDIGITS for c in digits):
+        if not digits or digits.translate(None, b"0123456789"):
             raise DecodeError(f"bad CoLa-A decimal number {token!r}")
         value = int(digits)
         return (-value if first == 0x2D else value), True
-    if not all(c in _HEXDIGITS for c in token):
+    if token.translate(None, _HEXCHARS):
         raise DecodeError(f"bad CoLa-A hex number {token!r}")
     return int(token, 16), False
 
 
 def parse_a_uint(token: bytes, bits: int) -> int:
     """Parse an unsigned CoLa-A token of ``bits`` width: hex (``1388``) or ``+5000``."""
-    value, _ = _parse_number(token)
+    if token and not token.translate(None, _HEXCHARS):  # fast path: plain hex
+        value = int(token, 16)
+    else:
+        value, _ = _parse_number(token)
     if value < 0 or value >> bits:
         raise DecodeError(f"CoLa-A value {token!r} out of range for uint{bits}")
     return value
@@ -86,7 +88,10 @@ def parse_a_uint(token: bytes, bits: int) -> int:
 
 def parse_a_int(token: bytes, bits: int) -> int:
     """Parse a signed CoLa-A token: two's complement hex (``FFF92230``) or ``-450000``/``+1``."""
-    value, decimal = _parse_number(token)
+    if token and not token.translate(None, _HEXCHARS):
+        value, decimal = int(token, 16), False
+    else:
+        value, decimal = _parse_number(token)
     if decimal:
         if not -(1 << (bits - 1)) <= value < (1 << (bits - 1)):
             raise DecodeError(f"CoLa-A value {token!r} out of range for int{bits}")
@@ -100,7 +105,7 @@ def parse_a_int(token: bytes, bits: int) -> int:
 
 def parse_a_float(token: bytes) -> float:
     """Parse a CoLa-A float32: 8 hex digits of the IEEE-754 bits (``3F800000`` -> 1.0)."""
-    if len(token) != 8 or not all(c in _HEXDIGITS for c in token):
+    if len(token) != 8 or token.translate(None, _HEXCHARS):
         raise DecodeError(f"bad CoLa-A float32 {token!r} (need 8 hex digits)")
     return _F32.unpack(_U32.pack(int(token, 16)))[0]
 

@@ -1,0 +1,877 @@
+"""LMDscandata (``sRA`` / ``sSN``): the scan telegram body, decoded to numpy and encoded back.
+
+Layout per cola-lms1xx.md section 4 (offsets there are CoLa-B telegram offsets). Both dialects
+decode to the same :class:`ScanData`, and encoding a decoded scan gives back the bytes it came
+from (CoLa-B always; CoLa-A when the sender wrote canonical hex, as devices do).
+
+Speed: CoLa-B uses one cached :class:`struct.Struct` for the 38-byte header and
+``numpy.frombuffer`` for channel data (no per-value Python); CoLa-A parses the channel values
+with a vectorised hex decode over the telegram bytes (falls back to a token-by-token parse for
+decimal input).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from driver.cola.layouts import ACursor, Field, cstruct, register
+from driver.cola.telegram import DeviceTime, fast_new
+from driver.cola.values import (
+    format_a_float,
+    format_a_int,
+    format_a_uint,
+    parse_a_float,
+    parse_a_int,
+    parse_a_uint,
+)
+from driver.errors import DecodeError, LocalProtocolError
+
+
+@dataclass(frozen=True, eq=False)
+class Channel:
+    """One data channel of a scan (``DIST1``, ``RSSI1``, ...).
+
+    ``scale`` and ``offset`` are the float32 factors (distance = raw * scale mm + offset);
+    ``start_angle`` the first beam's device angle and ``step`` the beam spacing, both in
+    1/10000 deg; ``values`` the raw ``(N,)`` read-only array as sent (uint16 for 16-bit channels,
+    uint8 for 8-bit ones); ``bits`` 16 or 8.
+    """
+
+    name: str
+    scale: float
+    offset: float
+    start_angle: int
+    step: int
+    values: np.ndarray
+    bits: int = 16
+
+    def __repr__(self) -> str:
+        return (
+            f"Channel({self.name!r}, scale={self.scale}, offset={self.offset}, "
+            f"start_angle={self.start_angle}, step={self.step}, n={len(self.values)}, "
+            f"bits={self.bits})"
+        )
+
+
+#: The position block: x, y, z, rot_x, rot_y, rot_z (float32) and the uint8 rotation type.
+Position = tuple[float, float, float, float, float, float, int]
+#: The event block: (4-char type, uint32 encoder position, uint32 time us, int32 angle).
+Event = tuple[str, int, int, int]
+
+
+@dataclass(frozen=True, eq=False)
+class ScanData:
+    """The body of one LMDscandata telegram, every field as sent (device units).
+
+    Counters and times: ``telegram_counter`` / ``scan_counter`` (uint16), ``time_since_startup_us``
+    (device clock at scan start, uint32 us), ``time_of_transmission_us``. ``device_status``,
+    ``inputs``, ``outputs`` are the two bytes as sent (low byte first). ``reserved`` is the raw
+    uint16 at telegram offset 50 (the MRS layer angle). ``scan_frequency`` in 1/100 Hz,
+    ``measurement_frequency`` raw (100 Hz units). ``encoders``: (position ticks, speed) pairs.
+    Optional blocks are ``None`` when their flag is 0.
+    """
+
+    version: int
+    device_number: int
+    serial_number: int
+    device_status: tuple[int, int]
+    telegram_counter: int
+    scan_counter: int
+    time_since_startup_us: int
+    time_of_transmission_us: int
+    inputs: tuple[int, int]
+    outputs: tuple[int, int]
+    reserved: int
+    scan_frequency: int
+    measurement_frequency: int
+    encoders: tuple[tuple[int, int], ...] = ()
+    channels16: tuple[Channel, ...] = ()
+    channels8: tuple[Channel, ...] = ()
+    position: Position | None = None
+    device_name: str | None = None
+    comment: str | None = None
+    timestamp: DeviceTime | None = None
+    event: Event | None = None
+
+    def channel(self, name: str) -> Channel | None:
+        """The first channel called ``name`` (16-bit block first), or ``None``."""
+        for c in self.channels16:
+            if c.name == name:
+                return c
+        for c in self.channels8:
+            if c.name == name:
+                return c
+        return None
+
+    @property
+    def channels(self) -> tuple[Channel, ...]:
+        """All channels, 16-bit block then 8-bit block."""
+        return self.channels16 + self.channels8
+
+    @property
+    def n_beams(self) -> int:
+        """Beams of the first channel (0 without channels)."""
+        ch = self.channels
+        return int(ch[0].values.shape[0]) if ch else 0
+
+    def replace(self, **changes: Any) -> ScanData:
+        """A copy with some fields changed (:func:`dataclasses.replace`)."""
+        return dataclasses.replace(self, **changes)
+
+    def __repr__(self) -> str:
+        chans = ", ".join(f"{c.name}x{len(c.values)}" for c in self.channels)
+        return (
+            f"ScanData(serial={self.serial_number}, telegram={self.telegram_counter}, "
+            f"scan={self.scan_counter}, t={self.time_since_startup_us}us, [{chans}])"
+        )
+
+
+def channel_equal(a: Channel, b: Channel) -> bool:
+    """Same name, factors (bit for bit), angles, width and values."""
+    return (
+        a.name == b.name
+        and _f32_same(a.scale, b.scale)
+        and _f32_same(a.offset, b.offset)
+        and a.start_angle == b.start_angle
+        and a.step == b.step
+        and a.bits == b.bits
+        and a.values.shape == b.values.shape
+        and bool(np.array_equal(a.values, b.values))
+    )
+
+
+def _f32_same(x: float, y: float) -> bool:
+    return cstruct("f").pack(x) == cstruct("f").pack(y)
+
+
+def scan_equal(a: ScanData, b: ScanData) -> bool:
+    """Every field equal, including channel array contents."""
+    for f in dataclasses.fields(ScanData):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if f.name in ("channels16", "channels8"):
+            if len(x) != len(y) or not all(channel_equal(p, q) for p, q in zip(x, y, strict=True)):
+                return False
+        elif f.name == "position" and x is not None and y is not None:
+            if not all(_f32_same(p, q) for p, q in zip(x[:6], y[:6], strict=True)) or x[6] != y[6]:
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+# --- CoLa-B ---------------------------------------------------------------------------------------
+
+_HEAD = cstruct("HHIBBHHIIBBBBHIIH")  # version .. number of encoders (38 bytes)
+_ENC = cstruct("Ih")
+_H = cstruct("H")
+_CHAN = cstruct("5sffiHH")  # name, scale, offset, start angle, step, count (21 bytes)
+_POS = cstruct("ffffffB")
+_TIME = cstruct("HBBBBBI")
+_EVENT = cstruct("4sIIi")
+_BE16 = np.dtype(">u2")
+_new = fast_new
+
+
+def _flag_b(buf: bytes, pos: int, end: int, what: str) -> tuple[int, int]:
+    if pos + 2 > end:
+        raise DecodeError(f"LMDscandata ends before the {what} flag")
+    flag = _H.unpack_from(buf, pos)[0]
+    if flag > 1:
+        raise DecodeError(f"LMDscandata {what} flag is {flag}")
+    return flag, pos + 2
+
+
+def _channels_b(buf: bytes, pos: int, end: int, bits: int) -> tuple[tuple[Channel, ...], int]:
+    if pos + 2 > end:
+        raise DecodeError(f"LMDscandata ends before the {bits}-bit channel count")
+    count = _H.unpack_from(buf, pos)[0]
+    pos += 2
+    width = bits >> 3
+    chans = []
+    for _ in range(count):
+        if pos + 21 > end:
+            raise DecodeError(f"LMDscandata ends inside a {bits}-bit channel header")
+        name, scale, offset, start, step, n = _CHAN.unpack_from(buf, pos)
+        pos += 21
+        stop = pos + n * width
+        if stop > end:
+            raise DecodeError(f"LMDscandata channel {name!r}: {n} values run past the end")
+        if bits == 16:
+            values = np.frombuffer(buf, _BE16, n, pos).astype(np.uint16)
+            values.setflags(write=False)
+        else:
+            values = np.frombuffer(buf, np.uint8, n, pos)  # a view of immutable bytes
+        chans.append(
+            _new(
+                Channel,
+                {
+                    "name": name.decode("latin-1"),
+                    "scale": scale,
+                    "offset": offset,
+                    "start_angle": start,
+                    "step": step,
+                    "values": values,
+                    "bits": bits,
+                },
+            )
+        )
+        pos = stop
+    return tuple(chans), pos
+
+
+def _text_b(buf: bytes, pos: int, end: int, what: str) -> tuple[str, int]:
+    if pos + 1 > end:
+        raise DecodeError(f"LMDscandata ends before the {what} length")
+    n = buf[pos]
+    pos += 1
+    if pos + n > end:
+        raise DecodeError(f"LMDscandata {what} runs past the end")
+    return buf[pos : pos + n].decode("latin-1"), pos + n
+
+
+def decode_scan_b(buf: bytes, pos: int, end: int) -> ScanData:
+    """Decode the CoLa-B LMDscandata arguments ``buf[pos:end]``; all bytes must be used."""
+    if pos + 38 > end:
+        raise DecodeError(f"LMDscandata of {end - pos} bytes is shorter than its header")
+    (
+        version,
+        devno,
+        serial,
+        st0,
+        st1,
+        tcount,
+        scount,
+        tstart,
+        ttrans,
+        in0,
+        in1,
+        out0,
+        out1,
+        reserved,
+        freq,
+        mfreq,
+        n_enc,
+    ) = _HEAD.unpack_from(buf, pos)
+    pos += 38
+    if n_enc:
+        if pos + 6 * n_enc > end:
+            raise DecodeError("LMDscandata ends inside the encoder block")
+        encoders = tuple(_ENC.unpack_from(buf, pos + 6 * k) for k in range(n_enc))
+        pos += 6 * n_enc
+    else:
+        encoders = ()
+    ch16, pos = _channels_b(buf, pos, end, 16)
+    if buf.startswith(b"\x00\x00", pos):  # no 8-bit channels (the usual LMS1xx scan)
+        ch8: tuple[Channel, ...] = ()
+        pos += 2
+    else:
+        ch8, pos = _channels_b(buf, pos, end, 8)
+    rest = end - pos
+    position = name = comment = timestamp = event = None
+    if rest == 23 and buf.startswith(_ONLY_TIME, pos) and buf.endswith(b"\x00\x00"):
+        # the common tail: no position, name, comment, event; a time block
+        y, mo, d, h, mi, sec, us = _TIME.unpack_from(buf, pos + 8)
+        timestamp = _new(
+            DeviceTime,
+            {
+                "year": y,
+                "month": mo,
+                "day": d,
+                "hour": h,
+                "minute": mi,
+                "second": sec,
+                "microsecond": us,
+            },
+        )
+    elif not (rest == 10 and buf.endswith(_NO_BLOCKS)):
+        position, name, comment, timestamp, event = _tail_b(buf, pos, end)
+    return _new(
+        ScanData,
+        {
+            "version": version,
+            "device_number": devno,
+            "serial_number": serial,
+            "device_status": (st0, st1),
+            "telegram_counter": tcount,
+            "scan_counter": scount,
+            "time_since_startup_us": tstart,
+            "time_of_transmission_us": ttrans,
+            "inputs": (in0, in1),
+            "outputs": (out0, out1),
+            "reserved": reserved,
+            "scan_frequency": freq,
+            "measurement_frequency": mfreq,
+            "encoders": encoders,
+            "channels16": ch16,
+            "channels8": ch8,
+            "position": position,
+            "device_name": name,
+            "comment": comment,
+            "timestamp": timestamp,
+            "event": event,
+        },
+    )
+
+
+_ONLY_TIME = b"\x00\x00\x00\x00\x00\x00\x00\x01"
+_NO_BLOCKS = b"\x00" * 10
+
+
+def _tail_b(buf: bytes, pos: int, end: int) -> tuple[Any, Any, Any, Any, Any]:
+    """Position, name, comment, time and event blocks (each a uint16 flag + block)."""
+    flag, pos = _flag_b(buf, pos, end, "position")
+    position = None
+    if flag:
+        if pos + 25 > end:
+            raise DecodeError("LMDscandata ends inside the position block")
+        position = _POS.unpack_from(buf, pos)
+        pos += 25
+    flag, pos = _flag_b(buf, pos, end, "name")
+    name = None
+    if flag:
+        name, pos = _text_b(buf, pos, end, "device name")
+    flag, pos = _flag_b(buf, pos, end, "comment")
+    comment = None
+    if flag:
+        comment, pos = _text_b(buf, pos, end, "comment")
+    flag, pos = _flag_b(buf, pos, end, "time")
+    timestamp = None
+    if flag:
+        if pos + 11 > end:
+            raise DecodeError("LMDscandata ends inside the time block")
+        y, mo, d, h, mi, sec, us = _TIME.unpack_from(buf, pos)
+        timestamp = _new(
+            DeviceTime,
+            {
+                "year": y,
+                "month": mo,
+                "day": d,
+                "hour": h,
+                "minute": mi,
+                "second": sec,
+                "microsecond": us,
+            },
+        )
+        pos += 11
+    flag, pos = _flag_b(buf, pos, end, "event")
+    event = None
+    if flag:
+        if pos + 16 > end:
+            raise DecodeError("LMDscandata ends inside the event block")
+        etype, epos, etime, eangle = _EVENT.unpack_from(buf, pos)
+        event = (etype.decode("latin-1"), epos, etime, eangle)
+        pos += 16
+    if pos != end:
+        raise DecodeError(f"LMDscandata: {end - pos} bytes left over after the event block")
+    return position, name, comment, timestamp, event
+
+
+def _lpe(what: str, exc: Exception) -> LocalProtocolError:
+    return LocalProtocolError(f"LMDscandata {what}: {exc}")
+
+
+def encode_scan_b(s: ScanData) -> bytes:
+    """The CoLa-B LMDscandata arguments of ``s``."""
+    try:
+        out = [
+            _HEAD.pack(
+                s.version,
+                s.device_number,
+                s.serial_number,
+                s.device_status[0],
+                s.device_status[1],
+                s.telegram_counter,
+                s.scan_counter,
+                s.time_since_startup_us,
+                s.time_of_transmission_us,
+                s.inputs[0],
+                s.inputs[1],
+                s.outputs[0],
+                s.outputs[1],
+                s.reserved,
+                s.scan_frequency,
+                s.measurement_frequency,
+                len(s.encoders),
+            )
+        ]
+        out.extend(_ENC.pack(p, v) for p, v in s.encoders)
+    except Exception as exc:  # struct.error, TypeError, IndexError
+        raise _lpe("header", exc) from exc
+    for chans, bits in ((s.channels16, 16), (s.channels8, 8)):
+        out.append(_H.pack(len(chans)))
+        for c in chans:
+            out.append(_chan_head_b(c, bits))
+            out.append(_values(c, bits).astype(_BE16 if bits == 16 else np.uint8).tobytes())
+    try:
+        if s.position is None:
+            out.append(b"\x00\x00")
+        else:
+            out.append(b"\x00\x01" + _POS.pack(*s.position))
+        for text in (s.device_name, s.comment):
+            if text is None:
+                out.append(b"\x00\x00")
+            else:
+                raw = text.encode("latin-1")
+                if len(raw) > 255:
+                    raise ValueError(f"{text!r} is longer than 255 characters")
+                out.append(b"\x00\x01" + bytes((len(raw),)) + raw)
+        if s.timestamp is None:
+            out.append(b"\x00\x00")
+        else:
+            t = s.timestamp
+            out.append(
+                b"\x00\x01"
+                + _TIME.pack(t.year, t.month, t.day, t.hour, t.minute, t.second, t.microsecond)
+            )
+        if s.event is None:
+            out.append(b"\x00\x00")
+        else:
+            etype, epos, etime, eangle = s.event
+            out.append(b"\x00\x01" + _EVENT.pack(_type4(etype), epos, etime, eangle))
+    except LocalProtocolError:
+        raise
+    except Exception as exc:
+        raise _lpe("blocks", exc) from exc
+    return b"".join(out)
+
+
+def _type4(etype: str) -> bytes:
+    raw = etype.encode("latin-1")
+    if len(raw) != 4 or b" " in raw:
+        raise LocalProtocolError(f"LMDscandata event type {etype!r} must be 4 characters")
+    return raw
+
+
+def _values(c: Channel, bits: int) -> np.ndarray:
+    v = np.asarray(c.values)
+    if v.ndim != 1:
+        raise LocalProtocolError(f"channel {c.name}: values must be 1-D, got shape {v.shape}")
+    if c.bits != bits:
+        raise LocalProtocolError(f"channel {c.name}: {c.bits}-bit channel in the {bits}-bit block")
+    if v.dtype.kind not in "ui":
+        raise LocalProtocolError(f"channel {c.name}: values must be integers, got {v.dtype}")
+    if v.size and (int(v.min()) < 0 or int(v.max()) >> bits):
+        raise LocalProtocolError(f"channel {c.name}: values outside uint{bits}")
+    if len(v) > 0xFFFF:
+        raise LocalProtocolError(f"channel {c.name}: {len(v)} values (max 65535)")
+    return v
+
+
+def _chan_head_b(c: Channel, bits: int) -> bytes:
+    raw = c.name.encode("latin-1")
+    if len(raw) != 5:
+        raise LocalProtocolError(f"channel name {c.name!r} must be 5 characters")
+    try:
+        return _CHAN.pack(raw, c.scale, c.offset, c.start_angle, c.step, len(c.values))
+    except Exception as exc:
+        raise _lpe(f"channel {c.name}", exc) from exc
+
+
+# --- CoLa-A -----------------------------------------------------------------------------------
+
+_NIBBLE = np.full(256, 255, dtype=np.uint8)
+for _i, _c in enumerate(b"0123456789ABCDEF"):
+    _NIBBLE[_c] = _i
+for _i, _c in enumerate(b"abcdef"):
+    _NIBBLE[_c] = 10 + _i
+_NIBBLE[0x20] = 0
+_HEXSP = b"0123456789ABCDEFabcdef "
+#: keep the low ``k`` bytes of a uint32 (k = token length)
+_BYTEMASK = np.array([0, 0xFF, 0xFFFF, 0xFFFFFF, 0xFFFFFFFF], np.uint32)
+_BE32 = np.dtype(">u4")
+_BE16U = np.dtype(">u2")
+
+
+def _hex_values(data: bytes, pos: int, end: int, n: int, bits: int) -> tuple[np.ndarray, int]:
+    """``n`` hex tokens from ``data[pos:end]`` -> (uint16/uint8 array, position after them).
+
+    Vectorised, SWAR-style: find the separators once; read the 4 (2) ASCII bytes that end each
+    token as one big-endian integer (an unaligned strided view, one ``take``); turn every byte
+    into its nibble arithmetically (``(c & 0xF) + 9 * (c >> 6)`` maps 0-9, A-F, a-f and space);
+    mask off bytes of the previous token by the token length; squeeze the nibbles together.
+    Raises :class:`_NotHex` for anything but plain hex tokens (the caller then parses slowly).
+    """
+    dtype = np.uint16 if bits == 16 else np.uint8
+    if n == 0:
+        return np.zeros(0, dtype), pos
+    a = np.frombuffer(data, np.uint8, end - pos, pos)
+    sp = (a == 0x20).nonzero()[0]
+    if n <= len(sp):
+        ends = sp[:n]
+        stop = int(ends[-1])
+        after = pos + stop + 1
+    elif n == len(sp) + 1:
+        stop = end - pos
+        ends = np.append(sp, stop)
+        after = end
+    else:
+        raise DecodeError(f"CoLa-A LMDscandata: {n} values announced, fewer tokens sent")
+    lens = np.empty_like(ends)
+    lens[0] = ends[0] + 1
+    np.subtract(ends[1:], ends[:-1], out=lens[1:])
+    lens -= 1
+    width = bits >> 2
+    if int(lens.min()) < 1 or int(lens.max()) > width:
+        raise _NotHex
+    region = data[pos : pos + stop]
+    if region.translate(None, _HEXSP):
+        raise _NotHex
+    padded = b"    " + region
+    if bits == 16:
+        # element r = the 4 bytes padded[r : r + 4]; token k ends at padded[ends[k] + 4]
+        view = np.ndarray((stop + 1,), _BE32, padded, 0, (1,))
+        x = view.take(ends)
+        x = (x & np.uint32(0x0F0F0F0F)) + np.uint32(9) * (
+            (x >> np.uint32(6)) & np.uint32(0x01010101)
+        )
+        x &= _BYTEMASK.take(lens)
+        x = (x | (x >> np.uint32(4))) & np.uint32(0x00FF00FF)
+        x = (x | (x >> np.uint32(8))) & np.uint32(0xFFFF)
+    else:
+        view = np.ndarray((stop + 1,), _BE16U, padded, 2, (1,))
+        x = view.take(ends).astype(np.uint32)
+        x = (x & np.uint32(0x0F0F)) + np.uint32(9) * ((x >> np.uint32(6)) & np.uint32(0x0101))
+        x &= _BYTEMASK.take(lens)
+        x = (x | (x >> np.uint32(4))) & np.uint32(0xFF)
+    out = x.astype(dtype)
+    out.setflags(write=False)
+    return out, after
+
+
+class _NotHex(Exception):
+    """Channel values that need the token-by-token parse (decimal or malformed)."""
+
+
+def _channels_a(cur: ACursor, bits: int) -> tuple[Channel, ...]:
+    count = parse_a_uint(cur.token(), 16)
+    chans = []
+    for _ in range(count):
+        parts = cur.data[cur.pos : cur.end].split(b" ", 6)
+        if len(parts) < 7:
+            raise DecodeError("CoLa-A LMDscandata ends inside a channel header")
+        cur.pos = cur.end - len(parts[6])
+        if not parts[0]:
+            raise DecodeError("empty CoLa-A channel name")
+        name = parts[0].decode("latin-1")
+        scale = parse_a_float(parts[1])
+        offset = parse_a_float(parts[2])
+        start = parse_a_int(parts[3], 32)
+        step = parse_a_uint(parts[4], 16)
+        n = parse_a_uint(parts[5], 16)
+        try:
+            values, cur.pos = _hex_values(cur.data, cur.pos, cur.end, n, bits)
+        except _NotHex:
+            vals = [parse_a_uint(cur.token(), bits) for _ in range(n)]
+            values = np.array(vals, np.uint16 if bits == 16 else np.uint8)
+            values.flags.writeable = False
+        chans.append(Channel(name, scale, offset, start, step, values, bits))
+    return tuple(chans)
+
+
+def _flag_a(cur: ACursor, what: str) -> int:
+    flag = parse_a_uint(cur.token(), 16)
+    if flag > 1:
+        raise DecodeError(f"LMDscandata {what} flag is {flag}")
+    return flag
+
+
+#: bit widths of the 17 header tokens (version .. number of encoders)
+_HEAD_BITS = (16, 16, 32, 8, 8, 16, 16, 32, 32, 8, 8, 8, 8, 16, 32, 32, 16)
+_HEXCHARS = b"0123456789ABCDEFabcdef"
+
+
+def _header_a(cur: ACursor) -> list[int]:
+    """The 17 header tokens: one split, one validity check, one list comprehension."""
+    data, pos, end = cur.data, cur.pos, cur.end
+    parts = data[pos:end].split(b" ", 17)
+    if len(parts) < 18:
+        raise DecodeError("CoLa-A LMDscandata ends inside its header")
+    head = parts[:17]
+    if b"".join(head).translate(None, _HEXCHARS) or not all(head):
+        # decimal or malformed tokens: the careful path
+        vals = [parse_a_uint(t, b) for t, b in zip(head, _HEAD_BITS, strict=True)]
+    else:
+        vals = [int(t, 16) for t in head]
+        for v, b in zip(vals, _HEAD_BITS, strict=True):
+            if v >> b:
+                raise DecodeError(f"CoLa-A LMDscandata header value {v:X} exceeds {b} bits")
+    cur.pos = end - len(parts[17])
+    return vals
+
+
+def decode_scan_a(data: bytes, pos: int, end: int) -> ScanData:
+    """Decode CoLa-A LMDscandata arguments ``data[pos:end]``; every token must be used."""
+    cur = ACursor(data, pos, end)
+    tok = cur.token
+    (
+        version,
+        devno,
+        serial,
+        st0,
+        st1,
+        tcount,
+        scount,
+        tstart,
+        ttrans,
+        in0,
+        in1,
+        out0,
+        out1,
+        reserved,
+        freq,
+        mfreq,
+        n_enc,
+    ) = _header_a(cur)
+    status, inputs, outputs = (st0, st1), (in0, in1), (out0, out1)
+    encoders = tuple((parse_a_uint(tok(), 32), parse_a_int(tok(), 16)) for _ in range(n_enc))
+    ch16 = _channels_a(cur, 16)
+    ch8 = _channels_a(cur, 8)
+    fast = _tail_a_fast(data[cur.pos : end])
+    if fast is not None:
+        position = name = comment = None
+        timestamp, event = fast
+        cur.pos = end
+    else:
+        position, name, comment, timestamp, event = _tail_a(cur)
+    if not cur.at_end():
+        raise DecodeError(f"CoLa-A LMDscandata: {cur.tokens_left()} tokens left over")
+    return _new(
+        ScanData,
+        {
+            "version": version,
+            "device_number": devno,
+            "serial_number": serial,
+            "device_status": status,
+            "telegram_counter": tcount,
+            "scan_counter": scount,
+            "time_since_startup_us": tstart,
+            "time_of_transmission_us": ttrans,
+            "inputs": inputs,
+            "outputs": outputs,
+            "reserved": reserved,
+            "scan_frequency": freq,
+            "measurement_frequency": mfreq,
+            "encoders": encoders,
+            "channels16": ch16,
+            "channels8": ch8,
+            "position": position,
+            "device_name": name,
+            "comment": comment,
+            "timestamp": timestamp,
+            "event": event,
+        },
+    )
+
+
+_TIME_BITS = (16, 8, 8, 8, 8, 8, 32)
+
+
+def _tail_a_fast(tail: bytes) -> tuple[DeviceTime | None, Event | None] | None:
+    """The common tail (no position, name or comment): split once. ``None``: use the cursor."""
+    t = tail.split(b" ")
+    if len(t) < 5 or t[0] != b"0" or t[1] != b"0" or t[2] != b"0":
+        return None
+    k = 3
+    timestamp = None
+    if t[3] == b"1":
+        vals = t[4:11]
+        if len(vals) != 7 or not all(vals) or b"".join(vals).translate(None, _HEXCHARS):
+            return None
+        nums = [int(v, 16) for v in vals]
+        if any(v >> b for v, b in zip(nums, _TIME_BITS, strict=True)):
+            return None
+        timestamp = _new(
+            DeviceTime,
+            {
+                "year": nums[0],
+                "month": nums[1],
+                "day": nums[2],
+                "hour": nums[3],
+                "minute": nums[4],
+                "second": nums[5],
+                "microsecond": nums[6],
+            },
+        )
+        k = 11
+    elif t[3] != b"0":
+        return None
+    else:
+        k = 4
+    if len(t) == k + 1 and t[k] == b"0":
+        return timestamp, None
+    return None
+
+
+def _tail_a(cur: ACursor) -> tuple[Any, Any, Any, Any, Any]:
+    """Position, name, comment, time and event blocks, token by token."""
+    tok = cur.token
+    position = None
+    if _flag_a(cur, "position"):
+        position = (*tuple(parse_a_float(tok()) for _ in range(6)), parse_a_uint(tok(), 8))
+    name = None
+    if _flag_a(cur, "name"):
+        name = cur.chars(parse_a_uint(tok(), 8)).decode("latin-1")
+    comment = None
+    if _flag_a(cur, "comment"):
+        comment = cur.chars(parse_a_uint(tok(), 8)).decode("latin-1")
+    timestamp = None
+    if _flag_a(cur, "time"):
+        timestamp = DeviceTime(
+            parse_a_uint(tok(), 16),
+            parse_a_uint(tok(), 8),
+            parse_a_uint(tok(), 8),
+            parse_a_uint(tok(), 8),
+            parse_a_uint(tok(), 8),
+            parse_a_uint(tok(), 8),
+            parse_a_uint(tok(), 32),
+        )
+    event = None
+    if _flag_a(cur, "event"):
+        event = (
+            tok().decode("latin-1"),
+            parse_a_uint(tok(), 32),
+            parse_a_uint(tok(), 32),
+            parse_a_int(tok(), 32),
+        )
+    return position, name, comment, timestamp, event
+
+
+_HEX_TABLE: list[str] = []
+
+
+def _hex_table() -> list[str]:
+    if not _HEX_TABLE:
+        _HEX_TABLE.extend(f"{i:X}" for i in range(65536))
+    return _HEX_TABLE
+
+
+def _text_a(text: str, what: str) -> list[str]:
+    raw = text.encode("latin-1")
+    if len(raw) > 255 or any(c < 0x20 or c > 0x7E for c in raw):
+        raise LocalProtocolError(f"LMDscandata {what} {text!r} cannot be sent in CoLa-A")
+    return ["1", f"{len(raw):X}", text] if raw else ["1", "0"]
+
+
+def encode_scan_a(s: ScanData) -> bytes:
+    """The CoLa-A LMDscandata arguments of ``s`` (hex per 8.6)."""
+    u = format_a_uint
+    try:
+        toks = [
+            u(s.version, 16),
+            u(s.device_number, 16),
+            u(s.serial_number, 32),
+            u(s.device_status[0], 8),
+            u(s.device_status[1], 8),
+            u(s.telegram_counter, 16),
+            u(s.scan_counter, 16),
+            u(s.time_since_startup_us, 32),
+            u(s.time_of_transmission_us, 32),
+            u(s.inputs[0], 8),
+            u(s.inputs[1], 8),
+            u(s.outputs[0], 8),
+            u(s.outputs[1], 8),
+            u(s.reserved, 16),
+            u(s.scan_frequency, 32),
+            u(s.measurement_frequency, 32),
+            u(len(s.encoders), 16),
+        ]
+        for p, v in s.encoders:
+            toks.append(u(p, 32))
+            toks.append(format_a_int(v, 16))
+    except (TypeError, IndexError) as exc:
+        raise _lpe("header", exc) from exc
+    table = _hex_table()
+    for chans, bits in ((s.channels16, 16), (s.channels8, 8)):
+        toks.append(u(len(chans), 16))
+        for c in chans:
+            _chan_head_b(c, bits)  # validates name and widths
+            values = _values(c, bits)
+            toks += [
+                c.name,
+                format_a_float(c.scale),
+                format_a_float(c.offset),
+                format_a_int(c.start_angle, 32),
+                u(c.step, 16),
+                u(len(values), 16),
+            ]
+            if len(values):
+                toks.append(" ".join([table[v] for v in values.tolist()]))
+    if s.position is None:
+        toks.append("0")
+    else:
+        toks.append("1")
+        toks += [format_a_float(x) for x in s.position[:6]]
+        toks.append(u(s.position[6], 8))
+    for text, what in ((s.device_name, "name"), (s.comment, "comment")):
+        toks += ["0"] if text is None else _text_a(text, what)
+    t = s.timestamp
+    if t is None:
+        toks.append("0")
+    else:
+        toks += [
+            "1",
+            u(t.year, 16),
+            u(t.month, 8),
+            u(t.day, 8),
+            u(t.hour, 8),
+            u(t.minute, 8),
+            u(t.second, 8),
+            u(t.microsecond, 32),
+        ]
+    if s.event is None:
+        toks.append("0")
+    else:
+        etype, epos, etime, eangle = s.event
+        toks += ["1", _type4(etype).decode(), u(epos, 32), u(etime, 32)]
+        toks.append(format_a_int(eangle, 32))
+    return " ".join(toks).encode("latin-1")
+
+
+# --- the registry field -------------------------------------------------------------------------
+
+
+class ScanField(Field):
+    """The whole LMDscandata body as one :class:`ScanData` value."""
+
+    name = "scan"
+
+    def dec_b(self, buf: bytes, pos: int, end: int, out: list[Any]) -> int:
+        out.append(decode_scan_b(buf, pos, end))
+        return end
+
+    def dec_a(self, cur: ACursor, out: list[Any]) -> None:
+        out.append(decode_scan_a(cur.data, cur.pos, cur.end))
+        cur.pos = cur.end
+
+    def _scan(self, it: Any) -> ScanData:
+        try:
+            v = next(it)
+        except StopIteration:
+            raise LocalProtocolError("LMDscandata needs a ScanData argument") from None
+        if not isinstance(v, ScanData):
+            raise LocalProtocolError(f"LMDscandata argument {v!r} is not a ScanData")
+        return v
+
+    def enc_b(self, it: Any, out: list[bytes]) -> None:
+        out.append(encode_scan_b(self._scan(it)))
+
+    def enc_a(self, it: Any, out: list[str]) -> None:
+        out.append(encode_scan_a(self._scan(it)).decode("latin-1"))
+
+    def describe(self, it: Any, out: dict[str, Any]) -> None:
+        out["scan"] = next(it)
+
+
+def _register() -> None:
+    from driver.cola.layouts import Layout
+
+    lay = Layout(ScanField())
+    register("sRA", "LMDscandata", lay)
+    register("sSN", "LMDscandata", lay)
+
+
+_register()
