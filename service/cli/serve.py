@@ -202,5 +202,5 @@ def run(args: argparse.Namespace) -> int:
         names = "; ".join(f"sensor {p.name}: {p.error}" for p in failed)
         if all(isinstance(p.exception, ConfigError) for p in failed):
             raise ConfigError(names)
-        raise ScansegError(f"{names} (check the sensor address and the device)")
+        raise ScansegError(names)
     return 0

@@ -1,0 +1,92 @@
+"""``scanseg serve`` on the real chain: the fake LMS100 over TCP -> driver -> segmenter -> zenoh,
+including a fault the daemon must survive and a login it must refuse without leaking secrets."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from fakesensor.server import FakeSensor
+from service import schema
+
+from .conftest import free_port
+from .test_serve import start_serve, watch
+
+FAST = {"warmup": 0.05, "spinup": 0.05, "respin": 0.05, "first_scan_delay": 0.02}
+
+
+@pytest.fixture
+def fake_sensor() -> Iterator:
+    started: list[FakeSensor] = []
+
+    def make(**kw: object) -> FakeSensor:
+        fs = FakeSensor(**{**FAST, **kw})  # type: ignore[arg-type]
+        fs.start()
+        started.append(fs)
+        return fs
+
+    yield make
+    for fs in started:
+        fs.close()
+
+
+def test_lines_for_every_scan_over_tcp(procs, client_factory, fake_sensor):
+    fs = fake_sensor(frequency=50.0, resolution=0.5)
+    url = f"tcp://127.0.0.1:{fs.ports[0]}"
+    p, ep = start_serve(procs, "--sensor", url, "--step", "0.5", "--name", "lms")
+    _, col = watch(client_factory, ep, "scanseg/lms/*")
+    assert col.wait_for(lambda c: len(c.of("lms/lines")) >= 50, 30)
+    status_seen = col.wait_for(lambda c: len(c.of("lms/status")) >= 1, 10)
+    p.terminate(timeout=2.0)
+    assert p.popen.returncode == 0 and status_seen
+    scans = {m.seq: m for m in (schema.unpack_scan(b) for _, b, _ in col.of("lms/scan"))}
+    lines = [schema.unpack_lines(b) for _, b, _ in col.of("lms/lines")]
+    got = {m.scan_seq for m in lines}
+    both = sorted(got & set(scans))
+    assert len(both) >= 45
+    # every scan the subscriber saw from the start of its window has its lines, and vice versa
+    first, last = both[0], both[-1]
+    assert {s for s in scans if first <= s <= last} == {s for s in got if first <= s <= last}
+    scan = scans[first]
+    assert scan.ranges.shape == (541,) and scan.angle_increment == pytest.approx(np.radians(0.5))
+    assert scan.scan_period == pytest.approx(0.02, rel=0.05)
+    assert scan.stamp - 1.0 < scan.scan_time < scan.stamp
+    counters = [scans[s].scan_counter for s in both]
+    assert np.all(np.diff(counters) >= 1)  # device counter goes up; gaps would be lost scans
+    st = schema.unpack_status(col.of("lms/status")[-1][1])
+    assert st.device is not None and st.device["dialect"] in ("A", "B")
+    assert st.device["scan_frequency_hz"] == 50.0 and st.device["resolution_deg"] == 0.5
+    assert st.config["url"] == url and st.state in ("streaming", "stopped")
+
+
+def test_disconnects_are_survived_and_counted(procs, client_factory, fake_sensor):
+    fs = fake_sensor(faults=["disconnect:after=30,count=1"])
+    p, ep = start_serve(procs, "--sensor", f"tcp://127.0.0.1:{fs.ports[0]}", "--name", "f")
+    _, col = watch(client_factory, ep, "scanseg/f/*")
+
+    def recovered(c) -> bool:
+        st = [schema.unpack_status(b) for _, b, _ in c.of("f/status")]
+        return any(s.reconnects >= 1 and s.state == "streaming" for s in st)
+
+    assert col.wait_for(recovered, 30)
+    n = len(col.of("f/lines"))
+    assert col.wait_for(lambda c: len(c.of("f/lines")) >= n + 25, 20)  # streaming again
+    p.terminate(timeout=2.0)
+    assert p.popen.returncode == 0
+
+
+def test_wrong_password_is_refused_without_leaking_it(procs, tmp_path, fake_sensor):
+    fs = fake_sensor()
+    secret = "not-the-password-7f3a"
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(f'[[sensor]]\nurl = "tcp://127.0.0.1:{fs.ports[0]}"\npassword = "{secret}"\n')
+    p = procs("serve", "--config", str(cfg), "--listen", f"tcp/127.0.0.1:{free_port()}")
+    t0 = time.monotonic()
+    out, err = p.popen.communicate(timeout=60)
+    assert p.popen.returncode == 1, err
+    assert time.monotonic() - t0 < 60
+    assert secret not in out and secret not in err
+    assert err.splitlines()[-1].startswith("error: ")
