@@ -24,6 +24,33 @@ def _decode(data: bytes) -> list:
     return list(c.events())
 
 
+def _answer_b(c: RawClient) -> bytes:
+    """The next CoLa-B frame that is not an event, byte for byte (events may arrive any time
+    after a subscription; sick_scan_xd buffers, so they may share a read with the answer)."""
+    buf = b""
+    while True:
+        while len(buf) >= 8 and len(buf) >= 9 + int.from_bytes(buf[4:8], "big"):
+            n = 9 + int.from_bytes(buf[4:8], "big")
+            frame, buf = buf[:n], buf[n:]
+            if frame[8:12] != b"sSN ":
+                assert buf == b"" or buf[8:12] == b"sSN ", "one answer at a time"
+                return frame
+        buf += c.sock.recv(65536)
+
+
+def _answer_a(c: RawClient) -> bytes:
+    """The next CoLa-A frame that is not an event, byte for byte."""
+    buf = b""
+    while True:
+        while b"\x03" in buf:
+            end = buf.index(b"\x03") + 1
+            frame, buf = buf[:end], buf[end:]
+            if not frame.startswith(b"\x02sSN "):
+                assert buf == b"" or buf.startswith(b"\x02sSN "), "one answer at a time"
+                return frame
+        buf += c.sock.recv(65536)
+
+
 # --- clearpath LMS1xx (CoLa-A, port 2111): 6.1 ------------------------------------------------
 
 
@@ -103,7 +130,8 @@ def test_sick_scan_xd_startup_reaches_streaming(make_sensor):
     with RawClient(fs.ports[1]) as c:
 
         def exact(request_hex: str, payload: bytes, crc: int) -> None:
-            got = c.one_read(bytes.fromhex(request_hex), 65536)
+            c.send(bytes.fromhex(request_hex))
+            got = _answer_b(c)
             assert got == _b(payload, crc), (request_hex, got.hex())
 
         def values(request_hex: str) -> Telegram:
@@ -266,3 +294,48 @@ def test_sick_scan_tcp_polling_without_login(make_sensor):
         except TimeoutError:
             extra = b""
         assert extra == b""  # the repr garbage got no answer (an sFA would desync it)
+
+
+def test_sick_scan_xd_cola_a_startup(make_sensor):
+    """The same start-up with use_binary_protocol:=false (6.2), incl. its backslash bug."""
+    fs = make_sensor(dialect="a")
+    assert fs.wait_for(lambda: fs.device.measuring)
+    with RawClient(fs.ports[0]) as c:
+
+        def step(request: str, expect: str) -> None:
+            c.send(_stx(request))
+            assert _answer_a(c) == _stx(expect), request
+
+        step("sRN SCdevicestate", "sRA SCdevicestate 1")
+        step("sMN SetAccessMode 3 F4724744", "sAN SetAccessMode 1")
+        step("sWN EIHstCola 0", "sWA EIHstCola")
+        step("sRN FirmwareVersion", "sRA FirmwareVersion 9 V1.80.2  ")
+        step("sRN SCdevicestate", "sRA SCdevicestate 0")
+        step("sRN ODoprh", "sRA ODoprh 456")
+        step("sRN ODpwrc", "sRA ODpwrc 3F")
+        step("sRN LocationName", "sRA LocationName B not defined")
+        step("sRN LMPoutputRange", "sRA LMPoutputRange 1 1388 FFF92230 225510")
+        step("sWN LMPoutputRange 1 1388 FFF92233 22550D", "sWA LMPoutputRange")
+        step("sRN LMPoutputRange", "sRA LMPoutputRange 1 1388 FFF92233 22550D")
+        for i in range(30):
+            got = c.one_read(_stx(f"sRN field{i:03d}"), 65536)
+            (tel,) = _decode(got)
+            assert tel.command == f"sRA field{i:03d}" and tel.args
+        step("sRN field010", "sRA field010 0")
+        step("sRN LIDinputstate", "sRA LIDinputstate 1 0 2 2 2 2 0")
+        step("sWN LMDscandatacfg 1 0 0 0 0 0 0 0 0 0 1 1", "sWA LMDscandatacfg")
+        step("sRN LMDscandatacfg", "sRA LMDscandatacfg 1 0 0 0 0 0 0 0 0 0 1 1")
+        bug = "sMN mLMPsetscancfg " + "".join(
+            f"\\x{v:02x}" for v in bytes.fromhex("00001388000100001388fff9223000225510")
+        )
+        step(bug, "sFA 11")  # COLA_A_INVALID_CHARACTER; sick_scan_xd warns and goes on
+        step("sRN LMPscancfg", "sRA LMPscancfg 1388 1 1388 FFF92230 225510")
+        step("sEN LFErec 1", "sEA LFErec 1")
+        step("sEN LIDoutputstate 1", "sEA LIDoutputstate 1")
+        step("sEN LIDinputstate 1", "sEA LIDinputstate 1")
+        step("sMN LMCstartmeas", "sAN LMCstartmeas 0")
+        step("sMN Run", "sAN Run 1")
+        step("sRN SCdevicestate", "sRA SCdevicestate 1")
+        step("sEN LMDscandata 1", "sEA LMDscandata 1")
+        scans = c.scans(3)
+    assert all(s.timestamp is not None and s.channel("DIST1").start_angle == -450000 for s in scans)
