@@ -142,7 +142,7 @@ def test_concurrent_clients_have_their_own_sessions(make_sensor):
         assert b.one_read(_stx("sMN LMCstopmeas")) == _stx("sFA 1")  # b is not logged in
         assert a.one_read(_stx("sEN LMDscandata 1")) == _stx("sEA LMDscandata 1")
         assert b.one_read(_stx("sEN LMDscandata 1")) == _stx("sEA LMDscandata 1")
-        sa, sb = a.scans(6), b.scans(6)
+        sa, sb = a.scans(20), b.scans(6)
         # d never subscribed: nothing is streamed to it
         d.sock.settimeout(0.1)
         try:

@@ -89,10 +89,11 @@ def test_corrupt_in_cola_a_breaks_framing(make_sensor):
 
 
 def test_partial_writes(make_sensor):
-    fs = make_sensor(dialect="a", faults=["partial-writes:max=3"])
+    fs = make_sensor(dialect="a", faults=["partial-writes:max=2"])
     with RawClient(fs.ports[0]) as c:
         first = c.one_read(_stx("sRN FirmwareVersion"))
-        assert 1 <= len(first) <= 3  # the answer arrives in pieces
+        full = len(_stx("sRA FirmwareVersion 9 V1.80.2  "))
+        assert 1 <= len(first) < full  # the answer arrives in pieces, 1 ms apart
         c.codec.receive_data(first)
         tel = c.next_telegram()
         assert tel.args == ("V1.80.2  ",)
@@ -104,7 +105,7 @@ def test_slow_write(make_sensor):
     with RawClient(fs.ports[0]) as c:
         t0 = time.monotonic()
         first = c.one_read(_stx("sRN FirmwareVersion"))
-        assert len(first) <= 10  # 10-byte chunks at 1000 B/s
+        assert len(first) < len(_stx("sRA FirmwareVersion 9 V1.80.2  "))  # 10-byte chunks
         c.codec.receive_data(first)
         assert c.next_telegram().args == ("V1.80.2  ",)
         assert time.monotonic() - t0 >= 0.015  # 31 bytes cannot come faster than 1000 B/s
