@@ -196,21 +196,18 @@ def load_recorded_scans(path: str) -> tuple[list[Any], list[float]]:
 def capture_telegrams(path: str) -> Iterator[tuple[float | None, Any]]:
     """``(time s or None, Telegram)`` for every telegram of a capture, both directions.
 
-    Uses :mod:`driver.captures` when it offers telegram-level reading (pcap/pcapng need it);
-    sick_scan_xd ``pcapng.json`` files and raw CoLa byte streams are read here with the codec.
+    Reads with :func:`driver.captures.read_capture` (raw streams, pcap/pcapng, sick_scan_xd
+    pcapng.json, scanseg recordings); skipped stretches are left out. Without that module (an
+    install that lacks it) pcapng.json files and raw CoLa streams are still read here.
     """
     try:
-        from driver import captures
-    except ImportError:  # not built into this install
-        captures = None
-    reader = getattr(captures, "read_telegrams", None) if captures is not None else None
-    if reader is not None:
-        for item in reader(path):
-            if isinstance(item, tuple):
-                t, tel = item[0], item[-1]
-            else:
-                t, tel = getattr(item, "time", None), getattr(item, "telegram", item)
-            yield t, tel
+        from driver.captures import read_capture
+    except ImportError:
+        read_capture = None
+    if read_capture is not None:
+        for item in read_capture(path):
+            if not item.is_issue:
+                yield item.time, item.telegram
         return
     try:
         with open(path, "rb") as f:

@@ -17,6 +17,13 @@ from tests.fakesensor.conftest import RawClient
 DATA = Path(__file__).resolve().parents[1] / "data"
 LMS511 = DATA / "sick_scan_xd__20210302_lms511.pcapng.json"
 
+try:
+    import driver.captures  # noqa: F401 - pcap/pcapng need the shared capture reader
+
+    _NEEDS_PCAP = pytest.mark.skipif(False, reason="")
+except ImportError:  # pragma: no cover - an install without it
+    _NEEDS_PCAP = pytest.mark.skip(reason="driver.captures (the pcap reader) is not installed")
+
 _REGENERATED = (
     "telegram_counter",
     "scan_counter",
@@ -43,6 +50,7 @@ def _index_of(scan, recorded) -> int:
         "sick_scan_xd__20210302_lms511.pcapng.json",
         "sick_scan_xd__20210125-tim781s-scandata.pcapng.json",
         "sick_scan_xd__mrs1xxx_test01_tcp_data.json",
+        pytest.param("sick_scan_xd__example.pcapng", marks=_NEEDS_PCAP),
     ],
 )
 def test_replay_reemits_the_recorded_scans_with_fresh_counters(make_sensor, name):
@@ -93,3 +101,17 @@ def test_replay_of_garbage_is_a_capture_error(tmp_path):
     empty.write_bytes(b"\x02sRA SCdevicestate 1\x03")
     with pytest.raises(CaptureError):
         ReplaySource(empty)
+
+
+@_NEEDS_PCAP
+def test_replay_paced_by_recorded_time(make_sensor):
+    src = ReplaySource(DATA / "sick_scan_xd__example.pcapng", pace="recorded")
+    fs = make_sensor(dialect="b", source=src)
+    with RawClient(fs.ports[0]) as c:
+        assert c.request(request_event("LMDscandata", True), Dialect.B).args == (1,)
+        got = c.scans(4)
+    first = _index_of(got[0], src.scans)
+    for k, (a, b) in enumerate(itertools.pairwise(got)):
+        gap_us = src.interval(first + k) * 1e6  # the recorded gap (TiM781S: ~66.7 ms, 15 Hz)
+        assert abs((b.time_since_startup_us - a.time_since_startup_us) - gap_us) <= 2
+        assert 60000 < gap_us < 75000
