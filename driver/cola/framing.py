@@ -120,17 +120,23 @@ def encode_telegram(telegram: Telegram, dialect: Dialect) -> bytes:
 class ColaConnection:
     """Sans-IO CoLa for one connection; ``role`` says which telegram kinds are parsed."""
 
-    def __init__(self, role: Role, *, max_buffer: int = 1 << 20) -> None:
+    def __init__(self, role: Role, *, max_buffer: int = 1 << 20, keep_frames: bool = False) -> None:
         if max_buffer < 2 * MAX_FRAME:
             raise ValueError(f"max_buffer must be at least {2 * MAX_FRAME}")
         self.role = role
         self.max_buffer = max_buffer
+        self._keep_frames = keep_frames
         self.stats = CodecStats()
         self._buf = bytearray()
         self._pos = 0  # next unparsed byte in _buf
         self._base = 0  # stream offset of _buf[0]
         self._eof = False
-        self._pending: deque[Telegram | ProtocolIssue] = deque()
+        # (event, stream offset, frame bytes) not yet returned by next_event
+        self._pending: deque[tuple[Telegram | ProtocolIssue, int, bytes]] = deque()
+        #: stream offset and exact bytes of the frame (or skipped stretch) of the event that
+        #: :meth:`next_event` returned last (frame bytes of telegrams only with keep_frames)
+        self.last_offset = 0
+        self.last_frame = b""
         # garbage stretch being accumulated: start offset, length, kept bytes
         self._g_start = -1
         self._g_len = 0
@@ -184,7 +190,7 @@ class ColaConnection:
         n = cut - pos
         self.stats.overflows += 1
         self.stats.garbage_bytes += n
-        self._pending.append(
+        self._push_issue(
             ProtocolIssue(
                 self._base + pos,
                 n,
@@ -217,12 +223,12 @@ class ColaConnection:
 
     def next_event(self) -> Telegram | ProtocolIssue | type[NEED_DATA] | type[EOF]:
         """The next telegram or issue, or ``NEED_DATA`` / ``EOF``."""
-        if self._pending:
-            return self._pending.popleft()
-        self._parse()
-        if self._pending:
-            return self._pending.popleft()
-        return EOF if self._eof else NEED_DATA
+        if not self._pending:
+            self._parse()
+            if not self._pending:
+                return EOF if self._eof else NEED_DATA
+        ev, self.last_offset, self.last_frame = self._pending.popleft()
+        return ev
 
     # --- garbage bookkeeping ------------------------------------------------------------------
 
@@ -248,7 +254,7 @@ class ColaConnection:
             return
         why = self._g_reason
         msg = f"{self._g_len} bytes of garbage skipped" if why == "garbage" else why
-        self._pending.append(
+        self._push_issue(
             ProtocolIssue(self._g_start, self._g_len, FramingError(msg), bytes(self._g_raw))
         )
         self._g_start = -1
@@ -378,7 +384,7 @@ class ColaConnection:
                 self._b_only_until = self._base + end
             self.stats.bad_checksums += 1
             self._flush_garbage()
-            self._pending.append(
+            self._push_issue(
                 ProtocolIssue(
                     self._base + i,
                     stop - i,
@@ -442,8 +448,13 @@ class ColaConnection:
                 raise DecodeError(f"{tel.kind} is not expected by a {self.role.value}")
         except DecodeError as exc:
             self.stats.decode_errors += 1
-            self._pending.append(
+            self._push_issue(
                 ProtocolIssue(self._base + start, stop - start, exc, bytes(self._buf[start:stop]))
             )
             return
-        self._pending.append(tel)
+        self._pending.append(
+            (tel, self._base + start, bytes(self._buf[start:stop]) if self._keep_frames else b"")
+        )
+
+    def _push_issue(self, issue: ProtocolIssue) -> None:
+        self._pending.append((issue, issue.offset, issue.raw))
