@@ -77,24 +77,43 @@ def _matplotlib() -> tuple[Any, Any]:
     return Figure, FigureCanvasAgg
 
 
+def scan_arrays(data: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(ranges, angles)`` of an LMDscandata body (:class:`driver.cola.ScanData`): its DIST1
+    channel (or the first DIST channel) as ``(N,)`` float64 m (0 = no echo -> NaN) and the beam
+    angles ``(N,)`` rad in the sensor frame (device angle - 90 deg)."""
+    dist = data.channel("DIST1")
+    if dist is None:
+        dists = [c for c in data.channels16 if c.name.startswith("DIST")]
+        if not dists:
+            raise CaptureError("the scan has no DIST channel")
+        dist = dists[0]
+    raw = np.asarray(dist.values)
+    ranges = raw.astype(np.float64) * (float(dist.scale) * 0.001) + float(dist.offset) * 0.001
+    ranges[raw == 0] = np.nan
+    start = math.radians(dist.start_angle / 10000.0 - 90.0)
+    step = math.radians(dist.step / 10000.0)
+    return ranges, start + step * np.arange(raw.shape[0], dtype=np.float64)
+
+
 def pick_scan(path: str, index: int) -> tuple[Any, int]:
-    """Scan ``index`` of the capture (negative: from the end) and the number of scans read."""
-    from driver.captures import read_capture
+    """LMDscandata body ``index`` of the capture (negative: from the end) and how many scans
+    were read to find it."""
+    from driver.captures import read_scans
 
     if not os.path.exists(path):
         raise ConfigError(f"{path}: no such file")
     if index >= 0:
         n = 0
-        for scan in read_capture(path):
+        for _, scan in read_scans(path):
             if n == index:
                 return scan, n + 1
             n += 1
         if n == 0:
-            raise CaptureError(f"{path}: no scans in this capture")
+            raise CaptureError(f"{path}: no LMDscandata scans in this capture")
         raise ConfigError(f"--scan {index}: {path} has {n} scans (0..{n - 1})")
-    scans = list(read_capture(path))
+    scans = [scan for _, scan in read_scans(path)]
     if not scans:
-        raise CaptureError(f"{path}: no scans in this capture")
+        raise CaptureError(f"{path}: no LMDscandata scans in this capture")
     if -index > len(scans):
         raise ConfigError(f"--scan {index}: {path} has {len(scans)} scans")
     return scans[index], len(scans)
@@ -165,15 +184,16 @@ def run(args: argparse.Namespace) -> int:
     if not 20 <= args.dpi <= 1200:
         raise ConfigError("--dpi must be 20..1200")
     _matplotlib()  # fail on a missing extra before reading the capture
-    scan, _ = pick_scan(args.file, args.scan)
-    n = decimation(scan.angle_increment, args.step)
-    ranges = np.asarray(scan.ranges)[::n]
-    angles = np.asarray(scan.angles)[::n]
+    data, _ = pick_scan(args.file, args.scan)
+    ranges, angles = scan_arrays(data)
+    native = float(angles[1] - angles[0]) if angles.size > 1 else math.radians(1.0)
+    n = decimation(native, args.step)
+    ranges, angles = ranges[::n], angles[::n]
     lines = make_segmenter(args.method, rng=args.seed)(ranges, angles)
-    step = math.degrees(abs(scan.angle_increment)) * n
+    step = math.degrees(abs(native)) * n
     title = args.title or (
         f"{os.path.basename(args.file)}, scan {args.scan}: {ranges.size} beams "
-        f"({step:g} deg), {len(lines)} lines ({args.method})"
+        f"({step:.4g} deg), {len(lines)} lines ({args.method})"
     )
     draw(ranges, angles, lines, args.out, title=title, range_m=args.range_m, dpi=args.dpi)
     print(f"wrote {args.out}: scan {args.scan}, {ranges.size} beams, {len(lines)} lines")

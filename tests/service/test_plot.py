@@ -48,6 +48,37 @@ def test_draw_a_synthetic_scan(tmp_path: Path):
     assert out.stat().st_size > 20_000
 
 
+def test_plot_writes_a_png_of_a_real_capture(tmp_path: Path):
+    out = tmp_path / "scan.png"
+    proc = scanseg("plot", str(CAPTURE), "--scan", "1", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith(f"wrote {out}: scan 1, 1141 beams, ")
+    assert out.stat().st_size > 20_000
+    assert png_size(out) == (1200, 1200)  # 8 x 8 in at 150 dpi
+
+
+def test_plot_reads_pcapng_and_takes_the_last_scan(tmp_path: Path):
+    out = tmp_path / "last.png"
+    pcap = DATA / "sick_scan_xd__example.pcapng"
+    proc = scanseg("plot", str(pcap), "--scan", "-1", "--method", "split", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert png_size(out) == (1200, 1200) and out.stat().st_size > 20_000
+
+
+def test_scan_beyond_the_capture_is_a_usage_error(tmp_path: Path):
+    proc = scanseg("plot", str(CAPTURE), "--scan", "100000", "--out", str(tmp_path / "x.png"))
+    assert proc.returncode == 2
+    assert "--scan 100000" in proc.stderr and "scans" in proc.stderr
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_capture_without_scans_is_an_error(tmp_path: Path):
+    objects = DATA / "sick_scan_xd__20221018_rms_1xxx_ascii_rms2_objects.pcapng.json"
+    proc = scanseg("plot", str(objects), "--out", str(tmp_path / "x.png"))
+    assert proc.returncode == 1
+    assert "no LMDscandata scans" in proc.stderr and "Traceback" not in proc.stderr
+
+
 BLOCK_MATPLOTLIB = """
 import sys
 class Block:
