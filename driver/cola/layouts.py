@@ -622,6 +622,7 @@ class Layout:
         it = iter(args)
         for f in self.fields:
             f.describe(it, out)
+        _check_done(it, "arguments")
         return out
 
 
