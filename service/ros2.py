@@ -50,6 +50,7 @@ import hashlib
 import math
 import re
 import struct
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
@@ -228,12 +229,15 @@ class Ros2Names:
     lines: PublisherNames
 
 
-def ros2_names(config: Ros2Config, zid: str, type_hashes: Mapping[str, str]) -> Ros2Names:
-    """Keys and tokens for the node (id 0) and its publishers (ids 1 and 2) in session ``zid``.
+def ros2_names(
+    config: Ros2Config, zid: str, type_hashes: Mapping[str, str], first_id: int = 0
+) -> Ros2Names:
+    """Keys and tokens for the node (id ``first_id``) and its publishers (the next two ids) in
+    session ``zid``. Like rmw_zenoh, ids count entities within one session.
 
     ``type_hashes`` maps each ROS type to its ``RIHS01_<hex>`` hash (or the placeholder).
     """
-    nid = "0"
+    nid = str(first_id)
     head = f"@ros2_lv/{config.domain}/{zid}/{nid}"
     tail = f"{mangle(config.enclave)}/{mangle(config.namespace)}/{config.node}"
     node_token = f"{head}/{nid}/NN/{tail}"
@@ -248,8 +252,10 @@ def ros2_names(config: Ros2Config, zid: str, type_hashes: Mapping[str, str]) -> 
 
     return Ros2Names(
         node_token=node_token,
-        scan=publisher(1, config.resolved_scan_topic, SCAN_TYPE, SENSOR_DATA_QOS),
-        lines=publisher(2, config.resolved_lines_topic, LINES_TYPE, DEFAULT_QOS_DEPTH_10),
+        scan=publisher(first_id + 1, config.resolved_scan_topic, SCAN_TYPE, SENSOR_DATA_QOS),
+        lines=publisher(
+            first_id + 2, config.resolved_lines_topic, LINES_TYPE, DEFAULT_QOS_DEPTH_10
+        ),
     )
 
 
@@ -388,11 +394,24 @@ class Ros2Encoder:
 
 # --- the output (zenoh I/O) -----------------------------------------------------------------
 
+_ids_lock = threading.Lock()
+_next_ids: dict[str, int] = {}
+
+
+def _allocate_ids(zid: str, n: int) -> int:
+    """The first of ``n`` fresh entity ids in session ``zid`` (0, 3, 6, ... for n = 3)."""
+    with _ids_lock:
+        first = _next_ids.get(zid, 0)
+        _next_ids[zid] = first + n
+        return first
+
 
 class Ros2Output:
     """Publishes scans and lines as an rmw_zenoh node would, on an open zenoh session.
 
     The session stays the caller's: :meth:`close` undeclares only what this object declared.
+    Several outputs may share a session (one per sensor): each is its own ROS node with its own
+    entity ids, so give each a distinct node name or namespace.
     """
 
     def __init__(self, session: zenoh.Session, config: Ros2Config | None = None) -> None:
@@ -401,7 +420,9 @@ class Ros2Output:
         self.config = config or Ros2Config()
         self._encoder = Ros2Encoder(self.config)
         self._session = session
-        self.names = ros2_names(self.config, str(session.zid()), self._encoder.type_hashes)
+        zid = str(session.zid())
+        first_id = _allocate_ids(zid, 3)
+        self.names = ros2_names(self.config, zid, self._encoder.type_hashes, first_id)
         self._closed = False
         liveliness = session.liveliness()
         drop = zenoh.CongestionControl.DROP

@@ -11,6 +11,8 @@ import json
 import math
 import socket
 import struct
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -407,3 +409,39 @@ def test_config_from_mapping() -> None:
     c = Ros2Config.from_mapping({"frame_id": "base_laser", "scan_topic": "front/scan", "domain": 3})
     assert c.frame_id == "base_laser" and c.domain == 3
     assert c.resolved_scan_topic == "/front/scan" and c.resolved_lines_topic == "/lines"
+
+
+def test_two_nodes_on_one_session_get_distinct_entity_ids(
+    sessions: tuple[zenoh.Session, ...],
+) -> None:
+    pub, sub = sessions
+    zid = str(pub.zid())
+    front = Ros2Output(pub, Ros2Config(node="front", namespace="/front", domain=3))
+    rear = Ros2Output(pub, Ros2Config(node="rear", namespace="/rear", domain=3))
+    try:
+        tokens = _tokens(sub, f"@ros2_lv/3/{zid}/**", 6)
+        ids = sorted(tuple(t.split("/")[3:6]) for t in tokens)  # nid, eid, kind
+        assert ids == [
+            ("0", "0", "NN"),
+            ("0", "1", "MP"),
+            ("0", "2", "MP"),
+            ("3", "3", "NN"),
+            ("3", "4", "MP"),
+            ("3", "5", "MP"),
+        ]
+        gids = {n.gid for o in (front, rear) for n in (o.names.scan, o.names.lines)}
+        assert len(gids) == 4
+    finally:
+        front.close()
+        rear.close()
+
+
+def test_rosbags_is_imported_lazily() -> None:
+    code = "import sys, service.ros2; assert 'rosbags' not in sys.modules, 'eager import'"
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_missing_rosbags_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "rosbags.typesys", None)  # what an absent package gives
+    with pytest.raises(ConfigError, match=r"scanseg\[ros2\]"):
+        Ros2Encoder()
