@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import socket
 import subprocess
@@ -23,17 +24,24 @@ import numpy as np
 from driver.cola import ColaConnection, Dialect, Role, Telegram, encode_telegram, request_event
 
 
-def measure(seconds: float, frequency: float = 50.0, resolution: float = 0.5) -> dict:
+def measure(
+    seconds: float, frequency: float = 50.0, resolution: float = 0.5, *, realtime: bool = False
+) -> dict:
     """Stream for ``seconds`` from a ``scanseg fakesensor`` child process; statistics in ms."""
     cmd = [sys.executable, "-m", "service.cli.main", "fakesensor", "--port", "0"]
     cmd += ["--dialect", "b", "--warmup", "0", "--frequency", str(frequency)]
-    cmd += ["--resolution", str(resolution)]
+    cmd += ["--resolution", str(resolution)] + (["--realtime"] if realtime else [])
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         line = proc.stdout.readline() if proc.stdout else ""
         m = re.search(r"port\(s\) (\d+)", line)
         if not m:
             raise RuntimeError(f"fakesensor did not start: {line!r}")
+        if realtime:  # the measuring client too, or its own scheduling delays are measured
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+            except (AttributeError, OSError) as exc:
+                print(f"ratecheck: no real-time priority: {exc}", file=sys.stderr)
         return _stream(int(m.group(1)), seconds, frequency)
     finally:
         proc.terminate()
@@ -96,9 +104,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m fakesensor.ratecheck", description=__doc__)
     p.add_argument("--seconds", type=float, default=60.0)
     p.add_argument("--frequency", type=float, choices=(25.0, 50.0), default=50.0)
+    p.add_argument("--realtime", action="store_true", help="server streamer under SCHED_FIFO")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
-    r = measure(args.seconds, args.frequency)
+    r = measure(args.seconds, args.frequency, realtime=args.realtime)
     if args.json:
         print(json.dumps(r))
         return 0

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import queue
 import selectors
 import socket
@@ -197,6 +198,15 @@ class _Client:
         log.info("client %s: disconnected", self.peer)
 
 
+def _realtime_priority() -> None:
+    """Run the calling thread (the device clock) under SCHED_FIFO, if the OS allows it."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))  # type: ignore[attr-defined]
+        log.info("streamer thread runs with real-time priority (SCHED_FIFO 10)")
+    except (AttributeError, OSError) as exc:
+        log.warning("no real-time priority for the streamer thread: %s", exc)
+
+
 def _describe(tel: Any) -> str:
     raw = tel.raw
     if raw is not None:
@@ -222,7 +232,8 @@ class FakeSensor:
     or parsed). ``frequency`` (Hz) / ``resolution`` (deg): the scan configuration at power-up.
     ``warmup`` / ``spinup`` / ``respin``: seconds from power-up to measuring, from LMCstartmeas
     (while stopped) to measuring, and after a new frequency / resolution. ``latency``: sleep the
-    real device's answer latencies (1.2-14 ms) before answering.
+    real device's answer latencies (1.2-14 ms) before answering. ``realtime``: run the streamer
+    thread under SCHED_FIFO (needs the privilege; less jitter on a busy host).
     """
 
     def __init__(
@@ -242,6 +253,7 @@ class FakeSensor:
         respin: float = 2.0,
         first_scan_delay: float = 0.078,
         latency: bool = False,
+        realtime: bool = False,
         config: DeviceConfig | None = None,
     ) -> None:
         if not ports:
@@ -264,6 +276,7 @@ class FakeSensor:
             seed=seed,
         )
         self.latency = latency
+        self.realtime = realtime
         self.device = Device(self.config, self.source, self.faults, now=time.monotonic())
         self._lock = threading.Lock()
         self._clients: set[_Client] = set()
@@ -439,6 +452,8 @@ class FakeSensor:
         self._streamer_wake.set()
 
     def _stream_loop(self) -> None:
+        if self.realtime:
+            _realtime_priority()
         encoder = ColaConnection(Role.DEVICE)
         while not self._stop.is_set():
             now = time.monotonic()

@@ -94,6 +94,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="answer after the real device's latencies (1.2-14 ms)",
     )
     parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run the scan clock thread with real-time priority (SCHED_FIFO, if permitted)",
+    )
+    parser.add_argument(
         "--duration",
         type=float,
         default=None,
@@ -141,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
         spinup=args.spinup,
         respin=args.respin,
         latency=args.latency,
+        realtime=args.realtime,
     )
     stop = threading.Event()
 
