@@ -267,6 +267,23 @@ class ColaConnection:
     def _parse(self) -> None:
         """Advance until one event is pending or more data is needed."""
         buf = self._buf
+        pos = self._pos
+        # fast path: a complete, good CoLa-B frame right at the read position
+        if (
+            self._g_start < 0
+            and self._b_only_until < 0
+            and buf.startswith(_B_HEADER, pos)
+            and len(buf) - pos >= 9
+        ):
+            length = _LEN.unpack_from(buf, pos + 4)[0]
+            end = pos + 9 + length
+            if 0 < length <= MAX_FRAME and end <= len(buf):
+                payload = bytes(buf[pos + 8 : end - 1])
+                if xor8(payload) == buf[end - 1]:
+                    self.stats.frames_b += 1
+                    self._pos = end
+                    self._emit(payload, Dialect.B, pos, end)
+                    return
         while not self._pending:
             pos = self._pos
             n = len(buf)

@@ -580,6 +580,10 @@ class OutputStates(Field):
 class Layout:
     """A sequence of fields, decoded from and encoded to either dialect."""
 
+    #: for a layout of one custom field: ``f(buf, pos, end) -> value`` decoding all of it
+    #: (CoLa-B), skipping the generic field loop on the hot path (LMDscandata)
+    whole_b: Callable[[bytes, int, int], Any] | None = None
+
     def __init__(self, *fields: Field) -> None:
         self.fields = fields
 
@@ -884,7 +888,12 @@ def decode_payload(payload: bytes, dialect: Dialect) -> Telegram:
         return _raw(kind, name, payload, argpos, dialect)
     try:
         if dialect is Dialect.B:
-            args = lay.decode_b(payload, argpos, n)
+            fast = lay.whole_b
+            args = (
+                (fast(payload, argpos, n),)
+                if fast is not None
+                else lay.decode_b(payload, argpos, n)
+            )
         else:
             args = lay.decode_a(payload, argpos, n)
     except DecodeError as exc:

@@ -264,7 +264,32 @@ def decode_scan_b(buf: bytes, pos: int, end: int) -> ScanData:
         pos += 6 * n_enc
     else:
         encoders = ()
-    ch16, pos = _channels_b(buf, pos, end, 16)
+    if buf.startswith(b"\x00\x01", pos) and pos + 23 <= end:
+        # one 16-bit channel (the usual LMS1xx scan): inline of _channels_b
+        cname, scale, offset, start, step, n = _CHAN.unpack_from(buf, pos + 2)
+        pos += 23
+        stop = pos + 2 * n
+        if stop > end:
+            raise DecodeError(f"LMDscandata channel {cname!r}: {n} values run past the end")
+        values = np.frombuffer(buf, _BE16, n, pos).astype(np.uint16)
+        values.setflags(write=False)
+        ch16: tuple[Channel, ...] = (
+            _new(
+                Channel,
+                {
+                    "name": cname.decode("latin-1"),
+                    "scale": scale,
+                    "offset": offset,
+                    "start_angle": start,
+                    "step": step,
+                    "values": values,
+                    "bits": 16,
+                },
+            ),
+        )
+        pos = stop
+    else:
+        ch16, pos = _channels_b(buf, pos, end, 16)
     if buf.startswith(b"\x00\x00", pos):  # no 8-bit channels (the usual LMS1xx scan)
         ch8: tuple[Channel, ...] = ()
         pos += 2
@@ -870,6 +895,7 @@ def _register() -> None:
     from driver.cola.layouts import Layout
 
     lay = Layout(ScanField())
+    lay.whole_b = decode_scan_b
     register("sRA", "LMDscandata", lay)
     register("sSN", "LMDscandata", lay)
 
