@@ -43,8 +43,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--lenient", action="store_true", help="answer each request in its own dialect"
     )
     src = parser.add_mutually_exclusive_group()
-    src.add_argument("--scene", default=None, help="built-in scene name or map file (office)")
-    src.add_argument("--replay", default=None, metavar="FILE", help="replay a capture's scans")
+    src.add_argument(
+        "--scene",
+        default=None,
+        metavar="NAME",
+        help="built-in scene (office, corridor, hall, lab; default office) or a map file",
+    )
+    src.add_argument(
+        "--replay",
+        default=None,
+        metavar="FILE",
+        help="replay a capture's scans (raw CoLa, pcap/pcapng, sick_scan_xd json, recordings)",
+    )
     parser.add_argument(
         "--pace",
         choices=("recorded", "frequency"),
@@ -63,14 +73,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         choices=(25.0, 50.0),
         default=50.0,
-        help="scan frequency at power-up (Hz)",
+        metavar="25|50",
+        help="scan frequency at power-up (Hz, default 50)",
     )
     parser.add_argument(
         "--resolution",
         type=float,
         choices=(0.25, 0.5),
         default=0.5,
-        help="angular resolution at power-up (deg)",
+        metavar="0.25|0.5",
+        help="angular resolution at power-up (deg, default 0.5)",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of scene noise and faults")
     parser.add_argument(
