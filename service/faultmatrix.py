@@ -1,0 +1,200 @@
+"""Fault matrix: the serve pipeline against the fake LMS100 with one injected fault at a time.
+
+For each fault the fake sensor (in this process, loopback TCP, short boot delays) runs with that
+``--fault`` spec, the daemon's pipeline (exactly what ``scanseg serve`` builds: driver ->
+mailbox -> segmenter -> zenoh publishers) streams from it, and a zenoh subscriber here counts
+the lines messages. Over ``duration`` seconds after the first lines:
+
+- ``startup_s``: from starting the pipeline to the first lines (connect, login, configure,
+  start; faults at start-up such as ``refuse`` and ``sfa`` show here);
+- ``produced``: scans the device measured (fake sensor counter), ``delivered``: lines messages the
+  subscriber got, ``lost = produced - delivered``;
+- ``outage_scans``: scans due during the gaps between deliveries longer than 3 scan periods,
+  i.e. what an outage of that length costs; ``lost - outage_scans`` is what was lost outside the
+  outages (about 0 when only the outage is lost; +-2 for the window edges);
+- the daemon's status at the end: state, reconnects, the driver's corrupt-telegram, timeout and
+  lost-scan counters, mailbox drops; ``recovered``: lines arrived in the last second.
+
+``python -m service.faultmatrix [--duration S] [--only NAME] [--json]`` prints the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import logging
+import socket
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass
+
+import zenoh
+
+from service.config import SensorSettings
+from service.zenoh_config import ZenohSettings, open_session
+
+#: name -> (fault spec, device dialect); faults fire about 1 s into the stream (scan 50)
+FAULTS: dict[str, tuple[str | None, str]] = {
+    "none": (None, "a"),
+    "disconnect": ("disconnect:after=50,count=1", "a"),
+    "disconnect-rst": ("disconnect:after=50,count=1,rst", "a"),
+    "stall-3s": ("stall:seconds=3,after=50,count=1", "a"),
+    "garbage": ("garbage:every=10", "a"),
+    "corrupt-checksum-b": ("corrupt-checksum:every=25", "b"),
+    "corrupt-frame-a": ("corrupt-checksum:every=25", "a"),
+    "slow-write": ("slow-write:bytes_per_s=150000", "a"),
+    "partial-writes": ("partial-writes:max=1024", "a"),
+    "refuse-2s": ("refuse:seconds=2,at=0", "a"),
+    "sfa-startup": ("sfa:command=LMCstartmeas,count=2", "a"),
+    "dialect-change": ("dialect:after=50,to=b", "a"),
+    "restart": ("restart:after=50,down=0.5,count=1", "a"),
+}
+
+FAST = {"warmup": 0.05, "spinup": 0.05, "respin": 0.05, "first_scan_delay": 0.02}
+RATE_HZ = 50.0
+
+
+@dataclass(frozen=True)
+class FaultResult:
+    fault: str
+    spec: str | None
+    dialect: str
+    duration_s: float
+    startup_s: float
+    produced: int
+    delivered: int
+    lost: int
+    outage_scans: int
+    longest_gap_s: float
+    state: str
+    reconnects: int
+    corrupt_telegrams: int
+    timeouts: int
+    driver_lost_scans: int
+    mailbox_drops: int
+    recovered: bool
+    fired: int
+    error: str | None
+
+
+def _free_port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) -> FaultResult:
+    """One row of the matrix (see the module docstring)."""
+    from fakesensor.server import FakeSensor
+    from service.cli.serve import build_pipeline
+
+    spec, dialect = FAULTS[name]
+    fs = FakeSensor(faults=[spec] if spec else [], dialect=dialect, **FAST)  # type: ignore[arg-type]
+    fs.start()
+    time.sleep(0.1)  # past the (short) warm-up, so every row starts from a ready device
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    daemon = open_session(ZenohSettings(listen=(ep,)), "serve")
+    client = open_session(ZenohSettings(connect=(ep,)), "echo")
+    arrivals: list[float] = []
+    lock = threading.Lock()
+    first = threading.Event()
+
+    def on_lines(_sample: zenoh.Sample) -> None:  # hand-off only: the time of arrival
+        with lock:
+            arrivals.append(time.monotonic())
+        first.set()
+
+    client.declare_subscriber("scanseg/fm/lines", zenoh.handlers.Callback(on_lines))
+    sensor = SensorSettings(name="fm", url=f"tcp://127.0.0.1:{fs.ports[0]}", dialect="auto")
+    pipeline = build_pipeline(daemon, sensor, allow_config_writes=False)
+    try:
+        started = time.monotonic()
+        pipeline.start()
+        if not first.wait(warmup_timeout):
+            raise RuntimeError(f"{name}: no lines within {warmup_timeout:g} s")
+        with lock:
+            start_index = len(arrivals)
+            window_start = arrivals[0]
+        t0 = time.monotonic()
+        produced0 = fs.stats().scans_produced
+        time.sleep(duration)
+        produced = fs.stats().scans_produced - produced0
+        t1 = time.monotonic()
+        status = pipeline.status()
+    finally:
+        pipeline.stop(timeout=2.0)
+        client.close()
+        daemon.close()
+        fired = sum(fs.faults.snapshot().values())
+        fs.close()
+    with lock:
+        window = [t for t in arrivals[start_index:] if t <= t1]
+    times = [t0, *window, t1]
+    gaps = [b - a for a, b in itertools.pairwise(times)]
+    period = 1.0 / RATE_HZ
+    outage = sum(round(g / period) - 1 for g in gaps if g > 3 * period)
+    src = status.source or {}
+    return FaultResult(
+        fault=name,
+        spec=spec,
+        dialect=dialect,
+        duration_s=t1 - t0,
+        startup_s=window_start - started,
+        produced=produced,
+        delivered=len(window),
+        lost=produced - len(window),
+        outage_scans=int(outage),
+        longest_gap_s=max(gaps) if gaps else 0.0,
+        state=status.state,
+        reconnects=status.reconnects,
+        corrupt_telegrams=int(src.get("corrupt_telegrams", 0) or 0),
+        timeouts=int(src.get("timeouts", 0) or 0),
+        driver_lost_scans=int(src.get("lost_scans", 0) or 0),
+        mailbox_drops=int(status.drops.get("mailbox", 0)),
+        recovered=bool(window) and window[-1] > t1 - 1.0,
+        fired=fired,
+        error=status.error,
+    )
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--duration", type=float, default=6.0, help="s measured per fault")
+    parser.add_argument("--only", action="append", choices=tuple(FAULTS), help="(repeatable)")
+    parser.add_argument("--json", action="store_true", help="one JSON object per fault")
+
+
+def run(args: argparse.Namespace) -> int:
+    names = args.only or list(FAULTS)
+    header = (
+        f"{'fault':<20}{'start ms':>9}{'produced':>9}{'lost':>6}{'outage':>7}{'gap ms':>8}"
+        f"{'reconn':>7}{'corrupt':>8}{'tmo':>5}{'mbox':>5}  state      recovered"
+    )
+    if not args.json:
+        print(header)
+    for name in names:
+        r = run_fault(name, args.duration)
+        if args.json:
+            print(json.dumps(asdict(r)), flush=True)
+            continue
+        print(
+            f"{r.fault:<20}{r.startup_s * 1e3:>9.0f}{r.produced:>9}{r.lost:>6}{r.outage_scans:>7}"
+            f"{r.longest_gap_s * 1e3:>8.0f}{r.reconnects:>7}{r.corrupt_telegrams:>8}"
+            f"{r.timeouts:>5}{r.mailbox_drops:>5}  {r.state:<10} {r.recovered}",
+            flush=True,
+        )
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m service.faultmatrix", description=__doc__)
+    add_arguments(parser)
+    logging.basicConfig(level=logging.ERROR)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
