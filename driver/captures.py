@@ -453,6 +453,7 @@ class _Half:
 
     framer: _Framer
     next_seq: int | None = None
+    isn: int | None = None
     pending: dict[int, _Segment] = field(default_factory=dict)
     pending_bytes: int = 0
 
@@ -487,6 +488,9 @@ class _TcpReassembler:
             direction = "device" if seg.src[1] < seg.dst[1] else "client"
         key = (seg.src, seg.dst)
         half = self.halves.get(key)
+        if half is not None and seg.syn and half.isn == seg.seq:
+            self.stats.retransmitted_segments += 1  # a repeated SYN of the same connection
+            return
         if half is None or (seg.syn and half.next_seq is not None):
             if half is not None:
                 yield from half.framer.close(seg.time)
@@ -494,6 +498,7 @@ class _TcpReassembler:
             self.streams += 1
             self.halves[key] = half
         if seg.syn:
+            half.isn = seg.seq
             half.next_seq = (seg.seq + 1) & 0xFFFFFFFF
             return
         if seg.rst or not seg.payload:

@@ -176,9 +176,21 @@ class ColaConnection:
             self._base += self._pos
             self._pos = 0
         buf += data
-        over = len(buf) - self._pos - self.max_buffer
-        if over > 0:
-            self._overflow(over)
+        if len(buf) - self._pos > self.max_buffer:
+            # parse what is complete first (events queue up); only bytes that still cannot be
+            # framed count against the bound
+            self._parse_all()
+            over = len(buf) - self._pos - self.max_buffer
+            if over > 0:
+                self._overflow(over)
+
+    def _parse_all(self) -> None:
+        """Parse every complete frame now, queueing the events."""
+        while True:
+            before = (self._pos, len(self._pending))
+            self._parse(force=True)
+            if (self._pos, len(self._pending)) == before:
+                return
 
     def _overflow(self, over: int) -> None:
         """The buffer is full without a complete frame: drop to the next 02 past ``over``."""
@@ -264,8 +276,8 @@ class ColaConnection:
 
     # --- the parser -------------------------------------------------------------------------
 
-    def _parse(self) -> None:
-        """Advance until one event is pending or more data is needed."""
+    def _parse(self, force: bool = False) -> None:
+        """Advance until one event is pending (``force``: as far as possible) or data is needed."""
         buf = self._buf
         pos = self._pos
         # fast path: a complete, good CoLa-B frame right at the read position
@@ -284,7 +296,7 @@ class ColaConnection:
                     self._pos = end
                     self._emit(payload, Dialect.B, pos, end)
                     return
-        while not self._pending:
+        while force or not self._pending:
             pos = self._pos
             n = len(buf)
             if pos >= n:

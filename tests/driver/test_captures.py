@@ -142,7 +142,7 @@ def test_example_pcapng_has_766_scans_from_port_2112():
     assert len(scans) == 766 and all(isinstance(s, ScanData) for s in scans)
     counters = [s.telegram_counter for s in scans]
     assert len(set(counters)) == 766
-    for i in items[:50]:
+    for i in items:  # every scan re-encodes to its captured bytes
         assert encode_telegram(i.telegram, Dialect.B) == i.raw
 
 
@@ -298,7 +298,7 @@ def test_tcp_reordering_retransmission_and_overlap(tmp_path):
         pkts[k], pkts[k + 1] = pkts[k + 1], pkts[k]
     # a SYN at the start of the client side (sequence starts at ISN + 1)
     syn = (99.0, HOST, DEV, 999, b"")
-    packets = [(syn[0], ether(tcp_packet(syn[1], syn[2], syn[3], b"", flags=0x02)))]
+    packets = [(syn[0], ether(tcp_packet(syn[1], syn[2], syn[3], b"", flags=0x02)))] * 2
     packets += [(t, ether(tcp_packet(s, d, q, p))) for t, s, d, q, p in pkts]
     path = tmp_path / "messy.pcapng"
     write_pcapng(path, packets)

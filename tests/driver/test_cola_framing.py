@@ -290,3 +290,12 @@ def test_buffer_overflow_drops_and_reports():
     events = list(conn.events())
     assert conn.stats.overflows == 1
     assert tels(events)[-1].command == "sRA SCdevicestate"
+
+
+def test_a_chunk_larger_than_the_buffer_loses_nothing():
+    stream = b"".join(LMS511) * 4  # ~2.5 MB in one receive_data, max_buffer 1 MiB
+    conn = ColaConnection(Role.MONITOR)
+    conn.receive_data(stream)
+    events = list(conn.events())
+    assert len(events) == 4 * len(LMS511) and not issues(events)
+    assert conn.stats.overflows == 0 and conn.buffered == 0
