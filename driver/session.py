@@ -64,6 +64,8 @@ SCANCFG_STATUS = {
 }
 #: SCdevicestate values (cola-lms1xx.md 3.9)
 DEVICE_STATES = {0: "busy or logged in", 1: "ready", 2: "error"}
+#: sFA codes that mean "this value is not acceptable" (a rejection, not a transient failure)
+VALUE_REJECTED_CODES = frozenset({4, 5, 9, 14, 16, 17})
 #: Largest single read from the transport (bytes).
 READ_CHUNK = 65536
 #: Longest a single blocking read lasts, so that a stop request is seen quickly (s).
@@ -209,7 +211,9 @@ class ColaChannel:
 
     # --- requests ---------------------------------------------------------------------------
 
-    def request(self, telegram: Telegram, timeout: float | None = None) -> Telegram:
+    def request(
+        self, telegram: Telegram, timeout: float | None = None, *, count_timeout: bool = True
+    ) -> Telegram:
         """Send ``telegram`` and return its answer (``sSN`` events meanwhile are queued).
 
         Raises :class:`ColaTimeoutError` if no answer came within ``timeout`` s (default: the
@@ -231,7 +235,7 @@ class ColaChannel:
                     raise ColaTimeoutError(f"{telegram.command}: stopped while waiting")
                 left = deadline - self.clock()
                 if left <= 0:
-                    self.stats.timeouts += 1
+                    self.stats.timeouts += int(count_timeout)
                     raise ColaTimeoutError(
                         f"no answer to {telegram.command} within {limit:g} s "
                         f"(CoLa-{self.dialect.value})"
@@ -395,7 +399,8 @@ class Lms100Session:
         for dialect in order:
             self.ch.dialect = dialect
             try:
-                ans = self.ch.request(request_read("SCdevicestate"), timeout)
+                # a probe that goes unanswered is how a dialect is ruled out: not a timeout fault
+                ans = self.ch.request(request_read("SCdevicestate"), timeout, count_timeout=False)
             except ColaTimeoutError:
                 if self.ch.stop_event is not None and self.ch.stop_event.is_set():
                     raise
@@ -486,6 +491,8 @@ class Lms100Session:
         try:
             self.ch.request(request_write("LMPoutputRange", 1, resolution, start, stop))
         except SopasError as exc:
+            if exc.code not in VALUE_REJECTED_CODES:
+                raise
             raise ConfigurationRejectedError(
                 f"the sensor rejected the output range {start / 1e4:g}..{stop / 1e4:g} deg: {exc}"
             ) from exc
@@ -495,6 +502,8 @@ class Lms100Session:
         try:
             self.ch.request(request_write("LMDscandatacfg", *cfg.args()))
         except SopasError as exc:
+            if exc.code not in VALUE_REJECTED_CODES:
+                raise
             raise ConfigurationRejectedError(
                 f"the sensor rejected the scan content {cfg}: {exc}"
             ) from exc

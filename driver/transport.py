@@ -316,6 +316,7 @@ class SerialTransport(Transport):
         self.write_timeout = write_timeout
         self._port = None  # serial.SerialBase once open
         self._timeout: float | bool | None = False
+        self._pending_error: TransportError | None = None
 
     @property
     def is_open(self) -> bool:
@@ -356,8 +357,9 @@ class SerialTransport(Transport):
             raise TransportError(f"{self.url.describe()}: open failed: {exc}") from exc
         self._port = port
         self._timeout = 0
+        self._pending_error = None
 
-    def _closed_or_failed(self, exc: Exception, what: str) -> TransportError:
+    def _closed_or_failed(self, exc: BaseException, what: str) -> TransportError:
         text = str(exc)
         if "disconnected" in text or "returned no data" in text or "closed" in text:
             return TransportClosedError(f"{self.url.describe()}: {what}: {text}")
@@ -369,6 +371,8 @@ class SerialTransport(Transport):
             raise TransportClosedError(f"{self.url.describe()}: transport is not open")
         import serial
 
+        if self._pending_error is not None:
+            raise self._pending_error
         if timeout is not None and timeout < 0:
             timeout = 0.0
         try:
@@ -377,14 +381,18 @@ class SerialTransport(Transport):
                 self._timeout = timeout
             waiting = port.in_waiting
             data = port.read(min(max(waiting, 1), max_bytes))
-            if data and len(data) < max_bytes:
-                more = port.in_waiting  # whatever came in meanwhile, without waiting again
-                if more:
-                    data += port.read(min(more, max_bytes - len(data)))
         except serial.SerialException as exc:
             raise self._closed_or_failed(exc, "read failed") from exc
         except OSError as exc:
             raise TransportError(f"{self.url.describe()}: read failed: {exc}") from exc
+        if data and len(data) < max_bytes:
+            try:  # whatever came in meanwhile, without waiting again
+                more = port.in_waiting
+                if more:
+                    data += port.read(min(more, max_bytes - len(data)))
+            except (serial.SerialException, OSError) as exc:
+                # keep the bytes already read; the failure is raised by the next read
+                self._pending_error = self._closed_or_failed(exc, "read failed")
         return bytes(data)
 
     def write(self, data: bytes) -> None:

@@ -68,7 +68,7 @@ def test_probe_silence_in_both_dialects_times_out(dev):
     try:
         with pytest.raises(ColaTimeoutError, match="no SCdevicestate probe"):
             s.probe_dialect((Dialect.A, Dialect.B), 0.15)
-        assert ch.stats.timeouts == 2
+        assert ch.stats.timeouts == 0  # probes are not counted as faults
     finally:
         transport.close()
 

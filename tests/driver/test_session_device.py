@@ -6,7 +6,7 @@ be scripted per request name, so each error path of the driver can be forced exa
 connection drops instead of the answer), ``half`` (half the answer, then the drop: a disconnect in
 the middle of a telegram), ``garbage`` (noise before the answer), ``stale`` (an unrelated answer
 first). Streaming faults: stop sending scans, drop mid-scan, restart the device (counters and
-clock reset), skip scan counters (lost scans).
+clock reset), leave out scans (lost scans: ``silence_after`` + ``silence_count``).
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ class Model:
     serial_number: int = 18090362
     device_us_base: int = 1_948_810_585
     boot: float = field(default_factory=time.monotonic)
-    scan_counter: int = 0
+    counter_offset: int = 0
     telegram_counter: int = 63336
     measuring: bool = True
     ready_at: float = 0.0
@@ -62,9 +62,21 @@ class Model:
     restarts: int = 0
     answer_with_event: bool = False  # an sSN scan before every answer (interleaving)
 
-    def device_us(self, t: float | None = None) -> int:
-        t = time.monotonic() if t is None else t
-        return (self.device_us_base + int((t - self.boot) * 1e6)) & 0xFFFFFFFF
+    @property
+    def period_s(self) -> float:
+        return 100.0 / self.frequency
+
+    def index_now(self) -> int:
+        """Scans measured since boot (the scan clock runs at the scan frequency)."""
+        return int((time.monotonic() - self.boot) / self.period_s)
+
+    def scan_counter(self, index: int) -> int:
+        return (index + self.counter_offset) & 0xFFFF
+
+    def device_us(self, index: int) -> int:
+        jitter = (index * 7919) % 341 - 170  # +-170 us, as on the LMS111
+        us = self.device_us_base + round(index * self.period_s * 1e6) + jitter
+        return us & 0xFFFFFFFF
 
 
 class _Conn:
@@ -158,7 +170,7 @@ class _Conn:
         if reply is None:
             return
         if m.answer_with_event and self.subscribed:
-            self.send(answer("sSN", "LMDscandata", dev.make_scan()))
+            self.send(answer("sSN", "LMDscandata", dev.make_scan(m.index_now())))
         self.send(reply)
 
     def reply(self, req: Telegram) -> Telegram | None:
@@ -238,31 +250,38 @@ class _Conn:
                 self.streamer.start()  # it waits first_scan_delay_s: the sEA goes out first
             return answer("sEA", name, int(on))
         if k == "sRN" and name == "LMDscandata":
-            return answer("sRA", name, dev.make_scan())
+            return answer("sRA", name, dev.make_scan(m.index_now()))
         return sopas_error(3 if k == "sRN" else 2)
 
     def stream(self) -> None:
         dev, m = self.dev, self.dev.model
-        period = 100.0 / m.frequency
-        next_t = time.monotonic() + dev.first_scan_delay_s
+        time.sleep(dev.first_scan_delay_s)
+        index = m.index_now()
         while self.subscribed and not self.closed.is_set() and not dev.stopping.is_set():
-            delay = next_t - time.monotonic()
+            index += 1
+            boot = m.boot
+            delay = boot + index * m.period_s - time.monotonic()
             if delay > 0 and self.closed.wait(delay):
                 return
-            next_t += period
-            if not (self.subscribed and m.measuring):
+            if m.boot != boot:  # restarted meanwhile
+                index = m.index_now()
+                continue
+            if not (self.subscribed and m.measuring) or index % max(1, m.datacfg[11]):
                 continue
             dev.scans_sent += 1
             n = dev.scans_sent
-            if dev.silence_after is not None and n > dev.silence_after:
+            if dev.silence_after is not None and dev.silence_after < n <= (
+                dev.silence_after + dev.silence_count
+            ):
                 continue
-            if dev.skip_at is not None and n == dev.skip_at:
-                m.scan_counter = (m.scan_counter + dev.skip_count) & 0xFFFF
             if dev.restart_after is not None and n == dev.restart_after:
                 dev.restart_after = None
-                dev.restart()
-                return
-            tel = answer("sSN", "LMDscandata", dev.make_scan())
+                dev.restart(drop=dev.restart_drops)
+                if dev.restart_drops:
+                    return
+                index = m.index_now()
+                continue
+            tel = answer("sSN", "LMDscandata", dev.make_scan(index))
             if dev.cut_scan_after is not None and n == dev.cut_scan_after:
                 dev.cut_scan_after = None
                 data = self.codec.send(tel, m.dialect)
@@ -273,7 +292,8 @@ class _Conn:
             if dev.corrupt_every and n % dev.corrupt_every == 0:
                 data = bytearray(self.codec.send(tel, m.dialect))
                 # CoLa-B: the XOR no longer fits; CoLa-A: a control byte breaks the framing
-                data[len(data) // 2] = data[len(data) // 2] ^ 0x55 if m.dialect is Dialect.B else 1
+                mid = len(data) // 2
+                data[mid] = data[mid] ^ 0x55 if m.dialect is Dialect.B else 1
                 self.send_bytes(bytes(data))
                 continue
             self.send(tel)
@@ -292,10 +312,10 @@ class ScriptedDevice:
         self.scans_sent = 0
         self.first_scan_delay_s = 0.02
         self.silence_after: int | None = None
+        self.silence_count = 1 << 30
+        self.restart_drops = True
         self.cut_scan_after: int | None = None
         self.restart_after: int | None = None
-        self.skip_at: int | None = None
-        self.skip_count = 0
         self.corrupt_every = 0
         self.refuse = False
         self.stopping = threading.Event()
@@ -326,12 +346,10 @@ class ScriptedDevice:
     def commands(self) -> list[str]:
         return [r.command for r in self.requests]
 
-    def make_scan(self):
+    def make_scan(self, index: int):
         from driver.cola.scandata import Channel, ScanData
 
         m = self.model
-        t = time.monotonic()
-        m.scan_counter = (m.scan_counter + 1) & 0xFFFF
         m.telegram_counter = (m.telegram_counter + 1) & 0xFFFF
         res = m.resolution
         i0 = (m.out_start - START_ANGLE) // res
@@ -354,14 +372,14 @@ class ScriptedDevice:
                 r8 = rssi.astype(np.uint8)
                 r8.setflags(write=False)
                 ch8.append(Channel("RSSI1", 1.0, 0.0, start_angle, res, r8, 8))
-        start_us = m.device_us(t)
+        start_us = m.device_us(index)
         return ScanData(
             version=1,
             device_number=1,
             serial_number=m.serial_number,
             device_status=(0, 0),
             telegram_counter=m.telegram_counter,
-            scan_counter=m.scan_counter,
+            scan_counter=m.scan_counter(index),
             time_since_startup_us=start_us,
             time_of_transmission_us=(start_us + 3200) & 0xFFFFFFFF,
             inputs=(0, 0),
@@ -379,15 +397,16 @@ class ScriptedDevice:
             event=None,
         )
 
-    def restart(self) -> None:
-        """Power cycle: every connection drops, counters and the device clock start over."""
+    def restart(self, *, drop: bool = True) -> None:
+        """Power cycle: counters and the device clock start over; ``drop``: connections too."""
         m = self.model
         m.restarts += 1
-        m.scan_counter = 0
-        m.device_us_base = 0
+        m.counter_offset = 0
+        m.device_us_base = 3_000_000
         m.boot = time.monotonic()
-        for c in list(self._conns):
-            c.close()
+        if drop:
+            for c in list(self._conns):
+                c.close()
 
     # lifecycle
     def __enter__(self) -> ScriptedDevice:

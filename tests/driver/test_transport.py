@@ -125,11 +125,14 @@ def test_tcp_roundtrip_timeout_and_eof(server):
         t.write(b"\x02sRN SCdevicestate\x03")
         assert conn.recv(100) == b"\x02sRN SCdevicestate\x03"
         assert t.read(100, timeout=0.05) == b""  # nothing sent: timeout -> b""
-        conn.sendall(b"\x02sRA SCdevicestate 1\x03")
+        answer = b"\x02sRA SCdevicestate 1\x03"
+        conn.sendall(answer)
         got = b""
-        while len(got) < 22:
-            got += t.read(100, timeout=1.0)
-        assert got == b"\x02sRA SCdevicestate 1\x03"
+        for _ in range(50):
+            got += t.read(100, timeout=0.2)
+            if len(got) >= len(answer):
+                break
+        assert got == answer
         conn.close()
         with pytest.raises(TransportClosedError):
             for _ in range(10):
@@ -221,6 +224,8 @@ def test_pyserial_socket_url_eof_is_closed_error(server):
     def serve() -> None:
         conn = server.accept()
         ready.set()
+        conn.settimeout(5)
+        conn.recv(10)  # pyserial's socket:// open() discards what came before: wait for the client
         conn.sendall(b"hello")
         time.sleep(0.1)
         conn.close()
@@ -231,10 +236,11 @@ def test_pyserial_socket_url_eof_is_closed_error(server):
     try:
         with make_transport(f"socket://127.0.0.1:{server.port}") as t:
             ready.wait(5)
+            t.write(b"go")
             got = b""
             with pytest.raises(TransportClosedError):
-                for _ in range(100):
-                    got += t.read(100, timeout=0.5)
+                for _ in range(50):
+                    got += t.read(100, timeout=0.2)
             assert got == b"hello"
     finally:
         th.join()
