@@ -1,0 +1,244 @@
+"""Soak: N minutes at 50 Hz through the whole chain, watching for loss and for growth.
+
+``scanseg bench soak [--duration S] [--interval S] [--json]`` runs ``scanseg fakesensor`` and
+``scanseg serve`` (each its own process, loopback) and subscribes here, like ``bench pipeline``.
+Every ``--interval`` seconds it samples the daemon's resident memory, threads and open file
+descriptors (``/proc/<pid>``) and prints a progress line; at the end a summary:
+
+- loss over the whole run (scans the device counter spans minus lines received, as in
+  ``bench pipeline``), scan_seq gaps, the daemon's drop and reconnect counters;
+- latency telegram -> subscriber (p50 / p99 / max) and daemon CPU;
+- growth: RSS first / last / max and its slope over the run (MB per minute, least squares),
+  threads and file descriptors first / last.
+
+``ok`` is true when nothing was lost, threads and file descriptors did not grow and RSS grew by
+less than ``--rss-tolerance-mb`` (default 8) after the first interval. Issue 5's figures: 600 s
+as a benchmark, 60 s in CI (``tests/service/test_soak.py``, marked slow).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from typing import IO, Any
+
+import numpy as np
+
+from driver.errors import ConfigError, ScansegError
+from service import bench, schema
+
+NAME = "soak"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--duration", type=float, default=600.0, metavar="S", help="default 600")
+    parser.add_argument("--interval", type=float, default=10.0, metavar="S", help="progress")
+    parser.add_argument("--frequency", type=float, choices=(25.0, 50.0), default=50.0)
+    parser.add_argument("--resolution", type=float, choices=(0.25, 0.5), default=0.5)
+    parser.add_argument("--step", type=float, default=0.5, help="output step, deg")
+    parser.add_argument("--rss-tolerance-mb", type=float, default=8.0)
+    parser.add_argument("--json", action="store_true", help="one JSON object at the end")
+
+
+def threads(pid: int) -> int:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("Threads:"):
+                return int(line.split()[1])
+    raise ScansegError(f"/proc/{pid}/status has no Threads")
+
+
+def fds(pid: int) -> int:
+    return len(os.listdir(f"/proc/{pid}/fd"))
+
+
+def _spawn(argv: list[str], stdout: Any, stderr: IO[bytes]) -> subprocess.Popen[bytes]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SCANSEG_")}
+    return subprocess.Popen(
+        [sys.executable, "-m", "service.cli.main", *argv],
+        stdin=subprocess.DEVNULL,
+        stdout=stdout,
+        stderr=stderr,
+        env=env,
+    )
+
+
+def _stop(p: subprocess.Popen[bytes]) -> None:
+    if p.poll() is None:
+        p.terminate()
+        try:
+            p.wait(5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def _tail(f: IO[bytes]) -> str:
+    f.flush()
+    f.seek(0)
+    return " | ".join(f.read().decode(errors="replace").strip().splitlines()[-4:])
+
+
+def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
+    import zenoh
+
+    from service.zenoh_config import ZenohSettings, open_session
+
+    if not sys.platform.startswith("linux"):
+        raise ConfigError("bench soak reads /proc/<pid>: it runs on Linux only")
+    sys.setswitchinterval(0.0005)
+    col = bench.Collector()
+    done = threading.Event()
+
+    def consume() -> None:
+        while not done.wait(0.02):
+            while col.drain():
+                time.sleep(0)
+        while col.drain():
+            pass
+
+    samples: list[tuple[float, int, int, int]] = []  # (t s, rss bytes, threads, fds)
+    with tempfile.TemporaryFile() as fake_err, tempfile.TemporaryFile() as serve_err:
+        fake = _spawn(
+            ["fakesensor", "--port", "0", "--walk", "--warmup", "0.2", "--spinup", "0.2",
+             "--frequency", f"{args.frequency:g}", "--resolution", f"{args.resolution:g}"],
+            subprocess.PIPE, fake_err,
+        )  # fmt: skip
+        assert fake.stdout is not None
+        m = re.search(r"port\(s\) (\d+)", fake.stdout.readline().decode(errors="replace"))
+        if m is None:
+            _stop(fake)
+            raise ScansegError(f"scanseg fakesensor did not start: {_tail(fake_err)}")
+        ep = f"tcp/127.0.0.1:{bench._free_port()}"
+        serve = _spawn(
+            ["serve", "--sensor", f"tcp://127.0.0.1:{m.group(1)}", "--listen", ep,
+             "--name", NAME, "--step", f"{args.step:g}", "--frequency", f"{args.frequency:g}",
+             "--resolution", f"{args.resolution:g}"],
+            subprocess.DEVNULL, serve_err,
+        )  # fmt: skip
+        consumer = threading.Thread(target=consume, name="soak decode", daemon=True)
+        session = None
+        try:
+            session = open_session(ZenohSettings(connect=(ep,)), "echo")
+            prefix = schema.prefix_for(NAME)
+            cb = zenoh.handlers.Callback
+            session.declare_subscriber(f"{prefix}/lines", cb(col.on_lines))
+            session.declare_subscriber(f"{prefix}/scan", cb(col.on_scan))
+            session.declare_subscriber(f"{prefix}/status", cb(col.on_status))
+            consumer.start()
+            deadline = time.monotonic() + 60.0
+            while not col.first.wait(0.1):
+                if serve.poll() is not None or time.monotonic() > deadline:
+                    raise ScansegError(f"no lines from scanseg serve: {_tail(serve_err)}")
+            time.sleep(bench.SETTLE_S)
+            t_start = time.time()
+            cpu0, wall0 = bench.cpu_seconds(serve.pid), time.monotonic()
+            end = wall0 + args.duration
+            next_report = wall0
+            while (now := time.monotonic()) < end:
+                time.sleep(min(1.0, end - now))
+                if serve.poll() is not None:
+                    raise ScansegError(f"scanseg serve died: {_tail(serve_err)}")
+                t = time.monotonic() - wall0
+                samples.append((t, bench.rss_bytes(serve.pid), threads(serve.pid), fds(serve.pid)))
+                if not args.json and time.monotonic() >= next_report + args.interval:
+                    next_report = time.monotonic()
+                    st = col.status
+                    mb = samples[-1][1] / 2**20
+                    print(
+                        f"  {t:6.0f} s  lines {len(col.lines):7d}  rss {mb:6.1f}"
+                        f" MB  threads {samples[-1][2]}  fds {samples[-1][3]}"
+                        + (f"  drops {sum(st.drops.values())} reconnects {st.reconnects}"
+                           if st else ""),
+                        file=out, flush=True,
+                    )  # fmt: skip
+            cpu1, wall1 = bench.cpu_seconds(serve.pid), time.monotonic()
+            t_end = time.time()
+            time.sleep(0.3)
+        finally:
+            done.set()
+            if consumer.is_alive():
+                consumer.join(10.0)
+            if session is not None:
+                session.close()
+            _stop(serve)
+            _stop(fake)
+    window = [x for x in col.lines if t_start <= x.stamp < t_end]
+    if not window or not samples:
+        raise ScansegError("no lines message arrived during the soak")
+    lost, seq_gaps, counter_gaps = bench.loss(window, col.counters)
+    lat = np.array([x.recv - x.stamp for x in window]) * 1e3
+    t = np.array([s[0] for s in samples])
+    rss = np.array([s[1] for s in samples], dtype=np.float64) / 2**20
+    slope = float(np.polyfit(t / 60.0, rss, 1)[0]) if len(t) >= 3 else math.nan
+    settled = [s for s in samples if s[0] >= min(args.interval, t[-1] / 2)] or samples
+    rss_growth = (settled[-1][1] - settled[0][1]) / 2**20
+    st = col.status
+    r: dict[str, Any] = {
+        "kind": "soak",
+        "duration_s": wall1 - wall0,
+        "frequency_hz": args.frequency,
+        "beams": round(270.0 / args.step) + 1,
+        "lines_msgs": len(window),
+        "lost_scans": lost,
+        "seq_gaps": seq_gaps,
+        "scan_counter_gaps": counter_gaps,
+        "latency_ms": {
+            "p50": float(np.percentile(lat, 50)),
+            "p99": float(np.percentile(lat, 99)),
+            "max": float(lat.max()),
+        },
+        "daemon_cpu_pct": 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
+        "rss_mb": {
+            "first": float(rss[0]),
+            "last": float(rss[-1]),
+            "max": float(rss.max()),
+            "growth_after_first_interval": rss_growth,
+            "slope_mb_per_min": slope,
+        },
+        "threads": {"first": samples[0][2], "last": samples[-1][2],
+                    "max": max(s[2] for s in samples)},
+        "fds": {"first": samples[0][3], "last": samples[-1][3],
+                "max": max(s[3] for s in samples)},
+        "daemon": None
+        if st is None
+        else {"drops": dict(st.drops), "reconnects": st.reconnects, "scans_in": st.scans_in},
+    }  # fmt: skip
+    r["ok"] = bool(
+        lost == 0
+        and samples[-1][2] <= samples[0][2]
+        and samples[-1][3] <= samples[0][3]
+        and rss_growth < args.rss_tolerance_mb
+    )
+    return r
+
+
+def run(args: argparse.Namespace) -> int:
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError("--duration must be a positive number of seconds")
+    if not args.json:
+        print(f"scanseg bench soak: {args.duration:g} s at {args.frequency:g} Hz", flush=True)
+    r = soak(args)
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    lat, rss = r["latency_ms"], r["rss_mb"]
+    print(f"  {r['duration_s']:.0f} s, {r['lines_msgs']} lines messages, lost {r['lost_scans']} "
+          f"(seq gaps {r['seq_gaps']}, counter gaps {r['scan_counter_gaps']})")  # fmt: skip
+    print(f"  latency p50 {lat['p50']:.2f}  p99 {lat['p99']:.2f}  max {lat['max']:.2f} ms; "
+          f"daemon CPU {r['daemon_cpu_pct']:.1f} %")  # fmt: skip
+    print(f"  RSS {rss['first']:.1f} -> {rss['last']:.1f} MB (max {rss['max']:.1f}, "
+          f"{rss['slope_mb_per_min']:+.3f} MB/min); threads {r['threads']['first']} -> "
+          f"{r['threads']['last']}; fds {r['fds']['first']} -> {r['fds']['last']}")  # fmt: skip
+    if r["daemon"]:
+        print(f"  daemon drops {r['daemon']['drops']}, reconnects {r['daemon']['reconnects']}")
+    print(f"  {'OK' if r['ok'] else 'NOT OK'}")
+    return 0
