@@ -177,30 +177,37 @@ class Collector:
         return bool(self._lines_in or self._scans_in or self._status_in)
 
 
-def loss(lines: list[Received], counters: dict[int, int]) -> tuple[int, int, int]:
-    """``(lost_scans, seq_gaps, scan_counter_gaps)`` of a window's lines messages and the
-    ``scan seq -> scan_counter`` map of the scan messages (16-bit counters, unwrapped).
+def loss(lines: list[Received], counters: dict[int, int]) -> tuple[int, int, int, int]:
+    """``(lost_scans, seq_gaps, scan_counter_gaps, counter_restarts)`` of a window's lines
+    messages and the ``scan seq -> scan_counter`` map of the scan messages (16-bit counters).
 
-    ``lost_scans``: device counters spanned by the scans of the window (first to last scan with a
-    known counter) minus the lines messages received for them; ``seq_gaps``: missing ``scan_seq``
-    values between received lines; ``scan_counter_gaps``: counter steps > 1 between scans with
-    consecutive ``seq`` (lost between sensor and daemon)."""
+    ``seq_gaps``: missing ``scan_seq`` values between received lines (scans the daemon acquired
+    whose lines never arrived). ``scan_counter_gaps``: counter steps of 2..32767 between scans with
+    consecutive ``seq`` (scans lost between sensor and daemon). A step of 0 or backwards (32768 and
+    more modulo 2**16) is a ``counter_restart`` (the device began a new measurement, e.g. after a
+    reconnect; what it lost meanwhile is unknown) and counts as one step. ``lost_scans``: the
+    counter steps the window spans (first to last scan with a known counter) plus one, minus the
+    lines messages received for them."""
     if not lines:
-        return 0, 0, 0
+        return 0, 0, 0, 0
     seqs = sorted({x.scan_seq for x in lines})
     seq_gaps = sum(b - a - 1 for a, b in itertools.pairwise(seqs))
     known = sorted(s for s in counters if seqs[0] <= s <= seqs[-1])
     if len(known) < 2:
-        return seq_gaps, seq_gaps, 0
+        return seq_gaps, seq_gaps, 0, 0
     span = 0
     counter_gaps = 0
+    restarts = 0
     for a, b in itertools.pairwise(known):
         d = (counters[b] - counters[a]) % 65536
-        span += d
-        if b == a + 1 and d > 1:
+        if d == 0 or d >= 32768:
+            restarts += 1
+            d = b - a  # as many steps as scans acquired in between
+        elif b == a + 1 and d > 1:
             counter_gaps += d - 1
+        span += d
     delivered = sum(1 for s in seqs if known[0] <= s <= known[-1])
-    return max(0, span + 1 - delivered), seq_gaps, counter_gaps
+    return max(0, span + 1 - delivered), seq_gaps, counter_gaps, restarts
 
 
 # --- processes --------------------------------------------------------------------------------
@@ -351,7 +358,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         raise ScansegError("no lines message arrived during the measurement")
     lat = np.array([x.recv - x.stamp for x in window], dtype=np.float64) * 1e3
     p50, p90, p99 = np.percentile(lat, [50, 90, 99])
-    lost, seq_gaps, counter_gaps = loss(window, collector.counters)
+    lost, seq_gaps, counter_gaps, restarts = loss(window, collector.counters)
     st = collector.status
     beams = round(270.0 / args.step) + 1
     result: dict[str, Any] = {
@@ -370,6 +377,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "lost_scans": lost,
         "seq_gaps": seq_gaps,
         "scan_counter_gaps": counter_gaps,
+        "counter_restarts": restarts,
         "decode_errors": collector.errors,
         "daemon_cpu_pct": 100.0 * (cpu1 - cpu0) / duration,
         "daemon_rss_mb": {
@@ -400,7 +408,7 @@ def table(r: dict[str, Any]) -> str:
         f"  latency telegram -> subscriber  p50 {lat['p50']:.2f}  p90 {lat['p90']:.2f}  "
         f"p99 {lat['p99']:.2f}  max {lat['max']:.2f} ms",
         f"  scans lost           {r['lost_scans']} (scan_seq gaps {r['seq_gaps']}, "
-        f"scan_counter gaps {r['scan_counter_gaps']})",
+        f"scan_counter gaps {r['scan_counter_gaps']}, counter restarts {r['counter_restarts']})",
         f"  daemon CPU           {r['daemon_cpu_pct']:.1f} % of one core",
         f"  daemon RSS           first {rss['first']:.1f} MB, last {rss['last']:.1f} MB, "
         f"max {rss['max']:.1f} MB",

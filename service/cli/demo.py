@@ -19,6 +19,7 @@ import argparse
 import contextlib
 import logging
 import math
+import os
 import signal
 import socket
 import sys
@@ -325,7 +326,8 @@ def run(args: argparse.Namespace) -> int:
     frequency, resolution = scan_config(args.frequency, args.step)
     debug = bool(getattr(args, "debug", False))
     out = sys.stdout
-    tty = out.isatty() and not args.plain
+    # a terminal that can move the cursor gets the live view; anything else plain lines
+    tty = out.isatty() and not args.plain and os.environ.get("TERM", "") != "dumb"
     tap = LogTap() if tty else None
 
     stop = threading.Event()

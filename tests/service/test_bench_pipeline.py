@@ -35,7 +35,7 @@ def test_bench_pipeline_json_over_the_fake_sensor():
     assert r["lines_msgs"] > 0 and r["lines_per_s"] > 0 and r["lines_per_scan"] > 0
     lat = r["latency_ms"]
     assert 0 < lat["p50"] <= lat["p90"] <= lat["p99"] <= lat["max"] < 10_000
-    for key in ("lost_scans", "seq_gaps", "scan_counter_gaps", "decode_errors"):
+    for key in ("lost_scans", "seq_gaps", "scan_counter_gaps", "counter_restarts", "decode_errors"):
         assert isinstance(r[key], int) and r[key] >= 0, key
     assert r["decode_errors"] == 0
     assert 0 < r["daemon_cpu_pct"] < 400
@@ -54,9 +54,17 @@ def test_loss_counts_both_kinds_of_gap():
     # scan 3 was dropped in the daemon; between seq 5 and 6 the device counter jumped by 3
     lines = [rx(s) for s in (1, 2, 4, 5, 6)]
     counters = {1: 65533, 2: 65534, 3: 65535, 4: 0, 5: 1, 6: 4}  # 16-bit wrap at 4
-    lost, seq_gaps, counter_gaps = loss(lines, counters)
-    assert seq_gaps == 1
-    assert counter_gaps == 2
+    lost, seq_gaps, counter_gaps, restarts = loss(lines, counters)
+    assert (seq_gaps, counter_gaps, restarts) == (1, 2, 0)
     assert lost == 3  # counters 65533..4 span 8 scans, 5 lines arrived
-    assert loss([], {}) == (0, 0, 0)
-    assert loss([rx(s) for s in range(10)], {s: s + 100 for s in range(10)}) == (0, 0, 0)
+    assert loss([], {}) == (0, 0, 0, 0)
+    assert loss([rx(s) for s in range(10)], {s: s + 100 for s in range(10)}) == (0, 0, 0, 0)
+
+
+def test_a_counter_restart_is_not_a_loss():
+    # the device restarted its measurement after a reconnect: counters start again at 0
+    lines = [rx(s) for s in range(6)]
+    counters = {0: 500, 1: 501, 2: 502, 3: 0, 4: 1, 5: 2}
+    assert loss(lines, counters) == (0, 0, 0, 1)
+    counters[3] = 502  # the same counter twice is a restart too
+    assert loss(lines, counters) == (0, 0, 0, 2)
