@@ -1,0 +1,158 @@
+"""Lms100 against the team's fake sensor (fakesensor.server.FakeSensor) over real loopback TCP:
+both dialects, every valid configuration, and its fault injection (``--fault`` specs)."""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from driver.errors import AccessDeniedError, ConfigurationRejectedError, SopasError
+from driver.lms100 import DriverConfig, Lms100
+
+fakesensor = pytest.importorskip("fakesensor.server")
+FakeSensor = fakesensor.FakeSensor
+
+FAST = {
+    "request_timeout_s": 0.5,
+    "ready_poll_s": 0.02,
+    "backoff_initial_s": 0.02,
+    "backoff_max_s": 0.2,
+    "first_scan_timeout_s": 1.0,
+}
+QUICK = {"warmup": 0.02, "spinup": 0.05, "respin": 0.1}
+
+
+def take(sensor: Lms100, n: int, *, limit_s: float = 15.0) -> list:
+    guard = threading.Timer(limit_s, sensor.stop)
+    guard.start()
+    out = []
+    try:
+        for scan in sensor.scans():
+            out.append(scan)
+            if len(out) >= n:
+                break
+    finally:
+        guard.cancel()
+        guard.join()
+    return out
+
+
+def url(fs) -> str:
+    return f"tcp://{fs.host}:{fs.ports[0]}"
+
+
+@pytest.mark.parametrize("dialect", ["a", "b"])
+@pytest.mark.parametrize(("freq", "res"), [(25, 0.25), (25, 0.5), (50, 0.5)])
+def test_streams_in_both_dialects_at_every_valid_configuration(dialect, freq, res):
+    with FakeSensor(dialect=dialect, **QUICK) as fs:
+        cfg = DriverConfig(
+            url=url(fs), dialect=dialect, frequency_hz=freq, resolution_deg=res, **FAST
+        )
+        with Lms100.open(cfg) as sensor:
+            assert sensor.identity.dialect == dialect.upper()
+            assert sensor.identity.scan_frequency_hz == freq
+            assert sensor.identity.resolution_deg == res
+            scans = take(sensor, 3)
+            st = sensor.stats
+    assert len(scans) == 3 and st.reconnects == 0 and st.corrupt_telegrams == 0
+    for s in scans:
+        assert s.n_beams == 271
+        assert s.angle_min == pytest.approx(math.radians(-135.0))
+        assert s.scan_period == pytest.approx(1.0 / freq, rel=0.01)
+        finite = s.ranges[np.isfinite(s.ranges)]
+        assert finite.size > 100 and np.all((finite > 0) & (finite <= 20.0))
+        assert s.serial_number == sensor.identity.serial_number
+
+
+def test_native_resolution_and_rssi():
+    with FakeSensor(dialect="b", **QUICK) as fs:
+        cfg = DriverConfig(url=url(fs), step_deg=0.5, rssi=True, **FAST)
+        with Lms100.open(cfg) as sensor:
+            (s,) = take(sensor, 1)
+    assert s.n_beams == 541 and s.intensities is not None and s.intensities.shape == (541,)
+
+
+def test_invalid_configuration_is_rejected():
+    with FakeSensor(**QUICK) as fs, pytest.raises(ConfigurationRejectedError):
+        Lms100.open(DriverConfig(url=url(fs), frequency_hz=50, resolution_deg=0.25, **FAST))
+
+
+def test_wrong_password():
+    with FakeSensor(**QUICK) as fs, pytest.raises(AccessDeniedError):
+        Lms100.open(DriverConfig(url=url(fs), password="wrong", **FAST))
+
+
+def test_auto_dialect_and_switch():
+    with FakeSensor(dialect="b", **QUICK) as fs:
+        with Lms100.open(DriverConfig(url=url(fs), **FAST)) as sensor:
+            assert sensor.identity.dialect == "B"
+            take(sensor, 1)
+        cfg = DriverConfig(url=url(fs), dialect="a", switch_dialect=True, **FAST)
+        with Lms100.open(cfg) as sensor:
+            assert sensor.identity.dialect == "A"
+            assert len(take(sensor, 2)) == 2
+
+
+def test_poll_mode():
+    with (
+        FakeSensor(dialect="a", **QUICK) as fs,
+        Lms100.open(DriverConfig(url=url(fs), mode="poll", **FAST)) as sensor,
+    ):
+        scans = take(sensor, 3)
+    assert len({s.scan_counter for s in scans}) == 3
+
+
+@pytest.mark.parametrize(
+    ("fault", "check"),
+    [
+        ("disconnect:after=5", lambda st: st.reconnects >= 1),
+        ("disconnect:after=5,rst", lambda st: st.reconnects >= 1),
+        ("stall:seconds=0.5,after=5", lambda st: st.reconnects >= 1 and st.timeouts >= 1),
+        ("garbage:every=3", lambda st: st.corrupt_telegrams >= 1 and st.reconnects == 0),
+        ("corrupt-checksum:every=4", lambda st: st.corrupt_telegrams >= 1 and st.lost_scans >= 1),
+        ("partial-writes:max=300", lambda st: st.corrupt_telegrams == 0 and st.reconnects == 0),
+        ("sfa:command=LMCstartmeas,code=13,count=1", lambda st: st.sopas_errors == 1),
+        ("drop:command=SetAccessMode,count=1", lambda st: st.timeouts == 1),
+        ("restart:after=5,down=0.2", lambda st: st.reconnects >= 1),
+    ],
+)
+@pytest.mark.parametrize("dialect", ["a", "b"])
+def test_fault_is_survived(dialect, fault, check):
+    with (
+        FakeSensor(dialect=dialect, faults=[fault], **QUICK) as fs,
+        Lms100.open(DriverConfig(url=url(fs), dialect=dialect, **FAST)) as sensor,
+    ):
+        scans = take(sensor, 12)
+        st = sensor.stats
+    assert len(scans) == 12, st
+    assert check(st), st
+
+
+def test_sfa_without_reconnect_raises():
+    with (
+        FakeSensor(faults=["sfa:command=LMPscancfg,code=13"], **QUICK) as fs,
+        pytest.raises(SopasError, match="METHODIN_SERVER_BUSY"),
+    ):
+        Lms100.open(DriverConfig(url=url(fs), reconnect=False, **FAST))
+
+
+def test_refused_then_served():
+    with (
+        FakeSensor(faults=["refuse:seconds=0.4"], **QUICK) as fs,
+        Lms100.open(DriverConfig(url=url(fs), **FAST)) as sensor,
+    ):
+        scans = take(sensor, 2)
+        st = sensor.stats
+    assert len(scans) == 2 and st.reconnects >= 1
+
+
+def test_clean_stop_with_stopmeas():
+    with FakeSensor(**QUICK) as fs:
+        cfg = DriverConfig(url=url(fs), stop_measurement=True, **FAST)
+        with Lms100.open(cfg) as sensor:
+            take(sensor, 2)
+        assert fs.wait_for(lambda: fs.stats().clients == 0, 5.0)
+        assert not fs.device.measuring
