@@ -237,6 +237,18 @@ def _tail(f: IO[bytes], n: int = 6) -> str:
     return " | ".join(lines[-n:]) or "(nothing on stderr)"
 
 
+def _warnings(f: IO[bytes], n: int = 8) -> list[str]:
+    """The daemon's last ``n`` distinct WARNING / ERROR log lines (without their time stamps)."""
+    f.flush()
+    f.seek(0)
+    seen: dict[str, None] = {}
+    for line in f.read().decode(errors="replace").splitlines():
+        for level in (" WARNING ", " ERROR "):
+            if level in line:
+                seen[level.strip() + " " + line.split(level, 1)[1].strip()] = None
+    return list(seen)[-n:]
+
+
 def _stop(p: subprocess.Popen[bytes], timeout: float = 5.0) -> float:
     """SIGTERM, wait (kill after ``timeout``); seconds until it exited."""
     t0 = time.monotonic()
@@ -352,6 +364,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                 stop_s = _stop(serve)
             if fake is not None:
                 _stop(fake)
+            warnings = _warnings(serve_err)
     duration = wall1 - wall0
     window = [x for x in collector.lines if t_start <= x.stamp < t_end]
     if not window:
@@ -386,6 +399,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             "max": max(rss) / 2**20,
         },
         "stop_s": stop_s,
+        "daemon_warnings": warnings,
     }
     if st is not None:
         result["daemon"] = {
@@ -423,6 +437,8 @@ def table(r: dict[str, Any]) -> str:
             f"telegram -> published p99 {p99:.2f} ms"
         )
     rows.append(f"  SIGTERM -> exit      {r['stop_s'] * 1e3:.0f} ms")
+    for w in r.get("daemon_warnings", []):
+        rows.append(f"  daemon said          {w}")
     return "\n".join(rows)
 
 
