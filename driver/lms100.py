@@ -47,6 +47,7 @@ from driver.errors import (
 )
 from driver.scan import Scan
 from driver.session import (
+    BytesHook,
     ColaChannel,
     Lms100Session,
     ScanConfig,
@@ -310,8 +311,9 @@ class Lms100:
     """One LMS1xx sensor. Build with :meth:`open`; iterate :meth:`scans` or :meth:`run` a
     callback; :meth:`stop` from any thread; :meth:`close` (or the ``with`` block) ends it all.
 
-    ``trace`` (optional) sees every received telegram and protocol issue with its receive time
-    (``scanseg record`` uses it).
+    ``trace`` (optional) sees every received telegram and protocol issue with its receive time;
+    ``on_bytes`` every chunk read from (``"rx"``) or written to (``"tx"``) the sensor with its host
+    time, on every connection (``scanseg record`` uses it).
     """
 
     def __init__(
@@ -319,10 +321,12 @@ class Lms100:
         config: DriverConfig,
         *,
         trace: TelegramHook | None = None,
+        on_bytes: BytesHook | None = None,
         rng: random.Random | None = None,
     ) -> None:
         self.config = config
         self.trace = trace
+        self.on_bytes = on_bytes
         self._url = parse_sensor_url(config.url)
         self._stop = threading.Event()
         self._io = threading.RLock()
@@ -366,6 +370,7 @@ class Lms100:
         config: DriverConfig | str,
         *,
         trace: TelegramHook | None = None,
+        on_bytes: BytesHook | None = None,
         rng: random.Random | None = None,
         **kwargs: Any,
     ) -> Lms100:
@@ -374,7 +379,7 @@ class Lms100:
             config = DriverConfig(url=config, **kwargs)
         elif kwargs:
             config = replace(config, **kwargs)
-        sensor = cls(config, trace=trace, rng=rng)
+        sensor = cls(config, trace=trace, on_bytes=on_bytes, rng=rng)
         try:
             with sensor._io:
                 sensor._attempt()
@@ -551,6 +556,7 @@ class Lms100:
             request_timeout_s=cfg.request_timeout_s,
             stop_event=self._stop,
             on_telegram=self.trace,
+            on_bytes=self.on_bytes,
         )
         self._channel = ch
         session = Lms100Session(ch)
@@ -574,6 +580,7 @@ class Lms100:
                 request_timeout_s=cfg.request_timeout_s,
                 stop_event=self._stop,
                 on_telegram=self.trace,
+                on_bytes=self.on_bytes,
             )
             self._channel = ch
             session = Lms100Session(ch)

@@ -1,0 +1,118 @@
+"""``scanseg record --sensor URL --out FILE [--count N | --duration S]``: record a sensor session.
+
+The driver runs the normal start-up (login, configuration, streaming) and every chunk of bytes
+read from and written to the sensor goes into a scanseg recording (:mod:`driver.recording`) with
+its host time, so ``scanseg decode``, ``scanseg segment`` and the fake sensor's ``--replay`` read
+it back. Reconnects are recorded too. A progress line on stderr says how far it got. Ctrl-C ends
+the recording cleanly (the file is complete up to that point; exit status 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import TextIO
+
+from driver.errors import ConfigError, TransportError
+
+NAME = "record"
+HELP = "record the sensor's telegrams with receive timestamps"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--sensor", required=True, help="tcp://HOST[:PORT] or serial://DEVICE...")
+    parser.add_argument("--out", required=True, help="recording file to write")
+    stop = parser.add_mutually_exclusive_group()
+    stop.add_argument("--count", type=int, default=None, help="stop after N scans")
+    stop.add_argument("--duration", type=float, default=None, help="stop after S seconds")
+    parser.add_argument("--dialect", choices=("auto", "a", "b"), default="auto")
+    parser.add_argument("--password", default="client", help="SetAccessMode level-3 password")
+    parser.add_argument("--frequency", type=float, choices=(25.0, 50.0), default=None)
+    parser.add_argument("--resolution", type=float, choices=(0.25, 0.5), default=None)
+    parser.add_argument("--rssi", action="store_true", help="ask for remission values too")
+    parser.add_argument("--mode", choices=("stream", "poll"), default="stream")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing file")
+
+
+class _Progress:
+    """One progress line on stderr: rewritten in place on a terminal, every 5 s otherwise."""
+
+    def __init__(self, stream: TextIO, what: str) -> None:
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.what = what
+        self.every = 0.25 if self.tty else 5.0
+        self.next = 0.0
+        self.t0 = time.monotonic()
+
+    def show(self, scans: int, nbytes: int, *, final: bool = False) -> None:
+        now = time.monotonic()
+        if not final and now < self.next:
+            return
+        self.next = now + self.every
+        line = (
+            f"recording {self.what}: {scans} scans, {nbytes / 1024:.0f} KiB, {now - self.t0:.1f} s"
+        )
+        if self.tty:
+            self.stream.write("\r" + line + ("\n" if final else ""))
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from driver.lms100 import DriverConfig, Lms100
+    from driver.recording import RecordingWriter
+
+    if args.count is not None and args.count < 1:
+        raise ConfigError("--count must be at least 1")
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError("--duration must be positive")
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise ConfigError(f"{out} exists (use --force to overwrite)")
+    cfg = DriverConfig(
+        url=args.sensor,
+        dialect=args.dialect,
+        password=args.password,
+        frequency_hz=args.frequency,
+        resolution_deg=args.resolution,
+        rssi=args.rssi,
+        mode=args.mode,
+    )
+    meta = {"sensor": args.sensor, "dialect": args.dialect, "recorder": "scanseg record"}
+    scans = 0
+    with RecordingWriter(out, meta) as writer:
+
+        def on_bytes(direction: str, data: bytes, t: float) -> None:
+            writer.write("device" if direction == "rx" else "client", data, round(t * 1e9))
+
+        progress = _Progress(sys.stderr, args.sensor)
+        sensor = Lms100.open(cfg, on_bytes=on_bytes)
+        try:
+            if sensor.identity is None:  # the first attempt failed: say why instead of waiting
+                raise TransportError(f"{args.sensor}: {sensor.stats.last_error}")
+            deadline = None if args.duration is None else time.monotonic() + args.duration
+            try:
+                for _ in sensor.scans():
+                    scans += 1
+                    progress.show(scans, writer.bytes)
+                    if args.count is not None and scans >= args.count:
+                        break
+                    if deadline is not None and time.monotonic() >= deadline:
+                        break
+            except KeyboardInterrupt:
+                pass
+        finally:
+            sensor.close()  # the clean stop's bytes are recorded too
+            progress.show(scans, writer.bytes, final=True)
+    st = sensor.stats
+    print(
+        f"{out}: {scans} scans, {writer.records} records, {writer.bytes} bytes "
+        f"(reconnects {st.reconnects}, lost {st.lost_scans}, corrupt {st.corrupt_telegrams})",
+        file=sys.stderr,
+    )
+    return 0
