@@ -88,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
     with RecordingWriter(out, meta) as writer:
 
         def on_bytes(direction: str, data: bytes, t: float) -> None:
+            if direction == "tx":
+                data = _redact_login(data)
             writer.write("device" if direction == "rx" else "client", data, round(t * 1e9))
 
         progress = _Progress(sys.stderr, args.sensor)
@@ -116,3 +118,17 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+def _redact_login(data: bytes) -> bytes:
+    """Our ``SetAccessMode`` request with the password hash zeroed (it works as a credential).
+
+    The driver writes each request with one write, so a chunk holding SetAccessMode is exactly
+    that one telegram; it is re-encoded in its own dialect with hash 0.
+    """
+    if b"SetAccessMode" not in data:
+        return data
+    from driver.cola import Dialect, encode_telegram, request_method
+
+    dialect = Dialect.B if data.startswith(b"\x02\x02\x02\x02") else Dialect.A
+    return encode_telegram(request_method("SetAccessMode", 3, 0), dialect)

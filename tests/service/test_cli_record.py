@@ -35,6 +35,8 @@ def test_record_count_reads_back(tmp_path, capsys, dialect):
     assert "sMN SetAccessMode" in commands and "sAN SetAccessMode" in commands
     assert commands[-2:] == ["sEN LMDscandata", "sEA LMDscandata"]  # the clean stop is in it
     assert not any(i.is_issue for i in items)
+    login = next(i.telegram for i in items if i.telegram.command == "sMN SetAccessMode")
+    assert login.args == (3, 0)  # the password hash is not kept in the file
     dialects = {i.telegram.dialect.value for i in items if i.telegram.name == "LMDscandata"}
     assert dialects == {dialect.upper()}
 
