@@ -135,11 +135,13 @@ class LogTap(logging.Handler):
             counts[text] = counts.get(text, 0) + 1
         return list(counts.items())[-limit:]
 
-    @property
-    def last(self) -> str:
+    def recent(self, seconds: float = 5.0) -> str:
+        """The last message if it came within ``seconds``, else ``""``."""
         if not self.records:
             return ""
         r = self.records[-1]
+        if time.time() - r.created > seconds:
+            return ""
         return f"{r.levelname.lower()}: {r.getMessage()}"
 
 
@@ -242,13 +244,14 @@ class Demo:
             parts = ["daemon: starting"]
         else:
             parts = [
-                f"daemon: {st.state}, in {st.scans_in_hz:.0f}/s, cpu {100 * st.cpu:.0f}%, "
-                f"rss {st.rss_bytes / 2**20:.0f} MB"
+                f"daemon: {st.state}, in {st.scans_in_hz:.0f}/s | demo process: "
+                f"cpu {100 * st.cpu:.0f}%, rss {st.rss_bytes / 2**20:.0f} MB"
             ]
             if st.error:
                 parts.append(st.error)
-        if tap is not None and tap.last:
-            parts.append(tap.last)
+        recent = tap.recent() if tap is not None else ""
+        if recent:
+            parts.append(recent)
         elif self.view.scan is None:
             parts.append("waiting for the first scan")
         else:

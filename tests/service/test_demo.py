@@ -3,6 +3,7 @@ known scan at a fixed terminal size."""
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 import signal
@@ -14,7 +15,7 @@ import pytest
 
 from driver.errors import ConfigError
 from service import schema, view
-from service.cli.demo import scan_config
+from service.cli.demo import LogTap, scan_config
 
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
 PLAIN = re.compile(
@@ -200,3 +201,27 @@ def test_demo_stops_on_ctrl_c_with_status_0():
             proc.communicate()
     assert proc.returncode == 0, err
     assert "Traceback" not in err
+
+
+def test_log_tap_keeps_warnings_for_after_the_view():
+    tap = LogTap()
+
+    def record(msg: str, age_s: float = 0.0) -> logging.LogRecord:
+        r = logging.LogRecord("x", logging.WARNING, __file__, 1, msg, None, None)
+        r.created -= age_s
+        return r
+
+    tap.handle(record("watchdog", age_s=30.0))
+    tap.handle(record("watchdog", age_s=20.0))
+    assert tap.recent() == ""  # too old for the status row
+    tap.handle(record("lost the sensor"))
+    assert tap.recent() == "warning: lost the sensor"
+    assert tap.summary() == [("warning: watchdog", 2), ("warning: lost the sensor", 1)]
+    log = logging.getLogger("test.demo.tap")
+    log.addHandler(tap)
+    try:
+        log.warning("seen")
+        log.info("chatter")  # below the tap's level: not kept
+    finally:
+        log.removeHandler(tap)
+    assert [r.getMessage() for r in tap.records][-2:] == ["lost the sensor", "seen"]
