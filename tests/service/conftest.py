@@ -18,6 +18,23 @@ import zenoh
 
 from service.zenoh_config import ZenohSettings, open_session
 
+_OURS = ("acquire ", "segment ", "status ", "config ")
+
+
+def _our_threads() -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if t.name.startswith(_OURS)]
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_threads() -> Iterator[None]:
+    """Every pipeline / config thread a test started has ended when it is over."""
+    before = set(_our_threads())
+    yield
+    deadline = time.monotonic() + 3.0
+    while (left := [t for t in _our_threads() if t not in before]) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert not left, f"leaked threads: {left}"
+
 
 def free_port() -> int:
     """A port the OS just handed out (zenoh's listen needs an explicit one)."""

@@ -72,6 +72,7 @@ def test_lines_arrive_for_every_scan_with_fields_and_units(daemon_session, clien
     pipeline.start()
     try:
         assert col.wait_for(lambda c: len(c.of("/lines")) + pipeline._mailbox.dropped >= n)
+        assert col.wait_for(lambda c: len(c.of("/scan")) + pipeline._mailbox.dropped >= n)
         assert col.wait_for(lambda c: len(c.of("/status")) >= 1)
     finally:
         assert pipeline.stop()
@@ -166,3 +167,27 @@ def test_a_failing_source_is_reported_in_status(daemon_session):
     st = pipeline.status()
     assert pipeline.failed and st.state == "failed" and "no-such-scene" in (st.error or "")
     assert pipeline.join()
+
+
+def test_a_late_subscriber_gets_the_next_scan(daemon_session, client_factory):
+    session, ep = daemon_session
+    early = Collector()
+    client_factory(ep).declare_subscriber(
+        "scanseg/front/lines", zenoh.handlers.Callback(early.on_sample)
+    )
+    source = SyntheticSource("lab", rate_hz=50, step_deg=1.0, cache=4)  # endless
+    pipeline, pub = _pipeline(session, source)
+    wait_matching(pub._lines)
+    pipeline.start()
+    try:
+        assert early.wait_for(lambda c: len(c.of("/lines")) >= 10)
+        late = Collector()
+        joined_after = schema.unpack_lines(early.of("/lines")[-1][1]).scan_seq
+        client_factory(ep).declare_subscriber(
+            "scanseg/front/lines", zenoh.handlers.Callback(late.on_sample)
+        )
+        assert late.wait_for(lambda c: len(c.of("/lines")) >= 3)
+    finally:
+        assert pipeline.stop()
+    first = schema.unpack_lines(late.of("/lines")[0][1])
+    assert first.scan_seq > joined_after  # no stale history, the stream goes on for it

@@ -39,6 +39,7 @@ def test_lines_for_every_scan_over_tcp(procs, client_factory, fake_sensor):
     p, ep = start_serve(procs, "--sensor", url, "--step", "0.5", "--name", "lms")
     _, col = watch(client_factory, ep, "scanseg/lms/*")
     assert col.wait_for(lambda c: len(c.of("lms/lines")) >= 50, 30)
+    assert col.wait_for(lambda c: len(c.of("lms/scan")) >= 50, 30)
     status_seen = col.wait_for(lambda c: len(c.of("lms/status")) >= 1, 10)
     p.terminate(timeout=2.0)
     assert p.popen.returncode == 0 and status_seen
