@@ -1,8 +1,18 @@
 """The sans-IO CoLa codec (CoLa-A and CoLa-B) shared by the driver and the fake sensor.
 
-See /work/codec-contract.md and cola-lms1xx.md. Bytes in -> :class:`Telegram` out via
-:class:`ColaConnection`; telegrams in -> bytes out via :meth:`ColaConnection.send` or
-:func:`encode_telegram`.
+Bytes in -> typed telegrams out, telegrams in -> bytes out; no sockets, threads or clocks.
+
+* :class:`ColaConnection` (``Role.CLIENT`` parses device telegrams, ``Role.DEVICE`` requests,
+  ``Role.MONITOR`` both): ``receive_data(bytes)`` (``b""`` = EOF), ``next_event()`` ->
+  :class:`Telegram` | :class:`ProtocolIssue` | ``NEED_DATA`` | ``EOF``, ``events()``,
+  ``send(telegram, dialect) -> bytes``, ``stats`` (:class:`CodecStats`). Dialect per telegram.
+* :class:`Telegram` ``(kind, name, args, dialect)``; build them with :func:`request_read`,
+  :func:`request_write`, :func:`request_method`, :func:`request_event`, :func:`answer`,
+  :func:`sopas_error`. ``args`` are typed per the layout registry (:mod:`driver.cola.layouts`);
+  unknown layouts keep :class:`RawArgs`.
+* ``LMDscandata`` (``sRA``/``sSN``) carries one :class:`ScanData` (numpy channels, every block);
+  :func:`scan_equal` compares two.
+* :func:`encode_telegram` frames a telegram; :func:`encode_args` gives only its arguments.
 """
 
 from driver.cola.framing import (
