@@ -51,7 +51,7 @@ class ServerStats:
 
     connections: int  # accepted since start
     clients: int  # connected now
-    refused: int  # connects refused by a `refuse` / `restart` fault
+    refused: int  # `refuse` fault windows that began (connects fail with ECONNREFUSED in them)
     commands: int  # requests handled
     answers_sent: int
     scans_produced: int  # by the device, since start (all power cycles)
