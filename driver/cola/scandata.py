@@ -297,7 +297,7 @@ def decode_scan_b(buf: bytes, pos: int, end: int) -> ScanData:
         ch8, pos = _channels_b(buf, pos, end, 8)
     rest = end - pos
     position = name = comment = timestamp = event = None
-    if rest == 23 and buf.startswith(_ONLY_TIME, pos) and buf.endswith(b"\x00\x00"):
+    if rest == 21 and buf.startswith(_ONLY_TIME, pos) and buf.endswith(b"\x00\x00", 0, end):
         # the common tail: no position, name, comment, event; a time block
         y, mo, d, h, mi, sec, us = _TIME.unpack_from(buf, pos + 8)
         timestamp = _new(
@@ -312,7 +312,7 @@ def decode_scan_b(buf: bytes, pos: int, end: int) -> ScanData:
                 "microsecond": us,
             },
         )
-    elif not (rest == 10 and buf.endswith(_NO_BLOCKS)):
+    elif not (rest == 10 and buf.endswith(_NO_BLOCKS, 0, end)):
         position, name, comment, timestamp, event = _tail_b(buf, pos, end)
     return _new(
         ScanData,
