@@ -523,23 +523,30 @@ def _hex_values(data: bytes, pos: int, end: int, n: int, bits: int) -> tuple[np.
     dtype = np.uint16 if bits == 16 else np.uint8
     if n == 0:
         return np.zeros(0, dtype), pos
-    a = np.frombuffer(data, np.uint8, end - pos, pos)
+    width = bits >> 2
+    count = end - pos
+    bound = (width + 1) * n  # n tokens of at most `width` digits, each with its separator
+    clipped = count > bound
+    if clipped:
+        count = bound
+    a = np.frombuffer(data, np.uint8, count, pos)
     sp = (a == 0x20).nonzero()[0]
     if n <= len(sp):
         ends = sp[:n]
         stop = int(ends[-1])
         after = pos + stop + 1
-    elif n == len(sp) + 1:
+    elif n == len(sp) + 1 and not clipped:
         stop = end - pos
         ends = np.append(sp, stop)
         after = end
+    elif clipped:
+        raise _NotHex  # some token is longer than `width` digits: parse token by token
     else:
         raise DecodeError(f"CoLa-A LMDscandata: {n} values announced, fewer tokens sent")
     lens = np.empty_like(ends)
     lens[0] = ends[0] + 1
     np.subtract(ends[1:], ends[:-1], out=lens[1:])
     lens -= 1
-    width = bits >> 2
     if int(lens.min()) < 1 or int(lens.max()) > width:
         raise _NotHex
     region = data[pos : pos + stop]
@@ -593,7 +600,20 @@ def _channels_a(cur: ACursor, bits: int) -> tuple[Channel, ...]:
             vals = [parse_a_uint(cur.token(), bits) for _ in range(n)]
             values = np.array(vals, np.uint16 if bits == 16 else np.uint8)
             values.flags.writeable = False
-        chans.append(Channel(name, scale, offset, start, step, values, bits))
+        chans.append(
+            _new(
+                Channel,
+                {
+                    "name": name,
+                    "scale": scale,
+                    "offset": offset,
+                    "start_angle": start,
+                    "step": step,
+                    "values": values,
+                    "bits": bits,
+                },
+            )
+        )
     return tuple(chans)
 
 
