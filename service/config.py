@@ -25,6 +25,13 @@ pipeline and key prefix, all on one zenoh session::
     step = 1.0                        # deg between output beams (1.0, 0.5, 0.25)
     method = "hybrid"                 # segmentation method
     publish_scans = true              # also publish <prefix>/scan
+    [sensor.ros2]                     # optional: a ROS 2 node (rmw_zenoh) with /scan, /lines
+    node = "front_lidar"              # keys of service.ros2.Ros2Config
+    [sensor.foxglove]                 # optional: a Foxglove websocket server
+    port = 8765                       # host, port, frame_id, scan_topic, lines_topic, line_width
+
+With one sensor, top-level ``[ros2]`` / ``[foxglove]`` tables work too, and so do the flags
+``--ros2`` and ``--foxglove [PORT]``.
 
 Sensor flags (``--sensor``, ``--name``) address the one sensor of a file with a single sensor (or
 make one); with several ``[[sensor]]`` tables they are a usage error. Device flags
@@ -51,7 +58,7 @@ LOG_FORMATS = ("text", "json")
 DEFAULT_NAME = "lms100"
 DEFAULT_METHOD = "hybrid"
 
-_TOP_KEYS = {"allow_config_writes", "log_format", "zenoh", "sensor"}
+_TOP_KEYS = {"allow_config_writes", "log_format", "zenoh", "sensor", "ros2", "foxglove"}
 _ZENOH_KEYS = {"config", "mode", "listen", "connect", "multicast", "lease_ms"}
 _SENSOR_KEYS = {
     "name",
@@ -64,7 +71,12 @@ _SENSOR_KEYS = {
     "method",
     "password",
     "publish_scans",
+    "ros2",
+    "foxglove",
 }
+_FOXGLOVE_KEYS = {"host", "port", "frame_id", "scan_topic", "lines_topic", "line_width"}
+#: the Foxglove websocket port of ``--foxglove`` without a number (the Foxglove app's default)
+FOXGLOVE_DEFAULT_PORT = 8765
 
 
 @dataclass(frozen=True)
@@ -82,9 +94,20 @@ class SensorSettings:
     method: str = DEFAULT_METHOD
     publish_scans: bool = True
     password: str | None = field(default=None, repr=False)
+    ros2: Mapping[str, Any] | None = None
+    foxglove: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         schema.validate_name(self.name)
+        if self.ros2 is not None:
+            from service.ros2 import Ros2Config
+
+            Ros2Config.from_mapping(self.ros2)  # validated now, built by serve
+        if self.foxglove is not None:
+            _keys(self.foxglove, _FOXGLOVE_KEYS, f"sensor {self.name}: foxglove")
+            port = self.foxglove.get("port", FOXGLOVE_DEFAULT_PORT)
+            if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+                raise ConfigError(f"sensor {self.name}: foxglove port {port!r}: use 0..65535")
         if not self.prefix:
             object.__setattr__(self, "prefix", schema.prefix_for(self.name))
         schema.validate_prefix(self.prefix)
@@ -111,6 +134,8 @@ class SensorSettings:
             "step_deg": self.step_deg,
             "method": self.method,
             "publish_scans": self.publish_scans,
+            "ros2": None if self.ros2 is None else dict(self.ros2),
+            "foxglove": None if self.foxglove is None else dict(self.foxglove),
         }
 
 
@@ -255,6 +280,9 @@ def sensor_from_table(table: Mapping[str, Any], where: str) -> SensorSettings:
             kw[attr] = float(value) if kinds is number else value
     if "dialect" in kw:
         kw["dialect"] = kw["dialect"].lower()
+    for key in ("ros2", "foxglove"):
+        if key in table:
+            kw[key] = dict(_typed(table, key, dict, where))
     return SensorSettings(**kw)
 
 
@@ -290,6 +318,32 @@ def resolve(args: Any) -> ServeSettings:
             if not sensors or raw_sensors[0].get("prefix") is None:
                 changes["prefix"] = ""  # derive the prefix from the new name
         sensors = [replace(base, **changes)]
+    for key in ("ros2", "foxglove"):  # top-level tables: the one sensor's
+        if key in doc:
+            if not isinstance(doc[key], Mapping):
+                raise ConfigError(f"{where}: [{key}] must be a table")
+            if len(sensors) != 1:
+                raise ConfigError(
+                    f"{where}: a top-level [{key}] needs exactly one sensor; with several, "
+                    f"give each [[sensor]] its own [sensor.{key}] table"
+                )
+            if getattr(sensors[0], key) is not None:
+                raise ConfigError(f"{where}: both [{key}] and [sensor.{key}]: keep one")
+            sensors = [replace(sensors[0], **{key: dict(doc[key])})]
+    ros2_flag, fox_flag = getattr(args, "ros2", None), getattr(args, "foxglove", None)
+    if (ros2_flag or fox_flag is not None) and len(sensors) > 1:
+        raise ConfigError(
+            "--ros2/--foxglove address one sensor; with several, use [sensor.ros2] / "
+            "[sensor.foxglove] tables in the file"
+        )
+    if ros2_flag and sensors and sensors[0].ros2 is None:
+        sensors = [replace(sensors[0], ros2={})]
+    if fox_flag is not None:
+        if not sensors:
+            sensors = [SensorSettings()]
+        table = dict(sensors[0].foxglove or {})
+        table["port"] = int(fox_flag)
+        sensors = [replace(sensors[0], foxglove=table)]
     device_flags = {
         "dialect": getattr(args, "dialect", None),
         "frequency_hz": getattr(args, "frequency", None),

@@ -69,6 +69,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--log-format", choices=config_mod.LOG_FORMATS, default=None, help="text (default) or json"
     )
+    parser.add_argument(
+        "--ros2",
+        action="store_true",
+        default=None,
+        help="also publish /scan and /lines as a ROS 2 node (rmw_zenoh; the [ros2] extra)",
+    )
+    parser.add_argument(
+        "--foxglove",
+        type=int,
+        nargs="?",
+        const=config_mod.FOXGLOVE_DEFAULT_PORT,
+        default=None,
+        metavar="PORT",
+        help=f"serve the Foxglove app on ws://127.0.0.1:PORT (default "
+        f"{config_mod.FOXGLOVE_DEFAULT_PORT}; 0: any; the [foxglove] extra)",
+    )
 
 
 def make_segment(method: str) -> Segment:
@@ -91,6 +107,38 @@ def _check_bool(value: Any) -> bool:
     if not isinstance(value, bool):
         raise ConfigError("publish_scans must be true or false")
     return value
+
+
+def make_outputs(session: Any, sensor: config_mod.SensorSettings) -> list[Any]:
+    """The optional outputs of ``sensor`` (ROS 2 over rmw_zenoh, a Foxglove server)."""
+    outputs: list[Any] = []
+    try:
+        if sensor.ros2 is not None:
+            from service.ros2 import Ros2Config, Ros2Output
+
+            ros = Ros2Output(session, Ros2Config.from_mapping(sensor.ros2))
+            outputs.append(ros)
+            log.info(
+                "sensor %s: ROS 2 node %s publishes %s and %s",
+                sensor.name,
+                ros.config.node,
+                ros.config.resolved_scan_topic,
+                ros.config.resolved_lines_topic,
+            )
+        if sensor.foxglove is not None:
+            from service.foxglove import FoxgloveOutput
+
+            fx = dict(sensor.foxglove)
+            host = fx.pop("host", "127.0.0.1")
+            port = fx.pop("port", config_mod.FOXGLOVE_DEFAULT_PORT)
+            fox = FoxgloveOutput(host, port, name=sensor.name, **fx)
+            outputs.append(fox)
+            log.info("sensor %s: Foxglove server on ws://%s:%d", sensor.name, host, fox.port)
+    except BaseException:
+        for out in outputs:
+            out.close()
+        raise
+    return outputs
 
 
 def build_pipeline(
@@ -120,6 +168,11 @@ def build_pipeline(
             password=sensor.password,
         )
 
+    try:
+        outputs = make_outputs(session, sensor)
+    except BaseException:
+        publisher.close()
+        raise
     pipeline = Pipeline(
         sensor.name,
         opener,
@@ -128,6 +181,7 @@ def build_pipeline(
         publish_scans=sensor.publish_scans,
         status_period=status_period,
         on_exit=on_exit,
+        outputs=outputs,
     )
 
     def apply(changes: dict[str, Any]) -> None:
