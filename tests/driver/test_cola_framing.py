@@ -9,6 +9,8 @@ import json
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from driver.cola import (
     EOF,
@@ -299,3 +301,31 @@ def test_a_chunk_larger_than_the_buffer_loses_nothing():
     events = list(conn.events())
     assert len(events) == 4 * len(LMS511) and not issues(events)
     assert conn.stats.overflows == 0 and conn.buffered == 0
+
+
+STREAM_FRAMES = LMS511[:30] + RMS[:10] + [LIDINPUT_111]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    order=st.permutations(range(len(STREAM_FRAMES))),
+    cuts=st.lists(st.integers(1, 400), min_size=1, max_size=40),
+    junk=st.lists(st.binary(max_size=12).map(lambda b: b.replace(b"\x02", b"")), max_size=41),
+)
+def test_random_chunking_and_garbage_never_lose_a_frame(order, cuts, junk):
+    frames = [STREAM_FRAMES[k] for k in order]
+    parts = []
+    for k, fr in enumerate(frames):
+        parts.append(junk[k] if k < len(junk) else b"")
+        parts.append(fr)
+    stream = b"".join(parts)
+    chunks, pos, k = [], 0, 0
+    while pos < len(stream):
+        step = cuts[k % len(cuts)]
+        chunks.append(stream[pos : pos + step])
+        pos += step
+        k += 1
+    events, conn = feed(chunks)
+    got = [e for e in events if isinstance(e, Telegram)]
+    assert [encode_telegram(t, t.dialect) for t in got] == frames
+    assert conn.stats.garbage_bytes == sum(len(j) for j in junk[: len(frames)])
