@@ -118,11 +118,16 @@ def encode_telegram(telegram: Telegram, dialect: Dialect) -> bytes:
 
 
 class ColaConnection:
-    """Sans-IO CoLa for one connection; ``role`` says which telegram kinds are parsed."""
+    """Sans-IO CoLa for one connection; ``role`` says which telegram kinds are parsed.
+
+    ``max_buffer`` bounds the bytes held unparsed (a chunk larger than that is parsed before
+    anything is dropped); ``keep_frames`` makes :attr:`last_frame` carry the exact bytes of
+    every telegram (capture readers use it).
+    """
 
     def __init__(self, role: Role, *, max_buffer: int = 1 << 20, keep_frames: bool = False) -> None:
-        if max_buffer < 2 * MAX_FRAME:
-            raise ValueError(f"max_buffer must be at least {2 * MAX_FRAME}")
+        if max_buffer < MAX_FRAME + 16:
+            raise ValueError(f"max_buffer must hold the largest frame ({MAX_FRAME + 16} bytes)")
         self.role = role
         self.max_buffer = max_buffer
         self._keep_frames = keep_frames
@@ -409,7 +414,7 @@ class ColaConnection:
             elif end + 4 > n and not self._eof and buf[end:n] == _B_HEADER[: n - end]:
                 return False  # cannot tell yet whether a header follows the declared end
             else:
-                stop = i + 8
+                stop = i + 1  # a good header may start inside this one (a cut frame)
                 self._b_only_until = self._base + end
             self.stats.bad_checksums += 1
             self._flush_garbage()
