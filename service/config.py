@@ -25,6 +25,7 @@ pipeline and key prefix, all on one zenoh session::
     step = 1.0                        # deg between output beams (1.0, 0.5, 0.25)
     method = "hybrid"                 # segmentation method
     publish_scans = true              # also publish <prefix>/scan
+    watchdog_periods = 5              # reconnect after this many scan periods without a scan
     [sensor.ros2]                     # optional: a ROS 2 node (rmw_zenoh) with /scan, /lines
     node = "front_lidar"              # keys of service.ros2.Ros2Config
     [sensor.foxglove]                 # optional: a Foxglove websocket server
@@ -73,6 +74,7 @@ _SENSOR_KEYS = {
     "publish_scans",
     "ros2",
     "foxglove",
+    "watchdog_periods",
 }
 _FOXGLOVE_KEYS = {"host", "port", "frame_id", "scan_topic", "lines_topic", "line_width"}
 #: the Foxglove websocket port of ``--foxglove`` without a number (the Foxglove app's default)
@@ -96,9 +98,13 @@ class SensorSettings:
     password: str | None = field(default=None, repr=False)
     ros2: Mapping[str, Any] | None = None
     foxglove: Mapping[str, Any] | None = None
+    watchdog_periods: float | None = None
 
     def __post_init__(self) -> None:
         schema.validate_name(self.name)
+        w = self.watchdog_periods
+        if w is not None and not (math.isfinite(w) and 2.0 <= w <= 1000.0):
+            raise ConfigError(f"sensor {self.name}: watchdog_periods {w!r}: use 2..1000")
         if self.ros2 is not None:
             from service.ros2 import Ros2Config
 
@@ -134,6 +140,7 @@ class SensorSettings:
             "step_deg": self.step_deg,
             "method": self.method,
             "publish_scans": self.publish_scans,
+            "watchdog_periods": self.watchdog_periods,
             "ros2": None if self.ros2 is None else dict(self.ros2),
             "foxglove": None if self.foxglove is None else dict(self.foxglove),
         }
@@ -273,6 +280,7 @@ def sensor_from_table(table: Mapping[str, Any], where: str) -> SensorSettings:
         "method": ("method", str),
         "password": ("password", str),
         "publish_scans": ("publish_scans", bool),
+        "watchdog_periods": ("watchdog_periods", number),
     }
     for key, (attr, kinds) in names.items():
         if key in table:

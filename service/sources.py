@@ -238,6 +238,7 @@ def open_source(
     resolution_deg: float | None = None,
     step_deg: float = 1.0,
     password: str | None = None,
+    watchdog_periods: float | None = None,
 ) -> Source:
     """The source for a ``--sensor`` URL (I/O happens here: call it in the acquisition thread)."""
     if url.startswith("synthetic:"):
@@ -250,6 +251,8 @@ def open_source(
     except ModuleNotFoundError as exc:  # pragma: no cover - only before the driver exists
         raise ConfigError(f"{url}: the LMS100 driver (driver.lms100) is not installed") from exc
     extra: dict[str, Any] = {} if password is None else {"password": password}
+    if watchdog_periods is not None:
+        extra["watchdog_periods"] = float(watchdog_periods)
     cfg = DriverConfig(
         url=url,
         dialect=dialect,

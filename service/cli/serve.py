@@ -166,6 +166,7 @@ def build_pipeline(
             resolution_deg=sensor.resolution_deg,
             step_deg=sensor.step_deg,
             password=sensor.password,
+            watchdog_periods=sensor.watchdog_periods,
         )
 
     try:

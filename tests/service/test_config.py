@@ -117,12 +117,19 @@ def test_sensor_flags_address_a_single_sensor(monkeypatch, tmp_path):
         ("[[sensor]]\nurl = 'tcp://a'\n[[sensor]]\nurl = 'tcp://b'\n", "two sensors"),
         ("[zenoh]\nmode = 'mesh'\n[[sensor]]\nurl = 'tcp://a'\n", "mode"),
         ("nonsense = [", "invalid TOML"),
+        ("[[sensor]]\nurl = 'tcp://a'\nwatchdog_periods = 1\n", "watchdog_periods"),
         ("", "no sensor"),
     ],
 )
 def test_bad_files_are_config_errors(monkeypatch, tmp_path, text, match):
     with pytest.raises(ConfigError, match=match):
         config.resolve(parse(monkeypatch, ["--config", write(tmp_path, text)]))
+
+
+def test_watchdog_periods_pass_through(monkeypatch, tmp_path):
+    path = write(tmp_path, "[[sensor]]\nurl = 'tcp://a'\nwatchdog_periods = 25\n")
+    (s,) = config.resolve(parse(monkeypatch, ["--config", path])).sensors
+    assert s.watchdog_periods == 25.0 and s.public()["watchdog_periods"] == 25.0
 
 
 def test_missing_file(monkeypatch, tmp_path):
