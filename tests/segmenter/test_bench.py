@@ -1,0 +1,29 @@
+"""``scanseg bench segment``: real numbers in the documented JSON shape."""
+
+from __future__ import annotations
+
+import json
+
+from service.cli.main import main
+
+
+def test_bench_segment_json_on_scenes(capsys) -> None:
+    assert main(["bench", "segment", "--json", "--scans", "2", "--repeat", "1"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [r["beams"] for r in rows] == [271, 541, 1081]
+    for r in rows:
+        assert set(r) == {"method", "beams", "scans", "ms_per_scan", "scans_per_s"}
+        assert r["method"] == "hybrid" and r["scans"] == 2
+        assert r["ms_per_scan"] > 0 and r["scans_per_s"] > 0
+
+
+def test_bench_segment_every_method_and_bad_usage(capsys) -> None:
+    assert (
+        main(["bench", "segment", "--json", "--method", "all", "--scans", "1", "--repeat", "1"])
+        == 0
+    )
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(rows) == 12
+    assert {r["method"] for r in rows} == {"hybrid", "split", "split-merge", "ransac"}
+    assert main(["bench", "segment", "--scans", "0"]) == 2
+    assert capsys.readouterr().err.startswith("error: ")
