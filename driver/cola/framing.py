@@ -399,9 +399,9 @@ class ColaConnection:
             if self._eof:
                 # the stream ended inside the frame: drop its header, look for frames inside
                 self.stats.truncated += 1
-                self._garbage(i, i + 8, f"truncated CoLa-B frame (LEN {length}) at end of stream")
+                self._garbage(i, i + 1, f"truncated CoLa-B frame (LEN {length}) at end of stream")
                 self._flush_garbage()
-                self._pos = i + 8
+                self._pos = i + 1  # a good header may start inside this one
                 self._b_only_until = self._base + end
                 return True
             return False

@@ -329,3 +329,12 @@ def test_random_chunking_and_garbage_never_lose_a_frame(order, cuts, junk):
     got = [e for e in events if isinstance(e, Telegram)]
     assert [encode_telegram(t, t.dialect) for t in got] == frames
     assert conn.stats.garbage_bytes == sum(len(j) for j in junk[: len(frames)])
+
+
+def test_truncated_header_overlapping_a_real_frame():
+    # "02020202 0000" then a real frame: the bogus LEN (0x0202...) never completes; at EOF the
+    # real frame that starts inside the bogus header is still found
+    real = LMS511[6]
+    events, conn = feed([b"\x02\x02\x02\x02\x00\x00" + real])
+    assert [t.command for t in tels(events)] == ["sRN SCdevicestate"]
+    assert sum(i.length for i in issues(events)) == 6 and conn.stats.truncated == 1
