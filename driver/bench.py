@@ -3,11 +3,12 @@
 ``scanseg bench driver [--duration S] [--dialect a|b] [--frequency 50] [--resolution 0.5]
 [--step 0.5] [--rssi] [--sensor URL] [--json]``
 
-Without ``--sensor`` an in-process fake sensor (fakesensor.server.FakeSensor, office scene) serves
-on a loopback port. The driver runs in the bench's main thread; its CPU time is that thread's
-``time.thread_time()`` (socket reads, CoLa framing and decoding, the clock filter, the conversion
-to SI units), measured from the first scan to the last, so the fake sensor's own threads are not
-counted. Also printed: the clock filter's arrival jitter and the driver's counters.
+Without ``--sensor`` the fake sensor runs as a child process (``scanseg fakesensor --port 0``,
+office scene), so it shares neither the GIL nor the CPU time with the driver; ``--in-process``
+runs it as threads of the bench instead. The driver runs in the bench's main thread; its CPU time
+is that thread's ``time.thread_time()`` (socket reads, CoLa framing and decoding, the clock
+filter, the conversion to SI units), measured from the first scan to the last. Also printed: the
+clock filter's arrival jitter and the driver's counters.
 """
 
 from __future__ import annotations
@@ -34,6 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--rssi", action="store_true", help="ask for RSSI too")
     parser.add_argument("--sensor", default=None, help="bench against this sensor URL instead")
+    parser.add_argument(
+        "--in-process", action="store_true", help="run the fake sensor as threads of the bench"
+    )
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
 
 
@@ -117,11 +121,52 @@ def measure(
     }
 
 
+def _fakesensor_process(args: argparse.Namespace, stack: ExitStack) -> str:
+    """Start ``scanseg fakesensor --port 0`` as a child; its URL from the line it prints."""
+    import os
+    import re
+    import subprocess
+
+    from driver.errors import ScansegError
+
+    argv = [sys.executable, "-m", "service.cli.main", "fakesensor", "--port", "0"]
+    argv += ["--dialect", args.dialect, "--frequency", f"{args.frequency:g}"]
+    argv += ["--resolution", f"{args.resolution:g}", "--warmup", "0.05", "--spinup", "0.05"]
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SCANSEG_")}
+    proc = subprocess.Popen(
+        argv,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        env=env,
+    )
+
+    def stop() -> None:
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        if proc.stdout is not None:
+            proc.stdout.close()
+
+    stack.callback(stop)
+    assert proc.stdout is not None
+    line = proc.stdout.readline().decode(errors="replace")  # "... port(s) N, CoLa-A"
+    m = re.search(r"port\(s\) (\d+)", line)
+    if m is None:
+        raise ScansegError(f"scanseg fakesensor did not start: {line.strip()!r}")
+    return f"tcp://127.0.0.1:{m.group(1)}"
+
+
 def run(args: argparse.Namespace) -> int:
     step = args.step if args.step is not None else args.resolution
     with ExitStack() as stack:
         url = args.sensor
-        if url is None:
+        if url is None and not args.in_process:
+            url = _fakesensor_process(args, stack)
+        elif url is None:
             from fakesensor.server import FakeSensor
 
             fs = stack.enter_context(

@@ -12,7 +12,7 @@ so late arrivals do not pull it (the idea of SICK's software PLL, done as a min-
   does not confirm is a device restart or a clock step and restarts the filter);
 * every ``bucket`` consecutive points keep only the one with the smallest ``host - device``
   (the least delayed);
-* the last ``buckets`` minima (a sliding window, about 10 s at 50 Hz) get a least-squares line
+* the last ``buckets`` minima (a sliding window, 20 s at 50 Hz) get a least-squares line
   ``host = a + b * device``, refitted whenever a bucket closes; before two buckets exist the
   running minimum with slope 1 is used.
 
@@ -46,7 +46,8 @@ class ClockSample:
 
 @dataclass(frozen=True)
 class JitterStats:
-    """Arrival jitter against the filter (microseconds), over the last ``window`` samples.
+    """Arrival jitter against the filter (microseconds), over the last ``stats_window`` samples
+    taken once the filter has settled (its first line fit, ``2 * bucket`` samples after a start).
 
     ``residual_*`` are arrival - predicted arrival (what the filter removes from ``stamp``);
     ``period_jitter_*`` the spread of consecutive ``scan_time`` differences around their median
@@ -89,7 +90,7 @@ class ClockFilter:
     def __init__(
         self,
         *,
-        bucket: int = 25,
+        bucket: int = 50,
         buckets: int = 20,
         max_gap_s: float = 30.0,
         restart_tolerance_s: float = 0.5,
@@ -206,9 +207,10 @@ class ClockFilter:
         start_rel = predicted - self._b * lag_s
         scan_time = self._ref_host + start_rel
         residual = host_rel - predicted
-        self._residuals.append(residual)
-        self._arrivals.append(host_time)
-        self._scan_times.append(scan_time)
+        if len(self._minima) >= 2:  # settled: the jitter numbers describe the fitted filter
+            self._residuals.append(residual)
+            self._arrivals.append(host_time)
+            self._scan_times.append(scan_time)
         return ClockSample(
             scan_time=scan_time,
             predicted_arrival=self._ref_host + predicted,

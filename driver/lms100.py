@@ -122,6 +122,7 @@ class DriverConfig:
     connect_timeout_s: float = 3.0
     ready_poll_s: float = 0.5  #: SCdevicestate poll interval
     first_scan_timeout_s: float = 2.0  #: extra grace for the first scan after sEN (real: 78 ms)
+    watchdog_min_s: float = 0.25  #: the watchdog never fires sooner (a busy host delays scans)
     output_interval: int | None = None  #: every n-th scan; None: 1 on TCP, fitted on serial
     poll_interval_s: float | None = None  #: mode poll: time between polls (None: scan period)
     max_attempts: int | None = None  #: give up after this many failed attempts in a row
@@ -159,6 +160,7 @@ class DriverConfig:
             "backoff_max_s",
             "connect_timeout_s",
             "ready_poll_s",
+            "watchdog_min_s",
         ):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not value > 0 or math.isinf(value):
@@ -517,7 +519,9 @@ class Lms100:
         delay = self._backoff.next_delay()
         self._retry_at = time.monotonic() + delay
         self._state = "backoff"
-        log.warning("%s: %s; reconnecting in %.2f s", self._url.describe(), exc, delay)
+        where = self._url.describe()
+        text = str(exc) if where in str(exc) else f"{where}: {exc}"
+        log.warning("%s; reconnecting in %.2f s", text, delay)
 
     def _teardown(self, *, clean: bool) -> None:
         """Close the connection; with ``clean`` first unsubscribe (and LMCstopmeas if asked)."""
@@ -693,7 +697,7 @@ class Lms100:
     # --- scans ------------------------------------------------------------------------------
 
     def _watchdog_limit(self) -> float:
-        limit = self.config.watchdog_periods * self._period_s
+        limit = max(self.config.watchdog_periods * self._period_s, self.config.watchdog_min_s)
         if not self._got_scan:
             limit += self.config.first_scan_timeout_s
         return limit

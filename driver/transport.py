@@ -104,6 +104,8 @@ def _parse_tcp(url: str) -> SensorUrl:
         raise ConfigError(f"sensor URL {url!r}: bad port ({exc})") from exc
     if not host:
         raise ConfigError(f"sensor URL {url!r}: no host (tcp://HOST[:PORT])")
+    if parts.netloc.endswith(":"):
+        raise ConfigError(f"sensor URL {url!r}: empty port (tcp://HOST[:PORT])")
     if port == 0:
         raise ConfigError(f"sensor URL {url!r}: port 0 is not a sensor port")
     return SensorUrl(url=url, scheme="tcp", host=host, port=port or DEFAULT_TCP_PORT)

@@ -57,7 +57,7 @@ def test_settles_to_true_scan_start_despite_late_arrivals():
     assert all(-1e-5 <= e < 0.000_45 for e in settled), (min(settled), max(settled))
     assert f.drift_ppm == pytest.approx(40.0, abs=10.0)
     stats = f.jitter()
-    assert stats.samples == 3000 and stats.resets == 0
+    assert 2800 < stats.samples <= 2901 and stats.resets == 0  # counted once settled
     assert stats.residual_max_us > 2000  # the late arrivals are seen ...
     assert stats.period_jitter_max_us < stats.arrival_period_jitter_max_us  # ... and removed
     assert "ppm" in stats.describe()

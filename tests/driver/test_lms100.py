@@ -292,7 +292,7 @@ def test_disconnect_in_the_middle_of_an_answer_reconnects():
 
 def test_watchdog_reconnects_after_silence():
     with ScriptedDevice() as dev:
-        dev.silence_after, dev.silence_count = 3, 15  # 0.3 s of no scans at 50 Hz
+        dev.silence_after, dev.silence_count = 3, 30  # 0.6 s of no scans at 50 Hz
         with Lms100.open(cfg(dev, watchdog_periods=5)) as sensor:
             scans = take(sensor, 6)
             st = sensor.stats
@@ -453,11 +453,11 @@ def test_events_interleaved_with_answers():
 
 def test_clock_estimate_is_stable():
     with ScriptedDevice() as dev, Lms100.open(cfg(dev)) as sensor:
-        scans = take(sensor, 40)
+        scans = take(sensor, 110)
         jitter = sensor.clock_jitter()
-    periods = np.diff([s.scan_time for s in scans])
-    assert np.all(np.abs(periods - 0.02) < 0.002)  # device period +-170 us, no host jitter
-    assert jitter.samples == 40
+    periods = np.diff([s.scan_time for s in scans[100:]])
+    assert np.all(np.abs(periods - 0.02) < 0.002)  # device period +-170 us, host jitter removed
+    assert 5 <= jitter.samples <= 11  # counted once the filter settled (100 scans)
 
 
 # --- serial ----------------------------------------------------------------------------------

@@ -41,6 +41,7 @@ def test_tcp_url_port_and_ipv6():
     [
         "tcp://",
         "tcp://host:0",
+        "tcp://host:",
         "tcp://host:70000",
         "tcp://host:abc",
         "tcp://host:2111/path",
