@@ -292,6 +292,12 @@ def test_eval_cli_json_is_complete_and_deterministic(capsys):
     assert main(argv) == 0
     again = json.loads(capsys.readouterr().out)
     assert _strip_timing(again) == _strip_timing(doc)
+    # a method's numbers do not depend on which other methods run
+    assert main(["eval", "--suite", "quick", "--json", "--method", "ransac", "--seed", "3"]) == 0
+    alone = json.loads(capsys.readouterr().out)
+    assert _strip_timing(alone["rows"]) == _strip_timing(
+        [r for r in doc["rows"] if r["method"] == "ransac"]
+    )
 
 
 def test_eval_cli_table_and_usage_errors(capsys):
