@@ -9,8 +9,10 @@ the stream rules of cola-lms1xx.md 8.1 apply:
 * CoLa-B: a LEN of 0 or above 64 KiB drops one byte and rescans; a good frame is consumed by its
   length (payloads do contain ``02 02 02 02``); a frame failing its XOR is reported and dropped,
   decoding resumes at its declared end when ``02 02 02 02`` follows there, else at the next
-  plausible ``02 02 02 02`` after its 8-byte header (a candidate must have a sane LEN and a
-  payload starting ``s[A-Z][A-Z] `` or ``sFA``);
+  plausible ``02 02 02 02`` after its first byte (so a real header overlapping a bogus one is
+  found), looking only for CoLa-B headers up to its declared end; a candidate must have a sane
+  LEN and a payload starting ``s[A-Z][A-Z] `` or ``sFA``. A frame cut by the end of the stream
+  is handled the same way;
 * CoLa-A: bytes 0x20..0x7E between ``02`` and ``03``; a new ``02`` restarts; 64 KiB bound.
 
 A well-framed telegram whose arguments fail their layout becomes a ProtocolIssue carrying a
