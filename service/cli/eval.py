@@ -346,7 +346,40 @@ def results_to_dict(res: Results) -> dict[str, Any]:
             {"method": m, "scene": sc, **t.to_dict()} for (m, sc), t in res.by_scene.items()
         ],
         "by_method": [{"method": m, **t.to_dict()} for m, t in res.by_method.items()],
+        "targets": check_targets(res),
     }
+
+
+#: Issue 7's accuracy targets for the hybrid: (beams, spurious, TruePos >=, FalsePos <=).
+TARGETS: tuple[tuple[int, float, float, float], ...] = (
+    (541, 0.02, 0.95, 0.03),
+    (271, 0.02, 0.90, 0.05),
+    (1081, 0.02, 0.90, 0.05),
+    (541, 0.05, 0.90, 0.05),
+)
+
+
+def check_targets(res: Results, method: str = "hybrid") -> list[dict[str, Any]]:
+    """Issue 7's targets that this run measured (all scene kinds of the suite together)."""
+    out: list[dict[str, Any]] = []
+    for beams, sp, tp_min, fp_max in TARGETS:
+        t = res.by_config.get((method, beams, sp))
+        if t is None:
+            continue
+        tp, fp = t.true_pos, t.false_pos
+        out.append(
+            {
+                "method": method,
+                "beams": beams,
+                "spurious": sp,
+                "true_pos_min": tp_min,
+                "false_pos_max": fp_max,
+                "true_pos": None if math.isnan(tp) else tp,
+                "false_pos": fp,
+                "met": bool(tp >= tp_min and fp <= fp_max),
+            }
+        )
+    return out
 
 
 _HEAD = (
@@ -394,6 +427,18 @@ def format_results(res: Results) -> str:
             t = res.by_scene.get((method, scene))
             if t is not None:
                 lines.append(_row(method, scene, "", t))
+    targets = check_targets(res)
+    if targets:
+        lines.append("")
+        lines.append("issue 7 targets (hybrid, all scene kinds together):")
+        for g in targets:
+            tp = "-" if g["true_pos"] is None else f"{g['true_pos']:.3f}"
+            verdict = "met" if g["met"] else "NOT met"
+            lines.append(
+                f"  {g['beams']:>4} beams, {g['spurious']:.0%} spurious: TruePos {tp} "
+                f"(>= {g['true_pos_min']:.2f}), FalsePos {g['false_pos']:.3f} "
+                f"(<= {g['false_pos_max']:.2f}): {verdict}"
+            )
     return "\n".join(lines)
 
 

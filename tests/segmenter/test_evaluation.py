@@ -289,6 +289,10 @@ def test_eval_cli_json_is_complete_and_deterministic(capsys):
     assert tot["expected"] == sum(r["expected"] for r in hy)
     assert tot["true_pos"] == pytest.approx(sum(r["matched"] for r in hy) / tot["expected"])
     assert {t["scene"] for t in doc["by_scene"]} == {"office", "corridor", "hall", "lab"}
+    # of issue 7's targets, the quick suite measures 541 beams at 5 %
+    (target,) = doc["targets"]
+    assert (target["beams"], target["spurious"], target["true_pos_min"]) == (541, 0.05, 0.9)
+    assert target["met"] == (target["true_pos"] >= 0.9 and target["false_pos"] <= 0.05)
     assert main(argv) == 0
     again = json.loads(capsys.readouterr().out)
     assert _strip_timing(again) == _strip_timing(doc)
