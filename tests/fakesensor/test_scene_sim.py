@@ -298,3 +298,29 @@ def test_bad_arguments_are_typed_errors():
         SceneSimulator(scene).scan(-1)
     with pytest.raises(ConfigError):
         builtin_scene("garage")
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_truth_lies_on_the_walls_of_every_builtin_scene(name):
+    scene = builtin_scene(name)
+    model = MeasurementModel(spurious_ratio=0.05, dropout_ratio=0.01)
+    sim = SceneSimulator(scene, BeamGeometry.lms100(0.5), model, seed=9)
+    n_path = len(sim.path)
+    for index in range(0, n_path, n_path // 6):
+        s = sim.scan(index)
+        assert s.truth
+        for t in s.truth:
+            a, b = scene.walls[t.wall]
+            for p in (t.start, t.end):
+                w = s.pose.to_world(np.array(p))
+                assert _point_segment_distance(w, a, b) < 1e-9
+            run = slice(t.first_beam, t.last_beam + 1)
+            assert np.all(s.wall_index[run] == t.wall)
+            assert np.all(s.true_ranges[run] < 20.0)
+            ok = np.isfinite(s.ranges[run]) & ~s.outlier[run]
+            assert t.n_beams == int(ok.sum()) >= 2
+        # runs do not overlap and come in beam order
+        firsts = [t.first_beam for t in s.truth]
+        lasts = [t.last_beam for t in s.truth]
+        assert firsts == sorted(firsts)
+        assert all(l0 < f1 for l0, f1 in zip(lasts, firsts[1:], strict=False))
