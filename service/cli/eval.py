@@ -148,7 +148,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import segmenter  # lazy: only this command needs the segmenters
 
-    methods = tuple(args.method) if args.method else tuple(segmenter.METHODS)
+    methods = tuple(dict.fromkeys(args.method)) if args.method else tuple(segmenter.METHODS)
     unknown = [m for m in methods if m not in segmenter.METHODS]
     if unknown:
         raise ConfigError(f"unknown method {unknown[0]!r}; methods: {', '.join(segmenter.METHODS)}")
