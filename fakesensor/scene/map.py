@@ -53,6 +53,7 @@ class SceneMap:
         object.__setattr__(self, "poses", tuple(self.poses))
         if not self.kind:
             object.__setattr__(self, "kind", self.name)
+        object.__setattr__(self, "_paths", {})  # path() results by arguments
 
     @property
     def n_walls(self) -> int:
@@ -85,7 +86,12 @@ class SceneMap:
         per pose, i.e. 1 m/s and 50 deg/s at one pose per scan at 50 Hz. The built-in scenes'
         poses are chosen so that the straight legs between consecutive poses stay in free space,
         hence the default ``loop="bounce"``: there and back."""
-        return interpolate_path(self.poses, spacing, turn_step=turn_step, loop=loop)
+        key = (spacing, turn_step, loop)
+        path = self._paths.get(key)  # type: ignore[attr-defined]
+        if path is None:
+            path = interpolate_path(self.poses, spacing, turn_step=turn_step, loop=loop)
+            self._paths[key] = path  # type: ignore[attr-defined]
+        return path
 
 
 def interpolate_path(
@@ -116,17 +122,31 @@ def interpolate_path(
         pts = pts + pts[-2::-1]
     elif loop == "closed":
         pts.append(pts[0])
-    out: list[Pose] = []
+    xs: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
+    ths: list[np.ndarray] = []
     for a, b in itertools.pairwise(pts):
         dist = math.hypot(b.x - a.x, b.y - a.y)
         dth = (b.theta - a.theta + math.pi) % (2 * math.pi) - math.pi
         n = max(1, math.ceil(dist / spacing), math.ceil(abs(dth) / turn_step))
-        for k in range(n):
-            f = k / n
-            out.append(Pose(a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), a.theta + f * dth))
+        f = np.arange(n, dtype=np.float64) / n
+        xs.append(a.x + f * (b.x - a.x))
+        ys.append(a.y + f * (b.y - a.y))
+        ths.append(a.theta + f * dth)
     if not closed:
-        out.append(pts[-1])
-    return tuple(out)
+        last = pts[-1]
+        xs.append(np.array([last.x]))
+        ys.append(np.array([last.y]))
+        ths.append(np.array([last.theta]))
+    return tuple(
+        Pose(x, y, t)
+        for x, y, t in zip(
+            np.concatenate(xs).tolist(),
+            np.concatenate(ys).tolist(),
+            np.concatenate(ths).tolist(),
+            strict=True,
+        )
+    )
 
 
 class SceneBuilder:

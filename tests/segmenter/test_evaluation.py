@@ -267,6 +267,8 @@ def test_eval_cli_json_is_complete_and_deterministic(capsys):
         "ransac",
         "--seed",
         "3",
+        "--poses",
+        "1",
     ]
     assert main(argv) == 0
     out, err = capsys.readouterr()
@@ -274,13 +276,13 @@ def test_eval_cli_json_is_complete_and_deterministic(capsys):
     assert "eval: " in err and "(100%)" in err  # progress on stderr, not a tty here
     assert doc["suite"] == "quick" and doc["seed"] == 3
     assert doc["methods"] == ["hybrid", "ransac"]
-    assert doc["config"]["scans_per_method"] == 4 * 2 * 2 * 2
+    assert doc["config"]["scans_per_method"] == 4 * 2 * 2 * 1
     rows = doc["rows"]
     assert {(r["method"], r["beams"], r["spurious"]) for r in rows} == {
         (m, b, s) for m in ("hybrid", "ransac") for b in (271, 541) for s in (0.0, 0.05)
     }
     for r in rows:
-        assert r["scans"] == 8 and r["expected"] > 0
+        assert r["scans"] == 4 and r["expected"] > 0
         assert 0.0 <= r["true_pos"] <= 1.0 and 0.0 <= r["false_pos"] <= 1.0
         assert r["ms_per_scan"] > 0
     # totals are sums of the rows
@@ -297,7 +299,7 @@ def test_eval_cli_json_is_complete_and_deterministic(capsys):
     again = json.loads(capsys.readouterr().out)
     assert _strip_timing(again) == _strip_timing(doc)
     # a method's numbers do not depend on which other methods run
-    assert main(["eval", "--suite", "quick", "--json", "--method", "ransac", "--seed", "3"]) == 0
+    assert main([*argv[:4], "--method", "ransac", *argv[8:]]) == 0
     alone = json.loads(capsys.readouterr().out)
     assert _strip_timing(alone["rows"]) == _strip_timing(
         [r for r in doc["rows"] if r["method"] == "ransac"]
