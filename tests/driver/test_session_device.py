@@ -114,7 +114,6 @@ class _Conn:
 
     # input
     def serve(self) -> None:
-        self.sock.settimeout(0.05)
         try:
             while not self.closed.is_set() and not self.dev.stopping.is_set():
                 try:
@@ -431,6 +430,7 @@ class ScriptedDevice:
                 sock.close()
                 continue
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock.settimeout(0.05)  # before the thread starts: close() may come at any moment
             self.connections += 1
             conn = _Conn(self, sock)
             self._conns.append(conn)

@@ -33,7 +33,8 @@ def test_record_count_reads_back(tmp_path, capsys, dialect):
     commands = [getattr(i.telegram, "command", None) for i in items]
     assert commands.count("sSN LMDscandata") >= 5
     assert "sMN SetAccessMode" in commands and "sAN SetAccessMode" in commands
-    assert commands[-2:] == ["sEN LMDscandata", "sEA LMDscandata"]  # the clean stop is in it
+    # the clean stop is in it (a scan may still arrive between the sEN and its sEA)
+    assert commands[-1] == "sEA LMDscandata" and "sEN LMDscandata" in commands[-4:]
     assert not any(i.is_issue for i in items)
     login = next(i.telegram for i in items if i.telegram.command == "sMN SetAccessMode")
     assert login.args == (3, 0)  # the password hash is not kept in the file
