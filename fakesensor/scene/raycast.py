@@ -1,8 +1,11 @@
-"""Vectorised ray casting: every beam against every wall as one matrix operation."""
+"""Vectorised ray casting: every beam against every wall as numpy matrix operations."""
 
 from __future__ import annotations
 
 import numpy as np
+
+#: Largest (rays x walls) block computed at once; bigger maps are cast in blocks of walls.
+BLOCK_ELEMENTS = 1 << 20
 
 
 def cast_rays(
@@ -16,9 +19,25 @@ def cast_rays(
 
     Solves ``o + t d = p + u e`` for all (ray, wall) pairs at once: with ``w = p - o``,
     ``t = (w x e) / (d x e)`` and ``u = (w x d) / (d x e)``; a hit needs ``t > 0``, ``0 <= u <= 1``.
+    Maps with many walls are cast in blocks of walls (at most :data:`BLOCK_ELEMENTS` pairs each),
+    so memory stays bounded.
     """
     o = np.asarray(origin, dtype=np.float64)
     d = np.asarray(directions, dtype=np.float64)
+    walls = np.asarray(walls, dtype=np.float64)
+    n, m = d.shape[0], walls.shape[0]
+    block = max(1, BLOCK_ELEMENTS // max(n, 1))
+    best_t = np.full(n, np.inf)
+    best_i = np.full(n, -1, dtype=np.int64)
+    for k0 in range(0, m, block):
+        t, i = _cast_block(o, d, walls[k0 : k0 + block])
+        closer = t < best_t
+        best_t = np.where(closer, t, best_t)
+        best_i = np.where(closer, i + k0, best_i)
+    return best_t, best_i
+
+
+def _cast_block(o: np.ndarray, d: np.ndarray, walls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     p = walls[:, 0, :]
     e = walls[:, 1, :] - p
     w = p - o
@@ -35,5 +54,4 @@ def cast_rays(
     t = np.where(hit, t, np.inf)
     idx = np.argmin(t, axis=1)
     tmin = t[np.arange(t.shape[0]), idx]
-    idx = np.where(np.isfinite(tmin), idx, -1)
     return tmin, idx

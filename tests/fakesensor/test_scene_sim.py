@@ -233,6 +233,20 @@ def test_cast_rays_matches_a_scalar_reference():
             assert math.isinf(t[i])
 
 
+def test_cast_rays_in_blocks_gives_the_same_hits(monkeypatch):
+    from fakesensor.scene import raycast
+
+    rng = np.random.default_rng(1)
+    walls = rng.uniform(-8, 8, size=(300, 2, 2))
+    ang = np.linspace(-math.pi, math.pi, 721)
+    dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    whole = cast_rays(np.zeros(2), dirs, walls)
+    monkeypatch.setattr(raycast, "BLOCK_ELEMENTS", 721 * 7)  # blocks of 7 walls
+    blocks = raycast.cast_rays(np.zeros(2), dirs, walls)
+    np.testing.assert_array_equal(whole[1], blocks[1])
+    np.testing.assert_array_equal(whole[0], blocks[0])
+
+
 @pytest.mark.parametrize("name", SCENES)
 def test_builtin_scenes_are_sensible(name):
     scene = builtin_scene(name)
