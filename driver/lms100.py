@@ -122,7 +122,7 @@ class DriverConfig:
     connect_timeout_s: float = 3.0
     ready_poll_s: float = 0.5  #: SCdevicestate poll interval
     first_scan_timeout_s: float = 2.0  #: extra grace for the first scan after sEN (real: 78 ms)
-    watchdog_min_s: float = 0.25  #: the watchdog never fires sooner (a busy host delays scans)
+    watchdog_min_s: float = 0.5  #: the watchdog never fires sooner (a busy host delays scans)
     output_interval: int | None = None  #: every n-th scan; None: 1 on TCP, fitted on serial
     poll_interval_s: float | None = None  #: mode poll: time between polls (None: scan period)
     max_attempts: int | None = None  #: give up after this many failed attempts in a row

@@ -292,7 +292,7 @@ def test_disconnect_in_the_middle_of_an_answer_reconnects():
 
 def test_watchdog_reconnects_after_silence():
     with ScriptedDevice() as dev:
-        dev.silence_after, dev.silence_count = 3, 30  # 0.6 s of no scans at 50 Hz
+        dev.silence_after, dev.silence_count = 3, 50  # 1 s of no scans at 50 Hz
         with Lms100.open(cfg(dev, watchdog_periods=5)) as sensor:
             scans = take(sensor, 6)
             st = sensor.stats

@@ -110,7 +110,7 @@ def test_poll_mode():
     [
         ("disconnect:after=5", lambda st: st.reconnects >= 1),
         ("disconnect:after=5,rst", lambda st: st.reconnects >= 1),
-        ("stall:seconds=0.5,after=5", lambda st: st.reconnects >= 1 and st.timeouts >= 1),
+        ("stall:seconds=1.0,after=5", lambda st: st.reconnects >= 1 and st.timeouts >= 1),
         ("garbage:every=3", lambda st: st.corrupt_telegrams >= 1 and st.reconnects == 0),
         ("corrupt-checksum:every=4", lambda st: st.corrupt_telegrams >= 1 and st.lost_scans >= 1),
         ("partial-writes:max=300", lambda st: st.corrupt_telegrams == 0 and st.reconnects == 0),
