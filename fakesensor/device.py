@@ -95,7 +95,7 @@ _EVENTS = frozenset({"LMDscandata", "LFErec", "LIDoutputstate", "LIDinputstate"}
 _FIELD = re.compile(r"field(\d{3})\Z")
 _US = 1_000_000
 #: Behind schedule by more than this (s), due scans are skipped rather than sent in a burst.
-MAX_CATCH_UP_S = 0.25
+MAX_CATCH_UP_S = 1.0
 #: Ground truths kept (the most recent emitted scans), for evaluation by scan counter.
 MAX_TRUTHS = 1024
 #: The next scan's source frame is made this long (s) before its deadline.

@@ -279,6 +279,7 @@ class FakeSensor:
         self.realtime = realtime
         self.device = Device(self.config, self.source, self.faults, now=time.monotonic())
         self._lock = threading.Lock()
+        self._accept_lock = threading.Lock()  # listeners and accepting vs a restart
         self._clients: set[_Client] = set()
         self._counters = dict.fromkeys(ServerStats.__dataclass_fields__, 0)
         self._listeners: list[socket.socket] = []
@@ -392,21 +393,28 @@ class FakeSensor:
                 end = max(end, start + seconds)
         return end
 
+    def _in_refuse_fault(self, now: float) -> bool:
+        return any(
+            self._started_at + at <= now < self._started_at + at + seconds
+            for at, seconds in self.faults.refusals()
+        )
+
     def _accept_loop(self) -> None:
         assert self._sel is not None
         refusing_noted = False
         while not self._stop.is_set():
             now = time.monotonic()
             end = self._refuse_window(now)
-            if end and self._listening:
-                log.info("refusing connections for %.2f s", end - now)
-                self._close_listeners()
-                if not refusing_noted:
-                    self.faults.note_refusal()
-                    refusing_noted = True
-            elif not end and not self._listening:
-                self._reopen_listeners()
-                refusing_noted = False
+            with self._accept_lock:
+                if end and self._listening:
+                    log.info("refusing connections for %.2f s", end - now)
+                    self._close_listeners()
+                    if not refusing_noted and self._in_refuse_fault(now):
+                        self.faults.note_refusal()
+                        refusing_noted = True
+                elif not end and not self._listening:
+                    self._reopen_listeners()
+                    refusing_noted = False
             timeout = 0.5
             if end:
                 timeout = min(timeout, max(0.0, end - now))
@@ -421,11 +429,14 @@ class FakeSensor:
                         self._wake_r.recv(4096)  # type: ignore[union-attr]
                     continue
                 lsock: socket.socket = key.data
-                try:
-                    sock, addr = lsock.accept()
-                except OSError:
-                    continue
-                self._serve(sock, addr, lsock.getsockname()[1])
+                with self._accept_lock:  # not while a restart closes the ports
+                    if lsock.fileno() < 0:
+                        continue
+                    try:
+                        sock, addr = lsock.accept()
+                    except OSError:
+                        continue
+                    self._serve(sock, addr, lsock.getsockname()[1])
 
     def _serve(self, sock: socket.socket, addr: Any, local_port: int) -> None:
         sock.setblocking(True)
@@ -496,16 +507,22 @@ class FakeSensor:
                 self._restart(result.restart)
 
     def _restart(self, down: float) -> None:
+        """A power cycle: the ports close, the device reboots, every client is dropped; the
+        acceptor reopens the ports ``down`` s later and the device boots (warm-up) from then."""
         log.info("device restart (fault): dropping clients, down for %.2f s", down)
-        self._count("restarts")
-        self._refuse_until = time.monotonic() + down
+        with self._accept_lock:  # no connection can slip in between
+            self._refuse_until = time.monotonic() + down
+            if self._listening:
+                self._close_listeners()
+            with self.device.lock:
+                self.device.reboot(self._refuse_until)
+            dropped = self._snapshot_clients()
+            for c in dropped:
+                c.shutdown()
         self._poke_acceptor()
-        for c in self._snapshot_clients():
-            c.shutdown()
-        for c in self._snapshot_clients():
+        for c in dropped:
             c.reader.join(timeout=5.0)
-        with self.device.lock:
-            self.device.reboot(time.monotonic() + down)
+        self._count("restarts")
 
     # -- queries
     def _count(self, key: str, n: int = 1) -> None:

@@ -61,8 +61,8 @@ def test_scan_schedule_is_absolute():
     assert [x.time_since_startup_us for x in scans[2:5]] == [40000, 60000, 80000]
     # far behind (a paused process): measured scans are skipped, not burst out
     before = dev.run_index
-    result = dev.tick(due[-1] + 1.0)
-    assert dev.run_index - before >= 50 and len(result.deliveries) <= 2
+    result = dev.tick(due[-1] + 2.0)
+    assert dev.run_index - before >= 100 and len(result.deliveries) <= 2
 
 
 def test_device_faults_fire_on_device_scans():
