@@ -30,6 +30,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass
 
+import msgpack
 import zenoh
 
 from service.config import SensorSettings
@@ -77,6 +78,87 @@ class FaultResult:
     recovered: bool
     fired: int
     error: str | None
+    #: scans missing between the scan messages received, by the device's 16-bit scan counter (a
+    #: counter that went back is a device restart: its gap is counted from the arrival times)
+    counter_lost: int = 0
+    counter_restarts: int = 0
+    #: what the driver did over the measured window: (state, seconds) runs in order, sampled
+    #: every 5 ms from the driver's stats (streaming, backoff, connecting, configuring, ...)
+    states: tuple[tuple[str, float], ...] = ()
+    #: the same from starting the pipeline to the first lines (start-up faults show here)
+    startup_states: tuple[tuple[str, float], ...] = ()
+    #: the driver's counters at the end (sopas_errors, connects, device_restarts, ...)
+    source_stats: dict[str, object] | None = None
+
+    def state_seconds(self) -> dict[str, float]:
+        """Total seconds per driver state over the window."""
+        out: dict[str, float] = {}
+        for state, sec in self.states:
+            out[state] = out.get(state, 0.0) + sec
+        return out
+
+    def story(self) -> str:
+        """The state runs as text, e.g. ``streaming 1.02 > backoff 0.09 > ... > streaming 4.1``."""
+        return " > ".join(f"{st} {sec:.2f}" for st, sec in self.states)
+
+    def startup_story(self) -> str:
+        return " > ".join(f"{st} {sec:.2f}" for st, sec in self.startup_states)
+
+
+class StateSampler:
+    """Samples ``pipeline.source.stats.state`` every ``period`` s in a thread; :meth:`runs`
+    gives the (state, seconds) runs between two monotonic times."""
+
+    def __init__(self, pipeline: object, period: float = 0.005) -> None:
+        self._pipeline = pipeline
+        self._period = period
+        self._samples: list[tuple[float, str]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="state sampler", daemon=True)
+
+    def __enter__(self) -> StateSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self._period):
+            source = getattr(self._pipeline, "source", None)
+            stats = getattr(source, "stats", None) if source is not None else None
+            state = str(getattr(stats, "state", "opening")) if stats is not None else "opening"
+            self._samples.append((time.monotonic(), state))
+
+    def runs(self, t0: float, t1: float) -> tuple[tuple[str, float], ...]:
+        out: list[list[object]] = []
+        prev = t0
+        for t, state in list(self._samples):
+            if t < t0:
+                continue
+            if t > t1:
+                break
+            if out and out[-1][0] == state:
+                out[-1][1] = float(out[-1][1]) + (t - prev)  # type: ignore[arg-type]
+            else:
+                out.append([state, t - prev])
+            prev = t
+        return tuple((str(a), float(b)) for a, b in out)  # type: ignore[arg-type]
+
+
+def counter_loss(scans: list[tuple[float, int]]) -> tuple[int, int]:
+    """``(lost, restarts)`` from ``(arrival s, scan_counter)`` pairs in arrival order."""
+    lost = restarts = 0
+    period = 1.0 / RATE_HZ
+    for (ta, a), (tb, b) in itertools.pairwise(scans):
+        d = (b - a) % 65536
+        if d == 0 or d >= 32768:
+            restarts += 1
+            lost += max(0, round((tb - ta) / period) - 1)
+        else:
+            lost += d - 1
+    return lost, restarts
 
 
 def _free_port() -> int:
@@ -108,10 +190,20 @@ def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) ->
             arrivals.append(time.monotonic())
         first.set()
 
+    counters: list[tuple[float, int]] = []  # (arrival, device scan counter) of scan messages
+
+    def on_scan(sample: zenoh.Sample) -> None:
+        c = int(msgpack.unpackb(sample.payload.to_bytes(), raw=False)["scan_counter"])
+        with lock:
+            counters.append((time.monotonic(), c))
+
     client.declare_subscriber("scanseg/fm/lines", zenoh.handlers.Callback(on_lines))
+    client.declare_subscriber("scanseg/fm/scan", zenoh.handlers.Callback(on_scan))
     sensor = SensorSettings(name="fm", url=f"tcp://127.0.0.1:{fs.ports[0]}", dialect="auto")
     pipeline = build_pipeline(daemon, sensor, allow_config_writes=False)
+    sampler = StateSampler(pipeline)
     try:
+        sampler.__enter__()
         started = time.monotonic()
         pipeline.start()
         if not first.wait(warmup_timeout):
@@ -126,6 +218,7 @@ def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) ->
         t1 = time.monotonic()
         status = pipeline.status()
     finally:
+        sampler.__exit__()
         pipeline.stop(timeout=2.0)
         client.close()
         daemon.close()
@@ -133,6 +226,8 @@ def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) ->
         fs.close()
     with lock:
         window = [t for t in arrivals[start_index:] if t <= t1]
+        scans = [(t, c) for t, c in counters if t0 <= t <= t1]
+    counter_lost, restarts = counter_loss(scans)
     times = [t0, *window, t1]
     gaps = [b - a for a, b in itertools.pairwise(times)]
     period = 1.0 / RATE_HZ
@@ -158,6 +253,11 @@ def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) ->
         recovered=bool(window) and window[-1] > t1 - 1.0,
         fired=fired,
         error=status.error,
+        counter_lost=counter_lost,
+        counter_restarts=restarts,
+        states=sampler.runs(t0, t1),
+        startup_states=sampler.runs(started, window_start),
+        source_stats=dict(src),
     )
 
 

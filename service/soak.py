@@ -13,7 +13,14 @@ descriptors (``/proc/<pid>``) and prints a progress line; at the end a summary:
 
 ``ok`` is true when nothing was lost, threads and file descriptors did not grow and RSS grew by
 less than ``--rss-tolerance-mb`` (default 8) after the first interval. Issue 5's figures: 600 s
-as a benchmark, 60 s in CI (``tests/service/test_soak.py``, marked slow).
+as a benchmark, 60 s in CI (``tests/service/test_soak.py``, marked slow; 15 s in the suite).
+
+``scanseg bench soak --faults [--fault-duration S] [--only NAME] [--json]`` prints the fault
+matrix instead: one row per fake-sensor fault of :data:`service.faultmatrix.FAULTS` (the serve
+pipeline in this process, the fake sensor on loopback TCP, a zenoh subscriber): what the daemon
+did (the driver's states over the window, in order, with seconds; the start-up for faults at
+start-up), reconnects and corrupt-telegram counters, and the scans lost against the scans the
+outage cost.
 """
 
 from __future__ import annotations
@@ -46,6 +53,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--step", type=float, default=0.5, help="output step, deg")
     parser.add_argument("--rss-tolerance-mb", type=float, default=8.0)
     parser.add_argument("--json", action="store_true", help="one JSON object at the end")
+    parser.add_argument("--faults", action="store_true", help="print the fault matrix instead")
+    parser.add_argument("--fault-duration", type=float, default=6.0, metavar="S", help="per fault")
+    parser.add_argument("--only", action="append", metavar="FAULT", help="(repeatable)")
 
 
 def threads(pid: int) -> int:
@@ -174,7 +184,7 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
     window = [x for x in col.lines if t_start <= x.stamp < t_end]
     if not window or not samples:
         raise ScansegError("no lines message arrived during the soak")
-    lost, seq_gaps, counter_gaps = bench.loss(window, col.counters)
+    lost, seq_gaps, counter_gaps, counter_restarts = bench.loss(window, col.counters)
     lat = np.array([x.recv - x.stamp for x in window]) * 1e3
     t = np.array([s[0] for s in samples])
     rss = np.array([s[1] for s in samples], dtype=np.float64) / 2**20
@@ -191,6 +201,7 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
         "lost_scans": lost,
         "seq_gaps": seq_gaps,
         "scan_counter_gaps": counter_gaps,
+        "counter_restarts": counter_restarts,
         "latency_ms": {
             "p50": float(np.percentile(lat, 50)),
             "p99": float(np.percentile(lat, 99)),
@@ -221,7 +232,89 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
     return r
 
 
+_SHORT = {
+    "streaming": "stream",
+    "backoff": "backoff",
+    "connecting": "connect",
+    "configuring": "config",
+    "waiting_ready": "ready?",
+    "opening": "open",
+    "stopped": "stopped",
+}
+
+
+def _story(runs: Any, min_s: float = 0.0) -> str:
+    return " > ".join(f"{_SHORT.get(st, st)} {sec:.2f}" for st, sec in runs if sec >= min_s)
+
+
+def loss_bounded(r: Any, edge: int = 3) -> bool:
+    """The fault row lost only what the outage (or the damaged telegrams) cost: the scans missing
+    by the device scan counters fit in the delivery gaps (the outage) or the damaged telegrams,
+    plus the counted mailbox drops, and every scan lost at the subscriber is such a counter gap
+    (``edge`` scans for the window edges)."""
+    return bool(
+        r.counter_lost <= max(r.outage_scans, r.corrupt_telegrams) + r.mailbox_drops + edge
+        and r.lost <= r.counter_lost + edge
+    )
+
+
+def fault_matrix(names: list[str], duration: float, out: IO[str] = sys.stdout) -> list[Any]:
+    """Run and print the fault matrix (one :class:`~service.faultmatrix.FaultResult` per fault)."""
+    from service import faultmatrix
+
+    rows = []
+    print(
+        f"{'fault':<19}{'start s':>8}{'prod':>6}{'lost':>6}{'ctr':>5}{'mbox':>5}{'outage':>7}"
+        f"{'gap s':>7}{'reconn':>7}{'corrupt':>8}{'tmo':>5}  {'bounded':<8}end state  "
+        "what the driver did (state s, in order)",
+        file=out,
+        flush=True,
+    )
+    for name in names:
+        r = faultmatrix.run_fault(name, duration)
+        rows.append(r)
+        did = _story(r.states)
+        if r.startup_s > 0.6:
+            did = f"[start-up: {_story(r.startup_states, 0.005)}] {did}"
+        print(
+            f"{r.fault:<19}{r.startup_s:>8.2f}{r.produced:>6}{r.lost:>6}{r.counter_lost:>5}"
+            f"{r.mailbox_drops:>5}{r.outage_scans:>7}{r.longest_gap_s:>7.2f}{r.reconnects:>7}"
+            f"{r.corrupt_telegrams:>8}{r.timeouts:>5}  {'yes' if loss_bounded(r) else 'NO':<8}"
+            f"{r.state:<10} {did}",
+            file=out,
+            flush=True,
+        )
+    print(
+        "  prod: scans the device measured in the window; lost: prod - lines delivered; ctr: scans"
+        " missing by the device scan counters of the scan messages received; mbox: scans the"
+        " daemon dropped (counted in status); outage: scans due in delivery gaps > 3 periods;"
+        " bounded: ctr <= max(outage, corrupt) + mbox + 3 and lost <= ctr + 3; open: the driver's"
+        " start-up (connect, login, configure)",
+        file=out,
+    )
+    return rows
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.faults:
+        import logging
+        from dataclasses import asdict
+
+        logging.getLogger().setLevel(logging.ERROR)
+
+        from service import faultmatrix
+
+        names = args.only or list(faultmatrix.FAULTS)
+        unknown = [n for n in names if n not in faultmatrix.FAULTS]
+        if unknown:
+            raise ConfigError(f"unknown fault {unknown[0]!r}: use {', '.join(faultmatrix.FAULTS)}")
+        if args.json:
+            for name in names:
+                r = faultmatrix.run_fault(name, args.fault_duration)
+                print(json.dumps(asdict(r) | {"state_s": r.state_seconds()}), flush=True)
+        else:
+            fault_matrix(names, args.fault_duration)
+        return 0
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigError("--duration must be a positive number of seconds")
     if not args.json:
