@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from driver.errors import ConfigError
+from driver.errors import CaptureError, ConfigError
 
 from . import METHODS, make_segmenter
 
@@ -66,7 +66,12 @@ def scene_scans(
 
 def capture_scans(path: str) -> list[tuple[np.ndarray, np.ndarray]]:
     """The ``(ranges, angles)`` of every scan of a capture (read with :mod:`driver.captures`)."""
-    from driver.captures import read_capture
+    try:
+        from driver.captures import read_capture
+    except ModuleNotFoundError as exc:
+        raise CaptureError(
+            "this install cannot read captures (driver.captures is missing)"
+        ) from exc
 
     return [(s.ranges, s.angles) for s in read_capture(path)]
 

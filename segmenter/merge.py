@@ -83,6 +83,12 @@ def merge_adjacent(
         fit = None
         ok = np.zeros(n_lines - 1, dtype=bool)
         ok[jn[good]] = True
+        # a point in both (a shared split vertex) counts once in the merged line
+        shared = (ok & (last[:-1] == first[1:])).nonzero()[0] + 1
+        if shared.shape[0]:
+            m = m.copy()
+            px, py = pts.x[first[shared]], pts.y[first[shared]]
+            m[:, shared] -= np.stack((np.ones_like(px), px, py, px * px, px * py, py * py))
         starts = np.concatenate(([True], ~ok)).nonzero()[0]
         m = np.add.reduceat(m, starts, axis=1)
         first = np.minimum.reduceat(first, starts)

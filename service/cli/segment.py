@@ -18,7 +18,7 @@ import sys
 
 import numpy as np
 
-from driver.errors import ConfigError
+from driver.errors import CaptureError, ConfigError
 from segmenter import METHODS, make_segmenter
 
 NAME = "segment"
@@ -49,7 +49,12 @@ def decimation(native_step_rad: float, step_deg: float | None) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from driver.captures import read_capture
+    try:
+        from driver.captures import read_capture
+    except ModuleNotFoundError as exc:  # the capture readers are an optional part of the driver
+        raise CaptureError(
+            "this install cannot read captures (driver.captures is missing)"
+        ) from exc
 
     seg = make_segmenter(args.method, rng=args.seed)
     out = sys.stdout
