@@ -196,7 +196,7 @@ def test_dialect_change(make_sensor):
 
 
 def test_restart_keeps_only_what_mEEwriteall_saved(make_sensor):
-    fs = make_sensor(dialect="a", warmup=0.5, faults=["restart:after=25,down=0.1"])
+    fs = make_sensor(dialect="a", warmup=1.0, faults=["restart:after=25,down=0.1"])
     with RawClient(fs.ports[0]) as c:
         assert c.one_read(_stx("sMN SetAccessMode 3 F4724744")) == _stx("sAN SetAccessMode 1")
         assert c.one_read(_stx("sWN LocationName B saved place")) == _stx("sWA LocationName")

@@ -20,7 +20,7 @@ LOGIN = _stx("sMN SetAccessMode 03 F4724744")
 
 
 def test_stream_timing_fields_and_start_status(make_sensor):
-    fs = make_sensor(dialect="b", first_scan_delay=0.078, warmup=1.0)
+    fs = make_sensor(dialect="b", first_scan_delay=0.078, warmup=1.5)
     with RawClient(fs.ports[0]) as c:
         assert c.request(request_event("LMDscandata", True), Dialect.B).args == (1,)
         t_sea = time.monotonic()
