@@ -21,7 +21,9 @@ The oracle (:func:`check_case`), shared with ``tests/driver/test_cola_fuzz.py``:
   (``overbuffer`` finding); every ``--trace-every``-th case runs again under tracemalloc;
 - resync: every trailer frame is decoded byte for byte at its offset (``resync`` finding),
   except those lying inside a frame that began in the damage and claimed them (a corrupted LEN
-  whose XOR happens to match: counted as ``swallowed``, not a finding).
+  whose XOR happens to match, or whose declared end meets a header: ``swallowed``) and CoLa-A
+  frames inside the LEN of a stray CoLa-B header (the codec looks only for CoLa-B headers there,
+  cola-lms1xx.md 8.1: ``a_in_b_window``); both are counted, neither is a finding.
 """
 
 from __future__ import annotations
@@ -337,6 +339,7 @@ class Outcome:
     issues: Counter[str] = field(default_factory=Counter)
     findings: list[str] = field(default_factory=list)
     swallowed: int = 0
+    a_in_b_window: int = 0
     max_buffered: int = 0
     seconds: float = 0.0
 
@@ -405,10 +408,10 @@ def check_case(case: Case, role: Role = Role.MONITOR, max_buffer: int = MAX_BUFF
         if got.get(off) == frame:
             continue
         end = off + len(frame)
-        if any(a < end and off < b for a, b in claims) or (
-            not frame.startswith(b"\x02\x02") and any(a < end and off < b for a, b in b_windows)
-        ):
+        if any(a < end and off < b for a, b in claims):
             out.swallowed += 1
+        elif not frame.startswith(b"\x02\x02") and any(a < end and off < b for a, b in b_windows):
+            out.a_in_b_window += 1
         else:
             out.findings.append(f"resync: trailer frame at {off} not decoded")
     return out
@@ -461,6 +464,7 @@ class FuzzReport:
     by_mutator: Counter[str] = field(default_factory=Counter)
     findings: list[tuple[int, str, str]] = field(default_factory=list)  # (case, mutator, what)
     swallowed: int = 0
+    a_in_b_window: int = 0
     max_buffered: int = 0
     max_case_s: float = 0.0
     peak_traced_bytes: int = 0
@@ -479,6 +483,7 @@ class FuzzReport:
             "findings": len(self.findings),
             "first_findings": [list(f) for f in self.findings[:20]],
             "swallowed_trailer_frames": self.swallowed,
+            "cola_a_trailer_frames_in_b_window": self.a_in_b_window,
             "max_buffered": self.max_buffered,
             "max_buffer": MAX_BUFFER,
             "max_case_ms": self.max_case_s * 1e3,
@@ -520,6 +525,7 @@ def fuzz(
         rep.issues.update(o.issues)
         rep.by_mutator[case.mutator] += 1
         rep.swallowed += o.swallowed
+        rep.a_in_b_window += o.a_in_b_window
         rep.max_buffered = max(rep.max_buffered, o.max_buffered)
         rep.max_case_s = max(rep.max_case_s, o.seconds)
         rep.findings.extend((i, case.mutator, f) for f in o.findings)
@@ -579,8 +585,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"  max buffered {r['max_buffered']} B (bound {MAX_BUFFER}); slowest case "
           f"{r['max_case_ms']:.1f} ms; peak traced memory {r['peak_traced_mb']:.2f} MB "
           f"over {r['traced_cases']} cases")  # fmt: skip
-    print(f"  trailer frames swallowed by a damaged frame (XOR matched by chance): "
-          f"{r['swallowed_trailer_frames']}")  # fmt: skip
+    print(f"  trailer frames inside a frame that began in the damage (its LEN claimed them, its XOR"
+          f" matched or a header followed its end): {r['swallowed_trailer_frames']}; CoLa-A trailer"
+          f" frames inside a stray CoLa-B header's LEN (only CoLa-B is looked for there): "
+          f"{r['cola_a_trailer_frames_in_b_window']}")  # fmt: skip
     print(f"  findings: {r['findings']}")
     for i, mut, what in rep.findings[:20]:
         print(f"    case {i} ({mut}, replay: --seed {args.seed} case {i}): {what}")
