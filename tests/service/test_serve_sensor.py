@@ -60,7 +60,7 @@ def test_lines_for_every_scan_over_tcp(procs, client_factory, fake_sensor):
     st = schema.unpack_status(col.of("lms/status")[-1][1])
     assert st.device is not None and st.device["dialect"] in ("A", "B")
     assert st.device["scan_frequency_hz"] == 50.0 and st.device["resolution_deg"] == 0.5
-    assert st.config["url"] == url and st.state in ("streaming", "stopped")
+    assert st.config["url"] == url and st.scans_in >= 50
 
 
 def test_disconnects_are_survived_and_counted(procs, client_factory, fake_sensor):
