@@ -223,37 +223,65 @@ def merge_collinear(walls: np.ndarray, tol: float = 1e-6) -> np.ndarray:
     """Join segments that lie on one line and touch or overlap into one segment.
 
     Two pieces of one straight wall are one wall to a LIDAR, so ground truth must not split them.
-    ``walls`` ``(M, 2, 2)`` m; the result keeps first-seen order. ``tol`` in m (and rad-ish).
+    ``walls`` ``(M, 2, 2)`` m; ``tol`` in m. A merged wall takes the place and the direction of
+    its first piece; the others keep their order. Collinear pairs are found with numpy in blocks
+    of rows, so maps of thousands of segments load quickly.
     """
-    segs = [w.copy() for w in np.asarray(walls, dtype=np.float64)]
-    changed = True
-    while changed:
-        changed = False
-        i = 0
-        while i < len(segs):
-            j = i + 1
-            while j < len(segs):
-                merged = _try_merge(segs[i], segs[j], tol)
-                if merged is not None:
-                    segs[i] = merged
-                    del segs[j]
-                    changed = True
-                else:
-                    j += 1
-            i += 1
-    return np.array(segs, dtype=np.float64).reshape(-1, 2, 2)
+    w = np.asarray(walls, dtype=np.float64).reshape(-1, 2, 2)
+    m = w.shape[0]
+    if m < 2:
+        return w.copy()
+    p = w[:, 0]
+    d = w[:, 1] - p
+    length = np.hypot(d[:, 0], d[:, 1])
+    u = d / length[:, None]
+    nrm = np.stack([-u[:, 1], u[:, 0]], axis=1)
+    parent = np.arange(m)
 
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = int(parent[i])
+        return i
 
-def _try_merge(a: np.ndarray, b: np.ndarray, tol: float) -> np.ndarray | None:
-    d = a[1] - a[0]
-    length = math.hypot(d[0], d[1])
-    u = d / length
-    n = np.array([-u[1], u[0]])
-    if abs(float((b[0] - a[0]) @ n)) > tol or abs(float((b[1] - a[0]) @ n)) > tol:
-        return None
-    ta = (0.0, length)
-    tb = sorted((float((b[0] - a[0]) @ u), float((b[1] - a[0]) @ u)))
-    if tb[0] > ta[1] + tol or tb[1] < ta[0] - tol:
-        return None
-    lo, hi = min(ta[0], tb[0]), max(ta[1], tb[1])
-    return np.array([a[0] + lo * u, a[0] + hi * u])
+    block = max(1, (1 << 20) // m)
+    for r0 in range(0, m, block):
+        rows = slice(r0, min(m, r0 + block))
+        # distances of both ends of every segment j from the line of segment i: (rows, m)
+        d0 = np.einsum("ik,ijk->ij", nrm[rows], w[None, :, 0] - p[rows, None])
+        d1 = np.einsum("ik,ijk->ij", nrm[rows], w[None, :, 1] - p[rows, None])
+        ii, jj = np.nonzero((np.abs(d0) <= tol) & (np.abs(d1) <= tol))
+        for i, j in zip((ii + r0).tolist(), jj.tolist(), strict=True):
+            if i < j:
+                ri, rj = find(i), find(j)
+                if ri != rj:
+                    parent[max(ri, rj)] = min(ri, rj)
+    groups: dict[int, list[int]] = {}
+    for i in range(m):
+        groups.setdefault(find(i), []).append(i)
+    pieces: list[tuple[int, np.ndarray]] = []  # (first member index, segment)
+    for members in groups.values():
+        if len(members) == 1:
+            pieces.append((members[0], w[members[0]].copy()))
+            continue
+        k = members[0]
+        origin, axis = p[k], u[k]
+        spans = []
+        for i in members:
+            a, b = float((w[i, 0] - origin) @ axis), float((w[i, 1] - origin) @ axis)
+            spans.append((min(a, b), max(a, b), i))
+        spans.sort()
+        runs: list[tuple[float, float, list[int]]] = []
+        for a, b, i in spans:
+            if runs and a <= runs[-1][1] + tol:
+                lo, hi, group = runs[-1]
+                runs[-1] = (lo, max(hi, b), [*group, i])
+            else:
+                runs.append((a, b, [i]))
+        for lo, hi, group in runs:
+            if len(group) == 1:  # nothing joined: the segment as it was
+                pieces.append((group[0], w[group[0]].copy()))
+            else:
+                pieces.append((min(group), np.array([origin + lo * axis, origin + hi * axis])))
+    pieces.sort(key=lambda t: t[0])
+    return np.array([seg for _, seg in pieces], dtype=np.float64).reshape(-1, 2, 2)

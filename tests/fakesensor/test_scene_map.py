@@ -126,6 +126,22 @@ def test_collinear_touching_walls_are_joined():
     assert b.build().n_walls == 2
 
 
+def test_collinear_joining_scales_to_big_maps():
+    # 40 lines of 50 touching 1 m pieces, shuffled, some reversed; plus 500 stray segments
+    rng = np.random.default_rng(3)
+    pieces = [
+        [[x, 2.0 * y], [x + 1.0, 2.0 * y]][:: 1 if (x + y) % 3 else -1]
+        for y in range(40)
+        for x in range(50)
+    ]
+    stray = rng.uniform(0.1, 0.9, size=(500, 2, 2)) + rng.integers(0, 40, (500, 1, 1)) * 2.0
+    walls = np.concatenate([np.array(pieces, dtype=float), stray])[rng.permutation(2500)]
+    out = merge_collinear(walls)
+    assert out.shape[0] == 40 + 500
+    lengths = np.sort(np.hypot(*(out[:, 1] - out[:, 0]).T))
+    np.testing.assert_allclose(lengths[-40:], 50.0)
+
+
 def test_interpolate_path():
     a, b = Pose(0, 0, 0), Pose(1, 0, math.pi / 2)
     open_ = interpolate_path([a, b], spacing=0.1, loop="open")
