@@ -75,6 +75,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--method", default="hybrid", help="segmentation method (default hybrid)")
     parser.add_argument(
+        "--dialect",
+        choices=("a", "b"),
+        default="a",
+        help="the fake sensor's CoLa dialect (default a, the LMS100's factory setting)",
+    )
+    parser.add_argument(
         "--sensor",
         metavar="URL",
         default=None,
@@ -263,10 +269,11 @@ def _stop(p: subprocess.Popen[bytes], timeout: float = 5.0) -> float:
 
 
 def _start_fakesensor(
-    frequency: float, resolution: float, stderr: IO[bytes]
+    frequency: float, resolution: float, dialect: str, stderr: IO[bytes]
 ) -> tuple[subprocess.Popen[bytes], int]:
     """``scanseg fakesensor --port 0``; its port from the line it prints once it listens."""
     argv = ["fakesensor", "--port", "0", "--walk", "--warmup", "0.2", "--spinup", "0.2"]
+    argv += ["--dialect", dialect]
     argv += ["--frequency", f"{frequency:g}", "--resolution", f"{resolution:g}"]
     proc = _scanseg(argv, subprocess.PIPE, stderr)
     assert proc.stdout is not None
@@ -305,7 +312,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         fake = None
         url = args.sensor
         if url is None:
-            fake, port = _start_fakesensor(args.frequency, args.resolution, fake_err)
+            fake, port = _start_fakesensor(args.frequency, args.resolution, args.dialect, fake_err)
             url = f"tcp://127.0.0.1:{port}"
         ep = f"tcp/127.0.0.1:{_free_port()}"
         argv = ["serve", "--sensor", url, "--listen", ep, "--step", f"{args.step:g}"]
@@ -376,7 +383,9 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     beams = round(270.0 / args.step) + 1
     result: dict[str, Any] = {
         "kind": "pipeline",
-        "sensor": url if args.sensor is not None else "scanseg fakesensor (office, walked)",
+        "sensor": url
+        if args.sensor is not None
+        else f"scanseg fakesensor (office, walked, CoLa-{args.dialect.upper()})",
         "frequency_hz": args.frequency,
         "step_deg": args.step,
         "beams": beams,
