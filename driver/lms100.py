@@ -382,13 +382,23 @@ class Lms100:
         elif kwargs:
             config = replace(config, **kwargs)
         sensor = cls(config, trace=trace, on_bytes=on_bytes, rng=rng)
-        try:
-            with sensor._io:
-                sensor._attempt()
-        except BaseException:
-            sensor.close()
-            raise
+        sensor.connect()
         return sensor
+
+    def connect(self) -> None:
+        """The first connection + start-up attempt (what :meth:`open` does after construction).
+
+        Build with ``Lms100(config)`` and call this in the acquisition thread when another
+        thread must be able to :meth:`stop` a start-up that is still waiting (for a sensor that
+        is spinning up, say); the start-up then ends within about 0.1 s.
+        """
+        try:
+            with self._io:
+                if self._session is None and not self._closed and not self._stop.is_set():
+                    self._attempt()
+        except BaseException:
+            self.close()
+            raise
 
     def __enter__(self) -> Self:
         return self
@@ -483,8 +493,11 @@ class Lms100:
             return None
         try:
             return self._read_scan()
-        except FATAL_ERRORS:
+        except FATAL_ERRORS as exc:
+            self._last_error = f"{type(exc).__name__}: {exc}"
             self._teardown(clean=False)
+            self._state = "stopped"
+            self._stop.set()
             raise
         except (ScansegError, OSError) as exc:
             self._fail(exc)
@@ -498,8 +511,10 @@ class Lms100:
         try:
             self._connect()
         except FATAL_ERRORS as exc:
-            self._last_error = str(exc)
+            self._last_error = f"{type(exc).__name__}: {exc}"
             self._teardown(clean=False)
+            self._state = "stopped"
+            self._stop.set()
             raise
         except (ScansegError, OSError) as exc:
             self._fail(exc)

@@ -542,3 +542,23 @@ def test_serial_line_gets_a_fitting_output_interval(caplog):
             assert st.lost_scans == 0
         finally:
             bridge.close()
+
+
+def test_stop_during_a_long_start_up():
+    with ScriptedDevice(measuring=False, ready_delay_s=60) as dev:
+        sensor = Lms100(cfg(dev, ready_timeout_s=30))
+        threading.Timer(0.3, sensor.stop).start()
+        t0 = time.monotonic()
+        sensor.connect()  # waits for SCdevicestate 1 until stopped
+        assert time.monotonic() - t0 < 3
+        assert list(sensor.scans()) == []
+        sensor.close()
+        assert sensor.stats.state == "stopped"
+
+
+def test_fatal_error_in_scans_leaves_state_stopped():
+    with ScriptedDevice(password="secret") as dev:
+        sensor = Lms100(cfg(dev))
+        with pytest.raises(AccessDeniedError):
+            sensor.connect()
+        assert sensor.stats.state == "stopped" and "AccessDenied" in sensor.stats.last_error
