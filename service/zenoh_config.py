@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 import zenoh
 
-from driver.errors import ConfigError
+from driver.errors import ConfigError, ScansegError
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client", "router")
@@ -106,15 +106,24 @@ def build_config(settings: ZenohSettings, role: Role) -> zenoh.Config:
 
 
 def open_session(settings: ZenohSettings, role: Role) -> zenoh.Session:
-    """Open the one session of a process; a failure to open is a :class:`ConfigError` when
-    the endpoints are unusable (e.g. the listen port is taken)."""
+    """Open the one session of a process. Bad settings raise :class:`ConfigError` (exit status
+    2); a session zenoh cannot open (the listen port is taken, a TLS file is unreadable) raises
+    :class:`ZenohOpenError` (exit status 1)."""
     conf = build_config(settings, role)
     try:
         return zenoh.open(conf)
     except zenoh.ZError as exc:
-        raise ConfigError(
-            f"cannot open the zenoh session ({settings.describe(role)}): {exc}"
-        ) from exc
+        where = settings.describe(role)
+        hint = (
+            "; is another scanseg serve running? pick another endpoint with --listen"
+            if role == "serve" and not settings.file
+            else ""
+        )
+        raise ZenohOpenError(f"cannot open the zenoh session ({where}): {exc}{hint}") from exc
+
+
+class ZenohOpenError(ScansegError):
+    """zenoh could not open the session (a runtime failure, not bad usage)."""
 
 
 def add_zenoh_arguments(parser: Any, role: Role) -> None:

@@ -157,3 +157,12 @@ def test_usage_errors_exit_2_with_one_line(procs):
         _, err = p.popen.communicate(timeout=30)
         assert p.popen.returncode == 2, (argv, err)
         assert err.startswith("error: ") and err.count("\n") == 1, err
+
+
+def test_taken_listen_port_is_a_runtime_error_with_a_hint(procs, daemon_session):
+    _, ep = daemon_session  # this endpoint is taken by the fixture's session
+    p = procs("serve", "--sensor", SYNTH, "--listen", ep)
+    _, err = p.popen.communicate(timeout=30)
+    assert p.popen.returncode == 1, err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("error: cannot open the zenoh session") and "--listen" in last
