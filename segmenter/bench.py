@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from driver.errors import CaptureError, ConfigError
+from driver.errors import ConfigError
 
 from . import METHODS, make_segmenter
 
@@ -65,15 +65,11 @@ def scene_scans(
 
 
 def capture_scans(path: str) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The ``(ranges, angles)`` of every scan of a capture (read with :mod:`driver.captures`)."""
-    try:
-        from driver.captures import read_capture
-    except ModuleNotFoundError as exc:
-        raise CaptureError(
-            "this install cannot read captures (driver.captures is missing)"
-        ) from exc
+    """The ``(ranges, angles)`` of every scan of a capture (see
+    :func:`service.cli.segment.capture_scans`)."""
+    from service.cli.segment import capture_scans as scans_of
 
-    return [(s.ranges, s.angles) for s in read_capture(path)]
+    return [(r, a) for r, a, _ in scans_of(path)]
 
 
 def time_scans(
