@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import time
 
 import msgpack
@@ -166,3 +167,15 @@ def test_taken_listen_port_is_a_runtime_error_with_a_hint(procs, daemon_session)
     assert p.popen.returncode == 1, err
     last = err.strip().splitlines()[-1]
     assert last.startswith("error: cannot open the zenoh session") and "--listen" in last
+
+
+def test_sigint_stops_as_cleanly_as_sigterm(procs, client_factory):
+
+    p, ep = start_serve(procs, "--sensor", SYNTH, "--name", "ctrlc")
+    _, col = watch(client_factory, ep)
+    assert col.wait_for(lambda c: ("scanseg/ctrlc/alive", "up") in c.alive, 20)
+    t0 = time.monotonic()
+    p.popen.send_signal(signal.SIGINT)
+    p.popen.wait(2.0)
+    assert time.monotonic() - t0 < 2.0 and p.popen.returncode == 0
+    assert col.wait_for(lambda c: ("scanseg/ctrlc/alive", "down") in c.alive, 10)
