@@ -138,6 +138,8 @@ class ColaChannel:
         self._answer: Telegram | None = None
         self._answer_time = 0.0
         self._closed_error: TransportClosedError | None = None
+        self._issue_log_at = 0.0
+        self._issues_unlogged = 0
 
     # --- I/O ------------------------------------------------------------------------------
 
@@ -180,12 +182,7 @@ class ColaChannel:
                 self.on_telegram(ev, now)
             if isinstance(ev, ProtocolIssue):
                 self.stats.protocol_issues += 1
-                log.warning(
-                    "corrupt data from the sensor at byte %d (%d bytes skipped): %s",
-                    ev.offset,
-                    ev.length,
-                    ev.error,
-                )
+                self._log_issue(ev)
                 continue
             if ev.kind == "sSN":
                 self.stats.events += 1
@@ -208,6 +205,27 @@ class ColaChannel:
                 ev.command,
                 f"waiting for {req.command}" if req is not None else "no request outstanding",
             )
+
+    def _log_issue(self, ev: ProtocolIssue) -> None:
+        """A warning per corrupt stretch, at most one per second (a noisy line would flood)."""
+        now = self.clock()
+        if now < self._issue_log_at:
+            self._issues_unlogged += 1
+            return
+        more = (
+            f" (+{self._issues_unlogged} more since the last report)"
+            if self._issues_unlogged
+            else ""
+        )
+        log.warning(
+            "corrupt data from the sensor at byte %d (%d bytes skipped): %s%s",
+            ev.offset,
+            ev.length,
+            ev.error,
+            more,
+        )
+        self._issues_unlogged = 0
+        self._issue_log_at = now + 1.0
 
     # --- requests ---------------------------------------------------------------------------
 
