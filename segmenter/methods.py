@@ -2,6 +2,26 @@
 
 All share one API: ``segmenter(ranges, angles) -> list[Line]`` with ``ranges`` ``(N,)`` m (NaN =
 no echo) and ``angles`` ``(N,)`` rad in the sensor frame.
+
+The hybrid, step by step (every step vectorised over the whole scan; parameters in
+:class:`~segmenter.params.Params`):
+
+1. valid beams to points; runs of consecutive valid beams, cut where the gap exceeds the
+   adaptive breakpoint distance (grows with range and beam spacing, ``gap_lambda_deg``);
+   lone points between two runs (spurious returns, mixed pixels at depth edges) are dropped and
+   the runs rejoined; runs of two or more points stay (real occluders: posts, chair legs);
+2. a point at a run's end that is off the run's line is trimmed;
+3. recursive split at the point farthest from the chord, robust: only where at least two
+   adjacent points on the same side exceed ``d_max + d_max_per_m * r``;
+4. RANSAC inside each split subset (``m = log(1 - s) / log(1 - (1 - e)^2)`` pairs, all subsets
+   scored as one array), lines of at least ``n_min`` inliers within ``eps + eps_per_m * r``,
+   refitted by total least squares, removed, repeated;
+5. corners settled (points go to the line on their side of the intersection), a split vertex
+   kept only in the nearer line;
+6. merge of beam-order neighbours across small gaps (chi-square on ``(rho, alpha)``), never
+   across an occluder;
+7. lines grown over isolated points that continue them (far ends of grazing walls);
+8. total least squares fit, endpoints the projections of the extreme inliers.
 """
 
 from __future__ import annotations
@@ -24,8 +44,6 @@ from .ransac import ransac_groups, sequential_ransac
 from .split import concat_ranges, split
 
 METHODS: tuple[str, ...] = ("hybrid", "split", "split-merge", "ransac")
-
-_EMPTY_COV = np.zeros((2, 2))
 
 
 class Segmenter(Protocol):
@@ -201,7 +219,7 @@ class _Base:
 
 
 class HybridSegmenter(_Base):
-    """The paper's split + RANSAC, with the robust split rule, isolated-point rejection, merge."""
+    """The paper's split + RANSAC made robust (see the module docstring for the steps)."""
 
     method = "hybrid"
 
