@@ -62,6 +62,7 @@ class _Base:
         self.rng = rng
         self._cache = GeometryCache()
         self._lam = math.radians(params.gap_lambda_deg)
+        self._scaled: dict[float, tuple[int, int]] = {}
 
     def __repr__(self) -> str:
         return f"make_segmenter({self.method!r}, params={self.params!r})"
@@ -80,8 +81,20 @@ class _Base:
             isolated_max=isolated,
         )
 
+    def _counts(self, step: float) -> tuple[int, int]:
+        """``(n_min, merge_gap_beams)`` scaled to the beam step ``step`` (rad), cached."""
+        got = self._scaled.get(step)
+        if got is None:
+            p = self.params
+            got = (
+                scaled_count(p.n_min, step, p.n_min_floor),
+                scaled_count(p.merge_gap_beams, step, 1),
+            )
+            self._scaled[step] = got
+        return got
+
     def _n_min(self, pts: Points) -> int:
-        return scaled_count(self.params.n_min, pts.step, self.params.n_min_floor)
+        return self._counts(pts.step)[0]
 
     def _merge(
         self, pts: Points, m: np.ndarray, first: np.ndarray, last: np.ndarray
@@ -93,7 +106,7 @@ class _Base:
             last,
             pts,
             chi2=p.merge_chi2,
-            gap_beams=scaled_count(p.merge_gap_beams, pts.step, 1),
+            gap_beams=self._counts(pts.step)[1],
             gap=p.merge_gap,
             lam=self._lam,
             sigma_min=p.sigma_min,
@@ -309,7 +322,7 @@ class RansacSegmenter(_Base):
         if pts.x.shape[0] < n_min:
             return []
         eps = p.eps + p.eps_per_m * pts.r
-        gap_beams = scaled_count(p.merge_gap_beams, pts.step, 1)
+        gap_beams = self._counts(pts.step)[1]
 
         def piece_breaks(c: np.ndarray) -> np.ndarray:
             b = breaks(pts.x[c], pts.y[c], pts.r[c], pts.theta[c], self._lam, p.gap_sigma)
