@@ -286,7 +286,9 @@ def fault_matrix(names: list[str], duration: float, out: IO[str] = sys.stdout) -
         )
     print(
         "  prod: scans the device measured in the window; lost: prod - lines delivered; ctr: scans"
-        " missing by the device scan counters of the scan messages received; mbox: scans the"
+        " missing by the device scan counters of the scan messages received (the device counts"
+        " from 0 again at each measurement start, i.e. after a reconnect: that gap is counted"
+        " from the arrival times); mbox: scans the"
         " daemon dropped (counted in status); outage: scans due in delivery gaps > 3 periods;"
         " bounded: ctr <= max(outage, corrupt) + mbox + 3 and lost <= ctr + 3; open: the driver's"
         " start-up (connect, login, configure)",
