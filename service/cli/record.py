@@ -1,20 +1,31 @@
-"""``scanseg record --sensor URL --out FILE [--count N | --duration S]``: record a sensor session.
+"""``scanseg record --sensor URL --out FILE [--mcap FILE] [--count N | --duration S]``.
+
+Records a sensor session.
 
 The driver runs the normal start-up (login, configuration, streaming) and every chunk of bytes
 read from and written to the sensor goes into a scanseg recording (:mod:`driver.recording`) with
 its host time, so ``scanseg decode``, ``scanseg segment`` and the fake sensor's ``--replay`` read
-it back. Reconnects are recorded too. A progress line on stderr says how far it got. Ctrl-C ends
+it back. Reconnects are recorded too. ``--mcap FILE`` also (or instead) writes an MCAP file of the
+scans and their lines (segmented with ``--method``, default hybrid) that the Foxglove app opens;
+it needs the ``[foxglove]`` extra. A progress line on stderr says how far it got. Ctrl-C ends
 the recording cleanly (the file is complete up to that point; exit status 0).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
-from typing import TextIO
+from pathlib import Path
+from typing import TYPE_CHECKING, TextIO
 
 from driver.errors import ConfigError, TransportError
+
+if TYPE_CHECKING:
+    from driver.lms100 import DriverConfig
+    from segmenter import Segmenter
+    from service.foxglove import McapRecorder
 
 NAME = "record"
 HELP = "record the sensor's telegrams with receive timestamps"
@@ -22,7 +33,11 @@ HELP = "record the sensor's telegrams with receive timestamps"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sensor", required=True, help="tcp://HOST[:PORT] or serial://DEVICE...")
-    parser.add_argument("--out", required=True, help="recording file to write")
+    parser.add_argument("--out", default=None, help="recording file to write")
+    parser.add_argument(
+        "--mcap", default=None, help="also write scans and lines to this MCAP file (Foxglove)"
+    )
+    parser.add_argument("--method", default="hybrid", help="segmentation method for --mcap")
     stop = parser.add_mutually_exclusive_group()
     stop.add_argument("--count", type=int, default=None, help="stop after N scans")
     stop.add_argument("--duration", type=float, default=None, help="stop after S seconds")
@@ -62,19 +77,34 @@ class _Progress:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from driver.lms100 import DriverConfig, Lms100
-    from driver.recording import RecordingWriter
-
     if args.count is not None and args.count < 1:
         raise ConfigError("--count must be at least 1")
     if args.duration is not None and not args.duration > 0:
         raise ConfigError("--duration must be positive")
-    out = Path(args.out)
-    if out.exists() and not args.force:
-        raise ConfigError(f"{out} exists (use --force to overwrite)")
-    cfg = DriverConfig(
+    if args.out is None and args.mcap is None:
+        raise ConfigError("give --out FILE (recording), --mcap FILE, or both")
+    for name in (args.out, args.mcap):
+        if name is not None and Path(name).exists() and not args.force:
+            raise ConfigError(f"{name} exists (use --force to overwrite)")
+    mcap = None
+    segment = None
+    if args.mcap is not None:
+        from segmenter import make_segmenter
+        from service.foxglove import McapRecorder
+
+        segment = make_segmenter(args.method)
+        mcap = McapRecorder(args.mcap, overwrite=args.force)
+    try:
+        return _record(args, _driver_config(args), mcap, segment)
+    finally:
+        if mcap is not None:
+            mcap.close()
+
+
+def _driver_config(args: argparse.Namespace) -> DriverConfig:
+    from driver.lms100 import DriverConfig
+
+    return DriverConfig(
         url=args.sensor,
         dialect=args.dialect,
         password=args.password,
@@ -83,11 +113,25 @@ def run(args: argparse.Namespace) -> int:
         rssi=args.rssi,
         mode=args.mode,
     )
+
+
+def _record(
+    args: argparse.Namespace,
+    cfg: DriverConfig,
+    mcap: McapRecorder | None,
+    segment: Segmenter | None,
+) -> int:
+    from driver.lms100 import Lms100
+    from driver.recording import RecordingWriter
+
+    out = Path(args.out) if args.out is not None else None
     meta = {"sensor": args.sensor, "dialect": args.dialect, "recorder": "scanseg record"}
     scans = 0
-    with RecordingWriter(out, meta) as writer:
+    with RecordingWriter(out, meta) if out is not None else contextlib.nullcontext() as writer:
 
         def on_bytes(direction: str, data: bytes, t: float) -> None:
+            if writer is None:
+                return
             if direction == "tx":
                 data = _redact_login(data)
             writer.write("device" if direction == "rx" else "client", data, round(t * 1e9))
@@ -99,9 +143,11 @@ def run(args: argparse.Namespace) -> int:
                 raise TransportError(f"{args.sensor}: {sensor.stats.last_error}")
             deadline = None if args.duration is None else time.monotonic() + args.duration
             try:
-                for _ in sensor.scans():
+                for scan in sensor.scans():
                     scans += 1
-                    progress.show(scans, writer.bytes)
+                    if mcap is not None and segment is not None:
+                        mcap.publish(scan, segment(scan.ranges, scan.angles), scans)
+                    progress.show(scans, writer.bytes if writer is not None else 0)
                     if args.count is not None and scans >= args.count:
                         break
                     if deadline is not None and time.monotonic() >= deadline:
@@ -110,10 +156,12 @@ def run(args: argparse.Namespace) -> int:
                 pass
         finally:
             sensor.close()  # the clean stop's bytes are recorded too
-            progress.show(scans, writer.bytes, final=True)
+            progress.show(scans, writer.bytes if writer is not None else 0, final=True)
     st = sensor.stats
+    what = [str(p) for p in (out, args.mcap) if p is not None]
+    size = f"{writer.records} records, {writer.bytes} bytes " if writer is not None else ""
     print(
-        f"{out}: {scans} scans, {writer.records} records, {writer.bytes} bytes "
+        f"{' + '.join(what)}: {scans} scans, {size}"
         f"(reconnects {st.reconnects}, lost {st.lost_scans}, corrupt {st.corrupt_telegrams})",
         file=sys.stderr,
     )

@@ -72,3 +72,30 @@ def test_record_unreachable_sensor_fails_fast(tmp_path, capsys):
     out = tmp_path / "none.rec"
     assert main(["record", "--sensor", f"tcp://127.0.0.1:{port}", "--out", str(out)]) == 1
     assert "connect failed" in capsys.readouterr().err
+
+
+def test_record_mcap_with_lines(tmp_path, capsys):
+    out = tmp_path / "s.rec"
+    mcap = tmp_path / "s.mcap"
+    with fakesensor.FakeSensor(dialect="b", **QUICK) as fs:
+        url = f"tcp://{fs.host}:{fs.ports[0]}"
+        rc = main(["record", "--sensor", url, "--out", str(out), "--mcap", str(mcap),
+                   "--count", "4"])  # fmt: skip
+    assert rc == 0
+    assert "s.mcap: 4 scans" in capsys.readouterr().err
+    data = mcap.read_bytes()
+    magic = b"\x89MCAP0\r\n"
+    assert data.startswith(magic) and data.endswith(magic)
+    # the summary section names both channels and their Foxglove schemas
+    assert b"/scan" in data and b"/lines" in data
+    assert b"foxglove.LaserScan" in data and b"foxglove.SceneUpdate" in data
+    # the recording written alongside holds the same scans
+    scans = [
+        i for i in read_capture(out) if getattr(i.telegram, "command", "") == "sSN LMDscandata"
+    ]
+    assert len(scans) >= 4
+
+
+def test_record_needs_an_output(tmp_path, capsys):
+    assert main(["record", "--sensor", "tcp://127.0.0.1:9", "--count", "1"]) == 2
+    assert "--mcap" in capsys.readouterr().err
