@@ -25,7 +25,7 @@ pipeline and key prefix, all on one zenoh session::
     step = 1.0                        # deg between output beams (1.0, 0.5, 0.25)
     method = "hybrid"                 # segmentation method
     publish_scans = true              # also publish <prefix>/scan
-    watchdog_periods = 5              # reconnect after this many scan periods without a scan
+    watchdog_periods = 25             # reconnect after this many scan periods without a scan
     [sensor.ros2]                     # optional: a ROS 2 node (rmw_zenoh) with /scan, /lines
     node = "front_lidar"              # keys of service.ros2.Ros2Config
     [sensor.foxglove]                 # optional: a Foxglove websocket server
@@ -77,6 +77,10 @@ _SENSOR_KEYS = {
     "watchdog_periods",
 }
 _FOXGLOVE_KEYS = {"host", "port", "frame_id", "scan_topic", "lines_topic", "line_width"}
+#: scan periods without a scan before serve's driver reconnects (the driver's own default is 5:
+#: on a loaded host a 100 ms stall then costs a reconnect and the scans buffered in the socket;
+#: 25 is 0.5 s at 50 Hz)
+DEFAULT_WATCHDOG_PERIODS = 25.0
 #: the Foxglove websocket port of ``--foxglove`` without a number (the Foxglove app's default)
 FOXGLOVE_DEFAULT_PORT = 8765
 
@@ -98,12 +102,12 @@ class SensorSettings:
     password: str | None = field(default=None, repr=False)
     ros2: Mapping[str, Any] | None = None
     foxglove: Mapping[str, Any] | None = None
-    watchdog_periods: float | None = None
+    watchdog_periods: float = DEFAULT_WATCHDOG_PERIODS
 
     def __post_init__(self) -> None:
         schema.validate_name(self.name)
         w = self.watchdog_periods
-        if w is not None and not (math.isfinite(w) and 2.0 <= w <= 1000.0):
+        if not (math.isfinite(w) and 2.0 <= w <= 1000.0):
             raise ConfigError(f"sensor {self.name}: watchdog_periods {w!r}: use 2..1000")
         if self.ros2 is not None:
             from service.ros2 import Ros2Config

@@ -59,6 +59,7 @@ def test_defaults_from_flags_only(monkeypatch):
     assert sensor.name == "lms100" and sensor.prefix == "scanseg/lms100"
     assert sensor.url == "tcp://1.2.3.4" and sensor.step_deg == 1.0 and sensor.dialect == "auto"
     assert sensor.frequency_hz is None and sensor.resolution_deg is None
+    assert sensor.watchdog_periods == config.DEFAULT_WATCHDOG_PERIODS
     assert not s.allow_config_writes and s.log_format == "text"
     assert s.zenoh.endpoints("serve") == ((DEFAULT_ENDPOINT,), ())
 
@@ -127,9 +128,9 @@ def test_bad_files_are_config_errors(monkeypatch, tmp_path, text, match):
 
 
 def test_watchdog_periods_pass_through(monkeypatch, tmp_path):
-    path = write(tmp_path, "[[sensor]]\nurl = 'tcp://a'\nwatchdog_periods = 25\n")
+    path = write(tmp_path, "[[sensor]]\nurl = 'tcp://a'\nwatchdog_periods = 10\n")
     (s,) = config.resolve(parse(monkeypatch, ["--config", path])).sensors
-    assert s.watchdog_periods == 25.0 and s.public()["watchdog_periods"] == 25.0
+    assert s.watchdog_periods == 10.0 and s.public()["watchdog_periods"] == 10.0
 
 
 def test_missing_file(monkeypatch, tmp_path):
