@@ -42,6 +42,7 @@ make one); with several ``[[sensor]]`` tables they are a usage error. Device fla
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -244,11 +245,18 @@ def load_file(path: str) -> dict[str, Any]:
     return doc
 
 
-def zenoh_from_table(table: Mapping[str, Any], where: str) -> ZenohSettings:
+def zenoh_from_table(
+    table: Mapping[str, Any], where: str, base_dir: str | None = None
+) -> ZenohSettings:
+    """``[zenoh]`` of the file; a relative ``config`` path is relative to ``base_dir`` (the TOML
+    file's directory: a daemon's working directory is usually ``/``)."""
     _keys(table, _ZENOH_KEYS, where)
     kw: dict[str, Any] = {}
     if "config" in table:
-        kw["file"] = _typed(table, "config", str, where)
+        path = os.path.expanduser(_typed(table, "config", str, where))
+        if base_dir is not None and not os.path.isabs(path):
+            path = os.path.join(base_dir, path)
+        kw["file"] = path
     if "mode" in table:
         mode = _typed(table, "mode", str, where)
         if mode not in MODES:
@@ -371,7 +379,8 @@ def resolve(args: Any) -> ServeSettings:
     zenoh_table = doc.get("zenoh", {})
     if not isinstance(zenoh_table, Mapping):
         raise ConfigError(f"{where}: zenoh must be a table")
-    zenoh = settings_from_args(args, zenoh_from_table(zenoh_table, f"{where}: [zenoh]"))
+    base_dir = os.path.dirname(os.path.abspath(path)) if path else None
+    zenoh = settings_from_args(args, zenoh_from_table(zenoh_table, f"{where}: [zenoh]", base_dir))
 
     allow = getattr(args, "allow_config_writes", None)
     if allow is None:

@@ -133,6 +133,13 @@ def test_watchdog_periods_pass_through(monkeypatch, tmp_path):
     assert s.watchdog_periods == 10.0 and s.public()["watchdog_periods"] == 10.0
 
 
+def test_zenoh_config_path_is_relative_to_the_toml_file(monkeypatch, tmp_path):
+    path = write(tmp_path, "[zenoh]\nconfig = 'z.json5'\n[[sensor]]\nurl = 'tcp://a'\n")
+    monkeypatch.chdir("/")
+    s = config.resolve(parse(monkeypatch, ["--config", path]))
+    assert s.zenoh.file == str(tmp_path / "z.json5")
+
+
 def test_missing_file(monkeypatch, tmp_path):
     with pytest.raises(ConfigError, match="no such file"):
         config.resolve(parse(monkeypatch, ["--config", str(tmp_path / "nope.toml")]))
