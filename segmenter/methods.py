@@ -142,11 +142,16 @@ class _Base:
         sx, sy = xf - df * c, yf - df * s
         ex, ey = xl - dl * c, yl - dl * s
         alpha = np.where(fit.alpha <= -math.pi, fit.alpha + 2.0 * math.pi, fit.alpha)
-        keep = np.isfinite(rho) & np.isfinite(alpha) & (m[0] >= self._n_min(pts))
+        keep = np.isfinite(rho) & (m[0] >= self._n_min(pts))
+        # a line crossing beams that span dth at range >= r is at least ~ r * dth long; a shorter
+        # one is a radial smear of noisy points (near-field clutter), not a surface
+        length = np.hypot(ex - sx, ey - sy)
+        span = np.abs(pts.all_theta[last] - pts.all_theta[first])
+        keep &= length >= 0.5 * np.minimum(pts.all_r[first], pts.all_r[last]) * span
         if self.params.max_rms > 0.0:
             keep &= fit.rms <= self.params.max_rms
         if self.params.min_length > 0.0:
-            keep &= np.hypot(ex - sx, ey - sy) >= self.params.min_length
+            keep &= length >= self.params.min_length
         out: list[Line] = []
         rows = zip(
             sx.tolist(),

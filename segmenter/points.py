@@ -62,6 +62,7 @@ class Points:
     all_x: np.ndarray
     all_y: np.ndarray
     all_r: np.ndarray
+    all_theta: np.ndarray
     pos: np.ndarray
 
 
@@ -154,7 +155,7 @@ def prepare(
     lam = math.radians(gap_lambda_deg)
     n = beam.shape[0]
     step = scan_step(theta_all)
-    full = (beam, x, y, r)
+    full = (beam, x, y, r, theta)
     pos = np.arange(n)
     if n == 0:
         e = np.empty(0, dtype=np.intp)

@@ -9,12 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from segmenter import make_segmenter
 from service.cli.main import main
 from service.cli.segment import capture_scans, decimation
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 PCAPNG = DATA / "sick_scan_xd__example.pcapng"  # TiM 811 beams at 1/3 deg
 LMS511 = DATA / "sick_scan_xd__20210302_lms511.pcapng.json"
+MRS = DATA / "sick_scan_xd__mrs1xxx_test01_tcp_data.json"  # near-field clutter at 0.4 m
 
 
 def test_capture_scans_are_si_sensor_frame() -> None:
@@ -66,3 +68,13 @@ def test_decimation() -> None:
         decimation(math.radians(0.5), 0.75)
     with pytest.raises(ValueError):
         decimation(math.radians(0.5), -1.0)
+
+
+def test_near_field_radial_smear_is_not_a_line() -> None:
+    # in this scan beams 34-58 read 0.37-0.45 m at random: points strung along the beams
+    ranges, angles, _ = next(capture_scans(str(MRS)))
+    for method in ("hybrid", "split-merge"):
+        for ln in make_segmenter(method, rng=0)(ranges, angles):
+            span = angles[ln.last_beam] - angles[ln.first_beam]
+            r = min(ranges[ln.first_beam], ranges[ln.last_beam])
+            assert ln.length >= 0.5 * r * span, ln

@@ -54,6 +54,8 @@ def test_lines_are_valid_and_extreme_inliers_within_eps(walls, sigma, spurious, 
         assert np.all(np.linalg.eigvalsh(ln.covariance) >= -1e-12)
         assert 0 <= ln.first_beam <= ln.last_beam < r.shape[0]
         assert ln.n_inliers <= ln.last_beam - ln.first_beam + 1
+        span = ANG[ln.last_beam] - ANG[ln.first_beam]  # a line is as long as the beams it spans
+        assert ln.length >= 0.5 * min(r[ln.first_beam], r[ln.last_beam]) * span - 1e-9
         if method in ("hybrid", "ransac"):
             # RANSAC inliers are within eps of their line; merged or grown lines are refitted
             # over the union, so allow twice that for the extreme ones
