@@ -337,6 +337,7 @@ def results_to_dict(res: Results) -> dict[str, Any]:
             "dropout": s.dropout,
             "scans_per_method": s.n_scans,
         },
+        "rule": _rule_dict(),
         "methods": list(res.methods),
         "rows": [
             {"method": m, "beams": b, "spurious": sp, **t.to_dict()}
@@ -348,6 +349,16 @@ def results_to_dict(res: Results) -> dict[str, Any]:
         "by_method": [{"method": m, **t.to_dict()} for m, t in res.by_method.items()],
         "targets": check_targets(res),
     }
+
+
+def _rule_dict() -> dict[str, Any]:
+    """The matching rule's numbers; ``extracted`` in the rows counts lines of at least
+    ``min_extracted_length`` that are not ``ignored`` (on wall pieces too short or sparse)."""
+    from dataclasses import asdict
+
+    from segmenter.evaluation import DEFAULT_RULE
+
+    return asdict(DEFAULT_RULE)
 
 
 #: Issue 7's accuracy targets for the hybrid: (beams, spurious, TruePos >=, FalsePos <=).

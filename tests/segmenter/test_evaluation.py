@@ -275,6 +275,7 @@ def test_eval_cli_json_is_complete_and_deterministic(capsys):
     doc = json.loads(out)
     assert "eval: " in err and "(100%)" in err  # progress on stderr, not a tty here
     assert doc["suite"] == "quick" and doc["seed"] == 3
+    assert doc["rule"]["angle_tol_deg"] == 3.0 and doc["rule"]["dist_tol"] == 0.06
     assert doc["methods"] == ["hybrid", "ransac"]
     assert doc["config"]["scans_per_method"] == 4 * 2 * 2 * 1
     rows = doc["rows"]
