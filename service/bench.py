@@ -216,6 +216,18 @@ def loss(lines: list[Received], counters: dict[int, int]) -> tuple[int, int, int
     return max(0, span + 1 - delivered), seq_gaps, counter_gaps, restarts
 
 
+def rss_growth_mb_per_h(samples: list[int], period_s: float = 1.0) -> float | None:
+    """Least-squares slope of the second half of the RSS samples (bytes, one per ``period_s``)
+    in MB per hour: memory that keeps growing once the daemon has warmed up; ``None`` with fewer
+    than 10 samples in that half."""
+    half = samples[len(samples) // 2 :]
+    if len(half) < 10:
+        return None
+    t = np.arange(len(half), dtype=np.float64) * period_s
+    slope = float(np.polyfit(t, np.asarray(half, dtype=np.float64), 1)[0])  # bytes per s
+    return slope * 3600.0 / 2**20
+
+
 # --- processes --------------------------------------------------------------------------------
 
 
@@ -406,6 +418,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             "first": rss[0] / 2**20,
             "last": rss[-1] / 2**20,
             "max": max(rss) / 2**20,
+            "growth_mb_per_h": rss_growth_mb_per_h(rss),
         },
         "stop_s": stop_s,
         "daemon_warnings": warnings,
@@ -434,7 +447,7 @@ def table(r: dict[str, Any]) -> str:
         f"scan_counter gaps {r['scan_counter_gaps']}, counter restarts {r['counter_restarts']})",
         f"  daemon CPU           {r['daemon_cpu_pct']:.1f} % of one core",
         f"  daemon RSS           first {rss['first']:.1f} MB, last {rss['last']:.1f} MB, "
-        f"max {rss['max']:.1f} MB",
+        f"max {rss['max']:.1f} MB, second half {_growth(rss['growth_mb_per_h'])}",
     ]
     d = r.get("daemon")
     if d is not None:
@@ -449,6 +462,10 @@ def table(r: dict[str, Any]) -> str:
     for w in r.get("daemon_warnings", []):
         rows.append(f"  daemon said          {w}")
     return "\n".join(rows)
+
+
+def _growth(x: float | None) -> str:
+    return "-" if x is None else f"{x:+.1f} MB/h"
 
 
 def run(args: argparse.Namespace) -> int:

@@ -8,7 +8,7 @@ import math
 import subprocess
 import sys
 
-from service.bench import Received, loss
+from service.bench import Received, loss, rss_growth_mb_per_h
 
 
 def test_bench_pipeline_json_over_the_fake_sensor():
@@ -68,3 +68,12 @@ def test_a_counter_restart_is_not_a_loss():
     assert loss(lines, counters) == (0, 0, 0, 1)
     counters[3] = 502  # the same counter twice is a restart too
     assert loss(lines, counters) == (0, 0, 0, 2)
+
+
+def test_rss_growth_is_the_slope_of_the_second_half():
+    mb = 2**20
+    warm_then_flat = [50 * mb + i * mb for i in range(30)] + [80 * mb] * 30
+    assert abs(rss_growth_mb_per_h(warm_then_flat)) < 1e-6
+    leak = [80 * mb + i * 1024 for i in range(60)]  # 1 kB a second
+    assert abs(rss_growth_mb_per_h(leak) - 3600 / 1024) < 1e-6
+    assert rss_growth_mb_per_h([mb] * 5) is None
