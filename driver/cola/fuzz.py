@@ -431,25 +431,42 @@ def _b_windows(data: bytes, damage_end: int) -> list[tuple[int, int]]:
     return out
 
 
-def _arm(seconds: float) -> bool:
-    """Arm the SIGALRM hang guard (main thread on POSIX only); True if armed."""
-    if (
-        not hasattr(signal, "setitimer")
-        or threading.current_thread() is not threading.main_thread()
-    ):
-        return False
+class HangGuard:
+    """``with HangGuard(s):`` raises :class:`CaseTimeout` in the block after ``s`` seconds (SIGALRM;
+    main thread on POSIX only, else a no-op). A timer already set (pytest-timeout's) is kept:
+    its handler and remaining time are restored, and it still fires if it was due first."""
 
-    def fire(_sig: int, _frame: object) -> None:
-        raise CaseTimeout
+    def __init__(self, seconds: float) -> None:
+        self.seconds = seconds
+        self.armed = hasattr(signal, "setitimer") and (
+            threading.current_thread() is threading.main_thread()
+        )
 
-    signal.signal(signal.SIGALRM, fire)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    return True
+    def __enter__(self) -> HangGuard:
+        if not self.armed:
+            return self
+        self._prev = signal.getsignal(signal.SIGALRM)
+        self._left, self._interval = signal.getitimer(signal.ITIMER_REAL)
+        self._t0 = time.monotonic()
+        signal.signal(signal.SIGALRM, self._fire)
+        limit = self.seconds if self._left <= 0 else min(self.seconds, self._left)
+        signal.setitimer(signal.ITIMER_REAL, limit)
+        return self
 
+    def _fire(self, sig: int, frame: Any) -> None:
+        if time.monotonic() - self._t0 >= self.seconds - 1e-3 or not callable(self._prev):
+            raise CaseTimeout
+        self._left = 0.0  # the outer timer was due first: hand it over
+        self._prev(sig, frame)
 
-def _disarm() -> None:
-    signal.setitimer(signal.ITIMER_REAL, 0)
-    signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    def __exit__(self, *exc: object) -> None:
+        if not self.armed:
+            return
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, self._prev)
+        if self._left > 0:
+            left = max(1e-3, self._left - (time.monotonic() - self._t0))
+            signal.setitimer(signal.ITIMER_REAL, left, self._interval)
 
 
 @dataclass
@@ -513,12 +530,8 @@ def fuzz(
     t0 = time.perf_counter()
     next_progress = t0 + 10.0
     for i, case in iter_cases(corpus, cases, seed):
-        armed = _arm(CASE_TIMEOUT_S)
-        try:
+        with HangGuard(CASE_TIMEOUT_S):
             o = check_case(case)
-        finally:
-            if armed:
-                _disarm()
         rep.cases += 1
         rep.bytes_in += len(case.stream)
         rep.telegrams += o.telegrams

@@ -20,6 +20,8 @@ from driver.cola.fuzz import (
     MAX_BUFFER,
     MUTATORS,
     Case,
+    CaseTimeout,
+    HangGuard,
     check_case,
     fuzz,
     load_corpus,
@@ -30,7 +32,12 @@ from driver.errors import CaptureError, RemoteProtocolError
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 CORPUS = load_corpus(DATA)
-HYP = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+HYP = settings(
+    max_examples=100,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 
 
 def frames_of(dialect_b: bool) -> tuple[bytes, ...]:
@@ -54,14 +61,14 @@ def test_corpus_has_both_dialects():
 
 
 def test_ci_sized_run_has_no_findings():
-    rep = fuzz(1000, seed=20261214, corpus=CORPUS, trace_every=20)
+    rep = fuzz(2500, seed=20261214, corpus=CORPUS, trace_every=25)
     r = rep.as_dict()
     assert r["findings"] == 0, r["first_findings"]
     assert set(r["by_mutator"]) >= set(MUTATORS) - {"overflow"}
     assert set(r["issues"]) <= {"FramingError", "DecodeError"} and r["issues"]
-    assert r["telegrams"] > 1000  # the trailers (and whatever survived the damage) decode
+    assert r["telegrams"] > 2500  # the trailers (and whatever survived the damage) decode
     assert 0 < r["max_buffered"] <= MAX_BUFFER
-    assert r["traced_cases"] >= 50 and r["peak_traced_mb"] < 8.0
+    assert r["traced_cases"] >= 100 and r["peak_traced_mb"] < 8.0
 
 
 @pytest.mark.parametrize("mutator", MUTATORS)
@@ -155,6 +162,26 @@ def test_mutated_pcapng_files_only_raise_capture_errors(tmp_path):
         except CaptureError:
             seen["capture_error"] += 1
     assert seen["ok"] + seen["capture_error"] == 40
+
+
+def test_hang_guard_fires_and_keeps_an_outer_timer():
+    import signal
+    import time
+
+    outer = []
+    prev = signal.signal(signal.SIGALRM, lambda *_: outer.append(1))
+    signal.setitimer(signal.ITIMER_REAL, 0.6)
+    try:
+        with pytest.raises(CaseTimeout), HangGuard(0.05):
+            while True:  # a hang
+                pass
+        left, _ = signal.getitimer(signal.ITIMER_REAL)
+        assert 0 < left < 0.6  # the outer timer goes on
+        time.sleep(left + 0.2)
+        assert outer == [1]
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, prev)
 
 
 def test_bench_fuzz_json():
