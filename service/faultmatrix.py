@@ -13,7 +13,15 @@ the lines messages. Over ``duration`` seconds after the first lines:
   i.e. what an outage of that length costs; ``lost - outage_scans`` is what was lost outside the
   outages (about 0 when only the outage is lost; +-2 for the window edges);
 - the daemon's status at the end: state, reconnects, the driver's corrupt-telegram, timeout and
-  lost-scan counters, mailbox drops; ``recovered``: lines arrived in the last second.
+  lost-scan counters, mailbox drops; ``recovered``: lines arrived in the last second;
+- ``counter_lost``: scans missing between the scan messages received, by the device's scan
+  counter (the fake LMS100, like the LMS111, counts from 0 at every measurement start, so a gap
+  across a reconnect is counted from the arrival times);
+- ``states`` / ``startup_states``: the driver's states (streaming, backoff, connecting,
+  configuring, waiting_ready; ``opening`` while ``open()`` runs its start-up) sampled every 5 ms,
+  as (state, seconds) runs in order.
+
+``scanseg bench soak --faults`` prints the matrix with the states (service/soak.py).
 
 ``python -m service.faultmatrix [--duration S] [--only NAME] [--json]`` prints the table.
 """
