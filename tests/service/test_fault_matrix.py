@@ -11,6 +11,7 @@ tests/service/test_faults.py runs disconnect, garbage, stall and restart; this f
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 import sys
@@ -163,7 +164,16 @@ def test_scanseg_serve_process_survives_repeated_disconnects():
         assert last["reconnects"] >= 3, last
         assert last["state"] in ("streaming", "backoff", "connecting", "configuring",
                                  "waiting_ready"), last  # fmt: skip
-        time.sleep(1.5)
+        # scanseg echo, as a user would watch it, shows the reconnects in the status
+        echo = subprocess.run(
+            [sys.executable, "-m", "service.cli.main", "echo", "--connect", ep,
+             "--key", "scanseg/fx/status", "--format", "jsonl", "--count", "2",
+             "--duration", "20", "--interval", "0"],
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+        assert echo.returncode == 0, echo.stderr
+        rows = [json.loads(x) for x in echo.stdout.splitlines() if x.strip()]
+        assert rows and all(r.get("reconnects", 0) >= 3 for r in rows), rows
         with lock:
             assert len(lines) > n0  # still delivering after the reconnects
     finally:
