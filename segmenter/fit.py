@@ -7,7 +7,6 @@ groups is adding their columns and refitting.
 from __future__ import annotations
 
 import math
-from functools import cached_property
 
 import numpy as np
 
@@ -66,21 +65,26 @@ class Fit:
     """TLS fits of ``G`` groups from moments ``(6, G)``.
 
     ``rho`` (m, >= 0), ``cos``/``sin`` of the normal angle are computed at once; ``alpha`` (rad),
-    ``rms`` (m) and the covariance terms on first use.
+    ``rms`` (m) and the covariance terms on first use (then kept).
     """
+
+    __slots__ = ("_alpha", "_c", "_cov", "_rms", "_spread", "cos", "n", "rho", "sin")
 
     def __init__(self, m: np.ndarray) -> None:
         n = m[0]
         inv = 1.0 / np.maximum(n, 1.0)  # an empty group fits the line x = 0
-        mx = m[1] * inv
-        my = m[2] * inv
-        cxx = m[3] * inv - mx * mx
-        cxy = m[4] * inv - mx * my
-        cyy = m[5] * inv - my * my
-        a = 0.5 * np.arctan2(-2.0 * cxy, cyy - cxx)
+        e = m[1:] * inv  # mx, my, <xx>, <xy>, <yy>
+        mx = e[0]
+        my = e[1]
+        c3 = e[2:]
+        c3 -= e[[0, 0, 1]] * e[[0, 1, 1]]  # cxx, cxy, cyy
+        cxx, cxy, cyy = c3
+        a = np.arctan2(-2.0 * cxy, cyy - cxx)
+        a *= 0.5
         c = np.cos(a)
         s = np.sin(a)
-        rho = mx * c + my * s
+        rho = mx * c
+        rho += my * s
         flip = rho < 0
         np.negative(c, out=c, where=flip)
         np.negative(s, out=s, where=flip)
@@ -90,37 +94,46 @@ class Fit:
         self.cos = c
         self.sin = s
         self._c = (mx, my, cxx, cxy, cyy)
+        self._alpha: np.ndarray | None = None
+        self._spread: tuple[np.ndarray, np.ndarray] | None = None
+        self._rms: np.ndarray | None = None
+        self._cov: tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
 
-    @cached_property
+    @property
     def alpha(self) -> np.ndarray:
         """``(G,)`` normal angle in rad, in ``[-pi, pi]``."""
-        return np.arctan2(self.sin, self.cos)
+        if self._alpha is None:
+            self._alpha = np.arctan2(self.sin, self.cos)
+        return self._alpha
 
-    @cached_property
-    def _spread(self) -> tuple[np.ndarray, np.ndarray]:
-        _, _, cxx, cxy, cyy = self._c
-        half = 0.5 * (cxx + cyy)
-        rad = np.hypot(0.5 * (cxx - cyy), cxy)
-        return half, rad
+    def _half_rad(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._spread is None:
+            _, _, cxx, cxy, cyy = self._c
+            half = 0.5 * (cxx + cyy)
+            rad = np.hypot(0.5 * (cxx - cyy), cxy)
+            self._spread = (half, rad)
+        return self._spread
 
-    @cached_property
+    @property
     def mean_sq(self) -> np.ndarray:
         """``(G,)`` mean squared orthogonal residual (m^2)."""
-        half, rad = self._spread
+        half, rad = self._half_rad()
         return np.maximum(half - rad, 0.0)
 
-    @cached_property
+    @property
     def rms(self) -> np.ndarray:
         """``(G,)`` rms orthogonal residual (m)."""
-        return np.sqrt(self.mean_sq)
+        if self._rms is None:
+            self._rms = np.sqrt(self.mean_sq)
+        return self._rms
 
-    @cached_property
+    @property
     def s_uu(self) -> np.ndarray:
         """``(G,)`` sum of squared along-line offsets from the centroid (m^2)."""
-        half, rad = self._spread
+        half, rad = self._half_rad()
         return self.n * (half + rad)
 
-    @cached_property
+    @property
     def u_c(self) -> np.ndarray:
         """``(G,)`` centroid position along the line direction ``(-sin, cos)`` (m)."""
         mx, my = self._c[0], self._c[1]
@@ -130,20 +143,35 @@ class Fit:
         """Unsigned distances of points ``(x, y)`` to the lines ``g`` (same shapes)."""
         return np.abs(x * self.cos[g] + y * self.sin[g] - self.rho[g])
 
+    def cov_terms(self, sigma_min: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(var rho, cov rho alpha, var alpha)``, each ``(G,)``, as in :meth:`covariance`."""
+        got = self._cov
+        if got is not None and got[0] == sigma_min:
+            return got[1]
+        n = self.n
+        half, rad = self._half_rad()
+        dof = np.maximum(n - 2.0, 1.0)
+        var = np.maximum(np.maximum(half - rad, 0.0) * n / dof, sigma_min * sigma_min)
+        va = var / np.maximum(n * (half + rad), 1e-12)
+        u_c = self.u_c
+        c01 = u_c * va
+        c00 = var / n + u_c * u_c * va
+        terms = (c00, c01, va)
+        self._cov = (sigma_min, terms)
+        return terms
+
     def covariance(self, sigma_min: float) -> np.ndarray:
         """``(G, 2, 2)`` covariance of ``(rho, alpha)`` for isotropic point noise.
 
         The noise variance is the unbiased residual variance, floored at ``sigma_min**2``.
         """
-        n = self.n
-        dof = np.maximum(n - 2.0, 1.0)
-        var = np.maximum(self.mean_sq * n / dof, sigma_min * sigma_min)
-        va = var / np.maximum(self.s_uu, 1e-12)
-        cov = np.empty((n.shape[0], 2, 2))
-        cov[:, 0, 0] = var / n + self.u_c * self.u_c * va
-        cov[:, 0, 1] = self.u_c * va
-        cov[:, 1, 0] = cov[:, 0, 1]
-        cov[:, 1, 1] = va
+        c00, c01, c11 = self.cov_terms(sigma_min)
+        cov = np.empty((c00.shape[0], 2, 2))
+        flat = cov.reshape(-1, 4).T
+        flat[0] = c00
+        flat[1] = c01
+        flat[2] = c01
+        flat[3] = c11
         return cov
 
 

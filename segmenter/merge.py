@@ -10,19 +10,24 @@ from .fit import Fit, wrap
 from .points import Points
 
 
-def _chi2(fit: Fit, cov: np.ndarray, j: np.ndarray, k: np.ndarray) -> np.ndarray:
+def _chi2(fit: Fit, sigma_min: float, j: np.ndarray, k: np.ndarray) -> np.ndarray:
     """Mahalanobis distance^2 of ``(rho, alpha)`` of lines j and k, covariances summed.
 
     Normals more than 90 deg apart are compared as ``(-rho, alpha + pi)``: near the origin the
     same line may have either.
     """
-    s = cov[j] + cov[k]
+    c00, c01, c11 = fit.cov_terms(sigma_min)
+    s00 = c00[j] + c00[k]
+    s01 = c01[j] + c01[k]
+    s11 = c11[j] + c11[k]
     rho, alpha = fit.rho, fit.alpha
     da = wrap(alpha[j] - alpha[k])
     flip = np.abs(da) > 0.5 * math.pi
-    dr = np.where(flip, rho[j] + rho[k], rho[j] - rho[k])
-    da = np.where(flip, wrap(da - math.pi), da)
-    s00, s01, s11 = s[:, 0, 0], s[:, 0, 1], s[:, 1, 1]
+    if flip.any():
+        dr = np.where(flip, rho[j] + rho[k], rho[j] - rho[k])
+        da = np.where(flip, wrap(da - math.pi), da)
+    else:
+        dr = rho[j] - rho[k]
     det = np.maximum(s00 * s11 - s01 * s01, 1e-300)
     return (s11 * dr * dr - 2.0 * s01 * dr * da + s00 * da * da) / det
 
@@ -73,9 +78,8 @@ def merge_adjacent(
         if jn.shape[0] == 0:
             break
         fit = Fit(m)
-        cov = fit.covariance(sigma_min)
         kn = jn + 1
-        good = _chi2(fit, cov, jn, kn) <= chi2
+        good = _chi2(fit, sigma_min, jn, kn) <= chi2
         if rms > 0.0:
             good |= Fit(m[:, jn] + m[:, kn]).rms <= rms
         if not good.any():
