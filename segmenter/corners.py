@@ -41,7 +41,7 @@ def settle_corners(
     c, s, rho = fit.cos, fit.sin, fit.rho
     det = c[:-1] * s[1:] - s[:-1] * c[1:]
     ok = np.abs(det) > min_sin
-    if not ok.any():
+    if not np.count_nonzero(ok):
         return idx, line_of
     inv = 1.0 / np.where(ok, det, 1.0)
     cx = (rho[:-1] * s[1:] - rho[1:] * s[:-1]) * inv
@@ -51,7 +51,7 @@ def settle_corners(
     lim = reach + 0.02 * pts.r[lj]
     ok &= np.hypot(cx - pts.x[lj], cy - pts.y[lj]) < lim
     ok &= np.hypot(cx - pts.x[fk], cy - pts.y[fk]) < lim
-    if not ok.any():
+    if not np.count_nonzero(ok):
         return idx, line_of
     phi = np.arctan2(cy, cx)
     after = np.full(n_lines, np.inf)
@@ -62,14 +62,15 @@ def settle_corners(
     fwd = th > after[line_of]
     back = th < before[line_of]
     moved = fwd | back
-    if not moved.any():
+    if not np.count_nonzero(moved):
         return idx, line_of
     new = line_of + fwd - back
     mv = moved.nonzero()[0]
     mi = idx[mv]
     far = fit.distance(new[mv], pts.x[mi], pts.y[mi]) >= eps[mi]
-    if not far.any():
+    if not np.count_nonzero(far):
         return idx, new
-    keep = np.ones(idx.shape[0], dtype=bool)
+    keep = np.empty(idx.shape[0], dtype=bool)
+    keep.fill(True)
     keep[mv[far]] = False
     return idx[keep], new[keep]

@@ -52,7 +52,7 @@ def extend_lines(
         while j.shape[0]:
             d = np.abs(x[p] * c[j] + y[p] * s[j] - rho[j])
             on = d < eps + eps_per_m * r[p]
-            if not on.any():
+            if not np.count_nonzero(on):
                 break
             j, p, lim = j[on], p[on], lim[on]
             grown.append((j, p, d[on]))
@@ -66,7 +66,8 @@ def extend_lines(
     if gp.shape[0] > 1:  # a point continuing both neighbours goes to the nearer one
         gd = np.concatenate([g[2] for g in grown])
         o = np.lexsort((gd, gp))
-        keep = np.ones(gp.shape[0], dtype=bool)
+        keep = np.empty(gp.shape[0], dtype=bool)
+        keep.fill(True)
         keep[o[1:][gp[o][1:] == gp[o][:-1]]] = False
         gl, gp = gl[keep], gp[keep]
     px, py = x[gp], y[gp]

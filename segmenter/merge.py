@@ -23,7 +23,7 @@ def _chi2(fit: Fit, sigma_min: float, j: np.ndarray, k: np.ndarray) -> np.ndarra
     rho, alpha = fit.rho, fit.alpha
     da = wrap(alpha[j] - alpha[k])
     flip = np.abs(da) > 0.5 * math.pi
-    if flip.any():
+    if np.count_nonzero(flip):
         dr = np.where(flip, rho[j] + rho[k], rho[j] - rho[k])
         da = np.where(flip, wrap(da - math.pi), da)
     else:
@@ -82,7 +82,7 @@ def merge_adjacent(
         good = _chi2(fit, sigma_min, jn, kn) <= chi2
         if rms > 0.0:
             good |= Fit(m[:, jn] + m[:, kn]).rms <= rms
-        if not good.any():
+        if not np.count_nonzero(good):
             break
         fit = None
         ok = np.zeros(n_lines - 1, dtype=bool)

@@ -192,7 +192,7 @@ class _Base:
             return np.empty((6, 0)), e, e
         n_lines = int(line_of.max()) + 1
         m, first, last = label_moments(pts.x, pts.y, inliers, line_of, n_lines)
-        order = np.argsort(first, kind="stable")
+        order = first.argsort(kind="stable")
         if eps is None:
             return m[:, order], first[order], last[order]
         rank = np.empty_like(order)
@@ -216,15 +216,17 @@ class _Base:
             di = idx[dup]
             dist = fit.distance(line_of[dup], pts.x[di], pts.y[di])
             o = np.lexsort((dist, di))
-            worse = np.ones(o.shape[0], dtype=bool)
+            worse = np.empty(o.shape[0], dtype=bool)
+            worse.fill(True)
             worse[0] = False
             worse[1:] = di[o][1:] == di[o][:-1]
-            keep = np.ones(idx.shape[0], dtype=bool)
+            keep = np.empty(idx.shape[0], dtype=bool)
+            keep.fill(True)
             keep[dup[o[worse]]] = False
             idx, line_of = idx[keep], line_of[keep]
         m, first, last = label_moments(pts.x, pts.y, idx, line_of, n_lines)
         alive = m[0] > 0
-        if not alive.all():
+        if np.count_nonzero(alive) != alive.shape[0]:
             m, first, last = m[:, alive], first[alive], last[alive]
         return m, first, last
 

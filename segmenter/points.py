@@ -119,9 +119,14 @@ def _gap_breaks(
 
 
 def _runs(brk: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    cut = np.flatnonzero(brk) + 1
-    start = np.concatenate(([0], cut))
-    end = np.concatenate((cut, [n]))
+    cut = brk.nonzero()[0]
+    k = cut.shape[0]
+    start = np.empty(k + 1, dtype=np.intp)
+    start[0] = 0
+    np.add(cut, 1, out=start[1:])
+    end = np.empty(k + 1, dtype=np.intp)
+    end[:k] = start[1:]
+    end[k] = n
     return start, end
 
 
@@ -147,7 +152,7 @@ def prepare(
     theta_all = cache.update(a_in)
     r_all = r_in.astype(np.float64, copy=False)
     valid = (r_all >= range_min) & (r_all < range_max)
-    beam = np.flatnonzero(valid)
+    beam = valid.nonzero()[0]
     r = r_all[beam]
     theta = theta_all[beam]
     x = r * cache.cos[beam]
@@ -165,8 +170,9 @@ def prepare(
     if isolated_max > 0:
         lens = end - start
         short = lens <= isolated_max
-        if short.any():
-            keep = np.ones(n, dtype=bool)
+        if np.count_nonzero(short):
+            keep = np.empty(n, dtype=bool)
+            keep.fill(True)
             for j in range(isolated_max):
                 sj = short & (lens > j)
                 keep[start[sj] + j] = False
@@ -197,12 +203,17 @@ def trim_run_ends(pts: Points, tol: np.ndarray, reach: int = 4) -> tuple[np.ndar
     s, e = pts.run_start, pts.run_end
     k = s.shape[0]
     ok = (e - s) > reach + 1
-    if not ok.any():
+    if not np.count_nonzero(ok):
         return s, e
     last = pts.x.shape[0] - 1
-    c = np.concatenate((e - 1, s))
-    b = np.maximum(np.concatenate((e - 2, s + 1)), 0)
-    a = np.minimum(np.maximum(np.concatenate((e - 1 - reach, s + reach)), 0), last)
+    c = np.empty(2 * k, dtype=np.intp)
+    np.subtract(e, 1, out=c[:k])
+    c[k:] = s
+    b = c + np.repeat(np.array((-1, 1)), k)
+    np.maximum(b, 0, out=b)
+    a = c + np.repeat(np.array((-reach, reach)), k)
+    np.maximum(a, 0, out=a)
+    np.minimum(a, last, out=a)
     x, y = pts.x, pts.y
     xa, ya = x[a], y[a]
     dx = x[b] - xa

@@ -45,7 +45,7 @@ def ransac_groups(
     n_lines = 0
     counts = np.bincount(label, minlength=n_groups)
     ok = counts >= n_min
-    if not ok.all():
+    if np.count_nonzero(ok) != ok.shape[0]:
         m = ok[label]
         idx, label = idx[m], _relabel(label[m], ok)
         counts = counts[ok]
@@ -80,7 +80,7 @@ def ransac_groups(
         score = np.add.reduceat(inl, offset, axis=1, dtype=np.intp)
         best = score.argmax(axis=0)
         accept = score[best, np.arange(g)] >= n_min
-        if not accept.any():
+        if not np.count_nonzero(accept):
             break
         acc = accept.repeat(counts)
         take = inl[best.repeat(counts), np.arange(idx.shape[0])] & acc
@@ -92,9 +92,9 @@ def ransac_groups(
         tl = label[ti]
         tcount = np.bincount(tl, minlength=g)
         good_line = accept & (tcount >= n_min)
-        if not good_line.any():
+        if not np.count_nonzero(good_line):
             break
-        if not good_line.all():
+        if np.count_nonzero(good_line) != good_line.shape[0]:
             take &= good_line[label]
             ti = take.nonzero()[0]
             tl = label[ti]
@@ -106,7 +106,7 @@ def ransac_groups(
         rest = ~take & good_line[label]
         rcount = np.bincount(label[rest], minlength=g)
         more = rcount >= n_min
-        if not more.any():
+        if not np.count_nonzero(more):
             break
         keep = rest & more[label]
         idx = idx[keep]
@@ -163,7 +163,7 @@ def sequential_ransac(
         if cand.shape[0] < n_min:
             break
         # the largest contiguous piece, refitted, and its inliers of the fit
-        cut = np.flatnonzero(piece_breaks(cand)) + 1
+        cut = piece_breaks(cand).nonzero()[0] + 1
         bounds = np.concatenate(([0], cut, [cand.shape[0]]))
         p = int(np.argmax(np.diff(bounds)))
         piece = cand[bounds[p] : bounds[p + 1]]

@@ -21,7 +21,7 @@ def concat_ranges(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.nd
     offset = lens.cumsum() - lens
     k = np.arange(lens.shape[0])
     label = k.repeat(lens)
-    idx = np.arange(label.shape[0]) + np.repeat(start - offset, lens)
+    idx = np.arange(label.shape[0]) + (start - offset).repeat(lens)
     return idx, label, offset
 
 
@@ -95,7 +95,7 @@ def split(
         if hit.shape[0] == 0:
             break
         vert[hit] = True
-    v = np.flatnonzero(vert)
+    v = vert.nonzero()[0]
     # edges between consecutive vertices of one segment (not from one segment to the next)
     a = v[:-1]
     b = v[1:]
