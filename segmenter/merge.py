@@ -56,45 +56,153 @@ def merge_adjacent(
     of at most ``rms`` m (``rms`` 0: chi-square only). Returns the merged ``(m, first, last)``
     and their :class:`Fit` when one was computed for exactly these lines (else None).
     """
-    run_of = np.zeros(pts.x.shape[0], dtype=np.intp)
-    run_of[pts.run_start[1:]] = 1
-    run_of = run_of.cumsum()
-    fit: Fit | None = None
+    n_lines = m.shape[1]
+    if n_lines < 2:
+        return m, first, last, None
+    # the few lines are handled as Python floats (numpy calls cost more than the arithmetic);
+    # the facing end points' data, gathered once: the ends of merged lines are ends of lines
+    ends = np.concatenate((first, last))
+    run_of = np.searchsorted(pts.run_start, ends, side="right")
+    at = dict(
+        zip(
+            ends.tolist(),
+            zip(
+                pts.x[ends].tolist(),
+                pts.y[ends].tolist(),
+                pts.r[ends].tolist(),
+                pts.theta[ends].tolist(),
+                pts.beam[ends].tolist(),
+                run_of.tolist(),
+                strict=True,
+            ),
+            strict=True,
+        )
+    )
+    cols = m.T.tolist()
+    fl = first.tolist()
+    ll = last.tolist()
     inv_sin = 1.0 / math.sin(lam)
+    max_beams = gap_beams + 1
+    merged = False
+    fits: dict[int, tuple[float, float, float, float, float]] = {}
     for _ in range(passes):
-        n_lines = m.shape[1]
-        if n_lines < 2:
+        n = len(cols)
+        if n < 2:
             break
-        lj = last[:-1]
-        fk = first[1:]
-        dx = pts.x[fk] - pts.x[lj]
-        dy = pts.y[fk] - pts.y[lj]
-        # the adaptive beam spacing across the gap, as in the run breaks (small angles)
-        thr = gap + np.minimum(pts.r[fk], pts.r[lj]) * (pts.theta[fk] - pts.theta[lj]) * inv_sin
-        near = (pts.beam[fk] - pts.beam[lj] <= gap_beams + 1) & (dx * dx + dy * dy <= thr * thr)
-        # across runs only from one run to the next: no other run (an occluder) in between
-        near &= run_of[fk] - run_of[lj] <= 1
-        jn = near.nonzero()[0]
-        if jn.shape[0] == 0:
+        ok = [False] * (n - 1)
+        fits.clear()
+        seen = False
+        for j in range(n - 1):
+            xl, yl, rl, tl, bl, ul = at[ll[j]]
+            xf, yf, rf, tf, bf, uf = at[fl[j + 1]]
+            if bf - bl > max_beams or uf - ul > 1:
+                continue
+            # the adaptive beam spacing across the gap, as in the run breaks (small angles)
+            thr = gap + min(rf, rl) * (tf - tl) * inv_sin
+            dx = xf - xl
+            dy = yf - yl
+            if dx * dx + dy * dy > thr * thr:
+                continue
+            seen = True
+            fj = fits.get(j) or fits.setdefault(j, _fit(cols[j], sigma_min))
+            fk = fits.get(j + 1) or fits.setdefault(j + 1, _fit(cols[j + 1], sigma_min))
+            good = _chi2_one(fj, fk) <= chi2
+            if not good and rms > 0.0:
+                good = _rms([u + v for u, v in zip(cols[j], cols[j + 1], strict=True)]) <= rms
+            ok[j] = good
+        if not seen or not any(ok):
             break
-        fit = Fit(m)
-        kn = jn + 1
-        good = _chi2(fit, sigma_min, jn, kn) <= chi2
-        if rms > 0.0:
-            good |= Fit(m[:, jn] + m[:, kn]).rms <= rms
-        if not np.count_nonzero(good):
-            break
-        fit = None
-        ok = np.zeros(n_lines - 1, dtype=bool)
-        ok[jn[good]] = True
-        # a point in both (a shared split vertex) counts once in the merged line
-        shared = (ok & (last[:-1] == first[1:])).nonzero()[0] + 1
-        if shared.shape[0]:
-            m = m.copy()
-            px, py = pts.x[first[shared]], pts.y[first[shared]]
-            m[:, shared] -= np.stack((np.ones_like(px), px, py, px * px, px * py, py * py))
-        starts = np.concatenate(([True], ~ok)).nonzero()[0]
-        m = np.add.reduceat(m, starts, axis=1)
-        first = np.minimum.reduceat(first, starts)
-        last = np.maximum.reduceat(last, starts)
-    return m, first, last, fit
+        merged = True
+        # chains of lines joined by ok; summed as np.add.reduceat does (head + (rest in order))
+        chains: list[list[int]] = [[0]]
+        for j in range(n - 1):
+            if ok[j]:
+                chains[-1].append(j + 1)
+            else:
+                chains.append([j + 1])
+        new_cols = []
+        new_f = []
+        new_l = []
+        for ch in chains:
+            h = ch[0]
+            if len(ch) == 1:
+                new_cols.append(cols[h])
+                new_f.append(fl[h])
+                new_l.append(ll[h])
+                continue
+            rest: list[float] | None = None
+            for k in ch[1:]:
+                c = cols[k]
+                if ll[k - 1] == fl[k]:
+                    # a point in both (a shared split vertex) counts once in the merged line
+                    px, py = at[fl[k]][:2]
+                    c = [c[0] - 1.0, c[1] - px, c[2] - py, c[3] - px * px, c[4] - px * py]
+                    c.append(cols[k][5] - py * py)
+                rest = c if rest is None else [u + v for u, v in zip(rest, c, strict=True)]
+            assert rest is not None
+            new_cols.append([u + v for u, v in zip(cols[h], rest, strict=True)])
+            new_f.append(min(fl[k] for k in ch))
+            new_l.append(max(ll[k] for k in ch))
+        cols, fl, ll = new_cols, new_f, new_l
+    if not merged:
+        return m, first, last, None
+    m = np.array(cols, dtype=np.float64).T.copy()
+    return m, np.array(fl, dtype=np.intp), np.array(ll, dtype=np.intp), None
+
+
+def _fit(mc: list[float], sigma_min: float) -> tuple[float, float, float, float, float]:
+    """``(rho, alpha, var rho, cov rho alpha, var alpha)`` of one line's moments, as
+    :class:`~segmenter.fit.Fit` computes them."""
+    n, sx, sy, sxx, sxy, syy = mc
+    inv = 1.0 / max(n, 1.0)
+    mx = sx * inv
+    my = sy * inv
+    cxx = sxx * inv - mx * mx
+    cxy = sxy * inv - mx * my
+    cyy = syy * inv - my * my
+    a = 0.5 * math.atan2(-2.0 * cxy, cyy - cxx)
+    c = math.cos(a)
+    s = math.sin(a)
+    rho = mx * c + my * s
+    if rho < 0:
+        c, s, rho = -c, -s, -rho
+    half = 0.5 * (cxx + cyy)
+    rad = math.hypot(0.5 * (cxx - cyy), cxy)
+    dof = max(n - 2.0, 1.0)
+    var = max(max(half - rad, 0.0) * n / dof, sigma_min * sigma_min)
+    va = var / max(n * (half + rad), 1e-12)
+    u_c = my * c - mx * s
+    return rho, math.atan2(s, c), var / n + u_c * u_c * va, u_c * va, va
+
+
+def _rms(mc: list[float]) -> float:
+    """rms orthogonal residual (m) of the TLS fit of moments ``mc``."""
+    n, sx, sy, sxx, sxy, syy = mc
+    inv = 1.0 / max(n, 1.0)
+    mx = sx * inv
+    my = sy * inv
+    cxx = sxx * inv - mx * mx
+    cxy = sxy * inv - mx * my
+    cyy = syy * inv - my * my
+    return math.sqrt(max(0.5 * (cxx + cyy) - math.hypot(0.5 * (cxx - cyy), cxy), 0.0))
+
+
+def _wrap1(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _chi2_one(fj: tuple[float, ...], fk: tuple[float, ...]) -> float:
+    """:func:`_chi2` of one pair of :func:`_fit` results."""
+    rj, aj, c00j, c01j, c11j = fj
+    rk, ak, c00k, c01k, c11k = fk
+    s00 = c00j + c00k
+    s01 = c01j + c01k
+    s11 = c11j + c11k
+    da = _wrap1(aj - ak)
+    if abs(da) > 0.5 * math.pi:
+        dr = rj + rk
+        da = _wrap1(da - math.pi)
+    else:
+        dr = rj - rk
+    det = max(s00 * s11 - s01 * s01, 1e-300)
+    return (s11 * dr * dr - 2.0 * s01 * dr * da + s00 * da * da) / det

@@ -278,7 +278,9 @@ class HybridSegmenter(_Base):
         if not p.extend:
             return self._lines(pts, m, first, last, fit)
         first, last = pts.pos[first], pts.pos[last]
-        m, first, last, grew = extend_lines(pts, m, first, last, fit or Fit(m), p.eps, p.eps_per_m)
+        if fit is None:
+            fit = Fit(m)
+        m, first, last, grew = extend_lines(pts, m, first, last, fit, p.eps, p.eps_per_m)
         return self._lines(pts, m, first, last, None if grew else fit, grown=True)
 
 
