@@ -34,37 +34,41 @@ def extend_lines(
     if n_lines == 0 or n == 0:
         return m, first, last, False
     x, y, r = pts.all_x, pts.all_y, pts.all_r
-    c, s, rho = fit.cos, fit.sin, fit.rho
-    lines = np.arange(n_lines)
-    # forward from each line's last inlier up to the next line's first, backward likewise
-    upper = np.empty(n_lines, dtype=np.intp)
-    upper[:-1] = first[1:]
-    upper[-1] = n
-    lower = np.empty(n_lines, dtype=np.intp)
-    lower[1:] = last[:-1]
-    lower[0] = -1
-    grown: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (line, point, distance)
-    for step, cur, stop in ((1, last + 1, upper), (-1, first - 1, lower)):
-        act = (cur < stop) if step > 0 else (cur > stop)
-        j = lines[act]
-        p = cur[act]
-        lim = stop[act]
-        while j.shape[0]:
-            d = np.abs(x[p] * c[j] + y[p] * s[j] - rho[j])
-            on = d < eps + eps_per_m * r[p]
-            if not np.count_nonzero(on):
+    xi, yi, ri = x.item, y.item, r.item  # the walk is a few points per line: Python floats
+    cl, sl, rl = fit.cos.tolist(), fit.sin.tolist(), fit.rho.tolist()
+    fl, ll = first.tolist(), last.tolist()
+    # forward from each line's last inlier up to the next line's first, backward likewise;
+    # grown points ordered by direction, then steps from the end, then line (as the arrays used)
+    grown: list[tuple[int, int, int, int, float]] = []  # (direction, step, line, point, dist)
+    for j in range(n_lines):
+        c, s_, rho = cl[j], sl[j], rl[j]
+        stop = fl[j + 1] if j + 1 < n_lines else n
+        p = ll[j] + 1
+        t = 0
+        while p < stop:
+            d = abs(xi(p) * c + yi(p) * s_ - rho)
+            if not d < eps + eps_per_m * ri(p):
                 break
-            j, p, lim = j[on], p[on], lim[on]
-            grown.append((j, p, d[on]))
-            p = p + step
-            more = (p < lim) if step > 0 else (p > lim)
-            j, p, lim = j[more], p[more], lim[more]
+            grown.append((0, t, j, p, d))
+            p += 1
+            t += 1
+        stop = ll[j - 1] if j > 0 else -1
+        p = fl[j] - 1
+        t = 0
+        while p > stop:
+            d = abs(xi(p) * c + yi(p) * s_ - rho)
+            if not d < eps + eps_per_m * ri(p):
+                break
+            grown.append((1, t, j, p, d))
+            p -= 1
+            t += 1
     if not grown:
         return m, first, last, False
-    gl = np.concatenate([g[0] for g in grown])
-    gp = np.concatenate([g[1] for g in grown])
+    grown.sort()
+    gl = np.array([g[2] for g in grown], dtype=np.intp)
+    gp = np.array([g[3] for g in grown], dtype=np.intp)
     if gp.shape[0] > 1:  # a point continuing both neighbours goes to the nearer one
-        gd = np.concatenate([g[2] for g in grown])
+        gd = np.array([g[4] for g in grown])
         o = np.lexsort((gd, gp))
         keep = np.empty(gp.shape[0], dtype=bool)
         keep.fill(True)
