@@ -134,43 +134,51 @@ class _Base:
         if not grown:
             first, last = pts.pos[first], pts.pos[last]
         cov = fit.covariance(self.params.sigma_min)
-        c, s, rho = fit.cos, fit.sin, fit.rho
-        xf, yf = pts.all_x[first], pts.all_y[first]
-        xl, yl = pts.all_x[last], pts.all_y[last]
-        df = xf * c + yf * s - rho
-        dl = xl * c + yl * s - rho
-        sx, sy = xf - df * c, yf - df * s
-        ex, ey = xl - dl * c, yl - dl * s
-        alpha = np.where(fit.alpha <= -math.pi, fit.alpha + 2.0 * math.pi, fit.alpha)
-        keep = np.isfinite(rho) & (m[0] >= self._n_min(pts))
-        # a line crossing beams that span dth at range >= r is at least ~ r * dth long; a shorter
-        # one is a radial smear of noisy points (near-field clutter), not a surface
-        length = np.hypot(ex - sx, ey - sy)
-        span = np.abs(pts.all_theta[last] - pts.all_theta[first])
-        keep &= length >= 0.5 * np.minimum(pts.all_r[first], pts.all_r[last]) * span
-        if self.params.max_rms > 0.0:
-            keep &= fit.rms <= self.params.max_rms
-        if self.params.min_length > 0.0:
-            keep &= length >= self.params.min_length
+        # the few lines one by one in Python floats (numpy calls cost more than the arithmetic)
+        n_lines = m.shape[1]
+        ends = np.concatenate((first, last))
+        ex_ = pts.all_x[ends].tolist()
+        ey_ = pts.all_y[ends].tolist()
+        er_ = pts.all_r[ends].tolist()
+        et_ = pts.all_theta[ends].tolist()
+        eb_ = pts.all_beam[ends].tolist()
+        n_min = self._n_min(pts)
+        max_rms = self.params.max_rms
+        min_length = self.params.min_length
+        pi, two_pi, isfinite, hypot = math.pi, 2.0 * math.pi, math.isfinite, math.hypot
         out: list[Line] = []
         rows = zip(
-            sx.tolist(),
-            sy.tolist(),
-            ex.tolist(),
-            ey.tolist(),
-            rho.tolist(),
-            alpha.tolist(),
-            cov,
-            m[0].astype(np.int64).tolist(),
+            fit.cos.tolist(),
+            fit.sin.tolist(),
+            fit.rho.tolist(),
+            fit.alpha.tolist(),
             fit.rms.tolist(),
-            pts.all_beam[first].tolist(),
-            pts.all_beam[last].tolist(),
-            keep.tolist(),
+            m[0].tolist(),
             strict=True,
         )
-        for a, b, c2, d, r, al, cv, n, rms, fb, lb, k in rows:
-            if k:
-                out.append(Line((a, b), (c2, d), r, al, cv, n, rms, fb, lb))
+        for i, (c, s, rho, alpha, rms, n) in enumerate(rows):
+            if not (isfinite(rho) and n >= n_min):
+                continue
+            if max_rms > 0.0 and not rms <= max_rms:
+                continue
+            xf, yf, xl, yl = ex_[i], ey_[i], ex_[i + n_lines], ey_[i + n_lines]
+            df = xf * c + yf * s - rho
+            dl = xl * c + yl * s - rho
+            sx, sy = xf - df * c, yf - df * s
+            ex, ey = xl - dl * c, yl - dl * s
+            # a line crossing beams that span dth at range >= r is at least ~ r * dth long; a
+            # shorter one is a radial smear of noisy points (near-field clutter), not a surface
+            length = hypot(ex - sx, ey - sy)
+            span = abs(et_[i + n_lines] - et_[i])
+            if not length >= 0.5 * min(er_[i], er_[i + n_lines]) * span:
+                continue
+            if min_length > 0.0 and not length >= min_length:
+                continue
+            if alpha <= -pi:
+                alpha += two_pi
+            out.append(
+                Line((sx, sy), (ex, ey), rho, alpha, cov[i], int(n), rms, eb_[i], eb_[i + n_lines])
+            )
         return out
 
     def _from_inliers(
