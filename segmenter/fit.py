@@ -76,18 +76,24 @@ class Fit:
         e = m[1:] * inv  # mx, my, <xx>, <xy>, <yy>
         mx = e[0]
         my = e[1]
+        prod = np.empty((3, n.shape[0]))
+        np.multiply(mx, e[:2], out=prod[:2])
+        np.multiply(my, my, out=prod[2])
         c3 = e[2:]
-        c3 -= e[[0, 0, 1]] * e[[0, 1, 1]]  # cxx, cxy, cyy
-        cxx, cxy, cyy = c3
+        c3 -= prod  # cxx, cxy, cyy
+        cxx = c3[0]
+        cxy = c3[1]
+        cyy = c3[2]
         a = np.arctan2(-2.0 * cxy, cyy - cxx)
         a *= 0.5
-        c = np.cos(a)
-        s = np.sin(a)
+        cs = np.empty((2, n.shape[0]))
+        c = cs[0]
+        s = cs[1]
+        np.cos(a, out=c)
+        np.sin(a, out=s)
         rho = mx * c
         rho += my * s
-        flip = rho < 0
-        np.negative(c, out=c, where=flip)
-        np.negative(s, out=s, where=flip)
+        cs *= np.where(rho < 0, -1.0, 1.0)  # exact negation where rho < 0
         np.abs(rho, out=rho)
         self.n = n
         self.rho = rho

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -49,3 +49,34 @@ class Line:
             "last_beam": self.last_beam,
             "length": self.length,
         }
+
+
+_new = object.__new__
+_SETTERS = tuple(getattr(Line, f.name).__set__ for f in fields(Line))
+
+
+def make_line(
+    start: tuple[float, float],
+    end: tuple[float, float],
+    rho: float,
+    alpha: float,
+    covariance: np.ndarray,
+    n_inliers: int,
+    rms: float,
+    first_beam: int,
+    last_beam: int,
+) -> Line:
+    """The same as ``Line(...)`` (fields in order), about twice as fast: the segmenters build
+    tens per scan. The slots are filled directly, which the frozen ``__init__`` also does."""
+    ln = _new(Line)
+    s0, s1, s2, s3, s4, s5, s6, s7, s8 = _SETTERS
+    s0(ln, start)
+    s1(ln, end)
+    s2(ln, rho)
+    s3(ln, alpha)
+    s4(ln, covariance)
+    s5(ln, n_inliers)
+    s6(ln, rms)
+    s7(ln, first_beam)
+    s8(ln, last_beam)
+    return ln

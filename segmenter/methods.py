@@ -36,7 +36,7 @@ from driver.errors import SegmenterError
 from .corners import settle_corners
 from .extend import extend_lines
 from .fit import Fit, label_moments, moments
-from .line import Line
+from .line import Line, make_line
 from .merge import merge_adjacent
 from .params import Params, ransac_trials, scaled_count
 from .points import GeometryCache, Points, breaks, prepare, trim_run_ends
@@ -177,7 +177,9 @@ class _Base:
             if alpha <= -pi:
                 alpha += two_pi
             out.append(
-                Line((sx, sy), (ex, ey), rho, alpha, cov[i], int(n), rms, eb_[i], eb_[i + n_lines])
+                make_line(
+                    (sx, sy), (ex, ey), rho, alpha, cov[i], int(n), rms, eb_[i], eb_[i + n_lines]
+                )
             )
         return out
 

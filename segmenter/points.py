@@ -28,7 +28,7 @@ class GeometryCache:
         """Make ``cos``/``sin`` match ``angles`` ``(N,)`` rad; return the cached float64 angles."""
         if angles is self._ref and angles.shape == self._angles.shape:
             return self._angles
-        if angles.shape != self._angles.shape or not np.array_equal(angles, self._angles):
+        if angles.shape != self._angles.shape or np.count_nonzero(angles != self._angles):
             a = np.array(angles, dtype=np.float64, copy=True)
             if not np.all(np.isfinite(a)):
                 raise SegmenterError("beam angles must be finite")
