@@ -77,46 +77,28 @@ def _matplotlib() -> tuple[Any, Any]:
     return Figure, FigureCanvasAgg
 
 
-def scan_arrays(data: Any) -> tuple[np.ndarray, np.ndarray]:
-    """``(ranges, angles)`` of an LMDscandata body (:class:`driver.cola.ScanData`): its DIST1
-    channel (or the first DIST channel) as ``(N,)`` float64 m (0 = no echo -> NaN) and the beam
-    angles ``(N,)`` rad in the sensor frame (device angle - 90 deg)."""
-    dist = data.channel("DIST1")
-    if dist is None:
-        dists = [c for c in data.channels16 if c.name.startswith("DIST")]
-        if not dists:
-            raise CaptureError("the scan has no DIST channel")
-        dist = dists[0]
-    raw = np.asarray(dist.values)
-    ranges = raw.astype(np.float64) * (float(dist.scale) * 0.001) + float(dist.offset) * 0.001
-    ranges[raw == 0] = np.nan
-    start = math.radians(dist.start_angle / 10000.0 - 90.0)
-    step = math.radians(dist.step / 10000.0)
-    return ranges, start + step * np.arange(raw.shape[0], dtype=np.float64)
-
-
-def pick_scan(path: str, index: int) -> tuple[Any, int]:
-    """LMDscandata body ``index`` of the capture (negative: from the end) and how many scans
-    were read to find it."""
-    from driver.captures import read_scans
+def pick_scan(path: str, index: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(ranges, angles, step)`` of scan ``index`` of the capture (negative: from the end),
+    numbered as ``scanseg segment`` numbers them (:func:`service.cli.segment.capture_scans`)."""
+    from service.cli.segment import capture_scans
 
     if not os.path.exists(path):
         raise ConfigError(f"{path}: no such file")
     if index >= 0:
         n = 0
-        for _, scan in read_scans(path):
+        for scan in capture_scans(path):
             if n == index:
-                return scan, n + 1
+                return scan
             n += 1
         if n == 0:
             raise CaptureError(f"{path}: no LMDscandata scans in this capture")
         raise ConfigError(f"--scan {index}: {path} has {n} scans (0..{n - 1})")
-    scans = [scan for _, scan in read_scans(path)]
+    scans = list(capture_scans(path))
     if not scans:
         raise CaptureError(f"{path}: no LMDscandata scans in this capture")
     if -index > len(scans):
         raise ConfigError(f"--scan {index}: {path} has {len(scans)} scans")
-    return scans[index], len(scans)
+    return scans[index]
 
 
 def _limits(x: np.ndarray, y: np.ndarray, range_m: float | None) -> tuple[float, ...]:
@@ -184,9 +166,7 @@ def run(args: argparse.Namespace) -> int:
     if not 20 <= args.dpi <= 1200:
         raise ConfigError("--dpi must be 20..1200")
     _matplotlib()  # fail on a missing extra before reading the capture
-    data, _ = pick_scan(args.file, args.scan)
-    ranges, angles = scan_arrays(data)
-    native = float(angles[1] - angles[0]) if angles.size > 1 else math.radians(1.0)
+    ranges, angles, native = pick_scan(args.file, args.scan)
     n = decimation(native, args.step)
     ranges, angles = ranges[::n], angles[::n]
     lines = make_segmenter(args.method, rng=args.seed)(ranges, angles)
