@@ -55,27 +55,38 @@ def ransac_groups(
             break
         offset = counts.cumsum() - counts
         u = rng.random((2, trials, g))
-        i1 = (u[0] * counts).astype(np.intp)
-        i2 = (u[1] * (counts - 1)).astype(np.intp)
+        span = np.empty((2, 1, g))
+        span[0, 0] = counts
+        np.subtract(counts, 1, out=span[1, 0])
+        u *= span
+        i12 = u.astype(np.intp)
+        i1, i2 = i12[0], i12[1]
         i2 += i2 >= i1
-        a = idx[offset + i1]
-        b = idx[offset + i2]
+        i12 += offset
+        ab = idx[i12]
+        a, b = ab[0], ab[1]
         ax = x[a]
         ay = y[a]
-        nx = ay - y[b]
-        ny = x[b] - ax
+        # hypotheses (trials, g): unit normal (nx, ny) and offset c, stacked to repeat at once
+        h = np.empty((3, trials, g))
+        nx, ny, c = h[0], h[1], h[2]
+        np.subtract(ay, y[b], out=nx)
+        np.subtract(x[b], ax, out=ny)
         norm = np.hypot(nx, ny)
         good = norm > 1e-9
         inv = 1.0 / np.where(good, norm, 1.0)
         nx *= inv
         ny *= inv
-        c = np.where(good, nx * ax + ny * ay, np.inf)
+        np.multiply(nx, ax, out=c)
+        c += ny * ay
+        c[~good] = np.inf
         px = x[idx]
         py = y[idx]
         ep = eps[idx]
-        dist = px * nx.repeat(counts, axis=1)
-        dist += py * ny.repeat(counts, axis=1)
-        dist -= c.repeat(counts, axis=1)
+        hr = h.repeat(counts, axis=2)
+        dist = px * hr[0]
+        dist += py * hr[1]
+        dist -= hr[2]
         inl = np.abs(dist, out=dist) < ep
         score = np.add.reduceat(inl, offset, axis=1, dtype=np.intp)
         best = score.argmax(axis=0)
@@ -86,7 +97,7 @@ def ransac_groups(
         take = inl[best.repeat(counts), np.arange(idx.shape[0])] & acc
         # total least squares over the hypothesis' inliers, then the inliers of that fit
         ti = take.nonzero()[0]
-        fit = Fit(label_moments(x, y, idx[ti], label[ti], g, ends=False)[0])
+        fit = Fit(label_moments(px, py, ti, label[ti], g, ends=False)[0])
         take = (fit.distance(label, px, py) < ep) & acc
         ti = take.nonzero()[0]
         tl = label[ti]
