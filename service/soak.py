@@ -173,6 +173,10 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
             cpu1, wall1 = bench.cpu_seconds(serve.pid), time.monotonic()
             t_end = time.time()
             time.sleep(0.3)
+            # the daemon's counters as of the window's end: a status published after it
+            settle = time.monotonic() + 3.0
+            while time.monotonic() < settle and (col.status is None or col.status.stamp < t_end):
+                time.sleep(0.05)
         finally:
             done.set()
             if consumer.is_alive():
