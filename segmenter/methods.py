@@ -201,21 +201,26 @@ class _Base:
             e = np.empty(0, dtype=np.intp)
             return np.empty((6, 0)), e, e
         n_lines = int(line_of.max()) + 1
-        m, first, last = label_moments(pts.x, pts.y, inliers, line_of, n_lines)
+        # lines renumbered in beam order (by first inlier) before their moments are summed: per
+        # line the same points in the same order, so the same sums
+        first = np.empty(n_lines, dtype=np.intp)
+        first.fill(pts.x.shape[0])
+        np.minimum.at(first, line_of, inliers)
         order = first.argsort(kind="stable")
-        if eps is None:
-            return m[:, order], first[order], last[order]
         rank = np.empty_like(order)
         rank[order] = np.arange(n_lines)
         line_of = rank[line_of]
-        fit = Fit(m[:, order])
+        m, first, last = label_moments(pts.x, pts.y, inliers, line_of, n_lines)
+        if eps is None:
+            return m, first, last
+        fit = Fit(m)
         idx, line_of = settle_corners(
             pts,
             inliers,
             line_of,
             fit,
-            first[order],
-            last[order],
+            first,
+            last,
             eps,
             reach=self.params.corner_reach,
         )
