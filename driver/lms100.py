@@ -219,6 +219,10 @@ class DriverStats:
     duplicate_scans: int = 0
     device_restarts: int = 0
     connects: int = 0
+    #: scans due while no scan came across a reconnect, estimated from the time between the last
+    #: scan before it and the first after it (the device's counter restarts with measurement, so
+    #: it cannot tell); ``lost_scans`` counts only gaps in the counter within one connection
+    outage_scans: int = 0
 
 
 class Backoff:
@@ -347,6 +351,8 @@ class Lms100:
         # per-connection scan tracking
         self._last_counter: int | None = None
         self._last_scan_mono = 0.0
+        self._last_scan_any: float | None = None  # monotonic time of the last scan, any connection
+        self._outage = 0
         self._got_scan = False
         self._next_poll = 0.0
         self._period_s = 0.02
@@ -434,6 +440,7 @@ class Lms100:
             duplicate_scans=self._duplicates,
             device_restarts=self._restarts,
             connects=self._connects,
+            outage_scans=self._outage,
         )
 
     def clock_jitter(self) -> JitterStats:
@@ -759,6 +766,13 @@ class Lms100:
         data = tel.args[0]
         counter = int(data.scan_counter)
         expected = self._identity.output_interval if self._identity else 1
+        now = time.monotonic()
+        if self._last_counter is None and self._last_scan_any is not None and self._period_s > 0:
+            # the first scan after a reconnect: what was due in between is the outage
+            missed = max(0, round((now - self._last_scan_any) / self._period_s) - 1)
+            if missed and self.config.mode == "stream":
+                self._outage += missed
+                log.info("about %d scan(s) missed while reconnecting", missed)
         if self._last_counter is not None:
             delta = (counter - self._last_counter) & 0xFFFF
             if delta == 0:
@@ -790,7 +804,7 @@ class Lms100:
             seq=self._scans,
         )
         self._scans += 1
-        self._last_scan_mono = time.monotonic()
+        self._last_scan_mono = self._last_scan_any = now
         if not self._got_scan:
             self._got_scan = True
             self._failures_in_row = 0

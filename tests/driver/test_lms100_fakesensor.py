@@ -108,12 +108,20 @@ def test_poll_mode():
 @pytest.mark.parametrize(
     ("fault", "check"),
     [
-        ("disconnect:after=5", lambda st: st.reconnects >= 1),
-        ("disconnect:after=5,rst", lambda st: st.reconnects >= 1),
-        ("stall:seconds=1.0,after=5", lambda st: st.reconnects >= 1 and st.timeouts >= 1),
+        # an outage takes longer than a scan period (the new run's first scan comes >= 78 ms
+        # after the subscription), so the scans due meanwhile are counted
+        ("disconnect:after=5", lambda st: st.reconnects >= 1 and st.outage_scans >= 1),
+        ("disconnect:after=5,rst", lambda st: st.reconnects >= 1 and st.outage_scans >= 1),
+        (
+            "stall:seconds=1.0,after=5",
+            lambda st: st.reconnects >= 1 and st.timeouts >= 1 and st.outage_scans >= 10,
+        ),
         ("garbage:every=3", lambda st: st.corrupt_telegrams >= 1 and st.reconnects == 0),
         ("corrupt-checksum:every=4", lambda st: st.corrupt_telegrams >= 1 and st.lost_scans >= 1),
-        ("partial-writes:max=300", lambda st: st.corrupt_telegrams == 0 and st.reconnects == 0),
+        (
+            "partial-writes:max=300",
+            lambda st: st.corrupt_telegrams == 0 and st.reconnects == 0 and st.outage_scans == 0,
+        ),
         ("sfa:command=LMCstartmeas,code=13,count=1", lambda st: st.sopas_errors == 1),
         ("drop:command=SetAccessMode,count=1", lambda st: st.timeouts == 1),
         ("restart:after=5,down=0.2", lambda st: st.reconnects >= 1),
