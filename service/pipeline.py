@@ -263,36 +263,45 @@ class Pipeline:
                 log.warning("%s: closing the sensor: %s", self.name, exc)
 
     def _work(self) -> None:
-        name, pub = self.name, self.publisher
         while True:
             item = self._mailbox.get()
             if item is None:
                 return
-            seq, scan = item
             try:
-                lines = self._segment(scan.ranges, scan.angles)
-            except ScansegError as exc:
-                lines = None
+                self._process(*item)
+            except Exception:  # a bug on one scan must not silence the sensor for good
                 self._segment_errors += 1
                 if self._segment_errors == 1 or self._segment_errors % 1000 == 0:
-                    log.warning("%s: segmentation failed (%d): %s", name, self._segment_errors, exc)
-            if lines is not None:  # lines first: their latency is what subscribers wait for
-                msg = schema.LinesMsg.from_lines(lines, scan, name, seq=seq, scan_seq=seq)
-                if pub.put_lines(msg):
-                    self._latency.append(time.time() - scan.stamp)
-                self._lines_out += 1
-            if self.publish_scans:
-                pub.put_scan(schema.ScanMsg.from_scan(scan, name, seq))
-                self._scans_out += 1
-            if lines is None:
-                continue
-            for out in tuple(self._outputs):
-                try:
-                    out.publish(scan, lines, seq)
-                except Exception:
-                    log.exception("%s: output %s failed; closing it", name, type(out).__name__)
-                    self._outputs.remove(out)
-                    self._close_output(out)
+                    log.exception(
+                        "%s: scan %d failed (%d)", self.name, item[0], self._segment_errors
+                    )
+
+    def _process(self, seq: int, scan: Scan) -> None:
+        name, pub = self.name, self.publisher
+        try:
+            lines = self._segment(scan.ranges, scan.angles)
+        except ScansegError as exc:
+            lines = None
+            self._segment_errors += 1
+            if self._segment_errors == 1 or self._segment_errors % 1000 == 0:
+                log.warning("%s: segmentation failed (%d): %s", name, self._segment_errors, exc)
+        if lines is not None:  # lines first: their latency is what subscribers wait for
+            msg = schema.LinesMsg.from_lines(lines, scan, name, seq=seq, scan_seq=seq)
+            if pub.put_lines(msg):
+                self._latency.append(time.time() - scan.stamp)
+            self._lines_out += 1
+        if self.publish_scans:
+            pub.put_scan(schema.ScanMsg.from_scan(scan, name, seq))
+            self._scans_out += 1
+        if lines is None:
+            return
+        for out in tuple(self._outputs):
+            try:
+                out.publish(scan, lines, seq)
+            except Exception:
+                log.exception("%s: output %s failed; closing it", name, type(out).__name__)
+                self._outputs.remove(out)
+                self._close_output(out)
 
     def _close_output(self, out: Any) -> None:
         try:

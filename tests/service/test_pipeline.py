@@ -191,3 +191,41 @@ def test_a_late_subscriber_gets_the_next_scan(daemon_session, client_factory):
         assert pipeline.stop()
     first = schema.unpack_lines(late.of("/lines")[0][1])
     assert first.scan_seq > joined_after  # no stale history, the stream goes on for it
+
+
+def test_a_bug_on_one_scan_does_not_stop_the_worker(daemon_session, client_factory, caplog):
+    """An unexpected exception (not a ScansegError) on some scans is logged and counted; the
+    scans after it still get their lines."""
+    session, ep = daemon_session
+    client = client_factory(ep)
+    col = Collector()
+    client.declare_subscriber("scanseg/front/lines", zenoh.handlers.Callback(col.on_sample))
+    n = 30
+    source = SyntheticSource("office", rate_hz=50, step_deg=1.0, count=n, cache=8)
+    segment = make_segmenter("hybrid")
+    calls = {"n": 0}
+
+    def flaky(ranges, angles):
+        calls["n"] += 1
+        if calls["n"] % 3 == 1:
+            raise IndexError("a bug in the segmenter")
+        return segment(ranges, angles)
+
+    store = ConfigStore({"name": "front", "step_deg": 1.0})
+    pub = SensorPublisher(session, "scanseg/front", store)
+    pipeline = Pipeline("front", lambda: source, pub, flaky, status_period=0.2)
+    wait_matching(pub._lines)
+    pipeline.start()
+    try:
+        assert col.wait_for(
+            lambda c: len(c.of("/lines")) + pipeline._mailbox.dropped + calls["n"] // 3 >= n
+        )
+    finally:
+        assert pipeline.stop()
+    failed = pipeline.status().drops["segment_errors"]
+    assert failed >= 1 and failed == (calls["n"] + 2) // 3
+    # every scan that did not fail got its lines (the last ones may still be on their way)
+    assert col.wait_for(lambda c: len(c.of("/lines")) >= calls["n"] - failed)
+    lines = [schema.unpack(k, b) for k, b, _ in col.of("/lines")]
+    assert len(lines) == calls["n"] - failed >= 1
+    assert "a bug in the segmenter" in caplog.text
