@@ -17,6 +17,7 @@ import argparse
 import contextlib
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
@@ -24,8 +25,7 @@ from driver.errors import ConfigError, TransportError
 
 if TYPE_CHECKING:
     from driver.lms100 import DriverConfig
-    from segmenter import Segmenter
-    from service.foxglove import McapRecorder
+    from driver.scan import Scan
 
 NAME = "record"
 HELP = "record the sensor's telegrams with receive timestamps"
@@ -86,19 +86,19 @@ def run(args: argparse.Namespace) -> int:
     for name in (args.out, args.mcap):
         if name is not None and Path(name).exists() and not args.force:
             raise ConfigError(f"{name} exists (use --force to overwrite)")
-    mcap = None
-    segment = None
-    if args.mcap is not None:
-        from segmenter import make_segmenter
-        from service.foxglove import McapRecorder
+    with contextlib.ExitStack() as stack:
+        on_scan = None
+        if args.mcap is not None:
+            from segmenter import make_segmenter
+            from service.foxglove import McapRecorder
 
-        segment = make_segmenter(args.method)
-        mcap = McapRecorder(args.mcap, overwrite=args.force)
-    try:
-        return _record(args, _driver_config(args), mcap, segment)
-    finally:
-        if mcap is not None:
-            mcap.close()
+            segment = make_segmenter(args.method)
+            mcap = stack.enter_context(McapRecorder(args.mcap, overwrite=args.force))
+
+            def on_scan(scan: Scan, seq: int) -> None:
+                mcap.publish(scan, segment(scan.ranges, scan.angles), seq)
+
+        return _record(args, _driver_config(args), on_scan)
 
 
 def _driver_config(args: argparse.Namespace) -> DriverConfig:
@@ -118,8 +118,7 @@ def _driver_config(args: argparse.Namespace) -> DriverConfig:
 def _record(
     args: argparse.Namespace,
     cfg: DriverConfig,
-    mcap: McapRecorder | None,
-    segment: Segmenter | None,
+    on_scan: Callable[[Scan, int], None] | None,
 ) -> int:
     from driver.lms100 import Lms100
     from driver.recording import RecordingWriter
@@ -145,8 +144,8 @@ def _record(
             try:
                 for scan in sensor.scans():
                     scans += 1
-                    if mcap is not None and segment is not None:
-                        mcap.publish(scan, segment(scan.ranges, scan.angles), scans)
+                    if on_scan is not None:
+                        on_scan(scan, scans)
                     progress.show(scans, writer.bytes if writer is not None else 0)
                     if args.count is not None and scans >= args.count:
                         break
