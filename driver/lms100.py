@@ -569,16 +569,15 @@ class Lms100:
         if transport is not None:
             transport.close()
 
-    def _connect(self) -> None:
+    def _open_session(self, dialect: Dialect) -> Lms100Session:
+        """Open the transport and a channel speaking ``dialect`` on it; keep all three."""
         cfg = self.config
-        self._state = "connecting"
         transport = make_transport(self._url, connect_timeout=cfg.connect_timeout_s)
         self._transport = transport
         transport.open()
-        log.info("connected to %s", self._url.describe())
         ch = ColaChannel(
             transport,
-            cfg.preferred_dialects[0],
+            dialect,
             request_timeout_s=cfg.request_timeout_s,
             stop_event=self._stop,
             on_telegram=self.trace,
@@ -587,6 +586,13 @@ class Lms100:
         self._channel = ch
         session = Lms100Session(ch)
         self._session = session
+        return session
+
+    def _connect(self) -> None:
+        cfg = self.config
+        self._state = "connecting"
+        session = self._open_session(cfg.preferred_dialects[0])
+        log.info("connected to %s", self._url.describe())
         forced = {"a": Dialect.A, "b": Dialect.B}.get(cfg.dialect)
         got, _ = session.probe_dialect(cfg.preferred_dialects, cfg.request_timeout_s)
         if forced is not None and got is not forced:
@@ -597,20 +603,7 @@ class Lms100:
                 )
             session.switch_dialect(forced, cfg.password)
             self._teardown(clean=False)
-            transport = make_transport(self._url, connect_timeout=cfg.connect_timeout_s)
-            self._transport = transport
-            transport.open()
-            ch = ColaChannel(
-                transport,
-                forced,
-                request_timeout_s=cfg.request_timeout_s,
-                stop_event=self._stop,
-                on_telegram=self.trace,
-                on_bytes=self.on_bytes,
-            )
-            self._channel = ch
-            session = Lms100Session(ch)
-            self._session = session
+            session = self._open_session(forced)
             got, _ = session.probe_dialect((forced,), cfg.request_timeout_s)
         self._configure(session, got)
 
