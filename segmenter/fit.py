@@ -6,8 +6,6 @@ groups is adding their columns and refitting.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 
@@ -179,8 +177,3 @@ class Fit:
         flat[2] = c01
         flat[3] = c11
         return cov
-
-
-def wrap(a: np.ndarray) -> np.ndarray:
-    """Angles wrapped into ``[-pi, pi)``."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi

@@ -6,30 +6,7 @@ import math
 
 import numpy as np
 
-from .fit import Fit, wrap
 from .points import Points
-
-
-def _chi2(fit: Fit, sigma_min: float, j: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """Mahalanobis distance^2 of ``(rho, alpha)`` of lines j and k, covariances summed.
-
-    Normals more than 90 deg apart are compared as ``(-rho, alpha + pi)``: near the origin the
-    same line may have either.
-    """
-    c00, c01, c11 = fit.cov_terms(sigma_min)
-    s00 = c00[j] + c00[k]
-    s01 = c01[j] + c01[k]
-    s11 = c11[j] + c11[k]
-    rho, alpha = fit.rho, fit.alpha
-    da = wrap(alpha[j] - alpha[k])
-    flip = np.abs(da) > 0.5 * math.pi
-    if np.count_nonzero(flip):
-        dr = np.where(flip, rho[j] + rho[k], rho[j] - rho[k])
-        da = np.where(flip, wrap(da - math.pi), da)
-    else:
-        dr = rho[j] - rho[k]
-    det = np.maximum(s00 * s11 - s01 * s01, 1e-300)
-    return (s11 * dr * dr - 2.0 * s01 * dr * da + s00 * da * da) / det
 
 
 def merge_adjacent(
@@ -45,7 +22,7 @@ def merge_adjacent(
     sigma_min: float,
     rms: float = 0.0,
     passes: int = 2,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, Fit | None]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Merge chains of beam-order neighbours that pass the test; refit from summed moments.
 
     ``m`` ``(6, L)`` line moments, ``first`` / ``last`` ``(L,)`` point index of each line's first
@@ -53,12 +30,11 @@ def merge_adjacent(
     lie between them, their facing endpoints are within ``gap`` m plus the adaptive beam spacing,
     and no other run (an occluder) lies between their runs; and either ``chi2`` bounds the
     Mahalanobis distance of their ``(rho, alpha)`` or the fit of their points together has an rms
-    of at most ``rms`` m (``rms`` 0: chi-square only). Returns the merged ``(m, first, last)``
-    and their :class:`Fit` when one was computed for exactly these lines (else None).
+    of at most ``rms`` m (``rms`` 0: chi-square only). Returns the merged ``(m, first, last)``.
     """
     n_lines = m.shape[1]
     if n_lines < 2:
-        return m, first, last, None
+        return m, first, last
     # the few lines are handled as Python floats (numpy calls cost more than the arithmetic);
     # the facing end points' data, gathered once: the ends of merged lines are ends of lines
     ends = np.concatenate((first, last))
@@ -145,9 +121,9 @@ def merge_adjacent(
             new_l.append(max(ll[k] for k in ch))
         cols, fl, ll = new_cols, new_f, new_l
     if not merged:
-        return m, first, last, None
+        return m, first, last
     m = np.array(cols, dtype=np.float64).T.copy()
-    return m, np.array(fl, dtype=np.intp), np.array(ll, dtype=np.intp), None
+    return m, np.array(fl, dtype=np.intp), np.array(ll, dtype=np.intp)
 
 
 def _fit(mc: list[float], sigma_min: float) -> tuple[float, float, float, float, float]:
@@ -192,7 +168,9 @@ def _wrap1(a: float) -> float:
 
 
 def _chi2_one(fj: tuple[float, ...], fk: tuple[float, ...]) -> float:
-    """:func:`_chi2` of one pair of :func:`_fit` results."""
+    """Mahalanobis distance^2 of ``(rho, alpha)`` of two :func:`_fit` results, covariances
+    summed. Normals more than 90 deg apart are compared as ``(-rho, alpha + pi)``: near the
+    origin the same line may have either."""
     rj, aj, c00j, c01j, c11j = fj
     rk, ak, c00k, c01k, c11k = fk
     s00 = c00j + c00k

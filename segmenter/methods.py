@@ -98,7 +98,7 @@ class _Base:
 
     def _merge(
         self, pts: Points, m: np.ndarray, first: np.ndarray, last: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Fit | None]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         p = self.params
         return merge_adjacent(
             m,
@@ -289,12 +289,11 @@ class HybridSegmenter(_Base):
             rng=self.rng,
         )
         m, first, last = self._from_inliers(pts, inliers, line_of, eps)
-        m, first, last, fit = self._merge(pts, m, first, last)
+        m, first, last = self._merge(pts, m, first, last)
         if not p.extend:
-            return self._lines(pts, m, first, last, fit)
+            return self._lines(pts, m, first, last)
         first, last = pts.pos[first], pts.pos[last]
-        if fit is None:
-            fit = Fit(m)
+        fit = Fit(m)
         m, first, last, grew = extend_lines(pts, m, first, last, fit, p.eps, p.eps_per_m)
         return self._lines(pts, m, first, last, None if grew else fit, grown=True)
 
