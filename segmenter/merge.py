@@ -126,16 +126,20 @@ def merge_adjacent(
     return m, np.array(fl, dtype=np.intp), np.array(ll, dtype=np.intp)
 
 
-def _fit(mc: list[float], sigma_min: float) -> tuple[float, float, float, float, float]:
-    """``(rho, alpha, var rho, cov rho alpha, var alpha)`` of one line's moments, as
+def _centred(mc: list[float]) -> tuple[float, float, float, float, float, float]:
+    """``(n, mean x, mean y, cxx, cxy, cyy)`` of one line's moments ``mc`` (m, m^2), as
     :class:`~segmenter.fit.Fit` computes them."""
     n, sx, sy, sxx, sxy, syy = mc
     inv = 1.0 / max(n, 1.0)
     mx = sx * inv
     my = sy * inv
-    cxx = sxx * inv - mx * mx
-    cxy = sxy * inv - mx * my
-    cyy = syy * inv - my * my
+    return n, mx, my, sxx * inv - mx * mx, sxy * inv - mx * my, syy * inv - my * my
+
+
+def _fit(mc: list[float], sigma_min: float) -> tuple[float, float, float, float, float]:
+    """``(rho, alpha, var rho, cov rho alpha, var alpha)`` of one line's moments, as
+    :class:`~segmenter.fit.Fit` computes them."""
+    n, mx, my, cxx, cxy, cyy = _centred(mc)
     a = 0.5 * math.atan2(-2.0 * cxy, cyy - cxx)
     c = math.cos(a)
     s = math.sin(a)
@@ -153,13 +157,7 @@ def _fit(mc: list[float], sigma_min: float) -> tuple[float, float, float, float,
 
 def _rms(mc: list[float]) -> float:
     """rms orthogonal residual (m) of the TLS fit of moments ``mc``."""
-    n, sx, sy, sxx, sxy, syy = mc
-    inv = 1.0 / max(n, 1.0)
-    mx = sx * inv
-    my = sy * inv
-    cxx = sxx * inv - mx * mx
-    cxy = sxy * inv - mx * my
-    cyy = syy * inv - my * my
+    _, _, _, cxx, cxy, cyy = _centred(mc)
     return math.sqrt(max(0.5 * (cxx + cyy) - math.hypot(0.5 * (cxx - cyy), cxy), 0.0))
 
 
