@@ -70,27 +70,6 @@ def fds(pid: int) -> int:
     return len(os.listdir(f"/proc/{pid}/fd"))
 
 
-def _spawn(argv: list[str], stdout: Any, stderr: IO[bytes]) -> subprocess.Popen[bytes]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("SCANSEG_")}
-    return subprocess.Popen(
-        [sys.executable, "-m", "service.cli.main", *argv],
-        stdin=subprocess.DEVNULL,
-        stdout=stdout,
-        stderr=stderr,
-        env=env,
-    )
-
-
-def _stop(p: subprocess.Popen[bytes]) -> None:
-    if p.poll() is None:
-        p.terminate()
-        try:
-            p.wait(5)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-
-
 def _tail(f: IO[bytes]) -> str:
     f.flush()
     f.seek(0)
@@ -117,7 +96,7 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
 
     samples: list[tuple[float, int, int, int]] = []  # (t s, rss bytes, threads, fds)
     with tempfile.TemporaryFile() as fake_err, tempfile.TemporaryFile() as serve_err:
-        fake = _spawn(
+        fake = bench._scanseg(
             ["fakesensor", "--port", "0", "--walk", "--warmup", "0.2", "--spinup", "0.2",
              "--frequency", f"{args.frequency:g}", "--resolution", f"{args.resolution:g}"],
             subprocess.PIPE, fake_err,
@@ -125,10 +104,10 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
         assert fake.stdout is not None
         m = re.search(r"port\(s\) (\d+)", fake.stdout.readline().decode(errors="replace"))
         if m is None:
-            _stop(fake)
+            bench._stop(fake)
             raise ScansegError(f"scanseg fakesensor did not start: {_tail(fake_err)}")
         ep = f"tcp/127.0.0.1:{bench._free_port()}"
-        serve = _spawn(
+        serve = bench._scanseg(
             ["serve", "--sensor", f"tcp://127.0.0.1:{m.group(1)}", "--listen", ep,
              "--name", NAME, "--step", f"{args.step:g}", "--frequency", f"{args.frequency:g}",
              "--resolution", f"{args.resolution:g}"],
@@ -183,8 +162,8 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
                 consumer.join(10.0)
             if session is not None:
                 session.close()
-            _stop(serve)
-            _stop(fake)
+            bench._stop(serve)
+            bench._stop(fake)
     window = [x for x in col.lines if t_start <= x.stamp < t_end]
     if not window or not samples:
         raise ScansegError("no lines message arrived during the soak")
