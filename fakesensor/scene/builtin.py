@@ -58,15 +58,23 @@ def _door_leaf(
     b.box(cx, cy, width, thickness, angle_deg)
 
 
+def _legs(
+    b: SceneBuilder, cx: float, cy: float, hu: float, hv: float, leg: float, angle_deg: float
+) -> None:
+    """Four square legs (``leg`` m) centred at ``(+-hu, +-hv)`` m from (cx, cy), turned by
+    ``angle_deg``."""
+    a = math.radians(angle_deg)
+    c, s = math.cos(a), math.sin(a)
+    for u, v in ((-hu, -hv), (hu, -hv), (hu, hv), (-hu, hv)):
+        b.box(cx + c * u - s * v, cy + s * u + c * v, leg, leg, angle_deg)
+
+
 def _chair(
     b: SceneBuilder, cx: float, cy: float, angle_deg: float, leg: float = 0.03, spread: float = 0.42
 ) -> None:
     """An office chair seen at 0.3 m height: four legs (squares of ``leg`` m) ``spread`` apart."""
-    a = math.radians(angle_deg)
-    c, s = math.cos(a), math.sin(a)
     h = spread / 2
-    for u, v in ((-h, -h), (h, -h), (h, h), (-h, h)):
-        b.box(cx + c * u - s * v, cy + s * u + c * v, leg, leg, angle_deg)
+    _legs(b, cx, cy, h, h, leg, angle_deg)
 
 
 def _table_legs(
@@ -79,11 +87,7 @@ def _table_legs(
     angle_deg: float = 0.0,
 ) -> None:
     """A table seen at 0.3 m height: four legs at the corners."""
-    a = math.radians(angle_deg)
-    c, s = math.cos(a), math.sin(a)
-    hw, hd = width / 2 - leg, depth / 2 - leg
-    for u, v in ((-hw, -hd), (hw, -hd), (hw, hd), (-hw, hd)):
-        b.box(cx + c * u - s * v, cy + s * u + c * v, leg, leg, angle_deg)
+    _legs(b, cx, cy, width / 2 - leg, depth / 2 - leg, leg, angle_deg)
 
 
 def _office() -> SceneMap:
