@@ -176,6 +176,40 @@ _BE16 = np.dtype(">u2")
 _new = fast_new
 
 
+def _channel(
+    name: str, scale: float, offset: float, start: int, step: int, values: np.ndarray, bits: int
+) -> Channel:
+    """A decoded :class:`Channel` (fields as sent; no ``__init__`` per field)."""
+    return _new(
+        Channel,
+        {
+            "name": name,
+            "scale": scale,
+            "offset": offset,
+            "start_angle": start,
+            "step": step,
+            "values": values,
+            "bits": bits,
+        },
+    )
+
+
+def _device_time(y: int, mo: int, d: int, h: int, mi: int, sec: int, us: int) -> DeviceTime:
+    """A decoded :class:`DeviceTime` (fields as sent; no ``__init__`` per field)."""
+    return _new(
+        DeviceTime,
+        {
+            "year": y,
+            "month": mo,
+            "day": d,
+            "hour": h,
+            "minute": mi,
+            "second": sec,
+            "microsecond": us,
+        },
+    )
+
+
 def _flag_b(buf: bytes, pos: int, end: int, what: str) -> tuple[int, int]:
     if pos + 2 > end:
         raise DecodeError(f"LMDscandata ends before the {what} flag")
@@ -205,20 +239,7 @@ def _channels_b(buf: bytes, pos: int, end: int, bits: int) -> tuple[tuple[Channe
             values.setflags(write=False)
         else:
             values = np.frombuffer(buf, np.uint8, n, pos)  # a view of immutable bytes
-        chans.append(
-            _new(
-                Channel,
-                {
-                    "name": name.decode("latin-1"),
-                    "scale": scale,
-                    "offset": offset,
-                    "start_angle": start,
-                    "step": step,
-                    "values": values,
-                    "bits": bits,
-                },
-            )
-        )
+        chans.append(_channel(name.decode("latin-1"), scale, offset, start, step, values, bits))
         pos = stop
     return tuple(chans), pos
 
@@ -274,18 +295,7 @@ def decode_scan_b(buf: bytes, pos: int, end: int) -> ScanData:
         values = np.frombuffer(buf, _BE16, n, pos).astype(np.uint16)
         values.setflags(write=False)
         ch16: tuple[Channel, ...] = (
-            _new(
-                Channel,
-                {
-                    "name": cname.decode("latin-1"),
-                    "scale": scale,
-                    "offset": offset,
-                    "start_angle": start,
-                    "step": step,
-                    "values": values,
-                    "bits": 16,
-                },
-            ),
+            _channel(cname.decode("latin-1"), scale, offset, start, step, values, 16),
         )
         pos = stop
     else:
@@ -300,18 +310,7 @@ def decode_scan_b(buf: bytes, pos: int, end: int) -> ScanData:
     if rest == 21 and buf.startswith(_ONLY_TIME, pos) and buf.endswith(b"\x00\x00", 0, end):
         # the common tail: no position, name, comment, event; a time block
         y, mo, d, h, mi, sec, us = _TIME.unpack_from(buf, pos + 8)
-        timestamp = _new(
-            DeviceTime,
-            {
-                "year": y,
-                "month": mo,
-                "day": d,
-                "hour": h,
-                "minute": mi,
-                "second": sec,
-                "microsecond": us,
-            },
-        )
+        timestamp = _device_time(y, mo, d, h, mi, sec, us)
     elif not (rest == 10 and buf.endswith(_NO_BLOCKS, 0, end)):
         position, name, comment, timestamp, event = _tail_b(buf, pos, end)
     return _new(
@@ -369,18 +368,7 @@ def _tail_b(buf: bytes, pos: int, end: int) -> tuple[Any, Any, Any, Any, Any]:
         if pos + 11 > end:
             raise DecodeError("LMDscandata ends inside the time block")
         y, mo, d, h, mi, sec, us = _TIME.unpack_from(buf, pos)
-        timestamp = _new(
-            DeviceTime,
-            {
-                "year": y,
-                "month": mo,
-                "day": d,
-                "hour": h,
-                "minute": mi,
-                "second": sec,
-                "microsecond": us,
-            },
-        )
+        timestamp = _device_time(y, mo, d, h, mi, sec, us)
         pos += 11
     flag, pos = _flag_b(buf, pos, end, "event")
     event = None
@@ -600,20 +588,7 @@ def _channels_a(cur: ACursor, bits: int) -> tuple[Channel, ...]:
             vals = [parse_a_uint(cur.token(), bits) for _ in range(n)]
             values = np.array(vals, np.uint16 if bits == 16 else np.uint8)
             values.flags.writeable = False
-        chans.append(
-            _new(
-                Channel,
-                {
-                    "name": name,
-                    "scale": scale,
-                    "offset": offset,
-                    "start_angle": start,
-                    "step": step,
-                    "values": values,
-                    "bits": bits,
-                },
-            )
-        )
+        chans.append(_channel(name, scale, offset, start, step, values, bits))
     return tuple(chans)
 
 
@@ -729,18 +704,7 @@ def _tail_a_fast(tail: bytes) -> tuple[DeviceTime | None, Event | None] | None:
         nums = [int(v, 16) for v in vals]
         if any(v >> b for v, b in zip(nums, _TIME_BITS, strict=True)):
             return None
-        timestamp = _new(
-            DeviceTime,
-            {
-                "year": nums[0],
-                "month": nums[1],
-                "day": nums[2],
-                "hour": nums[3],
-                "minute": nums[4],
-                "second": nums[5],
-                "microsecond": nums[6],
-            },
-        )
+        timestamp = _device_time(*nums)
         k = 11
     elif t[3] != b"0":
         return None
