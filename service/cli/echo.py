@@ -29,6 +29,7 @@ import zenoh
 
 from driver.errors import ConfigError
 from service import schema
+from service.bench import _finite
 from service.pipeline import percentiles_ms
 from service.zenoh_config import add_zenoh_arguments, open_session, settings_from_args
 
@@ -97,17 +98,6 @@ def as_json(key: str, msg: schema.Message, age_s: float) -> dict[str, Any]:
     d["key"] = key
     d["age_ms"] = age_s * 1e3
     return _finite(d)
-
-
-def _finite(x: Any) -> Any:
-    """NaN / inf (e.g. latency percentiles before the first lines) become ``null`` in JSON."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_finite(v) for v in x]
-    return x
 
 
 class Echo:
