@@ -27,6 +27,21 @@ def _streaming(make_sensor, fault: str, dialect: str = "b", **kw):
     return fs, c
 
 
+def _reconnect(fs) -> RawClient:
+    """A client on the first port as soon as the sensor accepts again (5 s at most)."""
+    box: list[RawClient] = []
+
+    def connected() -> bool:
+        try:
+            box.append(RawClient(fs.ports[0]))
+        except ConnectionRefusedError:
+            return False
+        return True
+
+    assert fs.wait_for(connected, 5.0)
+    return box[0]
+
+
 def test_disconnect_after_n_scans(make_sensor):
     fs, c = _streaming(make_sensor, "disconnect:after=3")
     with c:
@@ -161,17 +176,7 @@ def test_restart(make_sensor):
             c.scans(1000, timeout=5.0)
     assert fs.wait_for(lambda: fs.stats().restarts == 1)
 
-    box: list[RawClient] = []
-
-    def connected() -> bool:
-        try:
-            box.append(RawClient(fs.ports[0]))
-        except ConnectionRefusedError:
-            return False
-        return True
-
-    assert fs.wait_for(connected, 5.0)
-    with box[0] as c:
+    with _reconnect(fs) as c:
         assert c.one_read(_stx("sRN ODpwrc")) == _stx("sRA ODpwrc 40")  # power-on count +1
         assert fs.wait_for(lambda: fs.device.measuring)  # booted again after its warm-up
         assert c.one_read(_stx("sEN LMDscandata 1")) == _stx("sEA LMDscandata 1")
@@ -207,15 +212,5 @@ def test_restart_keeps_only_what_mEEwriteall_saved(make_sensor):
         c.sock.settimeout(5.0)
         assert c.sock.recv(100) == b""  # the restart drops the client
     assert fs.wait_for(lambda: fs.stats().restarts == 1)
-    box: list[RawClient] = []
-
-    def connected() -> bool:
-        try:
-            box.append(RawClient(fs.ports[0]))
-        except ConnectionRefusedError:
-            return False
-        return True
-
-    assert fs.wait_for(connected, 5.0)
-    with box[0] as c:
+    with _reconnect(fs) as c:
         assert c.one_read(_stx("sRN LocationName")) == _stx("sRA LocationName B saved place")
