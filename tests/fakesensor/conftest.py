@@ -63,6 +63,16 @@ class RawClient:
     def send(self, data: bytes) -> None:
         self.sock.sendall(data)
 
+    def recv_or_nothing(self, timeout: float | None = None, size: int = 100) -> bytes:
+        """One ``recv(size)``; ``b""`` if nothing came in time. ``timeout`` (s) is set on the
+        socket first (and stays set); None keeps the socket's."""
+        if timeout is not None:
+            self.sock.settimeout(timeout)
+        try:
+            return self.sock.recv(size)
+        except TimeoutError:
+            return b""
+
     def one_read(self, data: bytes, size: int = 100) -> bytes:
         """Send ``data``, then one ``recv(size)``: the whole answer must arrive in it."""
         self.sock.sendall(data)

@@ -254,11 +254,7 @@ def test_sick_scan_xd_dialect_switch(make_sensor):
     probe_b = bytes.fromhex("020202020000001173524e205343646576696365737461746530")
     with RawClient(fs.ports[0], timeout=0.3) as c:
         c.send(probe_b)
-        try:
-            got = c.sock.recv(100)
-        except TimeoutError:
-            got = b""
-        assert got == b""  # a CoLa-A device does not answer CoLa-B
+        assert c.recv_or_nothing() == b""  # a CoLa-A device does not answer CoLa-B
         assert c.one_read(_stx("sRN SCdevicestate")) == _stx("sRA SCdevicestate 1")
         assert c.one_read(_stx("sMN SetAccessMode 3 F4724744")) == _stx("sAN SetAccessMode 1")
         assert c.one_read(_stx("sWN EIHstCola 1")) == _stx("sWA EIHstCola")
@@ -288,12 +284,8 @@ def test_sick_scan_tcp_polling_without_login(make_sensor):
             assert tokens[:2] == [b"sRA", b"LMDscandata"] and tokens[20] == b"DIST1"
             n = int(tokens[25], 16)
             assert n == 541 and len(tokens[26 : 26 + n]) == 541
-        c.sock.settimeout(0.2)
-        try:
-            extra = c.sock.recv(100)
-        except TimeoutError:
-            extra = b""
-        assert extra == b""  # the repr garbage got no answer (an sFA would desync it)
+        # the repr garbage got no answer (an sFA would desync it)
+        assert c.recv_or_nothing(0.2) == b""
 
 
 def test_sick_scan_xd_cola_a_startup(make_sensor):

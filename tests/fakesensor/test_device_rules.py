@@ -144,12 +144,7 @@ def test_concurrent_clients_have_their_own_sessions(make_sensor):
         assert b.one_read(_stx("sEN LMDscandata 1")) == _stx("sEA LMDscandata 1")
         sa, sb = a.scans(20), b.scans(6)
         # d never subscribed: nothing is streamed to it
-        d.sock.settimeout(0.1)
-        try:
-            nothing = d.sock.recv(100)
-        except TimeoutError:
-            nothing = b""
-        assert nothing == b""
+        assert d.recv_or_nothing(0.1) == b""
         assert b.one_read(_stx("sEN LMDscandata 0")).startswith(b"\x02")
     common = {s.scan_counter for s in sa} & {s.scan_counter for s in sb}
     assert common  # the same device scans reached both clients

@@ -50,12 +50,7 @@ def test_poll_without_login_and_stream_only_when_subscribed(make_sensor):
         assert polled.command == "sRA LMDscandata"
         assert polled.args[0].channel("DIST1").values.shape == (541,)
         time.sleep(0.1)
-        c.sock.settimeout(0.1)
-        try:
-            unsolicited = c.sock.recv(100)
-        except TimeoutError:
-            unsolicited = b""
-        assert unsolicited == b""  # polled, never subscribed: no stream
+        assert c.recv_or_nothing(0.1) == b""  # polled, never subscribed: no stream
         c.sock.settimeout(5.0)
         assert c.one_read(_stx("sEN LMDscandata 1")) == _stx("sEA LMDscandata 1")
         c.scans(3)
@@ -65,12 +60,7 @@ def test_poll_without_login_and_stream_only_when_subscribed(make_sensor):
             if ev.kind == "sEA":
                 assert ev.args == (0,)
                 break
-        c.sock.settimeout(0.15)
-        try:
-            after = c.sock.recv(100)
-        except TimeoutError:
-            after = b""
-        assert after == b""
+        assert c.recv_or_nothing(0.15) == b""
 
 
 def test_stop_measuring_stops_the_stream(make_sensor):
@@ -83,12 +73,7 @@ def test_stop_measuring_stops_the_stream(make_sensor):
         c.send(_stx("sMN LMCstopmeas"))
         while c.next_telegram().kind != "sAN":
             pass
-        c.sock.settimeout(0.15)
-        try:
-            after = c.sock.recv(100)
-        except TimeoutError:
-            after = b""
-        assert after == b""
+        assert c.recv_or_nothing(0.15) == b""
         c.sock.settimeout(5.0)
         c.send(_stx("sMN LMCstartmeas"))
         scans = c.scans(2)  # still subscribed: the stream resumes after the spin-up
