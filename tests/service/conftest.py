@@ -167,3 +167,45 @@ def procs() -> Iterator[Callable[..., Proc]]:
     yield start
     for p in started:
         p.close()
+
+
+#: a subscriber process (argv[1]: a zenoh endpoint) that prints "ready" after its first sample
+#: and then holds its session open until stdin closes: SIGSTOP it to freeze a subscriber
+STUCK_SUBSCRIBER = r"""
+import json, sys, threading, zenoh
+c = zenoh.Config()
+c.insert_json5("mode", '"peer"')
+c.insert_json5("listen/endpoints", "[]")
+c.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
+c.insert_json5("scouting/multicast/enabled", "false")
+c.insert_json5("scouting/delay", "0")
+first = threading.Event()
+s = zenoh.open(c)
+s.declare_subscriber("scanseg/**", lambda sample: first.set())
+first.wait(60)
+print("ready", flush=True)
+sys.stdin.read()
+s.close()
+"""
+
+
+def start_stuck_subscriber(ep: str) -> subprocess.Popen[str]:
+    """The :data:`STUCK_SUBSCRIBER` process connected to ``ep``."""
+    return subprocess.Popen(
+        [sys.executable, "-c", STUCK_SUBSCRIBER, ep],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+
+
+def release_stuck_subscriber(proc: subprocess.Popen[str]) -> None:
+    """SIGCONT, close its stdin (it ends) and wait for it (killed after 10 s)."""
+    os.kill(proc.pid, signal.SIGCONT)
+    assert proc.stdin is not None
+    proc.stdin.close()
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()

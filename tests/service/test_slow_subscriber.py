@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
 
 import pytest
 import zenoh
@@ -17,24 +15,7 @@ from service.pipeline import Pipeline
 from service.publisher import ConfigStore, SensorPublisher
 from service.sources import SyntheticSource
 
-from .conftest import Collector, wait_matching
-
-SUBSCRIBER = r"""
-import json, sys, threading, zenoh
-c = zenoh.Config()
-c.insert_json5("mode", '"peer"')
-c.insert_json5("listen/endpoints", "[]")
-c.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
-c.insert_json5("scouting/multicast/enabled", "false")
-c.insert_json5("scouting/delay", "0")
-first = threading.Event()
-s = zenoh.open(c)
-s.declare_subscriber("scanseg/**", lambda sample: first.set())
-first.wait(60)
-print("ready", flush=True)
-sys.stdin.read()
-s.close()
-"""
+from .conftest import Collector, release_stuck_subscriber, start_stuck_subscriber, wait_matching
 
 
 @pytest.mark.skipif(not hasattr(signal, "SIGSTOP"), reason="needs SIGSTOP")
@@ -44,12 +25,7 @@ def test_frozen_subscriber_does_not_stall_the_pipeline(daemon_session, client_fa
     client_factory(ep).declare_subscriber(
         "scanseg/front/*", zenoh.handlers.Callback(healthy.on_sample)
     )
-    frozen = subprocess.Popen(
-        [sys.executable, "-c", SUBSCRIBER, ep],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    frozen = start_stuck_subscriber(ep)
     n = 3000  # 1081 beams at 1000 scans/s: about 4 MB/s of scans for 3 s
     source = SyntheticSource("office", rate_hz=1000, step_deg=0.25, count=n, cache=8)
     pub = SensorPublisher(session, "scanseg/front", ConfigStore({"name": "front"}))
@@ -65,13 +41,7 @@ def test_frozen_subscriber_does_not_stall_the_pipeline(daemon_session, client_fa
         assert not pipeline.running
         assert pipeline.stop(timeout=1.5)  # no put is stuck behind the frozen subscriber
     finally:
-        os.kill(frozen.pid, signal.SIGCONT)
-        frozen.stdin.close()
-        try:
-            frozen.wait(10)
-        except subprocess.TimeoutExpired:
-            frozen.kill()
-            frozen.wait()
+        release_stuck_subscriber(frozen)
     st = pipeline.status()
     assert pipeline._scans_in == n  # the acquisition never waited
     assert st.scans_in == n and st.drops["segment_errors"] == 0

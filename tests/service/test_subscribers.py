@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
 import threading
 import time
 
@@ -24,26 +22,9 @@ from fakesensor.server import FakeSensor
 from service.cli.serve import build_pipeline
 from service.config import SensorSettings
 
-from .conftest import Collector
+from .conftest import Collector, release_stuck_subscriber, start_stuck_subscriber
 
 FAST = {"warmup": 0.05, "spinup": 0.05, "respin": 0.05, "first_scan_delay": 0.02}
-
-STUCK = r"""
-import json, sys, threading, zenoh
-c = zenoh.Config()
-c.insert_json5("mode", '"peer"')
-c.insert_json5("listen/endpoints", "[]")
-c.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
-c.insert_json5("scouting/multicast/enabled", "false")
-c.insert_json5("scouting/delay", "0")
-first = threading.Event()
-s = zenoh.open(c)
-s.declare_subscriber("scanseg/**", lambda sample: first.set())
-first.wait(60)
-print("ready", flush=True)
-sys.stdin.read()
-s.close()
-"""
 
 
 @pytest.fixture
@@ -83,9 +64,7 @@ def test_slow_stuck_and_absent_subscribers_never_stall_the_driver(
         time.sleep(0.08)
 
     client_factory(ep).declare_subscriber("scanseg/subs/*", zenoh.handlers.Callback(sleepy))
-    stuck = subprocess.Popen(
-        [sys.executable, "-c", STUCK, ep], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
-    )
+    stuck = start_stuck_subscriber(ep)
     pipeline = _pipeline(session, sensor, "subs")
     try:
         pipeline.start()
@@ -100,13 +79,7 @@ def test_slow_stuck_and_absent_subscribers_never_stall_the_driver(
         status = pipeline.status()
         assert pipeline.stop(timeout=1.5)  # no put is stuck behind the stuck subscriber
     finally:
-        os.kill(stuck.pid, signal.SIGCONT)
-        stuck.stdin.close()
-        try:
-            stuck.wait(10)
-        except subprocess.TimeoutExpired:
-            stuck.kill()
-            stuck.wait()
+        release_stuck_subscriber(stuck)
     produced = st1.scans_produced - st0.scans_produced
     assert produced > 50
     # the driver kept reading at the device's rate: nothing piled up in the device, no counter gap
