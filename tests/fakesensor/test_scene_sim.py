@@ -67,22 +67,20 @@ def test_wall_at_d_reads_d_plus_noise(d):
 
 
 def test_nothing_within_range_max_reads_no_echo():
-    far = SceneSimulator(
-        _wall_scene(20.5, half=5.0),
-        BeamGeometry.lms100(0.5),
-        QUIET,
-        pose=Pose(0.0, 0.0, 0.0),
-        seed=1,
-    ).scan(0)
+    def wall_at(d: float):
+        sim = SceneSimulator(
+            _wall_scene(d, half=5.0),
+            BeamGeometry.lms100(0.5),
+            QUIET,
+            pose=Pose(0.0, 0.0, 0.0),
+            seed=1,
+        )
+        return sim.scan(0)
+
+    far = wall_at(20.5)
     assert np.all(np.isnan(far.ranges))
     assert far.truth == ()
-    near = SceneSimulator(
-        _wall_scene(19.5, half=5.0),
-        BeamGeometry.lms100(0.5),
-        QUIET,
-        pose=Pose(0.0, 0.0, 0.0),
-        seed=1,
-    ).scan(0)
+    near = wall_at(19.5)
     hit = np.isfinite(near.ranges)
     # only beams whose true range is under 20 m see the wall (noise blurs the last 5 cm)
     assert np.all(hit[near.true_ranges < 20.0 - 0.06])
