@@ -3,6 +3,7 @@ ports, and helpers to run ``scanseg`` subprocesses."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -55,6 +56,29 @@ def open_listening(settings: dict[str, Any] | None = None) -> tuple[zenoh.Sessio
         except Exception as exc:  # bind race with another process: pick another port
             last = exc
     raise RuntimeError(f"no free port for zenoh: {last}")
+
+
+def _peer_config(listen: list[str], connect: list[str]) -> zenoh.Config:
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps("peer"))
+    c.insert_json5("listen/endpoints", json.dumps(listen))
+    c.insert_json5("connect/endpoints", json.dumps(connect))
+    c.insert_json5("scouting/multicast/enabled", json.dumps(False))
+    c.insert_json5("scouting/delay", json.dumps(0))
+    return c
+
+
+@pytest.fixture
+def sessions() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
+    """(publisher side listening on loopback, subscriber side connected to it): plain peers."""
+    port = free_port()
+    pub = zenoh.open(_peer_config([f"tcp/127.0.0.1:{port}"], []))
+    sub = zenoh.open(_peer_config([], [f"tcp/127.0.0.1:{port}"]))
+    try:
+        yield pub, sub
+    finally:
+        sub.close()
+        pub.close()
 
 
 @pytest.fixture

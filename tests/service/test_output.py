@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import json
 import math
-import socket
 import time
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -17,30 +14,6 @@ from driver.scan import Scan
 from service.foxglove import FoxgloveOutput
 from service.output import Output, open_outputs
 from service.ros2 import Ros2Output
-
-
-def _config(listen: list[str], connect: list[str]) -> zenoh.Config:
-    c = zenoh.Config()
-    c.insert_json5("mode", json.dumps("peer"))
-    c.insert_json5("listen/endpoints", json.dumps(listen))
-    c.insert_json5("connect/endpoints", json.dumps(connect))
-    c.insert_json5("scouting/multicast/enabled", json.dumps(False))
-    c.insert_json5("scouting/delay", json.dumps(0))
-    return c
-
-
-@pytest.fixture
-def sessions() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    pub = zenoh.open(_config([f"tcp/127.0.0.1:{port}"], []))
-    sub = zenoh.open(_config([], [f"tcp/127.0.0.1:{port}"]))
-    try:
-        yield pub, sub
-    finally:
-        sub.close()
-        pub.close()
 
 
 def _scan() -> Scan:

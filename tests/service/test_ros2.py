@@ -7,14 +7,11 @@ definitions), not with rosbags, so a serializer mistake cannot hide behind its o
 from __future__ import annotations
 
 import hashlib
-import json
 import math
-import socket
 import struct
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -144,35 +141,6 @@ def decode_marker_array(data: bytes) -> list[dict[str, Any]]:
 
 
 # --- fixtures --------------------------------------------------------------------------------
-
-
-def _config(listen: list[str], connect: list[str]) -> zenoh.Config:
-    c = zenoh.Config()
-    c.insert_json5("mode", json.dumps("peer"))
-    c.insert_json5("listen/endpoints", json.dumps(listen))
-    c.insert_json5("connect/endpoints", json.dumps(connect))
-    c.insert_json5("scouting/multicast/enabled", json.dumps(False))
-    c.insert_json5("scouting/delay", json.dumps(0))
-    return c
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture
-def sessions() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
-    """(publisher side listening on loopback, subscriber side connected to it)."""
-    port = _free_port()
-    pub = zenoh.open(_config([f"tcp/127.0.0.1:{port}"], []))
-    sub = zenoh.open(_config([], [f"tcp/127.0.0.1:{port}"]))
-    try:
-        yield pub, sub
-    finally:
-        sub.close()
-        pub.close()
 
 
 def make_scan(n: int = 271, intensities: bool = True) -> Scan:
