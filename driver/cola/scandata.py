@@ -13,6 +13,7 @@ decimal input).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -210,6 +211,47 @@ def _device_time(y: int, mo: int, d: int, h: int, mi: int, sec: int, us: int) ->
     )
 
 
+def _scan_data(
+    head: Sequence[int],
+    encoders: tuple[tuple[int, int], ...],
+    ch16: tuple[Channel, ...],
+    ch8: tuple[Channel, ...],
+    position: Position | None,
+    name: str | None,
+    comment: str | None,
+    timestamp: DeviceTime | None,
+    event: Event | None,
+) -> ScanData:
+    """A decoded :class:`ScanData` from the 17 header values (version .. number of encoders) and
+    the blocks after them (no ``__init__`` per field)."""
+    return _new(
+        ScanData,
+        {
+            "version": head[0],
+            "device_number": head[1],
+            "serial_number": head[2],
+            "device_status": (head[3], head[4]),
+            "telegram_counter": head[5],
+            "scan_counter": head[6],
+            "time_since_startup_us": head[7],
+            "time_of_transmission_us": head[8],
+            "inputs": (head[9], head[10]),
+            "outputs": (head[11], head[12]),
+            "reserved": head[13],
+            "scan_frequency": head[14],
+            "measurement_frequency": head[15],
+            "encoders": encoders,
+            "channels16": ch16,
+            "channels8": ch8,
+            "position": position,
+            "device_name": name,
+            "comment": comment,
+            "timestamp": timestamp,
+            "event": event,
+        },
+    )
+
+
 def _flag_b(buf: bytes, pos: int, end: int, what: str) -> tuple[int, int]:
     if pos + 2 > end:
         raise DecodeError(f"LMDscandata ends before the {what} flag")
@@ -258,25 +300,8 @@ def decode_scan_b(buf: bytes, pos: int, end: int) -> ScanData:
     """Decode the CoLa-B LMDscandata arguments ``buf[pos:end]``; all bytes must be used."""
     if pos + 38 > end:
         raise DecodeError(f"LMDscandata of {end - pos} bytes is shorter than its header")
-    (
-        version,
-        devno,
-        serial,
-        st0,
-        st1,
-        tcount,
-        scount,
-        tstart,
-        ttrans,
-        in0,
-        in1,
-        out0,
-        out1,
-        reserved,
-        freq,
-        mfreq,
-        n_enc,
-    ) = _HEAD.unpack_from(buf, pos)
+    head = _HEAD.unpack_from(buf, pos)
+    n_enc = head[16]
     pos += 38
     if n_enc:
         if pos + 6 * n_enc > end:
@@ -313,32 +338,7 @@ def decode_scan_b(buf: bytes, pos: int, end: int) -> ScanData:
         timestamp = _device_time(y, mo, d, h, mi, sec, us)
     elif not (rest == 10 and buf.endswith(_NO_BLOCKS, 0, end)):
         position, name, comment, timestamp, event = _tail_b(buf, pos, end)
-    return _new(
-        ScanData,
-        {
-            "version": version,
-            "device_number": devno,
-            "serial_number": serial,
-            "device_status": (st0, st1),
-            "telegram_counter": tcount,
-            "scan_counter": scount,
-            "time_since_startup_us": tstart,
-            "time_of_transmission_us": ttrans,
-            "inputs": (in0, in1),
-            "outputs": (out0, out1),
-            "reserved": reserved,
-            "scan_frequency": freq,
-            "measurement_frequency": mfreq,
-            "encoders": encoders,
-            "channels16": ch16,
-            "channels8": ch8,
-            "position": position,
-            "device_name": name,
-            "comment": comment,
-            "timestamp": timestamp,
-            "event": event,
-        },
-    )
+    return _scan_data(head, encoders, ch16, ch8, position, name, comment, timestamp, event)
 
 
 _ONLY_TIME = b"\x00\x00\x00\x00\x00\x00\x00\x01"
@@ -627,26 +627,8 @@ def decode_scan_a(data: bytes, pos: int, end: int) -> ScanData:
     """Decode CoLa-A LMDscandata arguments ``data[pos:end]``; every token must be used."""
     cur = ACursor(data, pos, end)
     tok = cur.token
-    (
-        version,
-        devno,
-        serial,
-        st0,
-        st1,
-        tcount,
-        scount,
-        tstart,
-        ttrans,
-        in0,
-        in1,
-        out0,
-        out1,
-        reserved,
-        freq,
-        mfreq,
-        n_enc,
-    ) = _header_a(cur)
-    status, inputs, outputs = (st0, st1), (in0, in1), (out0, out1)
+    head = _header_a(cur)
+    n_enc = head[16]
     encoders = tuple((parse_a_uint(tok(), 32), parse_a_int(tok(), 16)) for _ in range(n_enc))
     ch16 = _channels_a(cur, 16)
     ch8 = _channels_a(cur, 8)
@@ -659,32 +641,7 @@ def decode_scan_a(data: bytes, pos: int, end: int) -> ScanData:
         position, name, comment, timestamp, event = _tail_a(cur)
     if not cur.at_end():
         raise DecodeError(f"CoLa-A LMDscandata: {cur.tokens_left()} tokens left over")
-    return _new(
-        ScanData,
-        {
-            "version": version,
-            "device_number": devno,
-            "serial_number": serial,
-            "device_status": status,
-            "telegram_counter": tcount,
-            "scan_counter": scount,
-            "time_since_startup_us": tstart,
-            "time_of_transmission_us": ttrans,
-            "inputs": inputs,
-            "outputs": outputs,
-            "reserved": reserved,
-            "scan_frequency": freq,
-            "measurement_frequency": mfreq,
-            "encoders": encoders,
-            "channels16": ch16,
-            "channels8": ch8,
-            "position": position,
-            "device_name": name,
-            "comment": comment,
-            "timestamp": timestamp,
-            "event": event,
-        },
-    )
+    return _scan_data(head, encoders, ch16, ch8, position, name, comment, timestamp, event)
 
 
 _TIME_BITS = (16, 8, 8, 8, 8, 8, 32)
