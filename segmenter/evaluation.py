@@ -311,33 +311,6 @@ def match_lines(
 
 
 @dataclass(frozen=True)
-class PairScore:
-    """Geometry of one (extracted, true) pair that passes the angle and distance tests."""
-
-    overlap: float  # fraction of the true segment
-    angle_error_deg: float
-    offset_error: float  # m, |distance of the extracted midpoint from the true line|
-    overlap_of_line: float  # fraction of the extracted segment
-
-
-def pair_score(
-    line: LineLike, truth: TruthLike, rule: MatchRule = DEFAULT_RULE
-) -> PairScore | None:
-    """``None`` unless the directions differ by <= ``angle_tol_deg`` and both extracted endpoints
-    are within ``dist_tol`` of the true line; else the overlaps and errors."""
-    p = _pairs(_endpoints([line]), _endpoints([truth]), rule)
-    if not p.ok[0, 0]:
-        return None
-    length = math.hypot(line.end[0] - line.start[0], line.end[1] - line.start[1])
-    return PairScore(
-        overlap=float(p.overlap[0, 0]),
-        angle_error_deg=float(p.angle[0, 0]),
-        offset_error=float(p.offset[0, 0]),
-        overlap_of_line=min(1.0, float(p.line_hi[0, 0] - p.line_lo[0, 0]) / length),
-    )
-
-
-@dataclass(frozen=True)
 class _Pairs:
     """All (line i, truth j) pairs at once; arrays ``(n_lines, n_truths)``."""
 

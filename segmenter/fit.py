@@ -132,12 +132,6 @@ class Fit:
         return self._rms
 
     @property
-    def s_uu(self) -> np.ndarray:
-        """``(G,)`` sum of squared along-line offsets from the centroid (m^2)."""
-        half, rad = self._half_rad()
-        return self.n * (half + rad)
-
-    @property
     def u_c(self) -> np.ndarray:
         """``(G,)`` centroid position along the line direction ``(-sin, cos)`` (m)."""
         mx, my = self._c[0], self._c[1]
