@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .fit import Fit
+from .fit import Fit, label_moments
 from .points import Points
 
 
@@ -74,14 +74,7 @@ def extend_lines(
         keep.fill(True)
         keep[o[1:][gp[o][1:] == gp[o][:-1]]] = False
         gl, gp = gl[keep], gp[keep]
-    px, py = x[gp], y[gp]
-    m = m.copy()
-    m[0] += np.bincount(gl, minlength=n_lines)
-    m[1] += np.bincount(gl, px, n_lines)
-    m[2] += np.bincount(gl, py, n_lines)
-    m[3] += np.bincount(gl, px * px, n_lines)
-    m[4] += np.bincount(gl, px * py, n_lines)
-    m[5] += np.bincount(gl, py * py, n_lines)
+    m = m + label_moments(x, y, gp, gl, n_lines, ends=False)[0]
     last = last.copy()
     first = first.copy()
     np.maximum.at(last, gl, gp)
