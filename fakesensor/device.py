@@ -434,7 +434,7 @@ class Device:
         if kind == "sRN":
             return self._read(s, name, now)
         if kind == "sWN":
-            return self._write(s, tel, dialect, now)
+            return self._write(s, tel)
         if kind == "sMN":
             return self._method(s, tel, now)
         if kind == "sEN":
@@ -499,7 +499,7 @@ class Device:
         return (1, self.device_us(now), outputs, None)
 
     # --- sWN
-    def _write(self, s: Session, tel: Telegram, dialect: Dialect, now: float) -> Telegram:
+    def _write(self, s: Session, tel: Telegram) -> Telegram:
         name, args = tel.name, tel.args
         if name not in _PROTECTED_WRITES:
             raise _Refusal(10 if name in _READ_ONLY or _FIELD.match(name) else 3)
