@@ -45,7 +45,6 @@ class Mailbox(Generic[T]):
         self._full = False
         self._closed = False
         self.dropped = 0
-        self.taken = 0
 
     def put(self, item: T) -> bool:
         """Leave ``item``; False if it replaced one not taken yet (counted) or the box is closed."""
@@ -69,7 +68,6 @@ class Mailbox(Generic[T]):
             if not self._full:
                 return None
             item, self._item, self._full = self._item, None, False
-            self.taken += 1
             return item
 
     def close(self) -> None:

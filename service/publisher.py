@@ -49,15 +49,6 @@ class ConfigStore:
         with self._lock:
             return self._values[key]
 
-    @property
-    def writable(self) -> tuple[str, ...]:
-        return tuple(self._writable)
-
-    def set_internal(self, key: str, value: Any) -> None:
-        """Set an entry from inside the service (e.g. the device's configuration once known)."""
-        with self._lock:
-            self._values[key] = value
-
     def on_change(self, listener: Callable[[dict[str, Any]], None]) -> None:
         """``listener(changes)`` runs (in the writer's thread) after each accepted write."""
         self._listeners.append(listener)
