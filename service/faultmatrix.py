@@ -32,7 +32,6 @@ import argparse
 import itertools
 import json
 import logging
-import socket
 import sys
 import threading
 import time
@@ -41,6 +40,7 @@ from dataclasses import asdict, dataclass
 import msgpack
 import zenoh
 
+from service.bench import _free_port
 from service.config import SensorSettings
 from service.zenoh_config import ZenohSettings, open_session
 
@@ -167,14 +167,6 @@ def counter_loss(scans: list[tuple[float, int]]) -> tuple[int, int]:
         else:
             lost += d - 1
     return lost, restarts
-
-
-def _free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) -> FaultResult:
