@@ -26,6 +26,7 @@ pipeline and key prefix, all on one zenoh session::
     method = "hybrid"                 # segmentation method
     publish_scans = true              # also publish <prefix>/scan
     watchdog_periods = 25             # reconnect after this many scan periods without a scan
+    queue = 2                         # scans waiting for the segmenter at most (newest kept)
     [sensor.ros2]                     # optional: a ROS 2 node (rmw_zenoh) with /scan, /lines
     node = "front_lidar"              # keys of service.ros2.Ros2Config
     [sensor.foxglove]                 # optional: a Foxglove websocket server
@@ -76,12 +77,15 @@ _SENSOR_KEYS = {
     "ros2",
     "foxglove",
     "watchdog_periods",
+    "queue",
 }
 _FOXGLOVE_KEYS = {"host", "port", "frame_id", "scan_topic", "lines_topic", "line_width"}
 #: scan periods without a scan before serve's driver reconnects (the driver's own default is 5:
 #: on a loaded host a 100 ms stall then costs a reconnect and the scans buffered in the socket;
 #: 25 is 0.5 s at 50 Hz)
 DEFAULT_WATCHDOG_PERIODS = 25.0
+#: scans that may wait for the segmentation worker (the oldest is dropped, counted, beyond)
+DEFAULT_QUEUE = 2
 #: the Foxglove websocket port of ``--foxglove`` without a number (the Foxglove app's default)
 FOXGLOVE_DEFAULT_PORT = 8765
 
@@ -104,12 +108,16 @@ class SensorSettings:
     ros2: Mapping[str, Any] | None = None
     foxglove: Mapping[str, Any] | None = None
     watchdog_periods: float = DEFAULT_WATCHDOG_PERIODS
+    queue: int = DEFAULT_QUEUE
 
     def __post_init__(self) -> None:
         schema.validate_name(self.name)
         w = self.watchdog_periods
         if not (math.isfinite(w) and 2.0 <= w <= 1000.0):
             raise ConfigError(f"sensor {self.name}: watchdog_periods {w!r}: use 2..1000")
+        q = self.queue
+        if isinstance(q, bool) or not isinstance(q, int) or not 1 <= q <= 100:
+            raise ConfigError(f"sensor {self.name}: queue {q!r}: use 1..100 scans")
         if self.ros2 is not None:
             from service.ros2 import Ros2Config
 
@@ -146,6 +154,7 @@ class SensorSettings:
             "method": self.method,
             "publish_scans": self.publish_scans,
             "watchdog_periods": self.watchdog_periods,
+            "queue": self.queue,
             "ros2": None if self.ros2 is None else dict(self.ros2),
             "foxglove": None if self.foxglove is None else dict(self.foxglove),
         }
@@ -293,6 +302,7 @@ def sensor_from_table(table: Mapping[str, Any], where: str) -> SensorSettings:
         "password": ("password", str),
         "publish_scans": ("publish_scans", bool),
         "watchdog_periods": ("watchdog_periods", number),
+        "queue": ("queue", int),
     }
     for key, (attr, kinds) in names.items():
         if key in table:

@@ -1,11 +1,12 @@
-"""One sensor's pipeline: acquisition thread -> 1-slot latest-wins mailbox -> segmentation
+"""One sensor's pipeline: acquisition thread -> bounded latest-wins mailbox -> segmentation
 worker -> publishers, plus a 1 Hz status thread.
 
 The acquisition thread only reads scans from the source and drops them into the :class:`Mailbox`;
-it never waits on the worker or the network. When the worker is still busy with the previous scan
-the mailbox keeps the newest one and counts the one it replaced (``drops["mailbox"]``). The worker
-publishes the scan (``<prefix>/scan``) and its lines (``<prefix>/lines``); every put uses
-congestion control DROP, so a slow subscriber cannot stall it either.
+it never waits on the worker or the network. When the worker is still busy and the mailbox is
+full (2 scans by default) it keeps the newest and counts the oldest it dropped
+(``drops["mailbox"]``). The worker publishes the scan (``<prefix>/scan``) and its lines
+(``<prefix>/lines``); every put uses congestion control DROP, so a slow subscriber cannot stall
+it either.
 """
 
 from __future__ import annotations
@@ -36,42 +37,53 @@ Segment = Callable[[np.ndarray, np.ndarray], Sequence[Any]]
 
 
 class Mailbox(Generic[T]):
-    """A 1-slot hand-off where the newest item wins: :meth:`put` never blocks (beyond a short
-    lock) and counts every item it overwrites before it was taken in ``dropped``."""
+    """A bounded hand-off where the newest items win: it holds at most ``depth`` items, and
+    :meth:`put` never blocks (beyond a short lock); when full it drops the oldest and counts it
+    in ``dropped``. :meth:`get` hands items out oldest first.
 
-    def __init__(self) -> None:
+    ``depth`` 1 is a pure latest-wins slot. The pipeline uses 2 by default: a sensor (or a TCP
+    segment) that delivers two scans back to back does not cost one of them while the worker is
+    still waking up, and a worker that falls behind for good still sees only fresh scans.
+    """
+
+    def __init__(self, depth: int = 1) -> None:
+        if depth < 1:
+            raise ValueError(f"mailbox depth must be >= 1, got {depth}")
+        self.depth = depth
         self._cond = threading.Condition()
-        self._item: T | None = None
-        self._full = False
+        self._items: deque[T] = deque()
         self._closed = False
         self.dropped = 0
 
     def put(self, item: T) -> bool:
-        """Leave ``item``; False if it replaced one not taken yet (counted) or the box is closed."""
+        """Leave ``item``; False if the box was full (its oldest item was dropped, counted) or
+        is closed (``item`` is dropped, counted)."""
         with self._cond:
             if self._closed:
                 self.dropped += 1
                 return False
-            replaced = self._full
-            if replaced:
+            items = self._items
+            full = len(items) >= self.depth
+            if full:
+                items.popleft()
                 self.dropped += 1
-            self._item, self._full = item, True
+            items.append(item)
             self._cond.notify()
-        return not replaced
+        return not full
 
     def get(self, timeout: float | None = None) -> T | None:
-        """The newest item; waits up to ``timeout`` s (None: until one comes or the box closes).
-        Returns None on timeout or once closed and empty."""
+        """The oldest item held; waits up to ``timeout`` s (None: until one comes or the box
+        closes). Returns None on timeout or once closed and empty."""
         with self._cond:
-            if not self._full and not self._closed:
-                self._cond.wait_for(lambda: self._full or self._closed, timeout)
-            if not self._full:
+            items = self._items
+            if not items and not self._closed:
+                self._cond.wait_for(lambda: items or self._closed, timeout)
+            if not items:
                 return None
-            item, self._item, self._full = self._item, None, False
-            return item
+            return items.popleft()
 
     def close(self) -> None:
-        """Wake the taker; an item still in the box is delivered first."""
+        """Wake the taker; items still in the box are delivered first."""
         with self._cond:
             self._closed = True
             self._cond.notify_all()
@@ -79,6 +91,9 @@ class Mailbox(Generic[T]):
     @property
     def closed(self) -> bool:
         return self._closed
+
+    def __len__(self) -> int:
+        return len(self._items)
 
 
 class ProcessMeter:
@@ -122,6 +137,7 @@ class Pipeline:
     the source ends or fails (``pipeline.error`` says why). ``outputs`` (see
     :mod:`service.output`) get ``publish(scan, lines, seq)`` after the zenoh puts, in the worker
     thread; one that raises is logged, closed and dropped. They are closed in :meth:`join`.
+    ``mailbox_depth`` scans wait for the worker at most (see :class:`Mailbox`).
     """
 
     def __init__(
@@ -136,6 +152,7 @@ class Pipeline:
         latency_window: int = 1000,
         on_exit: Callable[[Pipeline], None] | None = None,
         outputs: Sequence[Any] = (),
+        mailbox_depth: int = 2,
     ) -> None:
         self.name = name
         self.publisher = publisher
@@ -149,7 +166,7 @@ class Pipeline:
         self._on_exit = on_exit
         self._outputs = list(outputs)
         self._source: Source | None = None
-        self._mailbox: Mailbox[tuple[int, Scan]] = Mailbox()
+        self._mailbox: Mailbox[tuple[int, Scan]] = Mailbox(mailbox_depth)
         self._stop = threading.Event()
         self._state = "starting"
         self._scans_in = 0

@@ -193,6 +193,7 @@ def build_pipeline(
         status_period=status_period,
         on_exit=on_exit,
         outputs=outputs,
+        mailbox_depth=sensor.queue,
     )
 
     def apply(changes: dict[str, Any]) -> None:

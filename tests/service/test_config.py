@@ -119,6 +119,8 @@ def test_sensor_flags_address_a_single_sensor(monkeypatch, tmp_path):
         ("[zenoh]\nmode = 'mesh'\n[[sensor]]\nurl = 'tcp://a'\n", "mode"),
         ("nonsense = [", "invalid TOML"),
         ("[[sensor]]\nurl = 'tcp://a'\nwatchdog_periods = 1\n", "watchdog_periods"),
+        ("[[sensor]]\nurl = 'tcp://a'\nqueue = 0\n", "queue"),
+        ("[[sensor]]\nurl = 'tcp://a'\nqueue = 1.5\n", "wrong type"),
         ("", "no sensor"),
     ],
 )
@@ -131,6 +133,14 @@ def test_watchdog_periods_pass_through(monkeypatch, tmp_path):
     path = write(tmp_path, "[[sensor]]\nurl = 'tcp://a'\nwatchdog_periods = 10\n")
     (s,) = config.resolve(parse(monkeypatch, ["--config", path])).sensors
     assert s.watchdog_periods == 10.0 and s.public()["watchdog_periods"] == 10.0
+
+
+def test_queue_passes_through_to_the_pipeline(monkeypatch, tmp_path):
+    path = write(tmp_path, "[[sensor]]\nurl = 'tcp://a'\nqueue = 4\n")
+    (s,) = config.resolve(parse(monkeypatch, ["--config", path])).sensors
+    assert s.queue == 4 and s.public()["queue"] == 4
+    (d,) = config.resolve(parse(monkeypatch, ["--sensor", "tcp://a"])).sensors
+    assert d.queue == config.DEFAULT_QUEUE == 2
 
 
 def test_zenoh_config_path_is_relative_to_the_toml_file(monkeypatch, tmp_path):

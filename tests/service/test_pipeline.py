@@ -6,6 +6,7 @@ import math
 import threading
 
 import numpy as np
+import pytest
 import zenoh
 
 from segmenter import make_segmenter
@@ -29,6 +30,24 @@ def test_mailbox_keeps_the_newest_and_counts_what_it_replaced():
     assert box.get() == 4  # delivered before the close is seen
     assert box.get() is None and box.closed
     assert box.put(5) is False and box.dropped == 3
+
+
+def test_mailbox_of_depth_two_absorbs_a_burst_and_hands_out_oldest_first():
+    box: Mailbox[int] = Mailbox(2)
+    assert box.put(1) is True and box.put(2) is True  # two back to back: nothing lost
+    assert len(box) == 2 and box.dropped == 0
+    assert box.put(3) is False  # full: the oldest (1) goes, counted
+    assert box.dropped == 1
+    assert box.get() == 2 and box.get() == 3 and box.get(timeout=0) is None
+    box.put(4)
+    box.put(5)
+    box.close()
+    assert box.get() == 4 and box.get() == 5 and box.get() is None  # delivered before the close
+
+
+def test_mailbox_depth_must_be_positive():
+    with pytest.raises(ValueError, match="depth"):
+        Mailbox(0)
 
 
 def test_mailbox_put_does_not_wait_for_the_taker():
