@@ -274,7 +274,7 @@ class HybridSegmenter(_Base):
         s, e = s[big], e[big]
         if s.shape[0] == 0:
             return []
-        idx, label, _ = concat_ranges(s, e)
+        idx, label, ofs = concat_ranges(s, e)
         eps = p.eps + p.eps_per_m * pts.r
         inliers, line_of = ransac_groups(
             pts.x,
@@ -282,7 +282,8 @@ class HybridSegmenter(_Base):
             eps,
             idx,
             label,
-            s.shape[0],
+            ofs,
+            e - s,
             n_min=n_min,
             trials=ransac_trials(p.s, p.e),
             rounds=p.max_rounds,

@@ -26,7 +26,8 @@ def ransac_groups(
     eps: np.ndarray,
     idx: np.ndarray,
     label: np.ndarray,
-    n_groups: int,
+    offset: np.ndarray,
+    counts: np.ndarray,
     *,
     n_min: int,
     trials: int,
@@ -35,25 +36,27 @@ def ransac_groups(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Lines found by RANSAC inside each group of points.
 
-    ``idx`` ``(T,)`` are point indices grouped by ``label`` ``(T,)`` (sorted, ``0..n_groups-1``,
-    every group non-empty), ``eps`` ``(P,)`` the inlier distance per point (m).
+    ``idx`` ``(T,)`` are point indices grouped by ``label`` ``(T,)`` (sorted, ``0..G-1``, every
+    group non-empty); group ``g`` is ``idx[offset[g] : offset[g] + counts[g]]`` (``offset``,
+    ``counts`` ``(G,)`` int). ``eps`` ``(P,)`` is the inlier distance per point (m).
     Returns ``(inliers, line_of)``: the inlier point indices of all lines, and for each the line
-    number (lines numbered in order of discovery; inliers grouped by round, not by line).
+    number (lines numbered in order of discovery; inliers grouped by round, not by line). With
+    ``idx`` ascending and a single round (the usual case), inliers are ascending and the lines
+    numbered in beam order.
     """
     out_idx: list[np.ndarray] = []
     out_line: list[np.ndarray] = []
     n_lines = 0
-    counts = np.bincount(label, minlength=n_groups)
     ok = counts >= n_min
     if np.count_nonzero(ok) != ok.shape[0]:
         m = ok[label]
         idx, label = idx[m], _relabel(label[m], ok)
         counts = counts[ok]
+        offset = counts.cumsum() - counts
     for _ in range(rounds):
         g = counts.shape[0]
         if g == 0:
             break
-        offset = counts.cumsum() - counts
         u = rng.random((2, trials, g))
         span = np.empty((2, 1, g))
         span[0, 0] = counts
@@ -74,12 +77,14 @@ def ransac_groups(
         np.subtract(x[b], ax, out=ny)
         norm = np.hypot(nx, ny)
         good = norm > 1e-9
-        inv = 1.0 / np.where(good, norm, 1.0)
+        degenerate = np.count_nonzero(good) != good.size  # a pair of coincident points
+        inv = 1.0 / (np.where(good, norm, 1.0) if degenerate else norm)
         nx *= inv
         ny *= inv
         np.multiply(nx, ax, out=c)
         c += ny * ay
-        c[~good] = np.inf
+        if degenerate:
+            c[~good] = np.inf
         px = x[idx]
         py = y[idx]
         ep = eps[idx]
@@ -91,38 +96,52 @@ def ransac_groups(
         score = np.add.reduceat(inl, offset, axis=1, dtype=np.intp)
         best = score.argmax(axis=0)
         accept = score[best, np.arange(g)] >= n_min
-        if not np.count_nonzero(accept):
+        n_acc = np.count_nonzero(accept)
+        if not n_acc:
             break
-        acc = accept.repeat(counts)
-        take = inl[best.repeat(counts), np.arange(idx.shape[0])] & acc
+        take = inl[best.repeat(counts), np.arange(idx.shape[0])]
+        acc = None if n_acc == g else accept.repeat(counts)
+        if acc is not None:
+            take &= acc
         # total least squares over the hypothesis' inliers, then the inliers of that fit
         ti = take.nonzero()[0]
         fit = Fit(label_moments(px, py, ti, label[ti], g, ends=False)[0])
-        take = (fit.distance(label, px, py) < ep) & acc
+        take = fit.distance(label, px, py) < ep
+        if acc is not None:
+            take &= acc
         ti = take.nonzero()[0]
         tl = label[ti]
         tcount = np.bincount(tl, minlength=g)
-        good_line = accept & (tcount >= n_min)
-        if not np.count_nonzero(good_line):
+        good_line = tcount >= n_min  # (a group not accepted has no inliers)
+        n_good = np.count_nonzero(good_line)
+        if not n_good:
             break
-        if np.count_nonzero(good_line) != good_line.shape[0]:
+        if n_good == g:
+            out_line.append(tl + n_lines if n_lines else tl)
+        else:
             take &= good_line[label]
             ti = take.nonzero()[0]
             tl = label[ti]
-        line_no = good_line.cumsum() - 1 + n_lines
+            out_line.append((good_line.cumsum() - 1 + n_lines)[tl])
         out_idx.append(idx[ti])
-        out_line.append(line_no[tl])
-        n_lines += int(np.count_nonzero(good_line))
+        n_lines += n_good
         # the rest of the groups that gave a line goes on to the next round
-        rest = ~take & good_line[label]
-        rcount = np.bincount(label[rest], minlength=g)
+        rcount = counts - tcount
+        if n_good != g:
+            rcount *= good_line
         more = rcount >= n_min
         if not np.count_nonzero(more):
             break
-        keep = rest & more[label]
+        keep = ~take
+        if n_good != g:
+            keep &= good_line[label]
+        keep &= more[label]
         idx = idx[keep]
         label = _relabel(label[keep], more)
         counts = rcount[more]
+        offset = counts.cumsum() - counts
+    if len(out_idx) == 1:
+        return out_idx[0], out_line[0]
     if not out_idx:
         empty = np.empty(0, dtype=np.intp)
         return empty, empty
