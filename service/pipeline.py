@@ -301,8 +301,7 @@ class Pipeline:
             if self._segment_errors == 1 or self._segment_errors % 1000 == 0:
                 log.warning("%s: segmentation failed (%d): %s", name, self._segment_errors, exc)
         if lines is not None:  # lines first: their latency is what subscribers wait for
-            msg = schema.LinesMsg.from_lines(lines, scan, name, seq=seq, scan_seq=seq)
-            if pub.put_lines(msg):
+            if pub.put_lines(schema.LinesMsg.pack(lines, scan, name, seq, seq)):
                 self._latency.append(time.time() - scan.stamp)
             self._lines_out += 1
         if self.publish_scans:

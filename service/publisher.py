@@ -138,8 +138,9 @@ class SensorPublisher:
     def put_scan(self, msg: schema.ScanMsg) -> bool:
         return self._put(self._scan, msg.to_msgpack())
 
-    def put_lines(self, msg: schema.LinesMsg) -> bool:
-        return self._put(self._lines, msg.to_msgpack())
+    def put_lines(self, msg: schema.LinesMsg | bytes) -> bool:
+        """Publish a lines message (or its msgpack bytes, see :meth:`schema.LinesMsg.pack`)."""
+        return self._put(self._lines, msg if isinstance(msg, bytes) else msg.to_msgpack())
 
     def put_status(self, msg: schema.StatusMsg) -> bool:
         return self._put(self._status, msg.to_msgpack())

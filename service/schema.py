@@ -310,6 +310,27 @@ class LineMsg:
         )
 
 
+def _line_dict(line: LineLike) -> dict[str, Any]:
+    """The map of one line, as :meth:`LineMsg.to_dict` writes it."""
+    cov = line.covariance
+    if type(cov) is np.ndarray and cov.shape == (2, 2) and cov.dtype == np.float64:
+        c = cov.tolist()  # the segmenter's own: no conversion
+    else:
+        c = np.asarray(cov, dtype=np.float64).reshape(2, 2).tolist()
+    start, end = line.start, line.end
+    return {
+        "start": [float(start[0]), float(start[1])],
+        "end": [float(end[0]), float(end[1])],
+        "rho": float(line.rho),
+        "alpha": float(line.alpha),
+        "covariance": c,
+        "n_inliers": int(line.n_inliers),
+        "rms": float(line.rms),
+        "first_beam": int(line.first_beam),
+        "last_beam": int(line.last_beam),
+    }
+
+
 @dataclass(frozen=True)
 class LinesMsg:
     """The lines of one scan on ``<prefix>/lines``; ``scan_seq`` is the ``seq`` of its scan
@@ -359,6 +380,23 @@ class LinesMsg:
 
     def to_msgpack(self) -> bytes:
         return msgpack.packb(self.to_dict(), use_bin_type=True)
+
+    @staticmethod
+    def pack(lines: Iterable[LineLike], scan: Scan, sensor: str, seq: int, scan_seq: int) -> bytes:
+        """``LinesMsg.from_lines(lines, scan, sensor, seq, scan_seq).to_msgpack()``, the same
+        bytes, without the message objects in between (the daemon's path, once per scan)."""
+        return msgpack.packb(
+            {
+                "v": SCHEMA_VERSION,
+                "sensor": sensor,
+                "seq": int(seq),
+                "stamp": float(scan.stamp),
+                "scan_seq": int(scan_seq),
+                "scan_time": float(scan.scan_time),
+                "lines": [_line_dict(x) for x in lines],
+            },
+            use_bin_type=True,
+        )
 
     @classmethod
     def from_dict(cls, m: Mapping[str, Any]) -> LinesMsg:

@@ -101,6 +101,24 @@ def test_lines_round_trip():
     assert set(m["lines"][0]) >= {"start", "end", "rho", "alpha", "covariance", "n_inliers", "rms"}
 
 
+def test_lines_pack_writes_the_same_bytes_as_the_message():
+    from segmenter import make_segmenter
+    from service.sources import SyntheticSource
+
+    src = SyntheticSource(step_deg=0.5)
+    seg = make_segmenter("hybrid")
+    for i in range(5):
+        scan = src.make_scan(i)
+        lines = seg(scan.ranges, scan.angles)
+        assert lines
+        want = LinesMsg.from_lines(lines, scan, "front", seq=i, scan_seq=i).to_msgpack()
+        assert LinesMsg.pack(lines, scan, "front", i, i) == want
+    assert (
+        LinesMsg.pack([], scan, "front", 7, 7)
+        == LinesMsg.from_lines([], scan, "front", seq=7, scan_seq=7).to_msgpack()
+    )
+
+
 def test_status_round_trip():
     msg = StatusMsg(
         sensor="front",
