@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .fit import Fit, label_moments
+from .fit import Fit
 from .points import Points
 
 
@@ -33,50 +33,60 @@ def extend_lines(
     n = pts.all_x.shape[0]
     if n_lines == 0 or n == 0:
         return m, first, last, False
-    x, y, r = pts.all_x, pts.all_y, pts.all_r
-    xi, yi, ri = x.item, y.item, r.item  # the walk is a few points per line: Python floats
+    xi, yi, ri = pts.all_x.item, pts.all_y.item, pts.all_r.item  # a few points per line
     cl, sl, rl = fit.cos.tolist(), fit.sin.tolist(), fit.rho.tolist()
     fl, ll = first.tolist(), last.tolist()
-    # forward from each line's last inlier up to the next line's first, backward likewise;
-    # grown points ordered by direction, then steps from the end, then line (as the arrays used)
-    grown: list[tuple[int, int, int, int, float]] = []  # (direction, step, line, point, dist)
-    for j in range(n_lines):
+    # forward from each line's last inlier up to the next line's first, backward likewise
+    grown: list[tuple[int, int, int, int, float, float, float]] = []
+    for j in range(n_lines):  # (direction, step, line, point, dist, x, y)
         c, s_, rho = cl[j], sl[j], rl[j]
         stop = fl[j + 1] if j + 1 < n_lines else n
         p = ll[j] + 1
         t = 0
         while p < stop:
-            d = abs(xi(p) * c + yi(p) * s_ - rho)
+            px, py = xi(p), yi(p)
+            d = abs(px * c + py * s_ - rho)
             if not d < eps + eps_per_m * ri(p):
                 break
-            grown.append((0, t, j, p, d))
+            grown.append((0, t, j, p, d, px, py))
             p += 1
             t += 1
         stop = ll[j - 1] if j > 0 else -1
         p = fl[j] - 1
         t = 0
         while p > stop:
-            d = abs(xi(p) * c + yi(p) * s_ - rho)
+            px, py = xi(p), yi(p)
+            d = abs(px * c + py * s_ - rho)
             if not d < eps + eps_per_m * ri(p):
                 break
-            grown.append((1, t, j, p, d))
+            grown.append((1, t, j, p, d, px, py))
             p -= 1
             t += 1
     if not grown:
         return m, first, last, False
+    # summed in the order direction, steps from the end, line; (direction, step, line) is unique
     grown.sort()
-    gl = np.array([g[2] for g in grown], dtype=np.intp)
-    gp = np.array([g[3] for g in grown], dtype=np.intp)
-    if gp.shape[0] > 1:  # a point continuing both neighbours goes to the nearer one
-        gd = np.array([g[4] for g in grown])
-        o = np.lexsort((gd, gp))
-        keep = np.empty(gp.shape[0], dtype=bool)
-        keep.fill(True)
-        keep[o[1:][gp[o][1:] == gp[o][:-1]]] = False
-        gl, gp = gl[keep], gp[keep]
-    m = m + label_moments(x, y, gp, gl, n_lines, ends=False)[0]
-    last = last.copy()
-    first = first.copy()
-    np.maximum.at(last, gl, gp)
-    np.minimum.at(first, gl, gp)
-    return m, first, last, True
+    # a point continuing two lines goes to the nearer one (the first of equally near ones)
+    best: dict[int, tuple[float, int]] = {}
+    for k, g in enumerate(grown):
+        b = best.get(g[3])
+        if b is None or g[4] < b[0]:
+            best[g[3]] = (g[4], k)
+    # the grown points' moments, each line's summed in that order from zero (as np.bincount)
+    delta = [[0.0] * n_lines for _ in range(6)]
+    d0, d1, d2, d3, d4, d5 = delta
+    for k, (_, _, j, p, _, px, py) in enumerate(grown):
+        if best[p][1] != k:
+            continue
+        d0[j] += 1.0
+        d1[j] += px
+        d2[j] += py
+        d3[j] += px * px
+        d4[j] += px * py
+        d5[j] += py * py
+        if p > ll[j]:
+            ll[j] = p
+        elif p < fl[j]:
+            fl[j] = p
+    m = m + np.array(delta)
+    return m, np.array(fl, dtype=np.intp), np.array(ll, dtype=np.intp), True
