@@ -49,6 +49,8 @@ from service import schema
 NAME = "bench"
 #: seconds after the first lines message before the window opens (imports, first connections)
 SETTLE_S = 1.0
+#: s after a lines message before the subscriber decodes what came (scans are 20 ms apart)
+DRAIN_DELAY_S = 0.006
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -138,10 +140,13 @@ class Collector:
         self.status: schema.StatusMsg | None = None
         self.errors = 0
         self.first = threading.Event()
+        #: set by every lines message: the decoder runs a few ms after it, between two scans
+        self.arrived = threading.Event()
 
     def on_lines(self, sample: Any) -> None:  # zenoh thread: stamp, copy, hand off
         self._lines_in.append((time.time(), sample.payload.to_bytes()))
         self.first.set()
+        self.arrived.set()
 
     def on_scan(self, sample: Any) -> None:
         self._scans_in.append(sample.payload.to_bytes())
@@ -314,7 +319,14 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     done = threading.Event()
 
     def consume() -> None:
-        while not done.wait(0.02):
+        # decode in the quiet middle of a scan period (DRAIN_DELAY_S after a lines message), so
+        # that the decoder never holds the GIL when the next lines message comes in: the
+        # measurement must not add to what it measures
+        while not done.is_set():
+            if collector.arrived.wait(0.25):
+                collector.arrived.clear()
+                if done.wait(DRAIN_DELAY_S):
+                    break
             while collector.drain():
                 time.sleep(0)
         while collector.drain():
