@@ -442,6 +442,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             "scans_in": st.scans_in,
             "lines_out": st.lines_out,
             "latency_ms_to_publish": dict(st.latency_ms),
+            "segment_ms": dict(st.segment_ms),
         }
     return result
 
@@ -464,11 +465,15 @@ def table(r: dict[str, Any]) -> str:
     d = r.get("daemon")
     if d is not None:
         p = d["latency_ms_to_publish"]
-        p99 = p.get("p99", math.nan)
+        sg = d.get("segment_ms") or {}
         rows.append(
             f"  daemon counters      scans_in {d['scans_in']}, lines_out {d['lines_out']}, "
-            f"drops {d['drops']}, reconnects {d['reconnects']}, "
-            f"telegram -> published p99 {p99:.2f} ms"
+            f"drops {d['drops']}, reconnects {d['reconnects']}"
+        )
+        rows.append(
+            f"  daemon, last {p.get('n', 0)} scans  telegram -> published "
+            f"p50 {p.get('p50', math.nan):.2f} p99 {p.get('p99', math.nan):.2f} ms; "
+            f"segmentation p50 {sg.get('p50', math.nan):.2f} p99 {sg.get('p99', math.nan):.2f} ms"
         )
     rows.append(f"  SIGTERM -> exit      {r['stop_s'] * 1e3:.0f} ms")
     for w in r.get("daemon_warnings", []):

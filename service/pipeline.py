@@ -174,6 +174,7 @@ class Pipeline:
         self._scans_out = 0
         self._segment_errors = 0
         self._latency: deque[float] = deque(maxlen=latency_window)
+        self._segment_s: deque[float] = deque(maxlen=latency_window)
         self._status_seq = 0
         self._meter = ProcessMeter()
         self._last_rates = (time.monotonic(), 0, 0)
@@ -294,7 +295,9 @@ class Pipeline:
     def _process(self, seq: int, scan: Scan) -> None:
         name, pub = self.name, self.publisher
         try:
+            t0 = time.perf_counter()
             lines = self._segment(scan.ranges, scan.angles)
+            self._segment_s.append(time.perf_counter() - t0)
         except ScansegError as exc:
             lines = None
             self._segment_errors += 1
@@ -367,6 +370,7 @@ class Pipeline:
             drops=drops,
             reconnects=int((stats or {}).get("reconnects", 0) or 0),
             latency_ms=percentiles_ms(list(self._latency)),
+            segment_ms=percentiles_ms(list(self._segment_s)),
             cpu=self._meter.cpu(),
             rss_bytes=ProcessMeter.rss_bytes(),
             source=stats or {},

@@ -432,6 +432,8 @@ class StatusMsg:
     published, ``{"p50", "p99", "max", "n"}`` over the last ``n`` scans. ``cpu``: process CPU time
     / wall time over the last period (1.0 = one core). ``rss_bytes``: resident memory.
     ``source``: the source's stats counters. ``error``: the last error, or ``None``.
+    ``segment_ms``: time the worker spent segmenting one scan, the same percentiles as
+    ``latency_ms`` (empty from a daemon that does not send it).
     """
 
     sensor: str
@@ -451,6 +453,7 @@ class StatusMsg:
     rss_bytes: int
     source: dict[str, Any] = field(default_factory=dict)
     error: str | None = None
+    segment_ms: dict[str, float] = field(default_factory=dict)
     v: int = SCHEMA_VERSION
 
     SCHEMA: ClassVar[str] = STATUS_SCHEMA
@@ -475,6 +478,7 @@ class StatusMsg:
             "rss_bytes": int(self.rss_bytes),
             "source": self.source,
             "error": self.error,
+            "segment_ms": {k: int(x) if k == "n" else float(x) for k, x in self.segment_ms.items()},
         }
 
     def to_msgpack(self) -> bytes:
@@ -487,6 +491,9 @@ class StatusMsg:
         if device is not None and not isinstance(device, Mapping):
             raise SchemaError("field 'device': expected a map or nil")
         error = m.get("error")
+        segment = m.get("segment_ms", {})
+        if not isinstance(segment, Mapping):
+            raise SchemaError("field 'segment_ms': expected a map")
         return cls(
             sensor=_get(m, "sensor", str),
             seq=_get(m, "seq", int),
@@ -505,6 +512,7 @@ class StatusMsg:
             rss_bytes=_get(m, "rss_bytes", int),
             source=dict(m.get("source") or {}),
             error=None if error is None else str(error),
+            segment_ms=dict(segment),
         )
 
     @classmethod

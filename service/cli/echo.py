@@ -82,7 +82,8 @@ def describe(key: str, msg: schema.Message, age_s: float) -> str:
     return (
         f"status {p} state={msg.state} in={msg.scans_in_hz:.1f}/s out={msg.lines_out_hz:.1f}/s "
         f"drops={drops} reconnects={msg.reconnects} p50={_ms(lat.get('p50', math.nan))} "
-        f"p99={_ms(lat.get('p99', math.nan))} cpu={msg.cpu * 100:.1f}% "
+        f"p99={_ms(lat.get('p99', math.nan))} "
+        f"segment_p50={_ms(msg.segment_ms.get('p50', math.nan))} cpu={msg.cpu * 100:.1f}% "
         f"rss={msg.rss_bytes / 2**20:.0f}MB" + (f" error={msg.error!r}" if msg.error else "")
     )
 

@@ -128,6 +128,7 @@ def test_lines_arrive_for_every_scan_with_fields_and_units(daemon_session, clien
     assert last.device is not None and last.device["device_name"].startswith("LMS100")
     assert last.scans_in <= n and set(last.drops) >= {"mailbox", "publish"}
     assert last.latency_ms["n"] >= 1 and last.latency_ms["p50"] > 0
+    assert last.segment_ms["n"] >= 1 and 0 < last.segment_ms["p50"] <= last.latency_ms["max"]
     assert last.rss_bytes > 10_000_000 and last.cpu >= 0
 
 

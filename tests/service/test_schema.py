@@ -136,8 +136,12 @@ def test_status_round_trip():
         latency_ms={"p50": 0.5, "p99": 1.25, "max": 2.0, "n": 149},
         cpu=0.031,
         rss_bytes=50_000_000,
+        segment_ms={"p50": 0.4, "p99": 0.9, "max": 1.5, "n": 149},
     )
     assert schema.unpack("a/b/status", schema.pack(msg)) == msg
+    older = msg.to_dict()
+    del older["segment_ms"]  # a daemon from before the field: still a valid status
+    assert StatusMsg.from_msgpack(msgpack.packb(older)).segment_ms == {}
 
 
 def test_ints_written_for_floats_by_other_languages_are_accepted():
