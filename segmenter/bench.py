@@ -4,6 +4,10 @@
 the fake sensor's scene generator (every built-in scene with clutter, 2 % spurious returns, mixed
 pixels) at 271, 541 and 1081 beams; with FILE, from the capture's scans. Each scan is segmented
 once to warm up, then timed ``--repeat`` times; the median over all timed calls is reported.
+
+``--paced MS`` also times each scan once with the thread asleep ``MS`` ms before every call, as
+in the daemon at 50 Hz (``--paced 20``). On some hosts (virtual machines above all) a call after
+an idle period costs several times a call in a tight loop: caches and TLBs have gone cold.
 """
 
 from __future__ import annotations
@@ -35,6 +39,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scans", type=int, default=40, help="scenes: scans per beam count")
     parser.add_argument("--repeat", type=int, default=5, help="timed calls per scan")
     parser.add_argument("--seed", type=int, default=0, help="RANSAC seed")
+    parser.add_argument(
+        "--paced",
+        type=float,
+        default=0.0,
+        metavar="MS",
+        help="also time calls MS ms apart (asleep in between; 20 = the daemon at 50 Hz)",
+    )
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
 
 
@@ -73,9 +84,14 @@ def capture_scans(path: str) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def time_scans(
-    method: str, scans: Sequence[tuple[np.ndarray, np.ndarray]], repeat: int, seed: int
+    method: str,
+    scans: Sequence[tuple[np.ndarray, np.ndarray]],
+    repeat: int,
+    seed: int,
+    paced_ms: float = 0.0,
 ) -> dict[str, object]:
-    """Median wall time per call (ms) of ``method`` over ``scans`` after one warm-up pass."""
+    """Median wall time per call (ms) of ``method`` over ``scans`` after one warm-up pass; with
+    ``paced_ms``, also the median and p90 of one call per scan ``paced_ms`` ms apart."""
     seg = make_segmenter(method, rng=seed)
     for r, a in scans:  # warm: caches, allocator, branch predictors
         seg(r, a)
@@ -89,22 +105,36 @@ def time_scans(
                 t0 = clock()
                 seg(r, a)
                 times.append(clock() - t0)
+        paced: list[float] = []
+        if paced_ms > 0:
+            for r, a in scans:
+                time.sleep(paced_ms / 1000.0)
+                t0 = clock()
+                seg(r, a)
+                paced.append(clock() - t0)
     finally:
         if gc_was:
             gc.enable()
     ms = 1000.0 * statistics.median(times)
-    return {
+    row: dict[str, object] = {
         "method": method,
         "beams": int(scans[0][0].shape[0]) if scans else 0,
         "scans": len(scans),
         "ms_per_scan": round(ms, 4),
         "scans_per_s": round(1000.0 / ms, 1) if ms > 0 else None,
     }
+    if paced:
+        p = np.percentile(np.asarray(paced) * 1000.0, [50, 90])
+        row.update(paced_ms=paced_ms, paced_ms_per_scan=round(float(p[0]), 4))
+        row["paced_p90_ms"] = round(float(p[1]), 4)
+    return row
 
 
 def run(args: argparse.Namespace) -> int:
     if args.scans < 1 or args.repeat < 1:
         raise ConfigError("--scans and --repeat must be >= 1")
+    if not 0.0 <= args.paced <= 1000.0:
+        raise ConfigError("--paced must be 0..1000 ms")
     methods = list(METHODS) if args.method == "all" else [args.method]
     if args.file:
         sets = [capture_scans(args.file)]
@@ -113,16 +143,22 @@ def run(args: argparse.Namespace) -> int:
     else:
         sets = [scene_scans(n, args.scans) for n, _ in SCENE_STEPS]
     if not args.json:
-        print(f"{'method':12s} {'beams':>6s} {'scans':>6s} {'ms/scan':>9s} {'scans/s':>9s}")
+        head = f"{'method':12s} {'beams':>6s} {'scans':>6s} {'ms/scan':>9s} {'scans/s':>9s}"
+        if args.paced:
+            head += f" {'paced p50':>10s} {'paced p90':>10s}"
+        print(head)
     for scans in sets:
         for method in methods:
-            row = time_scans(method, scans, args.repeat, args.seed)
+            row = time_scans(method, scans, args.repeat, args.seed, args.paced)
             if args.json:
                 print(json.dumps(row))
             else:
-                print(
+                line = (
                     f"{row['method']:12s} {row['beams']:6d} {row['scans']:6d} "
                     f"{row['ms_per_scan']:9.3f} {row['scans_per_s']:9.1f}"
                 )
+                if args.paced:
+                    line += f" {row['paced_ms_per_scan']:10.3f} {row['paced_p90_ms']:10.3f}"
+                print(line)
             sys.stdout.flush()
     return 0

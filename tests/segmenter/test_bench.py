@@ -27,3 +27,15 @@ def test_bench_segment_every_method_and_bad_usage(capsys) -> None:
     assert {r["method"] for r in rows} == {"hybrid", "split", "split-merge", "ransac"}
     assert main(["bench", "segment", "--scans", "0"]) == 2
     assert capsys.readouterr().err.startswith("error: ")
+
+
+def test_bench_segment_paced_adds_the_paced_figures(capsys) -> None:
+    argv = ["bench", "segment", "--json", "--scans", "2", "--repeat", "1", "--paced", "2"]
+    assert main(argv) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(rows) == 3
+    for r in rows:
+        assert r["paced_ms"] == 2.0
+        assert 0 < r["paced_ms_per_scan"] <= r["paced_p90_ms"]
+    assert main(["bench", "segment", "--paced", "-1"]) == 2
+    assert "--paced" in capsys.readouterr().err
