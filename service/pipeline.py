@@ -36,6 +36,10 @@ T = TypeVar("T")
 Segment = Callable[[np.ndarray, np.ndarray], Sequence[Any]]
 
 
+#: s the status thread waits, once its period is up, for the worker to finish a scan
+REPORT_WAIT_S = 0.25
+
+
 class Mailbox(Generic[T]):
     """A bounded hand-off where the newest items win: it holds at most ``depth`` items, and
     :meth:`put` never blocks (beyond a short lock); when full it drops the oldest and counts it
@@ -178,6 +182,7 @@ class Pipeline:
         self._status_seq = 0
         self._meter = ProcessMeter()
         self._last_rates = (time.monotonic(), 0, 0)
+        self._scan_done = threading.Event()  # set by the worker after each scan
         self._threads = [
             threading.Thread(target=self._acquire, name=f"acquire {name}", daemon=True),
             threading.Thread(target=self._work, name=f"segment {name}", daemon=True),
@@ -200,6 +205,7 @@ class Pipeline:
     def request_stop(self) -> None:
         """Ask the source to stop (returns at once; :meth:`join` waits)."""
         self._stop.set()
+        self._scan_done.set()  # the status thread may be waiting for a scan
         source = self._source
         if source is not None:
             source.stop()
@@ -285,6 +291,8 @@ class Pipeline:
                 return
             try:
                 self._process(*item)
+                if not len(self._mailbox):
+                    self._scan_done.set()
             except Exception:  # a bug on one scan must not silence the sensor for good
                 self._segment_errors += 1
                 if self._segment_errors == 1 or self._segment_errors % 1000 == 0:
@@ -327,7 +335,14 @@ class Pipeline:
             log.exception("%s: closing output %s failed", self.name, type(out).__name__)
 
     def _report(self) -> None:
+        # a status is made right after the worker finished a scan (or after REPORT_WAIT_S
+        # without one): its GIL turns and cold cache then fall between two scans, not into a
+        # scan's segmentation (one scan in 50 would otherwise pay for it: that is the p99)
         while not self._stop.wait(self.status_period):
+            self._scan_done.clear()
+            self._scan_done.wait(min(REPORT_WAIT_S, self.status_period))
+            if self._stop.is_set():
+                break
             try:
                 self.publisher.put_status(self.status())
             except Exception:  # a status must never take the pipeline down

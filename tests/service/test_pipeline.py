@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -249,3 +250,43 @@ def test_a_bug_on_one_scan_does_not_stop_the_worker(daemon_session, client_facto
     lines = [schema.unpack(k, b) for k, b, _ in col.of("/lines")]
     assert len(lines) == calls["n"] - failed >= 1
     assert "a bug in the segmenter" in caplog.text
+
+
+class _SilentSource:
+    """A source that connects but never yields a scan (a sensor that stopped sending)."""
+
+    step_deg = 1.0
+    stats = None
+    identity = None
+
+    def __init__(self) -> None:
+        self._stop = threading.Event()
+
+    def scans(self):
+        self._stop.wait(30)
+        return iter(())
+
+    def stop(self) -> None:
+        self._stop.set()
+
+
+def test_status_keeps_coming_without_scans_and_stop_is_prompt(daemon_session, client_factory):
+    session, ep = daemon_session
+    col = Collector()
+    client_factory(ep).declare_subscriber(
+        "scanseg/front/status", zenoh.handlers.Callback(col.on_sample)
+    )
+    store = ConfigStore({"name": "front"})
+    pub = SensorPublisher(session, "scanseg/front", store)
+    wait_matching(pub._status)
+    pipeline = Pipeline("front", _SilentSource, pub, make_segmenter("hybrid"), status_period=0.1)
+    pipeline.start()
+    try:
+        # no scan ever ends, so each status comes after the period plus the wait for a scan
+        assert col.wait_for(lambda c: len(c.of("/status")) >= 3)
+    finally:
+        t0 = time.monotonic()
+        assert pipeline.stop()
+        assert time.monotonic() - t0 < 1.5
+    st = [schema.unpack(k, b) for k, b, _ in col.of("/status")]
+    assert [m.seq for m in st] == sorted(m.seq for m in st) and st[0].scans_in == 0
