@@ -200,21 +200,35 @@ class _Base:
         if inliers.shape[0] == 0:
             e = np.empty(0, dtype=np.intp)
             return np.empty((6, 0)), e, e
-        n_lines = int(line_of.max()) + 1
-        # lines renumbered in beam order (by first inlier) before their moments are summed: per
-        # line the same points in the same order, so the same sums
-        first = np.empty(n_lines, dtype=np.intp)
-        first.fill(pts.x.shape[0])
-        np.minimum.at(first, line_of, inliers)
-        order = first.argsort(kind="stable")
-        rank = np.empty_like(order)
-        rank[order] = np.arange(n_lines)
-        line_of = rank[line_of]
-        m, first, last = label_moments(pts.x, pts.y, inliers, line_of, n_lines)
+        x, y = pts.x, pts.y
+        # the usual case (one RANSAC round): inliers ascending, lines numbered in beam order, so
+        # each line's inliers are one block and its first / last inlier the block's ends
+        ordered = not (
+            np.count_nonzero(inliers[1:] < inliers[:-1])
+            or np.count_nonzero(line_of[1:] < line_of[:-1])
+        )
+        if ordered:
+            n_lines = int(line_of[-1]) + 1
+            m = label_moments(x, y, inliers, line_of, n_lines, ends=False)[0]
+            ordered = np.count_nonzero(m[0]) == n_lines  # no line number unused
+        if ordered:
+            first, last = _block_ends(inliers, m[0])
+        else:
+            n_lines = int(line_of.max()) + 1
+            # lines renumbered in beam order (by first inlier) before their moments are summed:
+            # per line the same points in the same order, so the same sums
+            first = np.empty(n_lines, dtype=np.intp)
+            first.fill(x.shape[0])
+            np.minimum.at(first, line_of, inliers)
+            order = first.argsort(kind="stable")
+            rank = np.empty_like(order)
+            rank[order] = np.arange(n_lines)
+            line_of = rank[line_of]
+            m, first, last = label_moments(x, y, inliers, line_of, n_lines)
         if eps is None:
             return m, first, last
         fit = Fit(m)
-        idx, line_of = settle_corners(
+        idx, moved = settle_corners(
             pts,
             inliers,
             line_of,
@@ -224,25 +238,24 @@ class _Base:
             eps,
             reach=self.params.corner_reach,
         )
+        if ordered and moved is not line_of:  # points moved to a neighbour: still in blocks?
+            ordered = not np.count_nonzero(moved[1:] < moved[:-1])
+        line_of = moved
         # a point in two lines (a split vertex): keep it in the nearer one
-        count = np.bincount(idx, minlength=pts.x.shape[0])
-        dup = (count[idx] > 1).nonzero()[0]
-        if dup.shape[0]:
-            di = idx[dup]
-            dist = fit.distance(line_of[dup], pts.x[di], pts.y[di])
-            o = np.lexsort((dist, di))
-            worse = np.empty(o.shape[0], dtype=bool)
-            worse.fill(True)
-            worse[0] = False
-            worse[1:] = di[o][1:] == di[o][:-1]
-            keep = np.empty(idx.shape[0], dtype=bool)
-            keep.fill(True)
-            keep[dup[o[worse]]] = False
+        keep = _nearer_copy(idx, line_of, fit, x, y, ordered)
+        if keep is not None:
             idx, line_of = idx[keep], line_of[keep]
-        m, first, last = label_moments(pts.x, pts.y, idx, line_of, n_lines)
+        if not ordered:
+            m, first, last = label_moments(x, y, idx, line_of, n_lines)
+            alive = m[0] > 0
+            if np.count_nonzero(alive) != alive.shape[0]:
+                m, first, last = m[:, alive], first[alive], last[alive]
+            return m, first, last
+        m = label_moments(x, y, idx, line_of, n_lines, ends=False)[0]
         alive = m[0] > 0
         if np.count_nonzero(alive) != alive.shape[0]:
-            m, first, last = m[:, alive], first[alive], last[alive]
+            m = m[:, alive]
+        first, last = _block_ends(idx, m[0])
         return m, first, last
 
     def _split(
@@ -251,6 +264,52 @@ class _Base:
         """Split the runs ``[rs, re)`` with split distances ``thr`` ``(P,)`` m."""
         long = (re - rs) >= self._n_min(pts)
         return split(pts.x, pts.y, thr, rs[long], re[long], robust=robust)
+
+
+def _block_ends(idx: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First and last entry of each block when ``idx`` ``(T,)`` is cut into consecutive blocks
+    of ``n`` ``(L,)`` entries (float counts, all > 0, summing to ``T``)."""
+    cnt = n.astype(np.intp)
+    end = cnt.cumsum()
+    return idx[end - cnt], idx[end - 1]
+
+
+def _nearer_copy(
+    idx: np.ndarray, line_of: np.ndarray, fit: Fit, x: np.ndarray, y: np.ndarray, ordered: bool
+) -> np.ndarray | None:
+    """Keep mask ``(T,)`` that leaves each point of ``idx`` ``(T,)`` only in the line (of
+    ``line_of``, fitted by ``fit``) it is nearest to (the first copy on a tie); None when every
+    point is in one line. ``ordered``: ``idx`` is ascending, so a point's copies are neighbours.
+    """
+    if ordered:
+        same = idx[1:] == idx[:-1]
+        n_same = np.count_nonzero(same)
+        if not n_same:
+            return None
+        if n_same == 1 or not np.count_nonzero(same[1:] & same[:-1]):  # only pairs
+            k = same.nonzero()[0]
+            both = np.concatenate((k, k + 1))
+            bi = idx[both]
+            dist = fit.distance(line_of[both], x[bi], y[bi])
+            keep = np.empty(idx.shape[0], dtype=bool)
+            keep.fill(True)
+            keep[np.where(dist[n_same:] < dist[:n_same], k, k + 1)] = False
+            return keep
+    count = np.bincount(idx, minlength=x.shape[0])
+    dup = (count[idx] > 1).nonzero()[0]
+    if not dup.shape[0]:
+        return None
+    di = idx[dup]
+    dist = fit.distance(line_of[dup], x[di], y[di])
+    o = np.lexsort((dist, di))
+    worse = np.empty(o.shape[0], dtype=bool)
+    worse.fill(True)
+    worse[0] = False
+    worse[1:] = di[o][1:] == di[o][:-1]
+    keep = np.empty(idx.shape[0], dtype=bool)
+    keep.fill(True)
+    keep[dup[o[worse]]] = False
+    return keep
 
 
 class HybridSegmenter(_Base):
