@@ -10,6 +10,7 @@ status 1 (systemd's ``Restart=on-failure`` then restarts it).
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import signal
 import sys
@@ -246,6 +247,12 @@ def run(args: argparse.Namespace) -> int:
                 s.step_deg,
                 ", config writes allowed" if settings.allow_config_writes else "",
             )
+        # what start-up made (modules, zenoh, numpy) lives for good: a full collection would walk
+        # it again and again (7-8 ms each, a late scan); frozen, it is left out (~0.02 ms)
+        import driver.lms100  # noqa: F401  (imported by the sources later: freeze it too)
+
+        gc.collect()
+        gc.freeze()
         for p in pipelines:
             p.start()
         while not signalled:
