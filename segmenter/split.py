@@ -9,6 +9,35 @@ from __future__ import annotations
 
 import numpy as np
 
+# constant rows, grown on demand: (0) -inf, 0, -inf, 0, ... (1) 0.0, 1.0, 2.0, ...
+_PATTERN: list[np.ndarray] = [np.empty((2, 0))]
+# 0, 1, 2, ... (intp), grown on demand
+_IOTA: list[np.ndarray] = [np.empty(0, dtype=np.intp)]
+
+
+def _pattern(m: int) -> np.ndarray:
+    """``(2, m)`` read-only: row 0 ``-inf`` at even and ``0`` at odd places, row 1 ``0..m-1``."""
+    p = _PATTERN[0]
+    if p.shape[1] < m:
+        size = max(m, 2 * p.shape[1], 64)
+        p = np.empty((2, size))
+        p[0, 0::2] = -np.inf
+        p[0, 1::2] = 0.0
+        p[1] = np.arange(size)
+        p.flags.writeable = False
+        _PATTERN[0] = p
+    return p[:, :m]
+
+
+def _iota(m: int) -> np.ndarray:
+    """``(m,)`` read-only ``0..m-1`` (intp)."""
+    a = _IOTA[0]
+    if a.shape[0] < m:
+        a = np.arange(max(m, 2 * a.shape[0], 1024))
+        a.flags.writeable = False
+        _IOTA[0] = a
+    return a[:m]
+
 
 def concat_ranges(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Indices of ``[start[k], end[k])`` for all k, concatenated.
@@ -18,10 +47,17 @@ def concat_ranges(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.nd
     Every segment must be non-empty.
     """
     lens = end - start
-    offset = lens.cumsum() - lens
-    k = np.arange(lens.shape[0])
-    label = k.repeat(lens)
-    idx = np.arange(label.shape[0]) + (start - offset).repeat(lens)
+    k = lens.shape[0]
+    if k == 0:
+        e = np.empty(0, dtype=np.intp)
+        return e, e, e
+    label = _iota(k).repeat(lens)
+    t = label.shape[0]
+    # segment k begins where the label changes (every segment is non-empty)
+    offset = np.empty(k, dtype=np.intp)
+    offset[0] = 0
+    np.add((label[1:] > label[:-1]).nonzero()[0], 1, out=offset[1:])
+    idx = _iota(t) + (start - offset).repeat(lens)
     return idx, label, offset
 
 
@@ -36,69 +72,83 @@ def split(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Split segments ``[start, end)`` of the points ``(x, y)`` until every one is straight.
 
-    ``threshold`` ``(P,)`` m is the split distance at each point. A point is a split vertex when
-    it is the farthest from its segment's chord among points beyond their threshold; with
-    ``robust`` only points that have a neighbour beyond the threshold on the same side count, so
-    an isolated outlier never splits. The vertex ends one half and starts the other.
-    Returns the final ``(start, end)`` sorted by start.
+    The segments are non-empty, sorted and disjoint. ``threshold`` ``(P,)`` m is the split
+    distance at each point. A point is a split vertex when it is the farthest from its segment's
+    chord among points beyond their threshold; with ``robust`` only points that have a neighbour
+    beyond the threshold on the same side count, so an isolated outlier never splits. The vertex
+    ends one half and starts the other. Returns the final ``(start, end)`` sorted by start.
 
     The scan is kept as one polyline: a boolean vertex mark per point (segment ends and split
     vertices); each pass measures every point against the chord of the polyline edge it lies on
     and marks at most one new vertex per edge. Points outside the given segments never count.
     """
     n = x.shape[0]
-    if start.shape[0] == 0:
+    k = start.shape[0]
+    if k == 0:
         return start, end
     vert = np.zeros(n, dtype=bool)
     vert[start] = True
     vert[end - 1] = True
     vert[0] = True  # so every point lies on an edge (points outside segments never count)
-    mark = np.zeros(n + 1, dtype=np.int8)
-    mark[start] = 1
-    mark[end] -= 1
-    alive = np.cumsum(mark[:-1]) > 0
-    thr = np.where(alive, threshold, np.inf)
-    nthr = -thr
+    # the scan cut at the segments' bounds: gap, segment, gap, ... (2k + 1 pieces, some empty);
+    # per point -inf in a gap, 0 in a segment (row 0), and the number of its piece (row 1)
+    bound = np.empty(2 * k + 2, dtype=np.intp)
+    bound[0] = 0
+    bound[1:-1:2] = start
+    bound[2:-1:2] = end
+    bound[-1] = n
+    lens = bound[1:] - bound[:-1]
+    piece = _pattern(2 * k + 1).repeat(lens, axis=1)
+    thr = threshold - piece[0]  # inf outside the segments
+    nthr = piece[0] - threshold  # -thr
     q = np.zeros(n, dtype=bool)
-    bound = np.empty(0, dtype=np.intp)
     while True:
         v = vert.nonzero()[0]
         k = v.shape[0]
-        if bound.shape[0] != k + 1:
-            bound = np.empty(k + 1, dtype=np.intp)
-        bound[:k] = v
-        bound[k] = n
-        lens = bound[1:] - v
-        b = bound[1:].copy()
-        b[-1] = v[-1]
+        # edge j: from vertex j to the point before vertex j + 1 (the last one to the end), its
+        # chord from vertex j to vertex j + 1 (a point for the last one); rows: unit normal
+        # (nx, ny) and offset c of the chord
+        lens = np.empty(k, dtype=np.intp)
+        np.subtract(v[1:], v[:-1], out=lens[:-1])
+        lens[-1] = n - v[-1]
         xa = x[v]
         ya = y[v]
-        nx = ya - y[b]
-        ny = x[b] - xa
-        inv = 1.0 / np.maximum(np.hypot(nx, ny), 1e-12)
-        nx *= inv
-        ny *= inv
-        c = nx * xa + ny * ya
-        d = x * nx.repeat(lens) + y * ny.repeat(lens) - c.repeat(lens)
+        h = np.empty((3, k))
+        np.subtract(ya[:-1], ya[1:], out=h[0, :-1])
+        np.subtract(xa[1:], xa[:-1], out=h[1, :-1])
+        h[:2, -1] = 0.0
+        inv = np.hypot(h[0], h[1])
+        np.maximum(inv, 1e-12, out=inv)
+        np.divide(1.0, inv, out=inv)
+        h[:2] *= inv
+        np.multiply(h[0], xa, out=h[2])
+        ya *= h[1]
+        h[2] += ya
+        hr = h.repeat(lens, axis=1)
+        d = x * hr[0]
+        hr[1] *= y
+        d += hr[1]
+        d -= hr[2]
+        score = np.abs(d)
         if robust:
             pos = d > thr
             neg = d < nthr
-            pair = (pos[1:] & pos[:-1]) | (neg[1:] & neg[:-1])
+            pair = pos[1:] & pos[:-1]
+            pair |= neg[1:] & neg[:-1]
             q[1:] = pair
             q[:-1] |= pair
         else:
-            q = (d > thr) | (d < nthr)
-        score = np.abs(d)
+            q = score > thr
         score *= q
         smax = np.maximum.reduceat(score, v)
-        hit = ((score == smax.repeat(lens)) & q).nonzero()[0]
+        hit = smax.repeat(lens)
+        hit = ((score == hit) & q).nonzero()[0]
         if hit.shape[0] == 0:
             break
         vert[hit] = True
-    v = vert.nonzero()[0]
     # edges between consecutive vertices of one segment (not from one segment to the next)
     a = v[:-1]
     b = v[1:]
-    seg = np.searchsorted(start, v, side="right")
-    keep = alive[a] & alive[b] & (seg[:-1] == seg[1:])
+    lab = piece[1][v]
+    keep = lab[:-1] == lab[1:]
     return a[keep], b[keep] + 1
