@@ -26,6 +26,7 @@ from __future__ import annotations
 import logging
 import math
 import random
+import struct
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -244,11 +245,42 @@ class Backoff:
         self.failures = 0
 
 
+#: every uint16 value, for the per-(scale, offset) range tables of :class:`_Converter`
+_ALL_U16 = np.arange(65536, dtype=np.uint16)
+#: every uint16 value as float32 (the intensity table: float32(v) for raw v)
+_ALL_F32 = _ALL_U16.astype(np.float32)
+_EMPTY_F32 = np.zeros(0, np.float32)
+_F64X2 = struct.Struct("dd")
+
+
 class _Converter:
     """ScanData (raw, device units) -> :class:`~driver.scan.Scan` (m, rad, s) for one step."""
 
     def __init__(self, step_deg: float) -> None:
         self.step = round(step_deg * 10000)
+        self._lut_key = b""
+        self._lut = _EMPTY_F32
+
+    def _ranges_lut(self, scale: float, offset: float) -> np.ndarray | None:
+        """``(65536,)`` float32: the range in m of every raw uint16 distance, NaN at 0.
+
+        Each entry is computed exactly as the per-scan arithmetic would (uint16 -> float32 times
+        the float32 factor, plus the float32 offset), so one ``take`` gives bit-identical ranges
+        with one numpy operation instead of four (cheaper on a cold cache). Built once per
+        (scale, offset); keyed by their bits, so -0.0 and NaN factors are told apart. ``None``
+        for factors whose table would overflow float32 (the caller computes per beam then).
+        """
+        key = _F64X2.pack(scale, offset)
+        if key != self._lut_key:
+            if not abs(scale) * 65.535 + abs(offset) < 1e38:  # NaN and inf fail too
+                return None
+            lut = _ALL_U16 * np.float32(scale * 0.001)
+            if offset:
+                lut += np.float32(offset)
+            lut[0] = np.nan
+            lut.flags.writeable = False
+            self._lut, self._lut_key = lut, key
+        return self._lut
 
     def decimation(self, native_step: int) -> int:
         if native_step <= 0:
@@ -278,17 +310,26 @@ class _Converter:
             dist = dists[0]
         n = self.decimation(int(dist.step))
         raw = dist.values[::n] if n > 1 else dist.values
-        ranges = raw * np.float32(float(dist.scale) * 0.001)
-        if ranges.dtype != np.float32:
-            ranges = ranges.astype(np.float32)
-        if dist.offset:
-            ranges += np.float32(dist.offset)
-        ranges[raw == 0] = np.nan
+        lut = self._ranges_lut(float(dist.scale), float(dist.offset))
+        if lut is not None and raw.dtype == np.uint16:
+            ranges = lut.take(raw)
+        else:  # a channel built by hand (other integer types), odd factors: per beam
+            ranges = raw * np.float32(float(dist.scale) * 0.001)
+            if ranges.dtype != np.float32:
+                ranges = ranges.astype(np.float32)
+            if dist.offset:
+                ranges += np.float32(dist.offset)
+            ranges[raw == 0] = np.nan
         ranges.flags.writeable = False
         intensities = None
         rssi = data.channel("RSSI1")
         if rssi is not None and rssi.values.shape[0] == dist.values.shape[0]:
-            intensities = (rssi.values[::n] if n > 1 else rssi.values).astype(np.float32)
+            inten = rssi.values[::n] if n > 1 else rssi.values
+            # uint8/uint16 -> float32 is exact: the same ``take`` as the ranges, from a table
+            if inten.dtype == np.uint8 or inten.dtype == np.uint16:
+                intensities = _ALL_F32.take(inten)
+            else:
+                intensities = inten.astype(np.float32)
             intensities.flags.writeable = False
         freq = int(data.scan_frequency)
         period = (100.0 / freq if freq > 0 else 0.02) * clock_scale

@@ -13,6 +13,7 @@ decimal input).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -486,80 +487,81 @@ def _chan_head_b(c: Channel, bits: int) -> bytes:
 
 # --- CoLa-A -----------------------------------------------------------------------------------
 
-_NIBBLE = np.full(256, 255, dtype=np.uint8)
-for _i, _c in enumerate(b"0123456789ABCDEF"):
-    _NIBBLE[_c] = _i
-for _i, _c in enumerate(b"abcdef"):
-    _NIBBLE[_c] = 10 + _i
-_NIBBLE[0x20] = 0
 _HEXSP = b"0123456789ABCDEFabcdef "
-#: keep the low ``k`` bytes of a uint32 (k = token length)
-_BYTEMASK = np.array([0, 0xFF, 0xFFFF, 0xFFFFFF, 0xFFFFFFFF], np.uint32)
-_BE32 = np.dtype(">u4")
-_BE16U = np.dtype(">u2")
+_HEXCHARS = b"0123456789ABCDEFabcdef"
+_R16 = itertools.repeat(16)  # the base argument of map(int, tokens, _R16)
+
+
+def _pair_table() -> np.ndarray:
+    """``(65536,)`` uint8: for two ASCII bytes ``c0 + 256 * c1`` (c0 the less significant hex
+    digit, NUL = no digit) the byte ``nibble(c0) + 16 * nibble(c1)``; 0 for anything else."""
+    nib = {c: i for i, c in enumerate(b"0123456789ABCDEF")}
+    nib.update({c: 10 + i for i, c in enumerate(b"abcdef")})
+    nib[0] = 0
+    table = np.zeros(65536, np.uint8)
+    for c0, v0 in nib.items():
+        for c1, v1 in nib.items():
+            table[c0 + 256 * c1] = v0 + 16 * v1
+    table.flags.writeable = False
+    return table
+
+
+_PAIRS = _pair_table()
+
+
+def _hex_array(rtoks: list[bytes], bits: int) -> np.ndarray | None:
+    """Hex tokens written backwards (``b"DA5"`` for 0x5AD) -> read-only uint16 (``bits`` 16) or
+    uint8 array; ``None`` when a token is longer than ``bits / 4`` digits.
+
+    The caller guarantees non-empty tokens of hex digits. Vectorised in two numpy operations
+    (the fewest distinct ones: cheap on a cold cache): the tokens become one fixed-width bytes
+    array (``|S4``: digits least significant first, NUL-padded), read as little-endian pairs of
+    characters, and one ``take`` from :data:`_PAIRS` turns every pair into its byte: the bytes
+    of token k are then its value, read as one little-endian uint16 (uint8).
+    """
+    width = bits >> 2
+    if not rtoks:
+        out = np.zeros(0, np.uint16 if bits == 16 else np.uint8)
+    else:
+        chars = np.array(rtoks, _S4 if bits == 16 else _S2)
+        out = _PAIRS.take(chars.view(np.uint16))
+        # a longer token lost its most significant digits to the fixed width: the count of
+        # digits kept (the nonzero pair bytes are not it: "0" digits map to 0) must be all
+        if len(b"".join(rtoks)) != width * len(rtoks) - chars.tobytes().count(0):
+            return None
+        if bits == 16:
+            out = out.view(_LE16)
+    out.flags.writeable = False
+    return out
+
+
+_S4 = np.dtype("S4")
+_S2 = np.dtype("S2")
+_LE16 = np.dtype("<u2")
 
 
 def _hex_values(data: bytes, pos: int, end: int, n: int, bits: int) -> tuple[np.ndarray, int]:
     """``n`` hex tokens from ``data[pos:end]`` -> (uint16/uint8 array, position after them).
 
-    Vectorised, SWAR-style: find the separators once; read the 4 (2) ASCII bytes that end each
-    token as one big-endian integer (an unaligned strided view, one ``take``); turn every byte
-    into its nibble arithmetically (``(c & 0xF) + 9 * (c >> 6)`` maps 0-9, A-F, a-f and space);
-    mask off bytes of the previous token by the token length; squeeze the nibbles together.
-    Raises :class:`_NotHex` for anything but plain hex tokens (the caller then parses slowly).
+    Raises :class:`_NotHex` for anything but plain hex tokens of at most ``bits`` bits (the
+    caller then parses token by token, which gives the precise error).
     """
-    dtype = np.uint16 if bits == 16 else np.uint8
-    if n == 0:
-        return np.zeros(0, dtype), pos
-    width = bits >> 2
-    count = end - pos
-    bound = (width + 1) * n  # n tokens of at most `width` digits, each with its separator
-    clipped = count > bound
-    if clipped:
-        count = bound
-    a = np.frombuffer(data, np.uint8, count, pos)
-    sp = (a == 0x20).nonzero()[0]
-    if n <= len(sp):
-        ends = sp[:n]
-        stop = int(ends[-1])
-        after = pos + stop + 1
-    elif n == len(sp) + 1 and not clipped:
-        stop = end - pos
-        ends = np.append(sp, stop)
+    parts = data[pos:end].split(b" ", n)
+    if len(parts) > n:
+        after = end - len(parts[n])
+        del parts[n]
+    elif len(parts) == n:
         after = end
-    elif clipped:
-        raise _NotHex  # some token is longer than `width` digits: parse token by token
+    elif end - pos > ((bits >> 2) + 1) * n:
+        raise _NotHex  # a token longer than `bits` allow: the token-by-token error
     else:
         raise DecodeError(f"CoLa-A LMDscandata: {n} values announced, fewer tokens sent")
-    lens = np.empty_like(ends)
-    lens[0] = ends[0] + 1
-    np.subtract(ends[1:], ends[:-1], out=lens[1:])
-    lens -= 1
-    if int(lens.min()) < 1 or int(lens.max()) > width:
+    if not all(parts) or b"".join(parts).translate(None, _HEXCHARS):
         raise _NotHex
-    region = data[pos : pos + stop]
-    if region.translate(None, _HEXSP):
-        raise _NotHex
-    padded = b"    " + region
-    if bits == 16:
-        # element r = the 4 bytes padded[r : r + 4]; token k ends at padded[ends[k] + 4]
-        view = np.ndarray((stop + 1,), _BE32, padded, 0, (1,))
-        x = view.take(ends)
-        x = (x & np.uint32(0x0F0F0F0F)) + np.uint32(9) * (
-            (x >> np.uint32(6)) & np.uint32(0x01010101)
-        )
-        x &= _BYTEMASK.take(lens)
-        x = (x | (x >> np.uint32(4))) & np.uint32(0x00FF00FF)
-        x = (x | (x >> np.uint32(8))) & np.uint32(0xFFFF)
-    else:
-        view = np.ndarray((stop + 1,), _BE16U, padded, 2, (1,))
-        x = view.take(ends).astype(np.uint32)
-        x = (x & np.uint32(0x0F0F)) + np.uint32(9) * ((x >> np.uint32(6)) & np.uint32(0x0101))
-        x &= _BYTEMASK.take(lens)
-        x = (x | (x >> np.uint32(4))) & np.uint32(0xFF)
-    out = x.astype(dtype)
-    out.setflags(write=False)
-    return out, after
+    values = _hex_array([t[::-1] for t in parts], bits)
+    if values is None:
+        raise _NotHex  # a token of more digits (leading zeros?): the token-by-token parse
+    return values, after
 
 
 class _NotHex(Exception):
@@ -601,7 +603,6 @@ def _flag_a(cur: ACursor, what: str) -> int:
 
 #: bit widths of the 17 header tokens (version .. number of encoders)
 _HEAD_BITS = (16, 16, 32, 8, 8, 16, 16, 32, 32, 8, 8, 8, 8, 16, 32, 32, 16)
-_HEXCHARS = b"0123456789ABCDEFabcdef"
 
 
 def _header_a(cur: ACursor) -> list[int]:
@@ -623,8 +624,101 @@ def _header_a(cur: ACursor) -> list[int]:
     return vals
 
 
+def _scan_a_fast(data: bytes, pos: int, end: int) -> ScanData | None:
+    """Decode ``data[pos:end]`` in one pass when the telegram is a usual one, else ``None``.
+
+    Usual: every token plain hex except the channel names; any header, encoders and channels;
+    the tail without position, name, comment and event (what LMS1xx devices send). Anything else,
+    malformed input included, gives ``None`` and :func:`decode_scan_a` parses it carefully (so the
+    errors come from one place). Cold-cache cost matters here more than hot speed, so the work
+    is a few C-level passes: one split of the arguments written backwards (every token then
+    reads least significant digit first, as :func:`_hex_array` wants), one translate that
+    checks every token at once, and two numpy operations per channel.
+    """
+    args = data[pos:end]
+    if b"  " in args:
+        # an empty token: the careful path says where (one at either end fails below: the
+        # first header token does not parse, the last is not the event flag)
+        return None
+    rtoks = args[::-1].split(b" ")  # forward token j is rtoks[last - j][::-1]
+    last = len(rtoks) - 1
+    try:
+        head = [int(t[::-1], 16) for t in rtoks[last - 16 :][::-1]]
+        for v, b in zip(head, _HEAD_BITS, strict=True):
+            if v >> b:
+                return None
+        k = 17
+        n_enc = head[16]
+        encoders: tuple[tuple[int, int], ...] = ()
+        if n_enc:
+            encoders = tuple(
+                (
+                    parse_a_uint(rtoks[last - k - 2 * i][::-1], 32),
+                    parse_a_int(rtoks[last - k - 2 * i - 1][::-1], 16),
+                )
+                for i in range(n_enc)
+            )
+            k += 2 * n_enc
+        names = b""
+        blocks: list[tuple[Channel, ...]] = []
+        for bits in (16, 8):
+            count = parse_a_uint(rtoks[last - k][::-1], 16)
+            k += 1
+            chans = []
+            for _ in range(count):
+                name, scale, offset, start, step, n = (
+                    t[::-1] for t in rtoks[last - k - 5 : last - k + 1][::-1]
+                )
+                n = parse_a_uint(n, 16)
+                if k + 6 + n > last:
+                    return None
+                values = _hex_array(rtoks[last - k - 5 - n : last - k - 5][::-1], bits)
+                if values is None:
+                    return None
+                names += name
+                chans.append(
+                    _channel(
+                        name.decode("latin-1"),
+                        parse_a_float(scale),
+                        parse_a_float(offset),
+                        parse_a_int(start, 32),
+                        parse_a_uint(step, 16),
+                        values,
+                        bits,
+                    )
+                )
+                k += 6 + n
+            blocks.append(tuple(chans))
+        # every token but the channel names is plain hex
+        if len(args.translate(None, _HEXSP)) != len(names.translate(None, _HEXSP)):
+            return None
+        tail = rtoks[: last - k + 1]  # backwards: the event flag first
+        timestamp = None
+        if tail == _TAIL_NO_TIME:
+            pass
+        elif len(tail) == 12 and tail[0] == b"0" and tail[8:] == _TAIL_TIME:
+            t = [int(x[::-1], 16) for x in tail[7:0:-1]]
+            for v, b in zip(t, _TIME_BITS, strict=True):
+                if v >> b:
+                    return None
+            timestamp = _device_time(*t)
+        else:
+            return None
+    except (DecodeError, ValueError, IndexError):
+        return None
+    return _scan_data(head, encoders, blocks[0], blocks[1], None, None, None, timestamp, None)
+
+
+#: the usual tails, backwards: event, time (+ 7 values), comment, name, position flags
+_TAIL_NO_TIME = [b"0", b"0", b"0", b"0", b"0"]
+_TAIL_TIME = [b"1", b"0", b"0", b"0"]
+
+
 def decode_scan_a(data: bytes, pos: int, end: int) -> ScanData:
     """Decode CoLa-A LMDscandata arguments ``data[pos:end]``; every token must be used."""
+    scan = _scan_a_fast(data, pos, end)
+    if scan is not None:
+        return scan
     cur = ACursor(data, pos, end)
     tok = cur.token
     head = _header_a(cur)
