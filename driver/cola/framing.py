@@ -46,6 +46,7 @@ MAX_RAW_KEPT = 64 * 1024
 _B_HEADER = b"\x02\x02\x02\x02"
 _LEN = struct.Struct(">I")
 _NOT_PRINTABLE = re.compile(rb"[^\x20-\x7e]")
+_PRINTABLE = bytes(range(0x20, 0x7F))
 _PLAUSIBLE_B = re.compile(rb"s[A-Z][A-Z] |sFA")
 
 
@@ -446,6 +447,18 @@ class ColaConnection:
         n = len(buf)
         start = max(i + 1, self._a_scanned - self._base)
         limit = min(n, i + 2 + MAX_FRAME)
+        k = buf.find(b"\x03", start, limit)
+        if k >= 0:
+            # the usual case, a whole telegram: printable up to the first ETX (one translate
+            # instead of the regex scan; cheaper on a cold cache)
+            payload = bytes(buf[i + 1 : k])
+            if not payload.translate(None, _PRINTABLE):
+                self._a_scanned = 0
+                self._flush_garbage()
+                self.stats.frames_a += 1
+                self._pos = k + 1
+                self._emit(payload, Dialect.A, i, k + 1)
+                return True
         m = _NOT_PRINTABLE.search(buf, start, limit)
         if m is None:
             if limit - i >= MAX_FRAME + 2:

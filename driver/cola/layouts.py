@@ -583,6 +583,8 @@ class Layout:
     #: for a layout of one custom field: ``f(buf, pos, end) -> value`` decoding all of it
     #: (CoLa-B), skipping the generic field loop on the hot path (LMDscandata)
     whole_b: Callable[[bytes, int, int], Any] | None = None
+    #: the same for CoLa-A: ``f(data, pos, end) -> value`` from all the argument text
+    whole_a: Callable[[bytes, int, int], Any] | None = None
 
     def __init__(self, *fields: Field) -> None:
         self.fields = fields
@@ -895,7 +897,12 @@ def decode_payload(payload: bytes, dialect: Dialect) -> Telegram:
                 else lay.decode_b(payload, argpos, n)
             )
         else:
-            args = lay.decode_a(payload, argpos, n)
+            fast = lay.whole_a
+            args = (
+                (fast(payload, argpos, n),)
+                if fast is not None
+                else lay.decode_a(payload, argpos, n)
+            )
     except DecodeError as exc:
         if strict:
             raise DecodeError(f"{kind} {name}: {exc}") from None

@@ -931,6 +931,7 @@ def _register() -> None:
 
     lay = Layout(ScanField())
     lay.whole_b = decode_scan_b
+    lay.whole_a = decode_scan_a
     register("sRA", "LMDscandata", lay)
     register("sSN", "LMDscandata", lay)
 
