@@ -86,10 +86,12 @@ def split(
     k = start.shape[0]
     if k == 0:
         return start, end
-    vert = np.zeros(n, dtype=bool)
+    # vertex marks, and one past the last point (so the vertices bound every edge)
+    vert = np.zeros(n + 1, dtype=bool)
     vert[start] = True
     vert[end - 1] = True
     vert[0] = True  # so every point lies on an edge (points outside segments never count)
+    vert[n] = True
     # the scan cut at the segments' bounds: gap, segment, gap, ... (2k + 1 pieces, some empty);
     # per point -inf in a gap, 0 in a segment (row 0), and the number of its piece (row 1)
     bound = np.empty(2 * k + 2, dtype=np.intp)
@@ -101,33 +103,38 @@ def split(
     piece = _pattern(2 * k + 1).repeat(lens, axis=1)
     thr = threshold - piece[0]  # inf outside the segments
     nthr = piece[0] - threshold  # -thr
+    # the points (2, n + 1): x, y and a dummy point (the last edge's chord ends there; that edge
+    # holds only the last vertex, at distance 0, and points outside the segments)
+    xy = np.empty((2, n + 1))
+    xy[0, :n] = x
+    xy[1, :n] = y
+    xy[:, n] = 0.0
+    yx = xy[::-1, :n]
     q = np.zeros(n, dtype=bool)
     while True:
-        v = vert.nonzero()[0]
+        w = vert.nonzero()[0]
+        v = w[:-1]
         k = v.shape[0]
-        # edge j: from vertex j to the point before vertex j + 1 (the last one to the end), its
-        # chord from vertex j to vertex j + 1 (a point for the last one); rows: unit normal
-        # (nx, ny) and offset c of the chord
-        lens = np.empty(k, dtype=np.intp)
-        np.subtract(v[1:], v[:-1], out=lens[:-1])
-        lens[-1] = n - v[-1]
-        xa = x[v]
-        ya = y[v]
+        # edge j: from vertex j to the point before vertex j + 1, its chord from vertex j to
+        # vertex j + 1. Rows of h: the unit normal (ny, -nx) = (xb - xa, yb - ya) / length and
+        # the offset c = nx xa + ny ya = ny ya - (-nx) xa (exactly the same floats)
+        lens = w[1:] - v
+        g = xy.take(w, axis=1)
         h = np.empty((3, k))
-        np.subtract(ya[:-1], ya[1:], out=h[0, :-1])
-        np.subtract(xa[1:], xa[:-1], out=h[1, :-1])
-        h[:2, -1] = 0.0
-        inv = np.hypot(h[0], h[1])
+        hn = h[:2]
+        np.subtract(g[:, 1:], g[:, :-1], out=hn)
+        inv = np.hypot(h[1], h[0])
         np.maximum(inv, 1e-12, out=inv)
         np.divide(1.0, inv, out=inv)
-        h[:2] *= inv
-        np.multiply(h[0], xa, out=h[2])
-        ya *= h[1]
-        h[2] += ya
+        hn *= inv
+        p = g[::-1, :-1]
+        p *= hn
+        np.subtract(p[0], p[1], out=h[2])
         hr = h.repeat(lens, axis=1)
-        d = x * hr[0]
-        hr[1] *= y
-        d += hr[1]
+        # d = x nx + y ny - c
+        p = hr[:2]
+        p *= yx
+        d = p[0] - p[1]
         d -= hr[2]
         score = np.abs(d)
         if robust:
