@@ -5,9 +5,12 @@ decode to the same :class:`ScanData`, and encoding a decoded scan gives back the
 from (CoLa-B always; CoLa-A when the sender wrote canonical hex, as devices do).
 
 Speed: CoLa-B uses one cached :class:`struct.Struct` for the 38-byte header and
-``numpy.frombuffer`` for channel data (no per-value Python); CoLa-A parses the channel values
-with a vectorised hex decode over the telegram bytes (falls back to a token-by-token parse for
-decimal input).
+``numpy.frombuffer`` for channel data (no per-value Python). CoLa-A decodes the usual telegram
+in one pass (one backwards split, one translate checking every token, two numpy operations per
+channel: see :func:`_scan_a_fast` and :func:`_hex_array`) and anything else block by block
+(:func:`_scan_a_careful`, token by token for decimal input). The daemon sleeps ~18 ms between
+scans, after which every distinct code path is slow again (a cold cache in this VM), so the
+fast paths keep the number of distinct operations small rather than the arithmetic.
 """
 
 from __future__ import annotations
@@ -717,8 +720,12 @@ _TAIL_TIME = [b"1", b"0", b"0", b"0"]
 def decode_scan_a(data: bytes, pos: int, end: int) -> ScanData:
     """Decode CoLa-A LMDscandata arguments ``data[pos:end]``; every token must be used."""
     scan = _scan_a_fast(data, pos, end)
-    if scan is not None:
-        return scan
+    return scan if scan is not None else _scan_a_careful(data, pos, end)
+
+
+def _scan_a_careful(data: bytes, pos: int, end: int) -> ScanData:
+    """:func:`decode_scan_a` block by block with a cursor: unusual telegrams (decimal tokens,
+    position / name / comment / event blocks) and every malformed one (the precise error)."""
     cur = ACursor(data, pos, end)
     tok = cur.token
     head = _header_a(cur)
