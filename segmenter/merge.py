@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from bisect import bisect_right as bisect
 
 import numpy as np
 
@@ -36,24 +37,9 @@ def merge_adjacent(
     if n_lines < 2:
         return m, first, last
     # the few lines are handled as Python floats (numpy calls cost more than the arithmetic);
-    # the facing end points' data, gathered once: the ends of merged lines are ends of lines
-    ends = np.concatenate((first, last))
-    run_of = np.searchsorted(pts.run_start, ends, side="right")
-    at = dict(
-        zip(
-            ends.tolist(),
-            zip(
-                pts.x[ends].tolist(),
-                pts.y[ends].tolist(),
-                pts.r[ends].tolist(),
-                pts.theta[ends].tolist(),
-                pts.beam[ends].tolist(),
-                run_of.tolist(),
-                strict=True,
-            ),
-            strict=True,
-        )
-    )
+    # the facing end points' data is read point by point, only for the pairs that need it
+    px, py, pr, pt, pb = pts.x.item, pts.y.item, pts.r.item, pts.theta.item, pts.beam.item
+    run_start = pts.run_start.tolist()  # a point's run: bisect_right(run_start, point)
     cols = m.T.tolist()
     fl = first.tolist()
     ll = last.tolist()
@@ -69,14 +55,14 @@ def merge_adjacent(
         fits.clear()
         seen = False
         for j in range(n - 1):
-            xl, yl, rl, tl, bl, ul = at[ll[j]]
-            xf, yf, rf, tf, bf, uf = at[fl[j + 1]]
-            if bf - bl > max_beams or uf - ul > 1:
+            pl = ll[j]
+            pf = fl[j + 1]
+            if pb(pf) - pb(pl) > max_beams or bisect(run_start, pf) - bisect(run_start, pl) > 1:
                 continue
             # the adaptive beam spacing across the gap, as in the run breaks (small angles)
-            thr = gap + min(rf, rl) * (tf - tl) * inv_sin
-            dx = xf - xl
-            dy = yf - yl
+            thr = gap + min(pr(pf), pr(pl)) * (pt(pf) - pt(pl)) * inv_sin
+            dx = px(pf) - px(pl)
+            dy = py(pf) - py(pl)
             if dx * dx + dy * dy > thr * thr:
                 continue
             seen = True
@@ -111,9 +97,9 @@ def merge_adjacent(
                 c = cols[k]
                 if ll[k - 1] == fl[k]:
                     # a point in both (a shared split vertex) counts once in the merged line
-                    px, py = at[fl[k]][:2]
-                    c = [c[0] - 1.0, c[1] - px, c[2] - py, c[3] - px * px, c[4] - px * py]
-                    c.append(cols[k][5] - py * py)
+                    x = px(fl[k])
+                    y = py(fl[k])
+                    c = [c[0] - 1.0, c[1] - x, c[2] - y, c[3] - x * x, c[4] - x * y, c[5] - y * y]
                 rest = c if rest is None else [u + v for u, v in zip(rest, c, strict=True)]
             assert rest is not None
             new_cols.append([u + v for u, v in zip(cols[h], rest, strict=True)])
