@@ -46,21 +46,25 @@ def settle_corners(
     inv = 1.0 / np.where(ok, det, 1.0)
     cx = (rho[:-1] * s[1:] - rho[1:] * s[:-1]) * inv
     cy = (c[:-1] * rho[1:] - c[1:] * rho[:-1]) * inv
-    lj = last[:-1]
-    fk = first[1:]
-    lim = reach + 0.02 * pts.r[lj]
-    ok &= np.hypot(cx - pts.x[lj], cy - pts.y[lj]) < lim
-    ok &= np.hypot(cx - pts.x[fk], cy - pts.y[fk]) < lim
+    # both facing end points at once: row 0 the last point of line j, row 1 the first of j + 1
+    e = np.empty((2, n_lines - 1), dtype=np.intp)
+    e[0] = last[:-1]
+    e[1] = first[1:]
+    lim = reach + 0.02 * pts.r[e[0]]
+    near = np.hypot(cx - pts.x[e], cy - pts.y[e]) < lim
+    ok &= near[0]
+    ok &= near[1]
     if not np.count_nonzero(ok):
         return idx, line_of
-    phi = np.arctan2(cy, cx)
-    after = np.full(n_lines, np.inf)
-    after[:-1] = np.where(ok, phi, np.inf)
-    before = np.full(n_lines, -np.inf)
-    before[1:] = np.where(ok, phi, -np.inf)
+    # bearing of the corner after line j at bnd[j + 1] (before line j at bnd[j]); NaN where
+    # there is none, so that no comparison with it holds
+    bnd = np.empty(n_lines + 1)
+    bnd[0] = np.nan
+    bnd[n_lines] = np.nan
+    bnd[1:n_lines] = np.where(ok, np.arctan2(cy, cx), np.nan)
     th = pts.theta[idx]
-    fwd = th > after[line_of]
-    back = th < before[line_of]
+    fwd = th > bnd[1:][line_of]
+    back = th < bnd[:-1][line_of]
     moved = fwd | back
     if not np.count_nonzero(moved):
         return idx, line_of

@@ -201,18 +201,14 @@ class _Base:
             e = np.empty(0, dtype=np.intp)
             return np.empty((6, 0)), e, e
         x, y = pts.x, pts.y
-        # the usual case (one RANSAC round): inliers ascending, lines numbered in beam order, so
-        # each line's inliers are one block and its first / last inlier the block's ends
-        ordered = not (
-            np.count_nonzero(inliers[1:] < inliers[:-1])
-            or np.count_nonzero(line_of[1:] < line_of[:-1])
-        )
-        if ordered:
-            n_lines = int(line_of[-1]) + 1
+        # the usual case (one RANSAC round): inliers ascending and lines numbered 0, 1, ... in
+        # beam order, so each line's inliers are one block, its first / last inlier the ends
+        ordered = not np.count_nonzero(inliers[1:] < inliers[:-1])
+        b = _blocks(line_of) if ordered else None
+        n_lines = int(line_of[-1]) + 1
+        if b is not None and b.shape[0] == n_lines + 1 and not line_of[0]:
             m = label_moments(x, y, inliers, line_of, n_lines, ends=False)[0]
-            ordered = np.count_nonzero(m[0]) == n_lines  # no line number unused
-        if ordered:
-            first, last = _block_ends(inliers, m[0])
+            first, last = inliers[b[:-1]], inliers[b[1:] - 1]
         else:
             n_lines = int(line_of.max()) + 1
             # lines renumbered in beam order (by first inlier) before their moments are summed:
@@ -228,7 +224,7 @@ class _Base:
         if eps is None:
             return m, first, last
         fit = Fit(m)
-        idx, moved = settle_corners(
+        idx, line_of = settle_corners(
             pts,
             inliers,
             line_of,
@@ -238,14 +234,13 @@ class _Base:
             eps,
             reach=self.params.corner_reach,
         )
-        if ordered and moved is not line_of:  # points moved to a neighbour: still in blocks?
-            ordered = not np.count_nonzero(moved[1:] < moved[:-1])
-        line_of = moved
         # a point in two lines (a split vertex): keep it in the nearer one
         keep = _nearer_copy(idx, line_of, fit, x, y, ordered)
         if keep is not None:
             idx, line_of = idx[keep], line_of[keep]
-        if not ordered:
+        # still in blocks when the corners moved points only to the neighbour's side
+        b = _blocks(line_of) if ordered else None
+        if b is None:
             m, first, last = label_moments(x, y, idx, line_of, n_lines)
             alive = m[0] > 0
             if np.count_nonzero(alive) != alive.shape[0]:
@@ -254,9 +249,8 @@ class _Base:
         m = label_moments(x, y, idx, line_of, n_lines, ends=False)[0]
         alive = m[0] > 0
         if np.count_nonzero(alive) != alive.shape[0]:
-            m = m[:, alive]
-        first, last = _block_ends(idx, m[0])
-        return m, first, last
+            m = m[:, alive]  # the blocks are the lines left, in order
+        return m, idx[b[:-1]], idx[b[1:] - 1]
 
     def _split(
         self, pts: Points, thr: np.ndarray, rs: np.ndarray, re: np.ndarray, robust: bool
@@ -266,12 +260,20 @@ class _Base:
         return split(pts.x, pts.y, thr, rs[long], re[long], robust=robust)
 
 
-def _block_ends(idx: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """First and last entry of each block when ``idx`` ``(T,)`` is cut into consecutive blocks
-    of ``n`` ``(L,)`` entries (float counts, all > 0, summing to ``T``)."""
-    cnt = n.astype(np.intp)
-    end = cnt.cumsum()
-    return idx[end - cnt], idx[end - 1]
+def _blocks(label: np.ndarray) -> np.ndarray | None:
+    """Bounds ``(B + 1,)`` of the ``B`` blocks of equal values of ``label`` ``(T,)``: block ``k``
+    is ``[b[k], b[k + 1])``; None when ``label`` is empty or decreases somewhere."""
+    if label.shape[0] == 0:
+        return None
+    d = label[1:] - label[:-1]
+    if np.count_nonzero(d < 0):
+        return None
+    cut = d.nonzero()[0]
+    b = np.empty(cut.shape[0] + 2, dtype=np.intp)
+    b[0] = 0
+    np.add(cut, 1, out=b[1:-1])
+    b[-1] = label.shape[0]
+    return b
 
 
 def _nearer_copy(
@@ -282,7 +284,7 @@ def _nearer_copy(
     point is in one line. ``ordered``: ``idx`` is ascending, so a point's copies are neighbours.
     """
     if ordered:
-        same = idx[1:] == idx[:-1]
+        same = (idx[1:] - idx[:-1]) < 1
         n_same = np.count_nonzero(same)
         if not n_same:
             return None
@@ -293,7 +295,7 @@ def _nearer_copy(
             dist = fit.distance(line_of[both], x[bi], y[bi])
             keep = np.empty(idx.shape[0], dtype=bool)
             keep.fill(True)
-            keep[np.where(dist[n_same:] < dist[:n_same], k, k + 1)] = False
+            keep[(k + 1) - (dist[n_same:] < dist[:n_same])] = False
             return keep
     count = np.bincount(idx, minlength=x.shape[0])
     dup = (count[idx] > 1).nonzero()[0]
