@@ -30,7 +30,7 @@ import struct
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from types import TracebackType
 from typing import Any, Self
 
@@ -38,6 +38,7 @@ import numpy as np
 
 from driver.clock import ClockFilter, JitterStats
 from driver.cola import Dialect, Telegram
+from driver.cola.telegram import fast_new
 from driver.errors import (
     AccessDeniedError,
     ColaTimeoutError,
@@ -251,6 +252,19 @@ _ALL_U16 = np.arange(65536, dtype=np.uint16)
 _ALL_F32 = _ALL_U16.astype(np.float32)
 _EMPTY_F32 = np.zeros(0, np.float32)
 _F64X2 = struct.Struct("dd")
+_SCAN_FIELDS = frozenset(f.name for f in fields(Scan))
+#: the Scan fields that have a plain default (range_min, range_max, ...)
+_SCAN_DEFAULTS = {f.name: f.default for f in fields(Scan) if f.default is not MISSING}
+
+
+def _new_scan(**values: Any) -> Scan:
+    """``Scan(**values)`` without the frozen ``__init__``'s per-field ``object.__setattr__``
+    (fields and defaults taken from the dataclass, so a new field is never left out: then the
+    real constructor runs)."""
+    d = {**_SCAN_DEFAULTS, **values, "_angles": []}
+    if d.keys() != _SCAN_FIELDS:
+        return Scan(**values)
+    return fast_new(Scan, d)
 
 
 class _Converter:
@@ -336,7 +350,7 @@ class _Converter:
         mf = int(data.measurement_frequency)
         beam_dt = (1.0 / (mf * 100.0) if mf > 0 else period * dist.step / 3_600_000) * clock_scale
         status = tuple(int(v) for v in data.device_status)
-        return Scan(
+        return _new_scan(
             ranges=ranges,
             angle_min=math.radians(dist.start_angle / 10000.0 - 90.0),
             angle_increment=math.radians(dist.step * n / 10000.0),
