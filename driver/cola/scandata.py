@@ -16,7 +16,6 @@ fast paths keep the number of distinct operations small rather than the arithmet
 from __future__ import annotations
 
 import dataclasses
-import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -492,7 +491,6 @@ def _chan_head_b(c: Channel, bits: int) -> bytes:
 
 _HEXSP = b"0123456789ABCDEFabcdef "
 _HEXCHARS = b"0123456789ABCDEFabcdef"
-_R16 = itertools.repeat(16)  # the base argument of map(int, tokens, _R16)
 
 
 def _pair_table() -> np.ndarray:
