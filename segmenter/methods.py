@@ -134,14 +134,16 @@ class _Base:
         if not grown:
             first, last = pts.pos[first], pts.pos[last]
         cov = fit.covariance(self.params.sigma_min)
-        # the few lines one by one in Python floats (numpy calls cost more than the arithmetic)
-        n_lines = m.shape[1]
-        ends = np.concatenate((first, last))
-        ex_ = pts.all_x[ends].tolist()
-        ey_ = pts.all_y[ends].tolist()
-        er_ = pts.all_r[ends].tolist()
-        et_ = pts.all_theta[ends].tolist()
-        eb_ = pts.all_beam[ends].tolist()
+        # the few lines one by one in Python floats (numpy calls cost more than the arithmetic);
+        # the end points' data read point by point, only for the lines that need it
+        fl, ll = first.tolist(), last.tolist()
+        ax, ay, ar, ath, ab = (
+            pts.all_x.item,
+            pts.all_y.item,
+            pts.all_r.item,
+            pts.all_theta.item,
+            pts.all_beam.item,
+        )
         n_min = self._n_min(pts)
         max_rms = self.params.max_rms
         min_length = self.params.min_length
@@ -161,7 +163,8 @@ class _Base:
                 continue
             if max_rms > 0.0 and not rms <= max_rms:
                 continue
-            xf, yf, xl, yl = ex_[i], ey_[i], ex_[i + n_lines], ey_[i + n_lines]
+            f, l_ = fl[i], ll[i]
+            xf, yf, xl, yl = ax(f), ay(f), ax(l_), ay(l_)
             df = xf * c + yf * s - rho
             dl = xl * c + yl * s - rho
             sx, sy = xf - df * c, yf - df * s
@@ -169,17 +172,15 @@ class _Base:
             # a line crossing beams that span dth at range >= r is at least ~ r * dth long; a
             # shorter one is a radial smear of noisy points (near-field clutter), not a surface
             length = hypot(ex - sx, ey - sy)
-            span = abs(et_[i + n_lines] - et_[i])
-            if not length >= 0.5 * min(er_[i], er_[i + n_lines]) * span:
+            span = abs(ath(l_) - ath(f))
+            if not length >= 0.5 * min(ar(f), ar(l_)) * span:
                 continue
             if min_length > 0.0 and not length >= min_length:
                 continue
             if alpha <= -pi:
                 alpha += two_pi
             out.append(
-                make_line(
-                    (sx, sy), (ex, ey), rho, alpha, cov[i], int(n), rms, eb_[i], eb_[i + n_lines]
-                )
+                make_line((sx, sy), (ex, ey), rho, alpha, cov[i], int(n), rms, ab(f), ab(l_))
             )
         return out
 
