@@ -47,17 +47,10 @@ def concat_ranges(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.nd
     Every segment must be non-empty.
     """
     lens = end - start
-    k = lens.shape[0]
-    if k == 0:
-        e = np.empty(0, dtype=np.intp)
-        return e, e, e
-    label = _iota(k).repeat(lens)
-    t = label.shape[0]
-    # segment k begins where the label changes (every segment is non-empty)
-    offset = np.empty(k, dtype=np.intp)
-    offset[0] = 0
-    np.add((label[1:] > label[:-1]).nonzero()[0], 1, out=offset[1:])
-    idx = _iota(t) + (start - offset).repeat(lens)
+    offset = lens.cumsum()
+    offset -= lens
+    label = _iota(lens.shape[0]).repeat(lens)
+    idx = _iota(label.shape[0]) + (start - offset).repeat(lens)
     return idx, label, offset
 
 
