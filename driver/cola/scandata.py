@@ -16,6 +16,7 @@ fast paths keep the number of distinct operations small rather than the arithmet
 from __future__ import annotations
 
 import dataclasses
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -636,18 +637,17 @@ def _scan_a_fast(data: bytes, pos: int, end: int) -> ScanData | None:
     reads least significant digit first, as :func:`_hex_array` wants), one translate that
     checks every token at once, and two numpy operations per channel.
     """
-    args = data[pos:end]
-    if b"  " in args:
-        # an empty token: the careful path says where (one at either end fails below: the
-        # first header token does not parse, the last is not the event flag)
+    if end - pos < 64 or data.find(b"  ", pos, end) >= 0:
+        # too short for a scan, or an empty token: the careful path says what is wrong (an
+        # empty token at either end fails below: the first header token does not parse, the
+        # last is not the event flag)
         return None
-    rtoks = args[::-1].split(b" ")  # forward token j is rtoks[last - j][::-1]
+    rev = data[end - 1 : pos - 1 : -1] if pos else data[end - 1 :: -1]  # data[pos:end] backwards
+    rtoks = rev.split(b" ")  # forward token j is rtoks[last - j][::-1]
     last = len(rtoks) - 1
     try:
         head = [int(t[::-1], 16) for t in rtoks[last - 16 :][::-1]]
-        for v, b in zip(head, _HEAD_BITS, strict=True):
-            if v >> b:
-                return None
+        _HEAD.pack(*head)  # struct.error unless every value fits its field (16, 32, 8 bits ...)
         k = 17
         n_enc = head[16]
         encoders: tuple[tuple[int, int], ...] = ()
@@ -667,23 +667,23 @@ def _scan_a_fast(data: bytes, pos: int, end: int) -> ScanData | None:
             k += 1
             chans = []
             for _ in range(count):
-                name, scale, offset, start, step, n = (
-                    t[::-1] for t in rtoks[last - k - 5 : last - k + 1][::-1]
-                )
-                n = parse_a_uint(n, 16)
+                # name, scale, offset, start angle, step, count; then the values
+                j = last - k
+                n = parse_a_uint(rtoks[j - 5][::-1], 16)
                 if k + 6 + n > last:
                     return None
-                values = _hex_array(rtoks[last - k - 5 - n : last - k - 5][::-1], bits)
+                values = _hex_array(rtoks[j - 5 - n : j - 5][::-1], bits)
                 if values is None:
                     return None
+                name = rtoks[j][::-1]
                 names += name
                 chans.append(
                     _channel(
                         name.decode("latin-1"),
-                        parse_a_float(scale),
-                        parse_a_float(offset),
-                        parse_a_int(start, 32),
-                        parse_a_uint(step, 16),
+                        parse_a_float(rtoks[j - 1][::-1]),
+                        parse_a_float(rtoks[j - 2][::-1]),
+                        parse_a_int(rtoks[j - 3][::-1], 32),
+                        parse_a_uint(rtoks[j - 4][::-1], 16),
                         values,
                         bits,
                     )
@@ -691,7 +691,7 @@ def _scan_a_fast(data: bytes, pos: int, end: int) -> ScanData | None:
                 k += 6 + n
             blocks.append(tuple(chans))
         # every token but the channel names is plain hex
-        if len(args.translate(None, _HEXSP)) != len(names.translate(None, _HEXSP)):
+        if len(rev.translate(None, _HEXSP)) != len(names.translate(None, _HEXSP)):
             return None
         tail = rtoks[: last - k + 1]  # backwards: the event flag first
         timestamp = None
@@ -699,13 +699,11 @@ def _scan_a_fast(data: bytes, pos: int, end: int) -> ScanData | None:
             pass
         elif len(tail) == 12 and tail[0] == b"0" and tail[8:] == _TAIL_TIME:
             t = [int(x[::-1], 16) for x in tail[7:0:-1]]
-            for v, b in zip(t, _TIME_BITS, strict=True):
-                if v >> b:
-                    return None
+            _TIME.pack(*t)  # struct.error unless every value fits
             timestamp = _device_time(*t)
         else:
             return None
-    except (DecodeError, ValueError, IndexError):
+    except (DecodeError, ValueError, IndexError, struct.error):
         return None
     return _scan_data(head, encoders, blocks[0], blocks[1], None, None, None, timestamp, None)
 
