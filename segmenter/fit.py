@@ -59,6 +59,22 @@ def label_moments(
     return m, first, last
 
 
+def _const(v: float) -> np.ndarray:
+    """A read-only 0-d float64 array: as an operand it costs less than a Python float."""
+    a = np.array(v)
+    a.setflags(write=False)
+    return a
+
+
+_ZERO = _const(0.0)
+_HALF = _const(0.5)
+_ONE = _const(1.0)
+_MINUS_ONE = _const(-1.0)
+_MINUS_TWO = _const(-2.0)
+_TWO = _const(2.0)
+_TINY = _const(1e-12)
+
+
 class Fit:
     """TLS fits of ``G`` groups from moments ``(6, G)``.
 
@@ -66,33 +82,27 @@ class Fit:
     ``rms`` (m) and the covariance terms on first use (then kept).
     """
 
-    __slots__ = ("_alpha", "_c", "_cov", "_rms", "_spread", "cos", "n", "rho", "sin")
+    __slots__ = ("_alpha", "_c", "_cov", "_ms", "_rms", "_spread", "cos", "n", "rho", "sin")
 
     def __init__(self, m: np.ndarray) -> None:
+        # plain ufunc calls on whole arrays, constants as 0-d arrays: the same float64 loops as
+        # with Python floats or in-place operators, each call cheaper (no scalar conversion)
         n = m[0]
-        inv = 1.0 / np.maximum(n, 1.0)  # an empty group fits the line x = 0
+        inv = _ONE / np.maximum(n, _ONE)  # an empty group fits the line x = 0
         e = m[1:] * inv  # mx, my, <xx>, <xy>, <yy>
         mx = e[0]
         my = e[1]
-        prod = np.empty((3, n.shape[0]))
-        np.multiply(mx, e[:2], out=prod[:2])
-        np.multiply(my, my, out=prod[2])
-        c3 = e[2:]
-        c3 -= prod  # cxx, cxy, cyy
-        cxx = c3[0]
-        cxy = c3[1]
-        cyy = c3[2]
-        a = np.arctan2(-2.0 * cxy, cyy - cxx)
-        a *= 0.5
-        cs = np.empty((2, n.shape[0]))
-        c = cs[0]
-        s = cs[1]
-        np.cos(a, out=c)
-        np.sin(a, out=s)
-        rho = mx * c
-        rho += my * s
-        cs *= np.where(rho < 0, -1.0, 1.0)  # exact negation where rho < 0
-        np.abs(rho, out=rho)
+        cxx = e[2] - mx * mx
+        cxy = e[3] - mx * my
+        cyy = e[4] - my * my
+        a = np.arctan2(_MINUS_TWO * cxy, cyy - cxx) * _HALF
+        c = np.cos(a)
+        s = np.sin(a)
+        rho = mx * c + my * s
+        sign = np.where(rho < _ZERO, _MINUS_ONE, _ONE)  # exact negation where rho < 0
+        c = c * sign
+        s = s * sign
+        rho = np.abs(rho)
         self.n = n
         self.rho = rho
         self.cos = c
@@ -100,6 +110,7 @@ class Fit:
         self._c = (mx, my, cxx, cxy, cyy)
         self._alpha: np.ndarray | None = None
         self._spread: tuple[np.ndarray, np.ndarray] | None = None
+        self._ms: np.ndarray | None = None
         self._rms: np.ndarray | None = None
         self._cov: tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
 
@@ -113,16 +124,18 @@ class Fit:
     def _half_rad(self) -> tuple[np.ndarray, np.ndarray]:
         if self._spread is None:
             _, _, cxx, cxy, cyy = self._c
-            half = 0.5 * (cxx + cyy)
-            rad = np.hypot(0.5 * (cxx - cyy), cxy)
+            half = _HALF * (cxx + cyy)
+            rad = np.hypot(_HALF * (cxx - cyy), cxy)
             self._spread = (half, rad)
         return self._spread
 
     @property
     def mean_sq(self) -> np.ndarray:
         """``(G,)`` mean squared orthogonal residual (m^2)."""
-        half, rad = self._half_rad()
-        return np.maximum(half - rad, 0.0)
+        if self._ms is None:
+            half, rad = self._half_rad()
+            self._ms = np.maximum(half - rad, _ZERO)
+        return self._ms
 
     @property
     def rms(self) -> np.ndarray:
@@ -148,9 +161,9 @@ class Fit:
             return got[1]
         n = self.n
         half, rad = self._half_rad()
-        dof = np.maximum(n - 2.0, 1.0)
-        var = np.maximum(np.maximum(half - rad, 0.0) * n / dof, sigma_min * sigma_min)
-        va = var / np.maximum(n * (half + rad), 1e-12)
+        dof = np.maximum(n - _TWO, _ONE)
+        var = np.maximum(self.mean_sq * n / dof, sigma_min * sigma_min)
+        va = var / np.maximum(n * (half + rad), _TINY)
         u_c = self.u_c
         c01 = u_c * va
         c00 = var / n + u_c * u_c * va
