@@ -11,8 +11,6 @@ import numpy as np
 
 # constant rows, grown on demand: (0) -inf, 0, -inf, 0, ... (1) 0.0, 1.0, 2.0, ...
 _PATTERN: list[np.ndarray] = [np.empty((2, 0))]
-# 0, 1, 2, ... (intp), grown on demand
-_IOTA: list[np.ndarray] = [np.empty(0, dtype=np.intp)]
 
 
 def _pattern(m: int) -> np.ndarray:
@@ -29,16 +27,6 @@ def _pattern(m: int) -> np.ndarray:
     return p[:, :m]
 
 
-def _iota(m: int) -> np.ndarray:
-    """``(m,)`` read-only ``0..m-1`` (intp)."""
-    a = _IOTA[0]
-    if a.shape[0] < m:
-        a = np.arange(max(m, 2 * a.shape[0], 1024))
-        a.flags.writeable = False
-        _IOTA[0] = a
-    return a[:m]
-
-
 def concat_ranges(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Indices of ``[start[k], end[k])`` for all k, concatenated.
 
@@ -47,10 +35,10 @@ def concat_ranges(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.nd
     Every segment must be non-empty.
     """
     lens = end - start
-    offset = lens.cumsum()
-    offset -= lens
-    label = _iota(lens.shape[0]).repeat(lens)
-    idx = _iota(label.shape[0]) + (start - offset).repeat(lens)
+    offset = lens.cumsum() - lens
+    k = np.arange(lens.shape[0])
+    label = k.repeat(lens)
+    idx = np.arange(label.shape[0]) + (start - offset).repeat(lens)
     return idx, label, offset
 
 
