@@ -27,6 +27,20 @@ def _pattern(m: int) -> np.ndarray:
     return p[:, :m]
 
 
+# 0, 1, 2, ... (intp), grown on demand
+_IOTA: list[np.ndarray] = [np.empty(0, dtype=np.intp)]
+
+
+def _iota(m: int) -> np.ndarray:
+    """``(m,)`` read-only ``0..m-1`` (intp)."""
+    a = _IOTA[0]
+    if a.shape[0] < m:
+        a = np.arange(max(m, 2 * a.shape[0], 1024))
+        a.flags.writeable = False
+        _IOTA[0] = a
+    return a[:m]
+
+
 def concat_ranges(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Indices of ``[start[k], end[k])`` for all k, concatenated.
 
@@ -35,10 +49,16 @@ def concat_ranges(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.nd
     Every segment must be non-empty.
     """
     lens = end - start
-    offset = lens.cumsum() - lens
-    k = np.arange(lens.shape[0])
-    label = k.repeat(lens)
-    idx = np.arange(label.shape[0]) + (start - offset).repeat(lens)
+    k = lens.shape[0]
+    if k == 0:
+        e = np.empty(0, dtype=np.intp)
+        return e, e, e
+    label = _iota(k).repeat(lens)
+    # segment k begins where the label steps (every segment is non-empty): no cumsum
+    offset = np.empty(k, dtype=np.intp)
+    offset[0] = 0
+    np.add((label[1:] > label[:-1]).nonzero()[0], 1, out=offset[1:])
+    idx = _iota(label.shape[0]) + (start - offset).repeat(lens)
     return idx, label, offset
 
 
