@@ -324,8 +324,12 @@ class _Converter:
             dist = dists[0]
         n = self.decimation(int(dist.step))
         raw = dist.values[::n] if n > 1 else dist.values
-        lut = self._ranges_lut(float(dist.scale), float(dist.offset))
-        if lut is not None and raw.dtype == np.uint16:
+        lut = (
+            self._ranges_lut(float(dist.scale), float(dist.offset))
+            if raw.dtype == np.uint16
+            else None
+        )
+        if lut is not None:
             ranges = lut.take(raw)
         else:  # a channel built by hand (other integer types), odd factors: per beam
             ranges = raw * np.float32(float(dist.scale) * 0.001)
