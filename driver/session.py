@@ -26,6 +26,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from driver.cola import (
+    EOF,
+    NEED_DATA,
     ColaConnection,
     Dialect,
     ProtocolIssue,
@@ -177,7 +179,12 @@ class ColaChannel:
         return True
 
     def _dispatch(self, now: float) -> None:
-        for ev in self.conn.events():
+        nxt = self.conn.next_event  # (not conn.events(): no generator per read)
+        while True:
+            ev = nxt()
+            if ev is NEED_DATA or ev is EOF:
+                return
+            assert isinstance(ev, (Telegram, ProtocolIssue))
             if self.on_telegram is not None:
                 self.on_telegram(ev, now)
             if isinstance(ev, ProtocolIssue):
