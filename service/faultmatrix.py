@@ -97,6 +97,9 @@ class FaultResult:
     startup_states: tuple[tuple[str, float], ...] = ()
     #: the driver's counters at the end (sopas_errors, connects, device_restarts, ...)
     source_stats: dict[str, object] | None = None
+    #: scans the fake sensor made but never sent over the window: its output queue was full (a
+    #: link slower than the scans); they show as device counter gaps
+    sensor_dropped: int = 0
 
     def state_seconds(self) -> dict[str, float]:
         """Total seconds per driver state over the window."""
@@ -212,9 +215,11 @@ def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) ->
             start_index = len(arrivals)
             window_start = arrivals[0]
         t0 = time.monotonic()
-        produced0 = fs.stats().scans_produced
+        st0 = fs.stats()
         time.sleep(duration)
-        produced = fs.stats().scans_produced - produced0
+        st1 = fs.stats()
+        produced = st1.scans_produced - st0.scans_produced
+        sensor_dropped = st1.scans_dropped - st0.scans_dropped
         t1 = time.monotonic()
         status = pipeline.status()
     finally:
@@ -258,6 +263,7 @@ def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) ->
         states=sampler.runs(t0, t1),
         startup_states=sampler.runs(started, window_start),
         source_stats=dict(src),
+        sensor_dropped=int(sensor_dropped),
     )
 
 

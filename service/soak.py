@@ -233,10 +233,12 @@ def _story(runs: Any, min_s: float = 0.0) -> str:
 def loss_bounded(r: Any, edge: int = 3) -> bool:
     """The fault row lost only what the outage (or the damaged telegrams) cost: the scans missing
     by the device scan counters fit in the delivery gaps (the outage) or the damaged telegrams,
-    plus the counted mailbox drops, and every scan lost at the subscriber is such a counter gap
-    (``edge`` scans for the window edges)."""
+    plus the counted mailbox drops and the scans the sensor itself could not send (a full output
+    queue on a slow link), and every scan lost at the subscriber is such a counter gap (``edge``
+    scans for the window edges)."""
+    sensor = int(getattr(r, "sensor_dropped", 0))
     return bool(
-        r.counter_lost <= max(r.outage_scans, r.corrupt_telegrams) + r.mailbox_drops + edge
+        r.counter_lost <= max(r.outage_scans, r.corrupt_telegrams) + r.mailbox_drops + sensor + edge
         and r.lost <= r.counter_lost + edge
     )
 
@@ -273,7 +275,8 @@ def fault_matrix(names: list[str], duration: float, out: IO[str] = sys.stdout) -
         " from 0 again at each measurement start, i.e. after a reconnect: that gap is counted"
         " from the arrival times); mbox: scans the"
         " daemon dropped (counted in status); outage: scans due in delivery gaps > 3 periods;"
-        " bounded: ctr <= max(outage, corrupt) + mbox + 3 and lost <= ctr + 3; open: the driver's"
+        " bounded: ctr <= max(outage, corrupt) + mbox + sensor drops (a full output queue) + 3"
+        " and lost <= ctr + 3; open: the driver's"
         " start-up (connect, login, configure)",
         file=out,
     )

@@ -74,9 +74,14 @@ def test_sfa_at_start_up_is_retried():
 
 
 def test_slow_writes_lose_nothing_but_counted_drops():
+    # 150 kB/s carries a 2.4 kB CoLa-A scan in 16 ms of its 20: on a loaded host the sensor's
+    # writer falls behind now and then and drops a scan (counted by the sensor, and seen by the
+    # daemon as a counter gap); nothing else may go missing
     r = run_fault("slow-write", 2.0)
     check_common(r)
-    assert r.counter_lost <= max(r.outage_scans, r.corrupt_telegrams) + r.mailbox_drops + 3, r
+    bound = max(r.outage_scans, r.corrupt_telegrams) + r.mailbox_drops + r.sensor_dropped + 3
+    assert r.counter_lost <= bound, r
+    assert r.driver_lost_scans >= r.sensor_dropped - 3, r  # the daemon counted them
 
 
 def test_dialect_change_is_followed():
