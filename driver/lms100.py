@@ -261,7 +261,7 @@ def _new_scan(**values: Any) -> Scan:
     """``Scan(**values)`` without the frozen ``__init__``'s per-field ``object.__setattr__``
     (fields and defaults taken from the dataclass, so a new field is never left out: then the
     real constructor runs)."""
-    d = {**_SCAN_DEFAULTS, **values, "_angles": []}
+    d = {**_SCAN_DEFAULTS, "_angles": [], **values}
     if d.keys() != _SCAN_FIELDS:
         return Scan(**values)
     return fast_new(Scan, d)
@@ -274,6 +274,18 @@ class _Converter:
         self.step = round(step_deg * 10000)
         self._lut_key = b""
         self._lut = _EMPTY_F32
+        self._angles_key: tuple[float, float, int] | None = None
+        self._angles = np.zeros(0)
+
+    def _beam_angles(self, angle_min: float, increment: float, n: int) -> np.ndarray:
+        """``(n,)`` float64 rad, read-only, exactly :attr:`Scan.angles`; one array per geometry,
+        shared by its scans (so the segmenter's per-geometry cache sees the same object)."""
+        key = (angle_min, increment, n)
+        if key != self._angles_key:
+            a = angle_min + increment * np.arange(n, dtype=np.float64)
+            a.flags.writeable = False
+            self._angles, self._angles_key = a, key
+        return self._angles
 
     def _ranges_lut(self, scale: float, offset: float) -> np.ndarray | None:
         """``(65536,)`` float32: the range in m of every raw uint16 distance, NaN at 0.
@@ -354,10 +366,13 @@ class _Converter:
         mf = int(data.measurement_frequency)
         beam_dt = (1.0 / (mf * 100.0) if mf > 0 else period * dist.step / 3_600_000) * clock_scale
         status = tuple(int(v) for v in data.device_status)
+        angle_min = math.radians(dist.start_angle / 10000.0 - 90.0)
+        angle_increment = math.radians(dist.step * n / 10000.0)
         return _new_scan(
             ranges=ranges,
-            angle_min=math.radians(dist.start_angle / 10000.0 - 90.0),
-            angle_increment=math.radians(dist.step * n / 10000.0),
+            angle_min=angle_min,
+            angle_increment=angle_increment,
+            _angles=[self._beam_angles(angle_min, angle_increment, int(ranges.shape[0]))],
             stamp=stamp,
             scan_time=scan_time,
             time_increment=beam_dt * n,

@@ -184,3 +184,19 @@ def test_converter_table_is_keyed_by_bits_and_intensities_exact() -> None:
         assert scan.intensities is not None and not scan.intensities.flags.writeable
         want = rssi.values[::2].astype(np.float32)
         assert scan.intensities.tobytes() == want.tobytes()
+
+
+def test_converter_shares_one_read_only_angles_array_per_geometry() -> None:
+    from driver.scan import Scan
+
+    conv = _Converter(0.5)
+    a = conv.convert(BASE, stamp=1.0, scan_time=1.0, clock_scale=1.0, seq=0)
+    b = conv.convert(BASE, stamp=2.0, scan_time=2.0, clock_scale=1.0, seq=1)
+    assert a.angles is b.angles and not a.angles.flags.writeable
+    fresh = Scan(**{f: getattr(a, f) for f in ("ranges", "angle_min", "angle_increment")}
+                 | {k: getattr(a, k) for k in ("stamp", "scan_time", "time_increment",
+                                                "scan_period", "device_time_us", "scan_counter",
+                                                "telegram_counter")})  # fmt: skip
+    assert fresh.angles.tobytes() == a.angles.tobytes()  # the same floats as Scan computes
+    c = _Converter(1.0).convert(BASE, stamp=3.0, scan_time=3.0, clock_scale=1.0, seq=2)
+    assert c.angles.shape[0] == c.n_beams and c.angles is not a.angles
