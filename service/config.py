@@ -26,7 +26,7 @@ pipeline and key prefix, all on one zenoh session::
     method = "hybrid"                 # segmentation method
     publish_scans = true              # also publish <prefix>/scan
     watchdog_periods = 25             # reconnect after this many scan periods without a scan
-    queue = 4                         # scans waiting for the segmenter at most (newest kept)
+    queue = 8                         # scans waiting for the segmenter at most (newest kept)
     [sensor.ros2]                     # optional: a ROS 2 node (rmw_zenoh) with /scan, /lines
     node = "front_lidar"              # keys of service.ros2.Ros2Config
     [sensor.foxglove]                 # optional: a Foxglove websocket server
@@ -85,7 +85,7 @@ _FOXGLOVE_KEYS = {"host", "port", "frame_id", "scan_topic", "lines_topic", "line
 #: 25 is 0.5 s at 50 Hz)
 DEFAULT_WATCHDOG_PERIODS = 25.0
 #: scans that may wait for the segmentation worker (the oldest is dropped, counted, beyond)
-DEFAULT_QUEUE = 4
+DEFAULT_QUEUE = 8
 #: the Foxglove websocket port of ``--foxglove`` without a number (the Foxglove app's default)
 FOXGLOVE_DEFAULT_PORT = 8765
 

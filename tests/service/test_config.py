@@ -140,7 +140,7 @@ def test_queue_passes_through_to_the_pipeline(monkeypatch, tmp_path):
     (s,) = config.resolve(parse(monkeypatch, ["--config", path])).sensors
     assert s.queue == 4 and s.public()["queue"] == 4
     (d,) = config.resolve(parse(monkeypatch, ["--sensor", "tcp://a"])).sensors
-    assert d.queue == config.DEFAULT_QUEUE == 4
+    assert d.queue == config.DEFAULT_QUEUE == 8
 
 
 def test_zenoh_config_path_is_relative_to_the_toml_file(monkeypatch, tmp_path):
