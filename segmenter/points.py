@@ -218,6 +218,22 @@ def _runs(brk: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     return start, end
 
 
+def _breaks_of(
+    beam: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    r: np.ndarray,
+    theta: np.ndarray,
+    lam: float,
+    sigma: float,
+    tables: GapTables | None,
+) -> np.ndarray:
+    """:func:`breaks` of the points, from the geometry's tables when there are some."""
+    if tables is None:
+        return breaks(x, y, r, theta, lam, sigma)
+    return _table_breaks(beam, x, y, r, tables, sigma)
+
+
 def prepare(
     ranges: np.ndarray,
     angles: np.ndarray,
@@ -257,11 +273,7 @@ def prepare(
     if n == 0:
         e = np.empty(0, dtype=np.intp)
         return Points(beam, x, y, r, theta, e, e, step, *full, pos)
-    if tables is None:
-        brk = breaks(x, y, r, theta, lam, gap_sigma)
-    else:
-        brk = _table_breaks(beam, x, y, r, tables, gap_sigma)
-    start, end = _runs(brk, n)
+    start, end = _runs(_breaks_of(beam, x, y, r, theta, lam, gap_sigma, tables), n)
     if isolated_max > 0:
         lens = end - start
         long = lens > isolated_max
@@ -274,11 +286,7 @@ def prepare(
             if n == 0:
                 e = np.empty(0, dtype=np.intp)
                 return Points(beam, x, y, r, theta, e, e, step, *full, pos)
-            if tables is None:
-                brk = breaks(x, y, r, theta, lam, gap_sigma)
-            else:
-                brk = _table_breaks(beam, x, y, r, tables, gap_sigma)
-            start, end = _runs(brk, n)
+            start, end = _runs(_breaks_of(beam, x, y, r, theta, lam, gap_sigma, tables), n)
     return Points(beam, x, y, r, theta, start, end, step, *full, pos)
 
 
