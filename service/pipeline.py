@@ -3,7 +3,7 @@ worker -> publishers, plus a 1 Hz status thread.
 
 The acquisition thread only reads scans from the source and drops them into the :class:`Mailbox`;
 it never waits on the worker or the network. When the worker is still busy and the mailbox is
-full (8 scans by default) it keeps the newest and counts the oldest it dropped
+full (``queue``, 8 scans by default) it keeps the newest and counts the oldest it dropped
 (``drops["mailbox"]``). The worker publishes the scan (``<prefix>/scan``) and its lines
 (``<prefix>/lines``); every put uses congestion control DROP, so a slow subscriber cannot stall
 it either.
@@ -25,6 +25,7 @@ import numpy as np
 from driver.errors import ScansegError
 from driver.scan import Scan
 from service import schema
+from service.config import DEFAULT_QUEUE
 from service.publisher import SensorPublisher
 from service.sources import Source, as_dict
 
@@ -45,10 +46,11 @@ class Mailbox(Generic[T]):
     :meth:`put` never blocks (beyond a short lock); when full it drops the oldest and counts it
     in ``dropped``. :meth:`get` hands items out oldest first.
 
-    ``depth`` 1 is a pure latest-wins slot. The pipeline uses 8 by default: scans that arrive back
-    to back (one TCP read, or a host stall of up to ~140 ms at 50 Hz) are all segmented (at about
-    1 ms each the worker catches up within a period), and a worker that falls behind for good
-    still sees only the newest few.
+    ``depth`` 1 is a pure latest-wins slot. The pipeline uses
+    :data:`service.config.DEFAULT_QUEUE` (8): scans that arrive back to back (one TCP read, or a
+    host stall of up to ~140 ms at 50 Hz) are all segmented (at about 1 ms each the worker
+    catches up within a period), and a worker that falls behind for good still sees only the
+    newest few.
     """
 
     def __init__(self, depth: int = 1) -> None:
@@ -157,7 +159,7 @@ class Pipeline:
         latency_window: int = 1000,
         on_exit: Callable[[Pipeline], None] | None = None,
         outputs: Sequence[Any] = (),
-        mailbox_depth: int = 8,
+        mailbox_depth: int = DEFAULT_QUEUE,
     ) -> None:
         self.name = name
         self.publisher = publisher

@@ -277,17 +277,7 @@ class LineMsg:
         return math.hypot(self.end[0] - self.start[0], self.end[1] - self.start[1])
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "start": list(self.start),
-            "end": list(self.end),
-            "rho": self.rho,
-            "alpha": self.alpha,
-            "covariance": [list(self.covariance[0]), list(self.covariance[1])],
-            "n_inliers": self.n_inliers,
-            "rms": self.rms,
-            "first_beam": self.first_beam,
-            "last_beam": self.last_beam,
-        }
+        return _line_dict(self)
 
     @classmethod
     def from_dict(cls, m: object) -> LineMsg:
@@ -331,6 +321,21 @@ def _line_dict(line: LineLike) -> dict[str, Any]:
     }
 
 
+def _lines_map(
+    sensor: str, seq: int, stamp: float, scan_seq: int, scan_time: float, lines: Iterable[LineLike]
+) -> dict[str, Any]:
+    """The map of a lines message (version :data:`SCHEMA_VERSION`)."""
+    return {
+        "v": SCHEMA_VERSION,
+        "sensor": sensor,
+        "seq": int(seq),
+        "stamp": float(stamp),
+        "scan_seq": int(scan_seq),
+        "scan_time": float(scan_time),
+        "lines": [_line_dict(x) for x in lines],
+    }
+
+
 @dataclass(frozen=True)
 class LinesMsg:
     """The lines of one scan on ``<prefix>/lines``; ``scan_seq`` is the ``seq`` of its scan
@@ -368,15 +373,9 @@ class LinesMsg:
         )
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "v": self.v,
-            "sensor": self.sensor,
-            "seq": int(self.seq),
-            "stamp": float(self.stamp),
-            "scan_seq": int(self.scan_seq),
-            "scan_time": float(self.scan_time),
-            "lines": [x.to_dict() for x in self.lines],
-        }
+        return _lines_map(
+            self.sensor, self.seq, self.stamp, self.scan_seq, self.scan_time, self.lines
+        )
 
     def to_msgpack(self) -> bytes:
         return msgpack.packb(self.to_dict(), use_bin_type=True)
@@ -385,18 +384,8 @@ class LinesMsg:
     def pack(lines: Iterable[LineLike], scan: Scan, sensor: str, seq: int, scan_seq: int) -> bytes:
         """``LinesMsg.from_lines(lines, scan, sensor, seq, scan_seq).to_msgpack()``, the same
         bytes, without the message objects in between (the daemon's path, once per scan)."""
-        return msgpack.packb(
-            {
-                "v": SCHEMA_VERSION,
-                "sensor": sensor,
-                "seq": int(seq),
-                "stamp": float(scan.stamp),
-                "scan_seq": int(scan_seq),
-                "scan_time": float(scan.scan_time),
-                "lines": [_line_dict(x) for x in lines],
-            },
-            use_bin_type=True,
-        )
+        m = _lines_map(sensor, seq, scan.stamp, scan_seq, scan.scan_time, lines)
+        return msgpack.packb(m, use_bin_type=True)
 
     @classmethod
     def from_dict(cls, m: Mapping[str, Any]) -> LinesMsg:
