@@ -28,9 +28,9 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from driver.cola.telegram import fast_new
+
 U32 = 1 << 32
-_obj_new = object.__new__
-_obj_setattr = object.__setattr__
 #: A device clock within this many parts per million of the host's (crystal spec is ~100 ppm).
 MAX_DRIFT_PPM = 1000.0
 
@@ -213,19 +213,14 @@ class ClockFilter:
             self._residuals.append(residual)
             self._arrivals.append(host_time)
             self._scan_times.append(scan_time)
-        sample = _obj_new(ClockSample)  # a frozen dataclass, built without its __init__
-        _obj_setattr(
-            sample,
-            "__dict__",
-            {
-                "scan_time": scan_time,
-                "predicted_arrival": self._ref_host + predicted,
-                "residual_s": residual,
-                "drift_ppm": (self._b - 1.0) * 1e6,
-                "reset": restart,
-            },
-        )
-        return sample
+        fields = {
+            "scan_time": scan_time,
+            "predicted_arrival": self._ref_host + predicted,
+            "residual_s": residual,
+            "drift_ppm": self.drift_ppm,
+            "reset": restart,
+        }
+        return fast_new(ClockSample, fields)  # a frozen dataclass, built without its __init__
 
     def _fit(self) -> None:
         pts = self._minima

@@ -47,7 +47,7 @@ from driver.errors import (
     DeviceError,
     ScansegError,
 )
-from driver.scan import Scan
+from driver.scan import Scan, beam_angles
 from driver.session import (
     BytesHook,
     ColaChannel,
@@ -282,7 +282,7 @@ class _Converter:
         shared by its scans (so the segmenter's per-geometry cache sees the same object)."""
         key = (angle_min, increment, n)
         if key != self._angles_key:
-            a = angle_min + increment * np.arange(n, dtype=np.float64)
+            a = beam_angles(angle_min, increment, n)
             a.flags.writeable = False
             self._angles, self._angles_key = a, key
         return self._angles

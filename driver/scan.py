@@ -12,6 +12,11 @@ LMS100_RANGE_MAX_M = 20.0
 LMS100_RANGE_MIN_M = 0.05
 
 
+def beam_angles(angle_min: float, increment: float, n: int) -> np.ndarray:
+    """``(n,)`` float64 beam angles, rad: ``angle_min + i * increment``."""
+    return angle_min + increment * np.arange(n, dtype=np.float64)
+
+
 @dataclass(frozen=True, eq=False)
 class Scan:
     """One scan in the sensor frame (ROS REP 103: x forward, y left, angles counter-clockwise).
@@ -54,9 +59,7 @@ class Scan:
     def angles(self) -> np.ndarray:
         """``(N,)`` float64 beam angles in rad, sensor frame (computed once, cached)."""
         if not self._angles:
-            self._angles.append(
-                self.angle_min + self.angle_increment * np.arange(self.n_beams, dtype=np.float64)
-            )
+            self._angles.append(beam_angles(self.angle_min, self.angle_increment, self.n_beams))
         return self._angles[0]
 
     @property

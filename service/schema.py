@@ -36,7 +36,7 @@ import msgpack
 import numpy as np
 
 from driver.errors import ConfigError, ScansegError
-from driver.scan import Scan
+from driver.scan import Scan, beam_angles
 
 #: The schema version this module writes and reads.
 SCHEMA_VERSION = 1
@@ -166,7 +166,7 @@ class ScanMsg:
     @property
     def angles(self) -> np.ndarray:
         """``(N,)`` float64 beam angles, rad, sensor frame."""
-        return self.angle_min + self.angle_increment * np.arange(len(self.ranges), dtype=np.float64)
+        return beam_angles(self.angle_min, self.angle_increment, len(self.ranges))
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {

@@ -35,6 +35,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from driver.scan import beam_angles
 from service import schema
 
 # --- rendering --------------------------------------------------------------------------------
@@ -134,7 +135,7 @@ class BrailleCanvas:
 def scan_points(scan: schema.ScanMsg) -> tuple[np.ndarray, np.ndarray]:
     """``(x, y)``, each ``(N,)`` float64 m in the sensor frame (NaN where there was no echo)."""
     r = np.asarray(scan.ranges, dtype=np.float64)
-    a = scan.angle_min + scan.angle_increment * np.arange(r.size, dtype=np.float64)
+    a = beam_angles(scan.angle_min, scan.angle_increment, r.size)
     return r * np.cos(a), r * np.sin(a)
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from driver.errors import ConfigError
+from driver.scan import beam_angles
 
 #: The LMS100 field of view (deg) and its sensor-frame start angle (rad).
 LMS100_FIELD_DEG = 270.0
@@ -96,4 +97,4 @@ class BeamGeometry:
 
     def angles(self) -> np.ndarray:
         """``(n_beams,)`` float64 beam angles (rad), sensor frame."""
-        return self.angle_min + self.angle_increment * np.arange(self.n_beams, dtype=np.float64)
+        return beam_angles(self.angle_min, self.angle_increment, self.n_beams)
