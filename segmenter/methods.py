@@ -320,11 +320,11 @@ class HybridSegmenter(_Base):
 
     method = "hybrid"
 
-    def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+    def _ransac(self, pts: Points) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Steps 2-4: run ends trimmed, robust split, RANSAC in each subset. Returns ``(eps (P,)
+        m, inliers, line_of)`` as :func:`~segmenter.ransac.ransac_groups` gives them, or None
+        when no subset has ``n_min`` points."""
         p = self.params
-        pts = self._points(ranges, angles, p.isolated_max)
-        if pts.x.shape[0] == 0:
-            return []
         n_min = self._n_min(pts)
         thr = p.d_max + p.d_max_per_m * pts.r
         if p.trim_ends:
@@ -335,7 +335,7 @@ class HybridSegmenter(_Base):
         big = (e - s) >= n_min
         s, e = s[big], e[big]
         if s.shape[0] == 0:
-            return []
+            return None
         idx, label, ofs = concat_ranges(s, e)
         eps = p.eps + p.eps_per_m * pts.r
         inliers, line_of = ransac_groups(
@@ -351,6 +351,17 @@ class HybridSegmenter(_Base):
             rounds=p.max_rounds,
             rng=self.rng,
         )
+        return eps, inliers, line_of
+
+    def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+        p = self.params
+        pts = self._points(ranges, angles, p.isolated_max)
+        if pts.x.shape[0] == 0:
+            return []
+        found = self._ransac(pts)
+        if found is None:
+            return []
+        eps, inliers, line_of = found
         m, first, last = self._from_inliers(pts, inliers, line_of, eps)
         m, first, last = self._merge(pts, m, first, last)
         if not p.extend:

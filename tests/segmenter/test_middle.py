@@ -14,10 +14,8 @@ import pytest
 from segmenter import make_segmenter
 from segmenter.bench import scene_scans
 from segmenter.methods import HybridSegmenter
-from segmenter.params import ransac_trials
-from segmenter.points import Points, trim_run_ends
+from segmenter.points import Points
 from segmenter.ransac import ransac_groups
-from segmenter.split import concat_ranges
 
 from .synth import angles, cast
 
@@ -26,29 +24,10 @@ def _ransac(
     seg: HybridSegmenter, r: np.ndarray, a: np.ndarray
 ) -> tuple[Points, np.ndarray, np.ndarray, np.ndarray]:
     """The hybrid's steps up to RANSAC: ``(points, eps, inliers, line_of)``."""
-    p = seg.params
-    pts = seg._points(r, a, p.isolated_max)
-    n_min = seg._n_min(pts)
-    thr = p.d_max + p.d_max_per_m * pts.r
-    rs, re = trim_run_ends(pts, thr)
-    s, e = seg._split(pts, thr, rs, re, robust=True)
-    big = (e - s) >= n_min
-    s, e = s[big], e[big]
-    idx, label, ofs = concat_ranges(s, e)
-    eps = p.eps + p.eps_per_m * pts.r
-    inliers, line_of = ransac_groups(
-        pts.x,
-        pts.y,
-        eps,
-        idx,
-        label,
-        ofs,
-        e - s,
-        n_min=n_min,
-        trials=ransac_trials(p.s, p.e),
-        rounds=p.max_rounds,
-        rng=seg.rng,
-    )
+    pts = seg._points(r, a, seg.params.isolated_max)
+    found = seg._ransac(pts)
+    assert found is not None
+    eps, inliers, line_of = found
     return pts, eps, inliers, line_of
 
 
