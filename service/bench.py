@@ -1,12 +1,12 @@
 """Pipeline end to end: fake sensor -> scanseg serve -> zenoh -> a subscriber in this process.
 
 ``scanseg bench pipeline [--duration S] [--frequency 50] [--resolution 0.5] [--step 0.5]
-[--sensor URL] [--json]`` starts ``scanseg fakesensor`` (the office scene, walked; an OS-picked
-127.0.0.1 port) and ``scanseg serve --sensor tcp://... --step 0.5 --listen tcp/127.0.0.1:PORT``
-on it, each in its own process (unless ``--sensor`` names a sensor for serve), and subscribes to
-``<prefix>/lines``, ``<prefix>/scan`` and ``<prefix>/status`` here. The zenoh callbacks only take
-the receive time and the bytes; a thread of their own decodes. Measured over ``--duration``
-seconds after the first lines and one settling second:
+[--sensor URL] [--cpu-latency-us US] [--json]`` starts ``scanseg fakesensor`` (the office scene,
+walked; an OS-picked 127.0.0.1 port) and ``scanseg serve --sensor tcp://... --step 0.5 --listen
+tcp/127.0.0.1:PORT`` on it, each in its own process (unless ``--sensor`` names a sensor for
+serve), and subscribes to ``<prefix>/lines``, ``<prefix>/scan`` and ``<prefix>/status`` here.
+The zenoh callbacks only take the receive time and the bytes; a thread of their own decodes.
+Measured over ``--duration`` seconds after the first lines and one settling second:
 
 - latency, telegram received -> lines delivered: receive time here minus the message ``stamp``
   (the host time the daemon's driver received the scan's telegram; same host clock),
@@ -44,6 +44,7 @@ import numpy as np
 
 from driver.errors import ConfigError, ScansegError
 from service import schema
+from service.cpu_latency import current_limit_us
 
 #: the daemon's sensor name (keys under scanseg/bench)
 NAME = "bench"
@@ -87,6 +88,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="URL",
         default=None,
         help="sensor for serve (default: a scanseg fakesensor started here)",
+    )
+    parser.add_argument(
+        "--cpu-latency-us",
+        type=int,
+        default=None,
+        metavar="US",
+        help="run serve with --cpu-latency-us US (default: without; see serve --help)",
     )
     parser.add_argument(
         "--warmup", type=float, default=60.0, metavar="S", help="s to wait for the first lines"
@@ -341,6 +349,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         ep = f"tcp/127.0.0.1:{_free_port()}"
         argv = ["serve", "--sensor", url, "--listen", ep, "--step", f"{args.step:g}"]
         argv += ["--method", args.method, "--name", NAME]
+        if args.cpu_latency_us is not None:
+            argv += ["--cpu-latency-us", str(args.cpu_latency_us)]
         if not url.startswith("synthetic:"):
             argv += ["--frequency", f"{args.frequency:g}", "--resolution", f"{args.resolution:g}"]
         serve = _scanseg(argv, subprocess.DEVNULL, serve_err)
@@ -370,6 +380,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             t_start = time.time()
             cpu0, wall0 = cpu_seconds(serve.pid), time.monotonic()
             rss: list[int] = []
+            limit_us = current_limit_us()  # the machine's CPU latency limit while measured
             end = wall0 + args.duration
             while (now := time.monotonic()) < end:
                 time.sleep(min(1.0, end - now))
@@ -414,6 +425,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "step_deg": args.step,
         "beams": beams,
         "method": args.method,
+        "cpu_latency_us": args.cpu_latency_us,
+        "cpu_latency_limit_us": limit_us,
         "duration_s": duration,
         "lines_msgs": len(window),
         "lines_per_s": len(window) / duration,
@@ -451,7 +464,8 @@ def table(r: dict[str, Any]) -> str:
     lat, rss = r["latency_ms"], r["daemon_rss_mb"]
     rows = [
         f"scanseg bench pipeline: {r['sensor']}, {r['frequency_hz']:g} Hz, {r['beams']} beams "
-        f"(step {r['step_deg']:g} deg), {r['method']}, {r['duration_s']:.1f} s measured",
+        f"(step {r['step_deg']:g} deg), {r['method']}, {r['duration_s']:.1f} s measured"
+        + _latency_setting(r),
         f"  lines received       {r['lines_msgs']} ({r['lines_per_s']:.2f}/s), "
         f"{r['lines_per_scan']:.1f} lines/scan",
         f"  latency telegram -> subscriber  p50 {lat['p50']:.2f}  p90 {lat['p90']:.2f}  "
@@ -479,6 +493,13 @@ def table(r: dict[str, Any]) -> str:
     for w in r.get("daemon_warnings", []):
         rows.append(f"  daemon said          {w}")
     return "\n".join(rows)
+
+
+def _latency_setting(r: dict[str, Any]) -> str:
+    us = r.get("cpu_latency_us")
+    if us is None:
+        return ""
+    return f", serve --cpu-latency-us {us} (limit in force {r.get('cpu_latency_limit_us')} us)"
 
 
 def _growth(x: float | None) -> str:

@@ -9,6 +9,7 @@ pipeline and key prefix, all on one zenoh session::
 
     allow_config_writes = false       # the <prefix>/config queryable is read-only
     log_format = "text"               # or "json"
+    # cpu_latency_us = 0              # hold a CPU idle exit-latency limit (µs) while running
 
     [zenoh]                           # either a zenoh JSON5 file, used as is ...
     # config = "/etc/scanseg/zenoh.json5"
@@ -51,6 +52,7 @@ from typing import Any
 
 from driver.errors import ConfigError
 from service import schema
+from service.cpu_latency import CpuLatencyRequest
 from service.zenoh_config import MODES, ZenohSettings, settings_from_args
 
 DIALECTS = ("auto", "a", "b")
@@ -61,7 +63,15 @@ LOG_FORMATS = ("text", "json")
 DEFAULT_NAME = "lms100"
 DEFAULT_METHOD = "hybrid"
 
-_TOP_KEYS = {"allow_config_writes", "log_format", "zenoh", "sensor", "ros2", "foxglove"}
+_TOP_KEYS = {
+    "allow_config_writes",
+    "log_format",
+    "cpu_latency_us",
+    "zenoh",
+    "sensor",
+    "ros2",
+    "foxglove",
+}
 _ZENOH_KEYS = {"config", "mode", "listen", "connect", "multicast", "lease_ms"}
 _SENSOR_KEYS = {
     "name",
@@ -166,6 +176,8 @@ class ServeSettings:
     zenoh: ZenohSettings = field(default_factory=ZenohSettings)
     allow_config_writes: bool = False
     log_format: str = "text"
+    #: the CPU latency limit (µs) held while serving (:mod:`service.cpu_latency`); None: none
+    cpu_latency_us: int | None = None
 
     def __post_init__(self) -> None:
         if not self.sensors:
@@ -185,6 +197,8 @@ class ServeSettings:
                 seen.add(value)
         if self.log_format not in LOG_FORMATS:
             raise ConfigError(f"log format {self.log_format!r}: use text or json")
+        if self.cpu_latency_us is not None:
+            CpuLatencyRequest(self.cpu_latency_us)  # checks the value; serve opens it
 
 
 def redact_url(url: str) -> str:
@@ -400,9 +414,13 @@ def resolve(args: Any) -> ServeSettings:
     log_format = getattr(args, "log_format", None)
     if log_format is None:
         log_format = doc.get("log_format", "text")
+    cpu_latency = getattr(args, "cpu_latency_us", None)
+    if cpu_latency is None and "cpu_latency_us" in doc:
+        cpu_latency = _typed(doc, "cpu_latency_us", int, where)
     return ServeSettings(
         sensors=tuple(sensors),
         zenoh=zenoh,
         allow_config_writes=bool(allow),
         log_format=str(log_format),
+        cpu_latency_us=cpu_latency,
     )

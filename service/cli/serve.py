@@ -22,6 +22,7 @@ from typing import Any
 from driver.errors import ConfigError, ScansegError
 from service import config as config_mod
 from service import logs
+from service.cpu_latency import CpuLatencyRequest
 from service.pipeline import Pipeline, Segment
 from service.publisher import ConfigStore, SensorPublisher
 from service.sources import Source, open_source, parse_synthetic_url
@@ -79,6 +80,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--log-format", choices=config_mod.LOG_FORMATS, default=None, help="text (default) or json"
+    )
+    parser.add_argument(
+        "--cpu-latency-us",
+        type=int,
+        default=None,
+        metavar="US",
+        help="while running, keep every CPU out of idle states slower to leave than US "
+        "microseconds (Linux /dev/cpu_dma_latency; 0: CPUs poll, never sleep): lower, steadier "
+        "latency for more power; machine-wide; off by default",
     )
     parser.add_argument(
         "--ros2",
@@ -217,7 +227,14 @@ def run(args: argparse.Namespace) -> int:
         make_segment(s.method)
         if (s.url or "").startswith("synthetic:"):
             parse_synthetic_url(s.url or "")
+    if settings.cpu_latency_us is None:
+        return _serve(settings)
+    with CpuLatencyRequest(settings.cpu_latency_us) as latency:
+        log.info("holding a CPU idle exit-latency limit of %d us (%s)", latency.us, latency.path)
+        return _serve(settings)
 
+
+def _serve(settings: config_mod.ServeSettings) -> int:
     wake = threading.Event()
     signalled: list[int] = []
 

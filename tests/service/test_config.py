@@ -192,3 +192,20 @@ def test_zenoh_config_errors():
         build_config(ZenohSettings(mode="client", connect=()), "serve")
     with pytest.raises(ConfigError, match="PROTO/ADDRESS"):
         build_config(ZenohSettings(listen=("127.0.0.1:7447",)), "serve")
+
+
+def test_cpu_latency_from_file_variable_and_flag(monkeypatch, tmp_path):
+    path = write(tmp_path, "cpu_latency_us = 100\n[[sensor]]\nurl = 'tcp://a'\n")
+    assert config.resolve(parse(monkeypatch, ["--sensor", "tcp://a"])).cpu_latency_us is None
+    assert config.resolve(parse(monkeypatch, ["--config", path])).cpu_latency_us == 100
+    env = {"SCANSEG_CPU_LATENCY_US": "0"}
+    assert config.resolve(parse(monkeypatch, ["--config", path], env)).cpu_latency_us == 0
+    s = config.resolve(parse(monkeypatch, ["--config", path, "--cpu-latency-us", "7"], env))
+    assert s.cpu_latency_us == 7
+
+
+@pytest.mark.parametrize("value, match", [("-1", "0.."), ("'0'", "wrong type"), ("1.0", "wrong")])
+def test_bad_cpu_latency_is_a_config_error(monkeypatch, tmp_path, value, match):
+    path = write(tmp_path, f"cpu_latency_us = {value}\n[[sensor]]\nurl = 'tcp://a'\n")
+    with pytest.raises(ConfigError, match=match):
+        config.resolve(parse(monkeypatch, ["--config", path]))

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import time
 
 import msgpack
+import pytest
 import zenoh
 
 from service import schema
+from service.cpu_latency import DEVICE, current_limit_us
 
 from .conftest import Collector, free_port
 
@@ -153,6 +156,7 @@ def test_usage_errors_exit_2_with_one_line(procs):
         ["serve"],
         ["serve", "--sensor", SYNTH, "--method", "nope"],
         ["serve", "--sensor", "synthetic://office?speed=1"],
+        ["serve", "--sensor", SYNTH, "--cpu-latency-us", "-5"],
     ):
         p = procs(*argv, "--listen", f"tcp/127.0.0.1:{free_port()}")
         _, err = p.popen.communicate(timeout=30)
@@ -179,3 +183,16 @@ def test_sigint_stops_as_cleanly_as_sigterm(procs, client_factory):
     p.popen.wait(2.0)
     assert time.monotonic() - t0 < 2.0 and p.popen.returncode == 0
     assert col.wait_for(lambda c: ("scanseg/ctrlc/alive", "down") in c.alive, 10)
+
+
+@pytest.mark.skipif(not os.access(DEVICE, os.W_OK), reason=f"{DEVICE} is not writable here")
+def test_cpu_latency_request_is_held_while_serving_and_dropped_at_exit(procs, client_factory):
+    before = current_limit_us()
+    p, ep = start_serve(procs, "--sensor", SYNTH, "--name", "rt", "--cpu-latency-us", "1500")
+    _, col = watch(client_factory, ep)
+    assert col.wait_for(lambda c: len(c.of("rt/lines")) >= 5, 20)
+    now = current_limit_us()
+    assert now is not None and now <= 1500
+    p.terminate(timeout=2.0)
+    assert p.popen.returncode == 0, p.close()
+    assert current_limit_us() == before
