@@ -418,6 +418,9 @@ class Lms100:
         self._session: Lms100Session | None = None
         self._identity: DeviceIdentity | None = None
         self._state = "connecting"
+        #: the dialect the sensor last answered in; with ``dialect = auto`` it is probed first on
+        #: reconnects (one probe instead of a timeout and a second probe)
+        self._dialect_seen: Dialect | None = None
         self._subscribed = False
         self._closed = False
         self._failures_in_row = 0
@@ -662,13 +665,23 @@ class Lms100:
         self._session = session
         return session
 
+    def _probe_order(self) -> tuple[Dialect, ...]:
+        """The configured probe order; with ``auto``, the dialect last seen first."""
+        order = self.config.preferred_dialects
+        seen = self._dialect_seen
+        if self.config.dialect != "auto" or seen is None or order[0] is seen:
+            return order
+        return (seen, *(d for d in order if d is not seen))
+
     def _connect(self) -> None:
         cfg = self.config
         self._state = "connecting"
-        session = self._open_session(cfg.preferred_dialects[0])
+        order = self._probe_order()
+        session = self._open_session(order[0])
         log.info("connected to %s", self._url.describe())
         forced = {"a": Dialect.A, "b": Dialect.B}.get(cfg.dialect)
-        got, _ = session.probe_dialect(cfg.preferred_dialects, cfg.request_timeout_s)
+        got, _ = session.probe_dialect(order, cfg.request_timeout_s)
+        self._dialect_seen = got
         if forced is not None and got is not forced:
             if not cfg.switch_dialect:
                 raise DialectMismatchError(
@@ -679,6 +692,7 @@ class Lms100:
             self._teardown(clean=False)
             session = self._open_session(forced)
             got, _ = session.probe_dialect((forced,), cfg.request_timeout_s)
+            self._dialect_seen = got
         self._configure(session, got)
 
     def _configure(self, session: Lms100Session, dialect: Dialect) -> None:

@@ -164,3 +164,19 @@ def test_clean_stop_with_stopmeas():
             take(sensor, 2)
         assert fs.wait_for(lambda: fs.stats().clients == 0, 5.0)
         assert not fs.device.measuring
+
+
+def test_auto_dialect_probes_the_dialect_last_seen_first_on_reconnect(caplog):
+    # a CoLa-B device on a port other than 2112: auto probes CoLa-A first (unanswered, one
+    # request timeout), then B; after a drop the driver asks in CoLa-B at once
+    caplog.set_level("INFO", logger="driver")
+    with (
+        FakeSensor(dialect="b", faults=["disconnect:after=3"], **QUICK) as fs,
+        Lms100.open(DriverConfig(url=url(fs), **FAST)) as sensor,
+    ):
+        scans = take(sensor, 8)
+        st = sensor.stats
+    assert len(scans) == 8 and st.reconnects >= 1
+    unanswered = [r for r in caplog.records if "no answer to the CoLa-A probe" in r.getMessage()]
+    answered = [r for r in caplog.records if "sensor speaks CoLa-B" in r.getMessage()]
+    assert len(unanswered) == 1 and len(answered) == 1 + st.reconnects
