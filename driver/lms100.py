@@ -418,8 +418,8 @@ class Lms100:
         self._session: Lms100Session | None = None
         self._identity: DeviceIdentity | None = None
         self._state = "connecting"
-        #: the dialect the sensor last answered in; with ``dialect = auto`` it is probed first on
-        #: reconnects (one probe instead of a timeout and a second probe)
+        #: the dialect the sensor last answered the probe in; with ``dialect = auto`` it is probed
+        #: first on reconnects (one probe instead of a timeout and a second probe)
         self._dialect_seen: Dialect | None = None
         self._subscribed = False
         self._closed = False
@@ -669,7 +669,7 @@ class Lms100:
         """The configured probe order; with ``auto``, the dialect last seen first."""
         order = self.config.preferred_dialects
         seen = self._dialect_seen
-        if self.config.dialect != "auto" or seen is None or order[0] is seen:
+        if self.config.dialect != "auto" or seen is None:
             return order
         return (seen, *(d for d in order if d is not seen))
 
@@ -692,7 +692,6 @@ class Lms100:
             self._teardown(clean=False)
             session = self._open_session(forced)
             got, _ = session.probe_dialect((forced,), cfg.request_timeout_s)
-            self._dialect_seen = got
         self._configure(session, got)
 
     def _configure(self, session: Lms100Session, dialect: Dialect) -> None:
