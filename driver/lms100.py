@@ -47,6 +47,7 @@ from driver.errors import (
     DeviceError,
     ScansegError,
 )
+from driver.health import DeviceHealth, HealthSnapshot
 from driver.scan import Scan, beam_angles
 from driver.session import (
     BytesHook,
@@ -225,6 +226,26 @@ class DriverStats:
     #: scan before it and the first after it (the device's counter restarts with measurement, so
     #: it cannot tell); ``lost_scans`` counts only gaps in the counter within one connection
     outage_scans: int = 0
+    #: the last scan's device-status bytes (low byte first), their flag names and the health
+    #: they make (``unknown`` before the first scan; see :mod:`driver.health`)
+    device_status: tuple[int, int] = (0, 0)
+    device_flags: tuple[str, ...] = ()
+    device_health: str = "unknown"
+    #: scans that carried the flag (the error bit of start-up scans not counted)
+    device_error_scans: int = 0
+    contamination_warning_scans: int = 0
+    contamination_error_scans: int = 0
+
+
+def _health_fields(h: HealthSnapshot) -> dict[str, Any]:
+    return {
+        "device_status": h.status,
+        "device_flags": h.flags,
+        "device_health": h.health,
+        "device_error_scans": h.error_scans,
+        "contamination_warning_scans": h.contamination_warning_scans,
+        "contamination_error_scans": h.contamination_error_scans,
+    }
 
 
 class Backoff:
@@ -431,8 +452,10 @@ class Lms100:
         self._last_scan_any: float | None = None  # monotonic time of the last scan, any connection
         self._outage = 0
         self._got_scan = False
+        self._conn_scans = 0  # scans accepted on this connection
         self._next_poll = 0.0
         self._period_s = 0.02
+        self._health = DeviceHealth()
         # cumulative counters
         self._scans = 0
         self._reconnects = 0
@@ -518,6 +541,7 @@ class Lms100:
             device_restarts=self._restarts,
             connects=self._connects,
             outage_scans=self._outage,
+            **_health_fields(self._health.snapshot()),
         )
 
     def clock_jitter(self) -> JitterStats:
@@ -756,6 +780,7 @@ class Lms100:
             self._subscribed = True
         self._last_counter = None
         self._got_scan = False
+        self._conn_scans = 0
         self._last_scan_mono = time.monotonic()
         self._next_poll = 0.0
         self._state = "streaming"
@@ -883,7 +908,9 @@ class Lms100:
             clock_scale=self._clock.scale(),
             seq=self._scans,
         )
+        self._health.update(scan.device_status, self._conn_scans)
         self._scans += 1
+        self._conn_scans += 1
         self._last_scan_mono = self._last_scan_any = now
         if not self._got_scan:
             self._got_scan = True

@@ -728,6 +728,10 @@ class Device:
         result.scans_produced += 1
         scan_counter = k % 65536
         status = (1, 0) if k < self.config.startup_status_scans else (0, 0)
+        if self.faults.specs:
+            word = self.faults.device_status(self.scans_since_power)
+            if word:
+                status = (status[0] | word & 0xFF, status[1] | word >> 8)
         interval = max(1, self.scandatacfg[11])
         receivers = tuple(
             s

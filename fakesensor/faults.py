@@ -46,12 +46,17 @@ kind and parameters                                effect (what a client observe
                                                    saved, and it boots (warm-up) again
 ``dialect:after=N,to=a|b``                         after N device scans EIHstCola becomes ``to``:
                                                    answers and scans switch dialect
+``status:code=C[,after=N][,scans=K]``              from device scan N+1 on (for K scans; default
+                                                   for good) the scans' device-status word has
+                                                   the bits C: 1 error, 2 contamination warning,
+                                                   4 contamination error (sent low byte first)
 =================================================  ==============================================
 
 Faults are not special cases in the device model: the transport faults live in
 :class:`ConnectionManipulator`, which turns each outgoing telegram into a list of write steps;
-``sfa`` / ``drop`` / ``restart`` / ``dialect`` are hooks the device and server consult
-(:meth:`FaultPlan.answer_override`, :meth:`FaultPlan.device_actions`, :meth:`FaultPlan.refusals`).
+``sfa`` / ``drop`` / ``restart`` / ``dialect`` / ``status`` are hooks the device and server
+consult (:meth:`FaultPlan.answer_override`, :meth:`FaultPlan.device_actions`,
+:meth:`FaultPlan.device_status`, :meth:`FaultPlan.refusals`).
 Every firing is counted in :class:`FaultPlan` (``plan.fired("garbage")``) so tests can see it.
 """
 
@@ -85,10 +90,11 @@ _KINDS: dict[str, tuple[frozenset[str], frozenset[str], frozenset[str]]] = {
     "drop": (frozenset({"command", "after", "count"}), frozenset({"command"}), frozenset()),
     "restart": (frozenset({"after", "down", "every", "count"}), frozenset({"after"}), frozenset()),
     "dialect": (frozenset({"after", "to"}), frozenset({"after", "to"}), frozenset()),
+    "status": (frozenset({"code", "after", "scans"}), frozenset({"code"}), frozenset()),
 }
 KINDS: tuple[str, ...] = tuple(_KINDS)
 _FLOAT_KEYS = frozenset({"seconds", "at", "down", "bytes_per_s"})
-_INT_KEYS = frozenset({"after", "every", "count", "bytes", "code", "max"})
+_INT_KEYS = frozenset({"after", "every", "count", "bytes", "code", "max", "scans"})
 _SCAN_TRANSPORT = frozenset({"disconnect", "stall", "garbage", "corrupt-checksum"})
 _DEVICE_KINDS = frozenset({"restart", "dialect"})
 
@@ -112,6 +118,7 @@ class FaultSpec:
     code: int | None = None
     to: str = ""
     rst: bool = False
+    scans: int | None = None
 
     def fires_at(self, n: int) -> bool:
         """Whether a scan-counted fault fires at the ``n``-th (1-based) scan."""
@@ -199,6 +206,8 @@ def _validate(spec: FaultSpec, text: str) -> None:
         raise bad("max must be >= 1")
     if spec.code is not None and not 0 <= spec.code <= 0xFFFF:
         raise bad("code must be 0..65535")
+    if spec.scans is not None and spec.scans < 1:
+        raise bad("scans must be >= 1")
     if spec.kind == "dialect" and spec.to.lower() not in ("a", "b"):
         raise bad("to must be a or b")
     if spec.kind in ("sfa", "drop") and not spec.command:
@@ -254,6 +263,7 @@ class FaultPlan:
         self._lock = threading.Lock()
         self._counters: dict[int, _Counter] = {i: _Counter() for i in range(len(self.specs))}
         self._connections = 0
+        self._status = tuple((i, s) for i, s in enumerate(self.specs) if s.kind == "status")
 
     # -- counters
     def fired(self, kind: str) -> int:
@@ -311,6 +321,17 @@ class FaultPlan:
             code = s.code if s.code is not None else {"sMN": 2, "sEN": 15}.get(kind, 3)
             return ("sfa", code)
         return None
+
+    def device_status(self, n: int) -> int:
+        """The status bits the ``status`` faults set in device scan ``n`` (1-based; 0: none).
+        Each counts as fired once, at its first scan."""
+        word = 0
+        for i, s in self._status:
+            if n > s.after and (s.scans is None or n <= s.after + s.scans):
+                word |= s.code or 0
+                if n == s.after + 1:
+                    self._try_fire(i)
+        return word
 
     def device_actions(self, n: int) -> list[FaultSpec]:
         """The device faults (restart, dialect) that fire at device scan ``n`` (1-based)."""

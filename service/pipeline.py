@@ -393,4 +393,5 @@ class Pipeline:
             rss_bytes=ProcessMeter.rss_bytes(),
             source=stats or {},
             error=None if error is None else str(error),
+            device_health=None if stats is None else stats.get("device_health"),
         )

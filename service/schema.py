@@ -125,6 +125,9 @@ class ScanMsg:
     angle_increment`` rad in the sensor frame (x forward, y left, counter-clockwise).
     ``intensities`` ``(N,)`` float32 (raw remission) or ``None``. Times in seconds; ``stamp`` and
     ``scan_time`` are host Unix times; ``device_time_us`` is the device clock (us since power-up).
+    ``device_status``: the scan's two device-status bytes as sent, low byte first (bits: 1 error,
+    2 contamination warning, 4 contamination error; see :mod:`driver.health`); ``(0, 0)`` when a
+    publisher does not send it.
     """
 
     sensor: str
@@ -140,6 +143,7 @@ class ScanMsg:
     range_max: float
     ranges: np.ndarray
     intensities: np.ndarray | None = None
+    device_status: tuple[int, int] = (0, 0)
     v: int = SCHEMA_VERSION
 
     SCHEMA: ClassVar[str] = SCAN_SCHEMA
@@ -161,6 +165,7 @@ class ScanMsg:
             range_max=scan.range_max,
             ranges=scan.ranges,
             intensities=scan.intensities,
+            device_status=scan.device_status,
         )
 
     @property
@@ -183,6 +188,7 @@ class ScanMsg:
             "angle_increment": float(self.angle_increment),
             "range_max": float(self.range_max),
             "ranges": _f32_bytes(self.ranges),
+            "device_status": [int(self.device_status[0]), int(self.device_status[1])],
         }
         if self.intensities is not None:
             d["intensities"] = _f32_bytes(self.intensities)
@@ -215,11 +221,19 @@ class ScanMsg:
             range_max=_get(m, "range_max", float),
             ranges=ranges,
             intensities=intensities,
+            device_status=_status_bytes(m.get("device_status", (0, 0))),
         )
 
     @classmethod
     def from_msgpack(cls, payload: bytes | bytearray | memoryview) -> ScanMsg:
         return cls.from_dict(_loads(payload, "scan"))
+
+
+def _status_bytes(raw: Any) -> tuple[int, int]:
+    ok = isinstance(raw, list | tuple) and len(raw) == 2
+    if not ok or not all(type(b) is int and 0 <= b <= 255 for b in raw):
+        raise SchemaError(f"field 'device_status': expected two bytes, got {raw!r}")
+    return (raw[0], raw[1])
 
 
 # --- lines ------------------------------------------------------------------------------------
@@ -422,7 +436,10 @@ class StatusMsg:
     / wall time over the last period (1.0 = one core). ``rss_bytes``: resident memory.
     ``source``: the source's stats counters. ``error``: the last error, or ``None``.
     ``segment_ms``: time the worker spent segmenting one scan, the same percentiles as
-    ``latency_ms`` (empty from a daemon that does not send it).
+    ``latency_ms`` (empty from a daemon that does not send it). ``device_health``: what the last
+    scan's device-status bytes say, ``ok`` / ``warning`` (contamination warning) / ``error``
+    (device error, contamination error) or ``unknown`` before the first scan; ``None`` from a
+    source without them (``source`` has the bytes, flags and counters).
     """
 
     sensor: str
@@ -443,6 +460,7 @@ class StatusMsg:
     source: dict[str, Any] = field(default_factory=dict)
     error: str | None = None
     segment_ms: dict[str, float] = field(default_factory=dict)
+    device_health: str | None = None
     v: int = SCHEMA_VERSION
 
     SCHEMA: ClassVar[str] = STATUS_SCHEMA
@@ -468,6 +486,7 @@ class StatusMsg:
             "source": self.source,
             "error": self.error,
             "segment_ms": {k: int(x) if k == "n" else float(x) for k, x in self.segment_ms.items()},
+            "device_health": self.device_health,
         }
 
     def to_msgpack(self) -> bytes:
@@ -483,6 +502,9 @@ class StatusMsg:
         segment = m.get("segment_ms", {})
         if not isinstance(segment, Mapping):
             raise SchemaError("field 'segment_ms': expected a map")
+        health = m.get("device_health")
+        if health is not None and not isinstance(health, str):
+            raise SchemaError("field 'device_health': expected a string or nil")
         return cls(
             sensor=_get(m, "sensor", str),
             seq=_get(m, "seq", int),
@@ -502,6 +524,7 @@ class StatusMsg:
             source=dict(m.get("source") or {}),
             error=None if error is None else str(error),
             segment_ms=dict(segment),
+            device_health=health,
         )
 
     @classmethod

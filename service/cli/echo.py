@@ -84,7 +84,9 @@ def describe(key: str, msg: schema.Message, age_s: float) -> str:
         f"drops={drops} reconnects={msg.reconnects} p50={_ms(lat.get('p50', math.nan))} "
         f"p99={_ms(lat.get('p99', math.nan))} "
         f"segment_p50={_ms(msg.segment_ms.get('p50', math.nan))} cpu={msg.cpu * 100:.1f}% "
-        f"rss={msg.rss_bytes / 2**20:.0f}MB" + (f" error={msg.error!r}" if msg.error else "")
+        f"rss={msg.rss_bytes / 2**20:.0f}MB"
+        + (f" device={msg.device_health}" if msg.device_health not in (None, "ok") else "")
+        + (f" error={msg.error!r}" if msg.error else "")
     )
 
 

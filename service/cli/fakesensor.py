@@ -21,7 +21,8 @@ _FAULT_HELP = (
     "stall:seconds=S[,after=N], garbage:every=N[,bytes=K], corrupt-checksum:every=N, "
     "slow-write:bytes_per_s=R, partial-writes[:max=K], refuse:seconds=S[,at=T], "
     "sfa:command=NAME[,code=C], drop:command=NAME, restart:after=N[,down=S], "
-    "dialect:after=N,to=a|b; after/every/count count scans (see fakesensor/faults.py)"
+    "dialect:after=N,to=a|b, status:code=C[,after=N][,scans=K]; after/every/count count "
+    "scans (see fakesensor/faults.py)"
 )
 
 

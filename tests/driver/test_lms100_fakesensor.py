@@ -3,6 +3,7 @@ both dialects, every valid configuration, and its fault injection (``--fault`` s
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 
@@ -137,6 +138,29 @@ def test_fault_is_survived(dialect, fault, check):
         st = sensor.stats
     assert len(scans) == 12, st
     assert check(st), st
+
+
+@pytest.mark.parametrize("dialect", ["a", "b"])
+def test_device_status_bits_reach_the_scans_and_the_stats(dialect, caplog):
+    # the device's scans from 41 to 60 carry a contamination warning, then it clears
+    faults = ["status:code=2,after=40,scans=20"]
+    with (
+        caplog.at_level(logging.INFO, logger="driver.lms100"),
+        FakeSensor(dialect=dialect, faults=faults, **QUICK) as fs,
+        Lms100.open(DriverConfig(url=url(fs), dialect=dialect, step_deg=0.5, **FAST)) as sensor,
+    ):
+        got = []
+        for scan in take(sensor, 200):
+            got.append(scan.device_status)
+            if len(got) > 20 and got[-1] == (0, 0) and (2, 0) in got:
+                break
+        st = sensor.stats
+    assert got.count((2, 0)) == 20, got
+    assert (st.device_status, st.device_flags, st.device_health) == ((0, 0), (), "ok")
+    assert (st.contamination_warning_scans, st.device_error_scans) == (20, 0)
+    text = [r.getMessage() for r in caplog.records if "device" in r.getMessage()]
+    assert any("contamination_warning (status 02 00)" in t for t in text), text
+    assert "device status ok again" in text
 
 
 def test_sfa_without_reconnect_raises():

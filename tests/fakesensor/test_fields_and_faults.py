@@ -54,9 +54,21 @@ def test_fault_grammar():
         "dialect:after=1,to=c",
         "slow-write:bytes_per_s=x",
         "refuse:seconds=1,bogus=2",
+        "status",
+        "status:code=2,scans=0",
+        "status:code=0x10000",
     ):
         with pytest.raises(ConfigError):
             parse_fault(bad)
+
+
+def test_status_fault_sets_bits_for_its_scans():
+    spec = parse_fault("status:code=0x2,after=3,scans=2")
+    assert (spec.kind, spec.code, spec.after, spec.scans) == ("status", 2, 3, 2)
+    plan = FaultPlan([spec, parse_fault("status:code=0x104,after=4")])
+    assert [plan.device_status(n) for n in range(1, 9)] == [0, 0, 0, 2, 0x106, 0x104, 0x104, 0x104]
+    assert plan.fired("status") == 2  # each once, at its first scan
+    assert FaultPlan().device_status(5) == 0
 
 
 def test_sfa_override_counts_and_after():

@@ -29,6 +29,7 @@ def make_scan(n: int = 271, seq: int = 7, intensities: bool = True) -> Scan:
         device_time_us=123_456_789,
         scan_counter=4242,
         telegram_counter=4243,
+        device_status=(2, 0),
         intensities=rng.uniform(0, 255, n).astype(np.float32) if intensities else None,
         seq=seq,
     )
@@ -63,8 +64,10 @@ def test_scan_round_trip_keeps_every_field_and_nan():
         "angle_min",
         "angle_increment",
         "range_max",
+        "device_status",
     ):
         assert getattr(back, name) == getattr(msg, name), name
+    assert back.device_status == (2, 0)
     assert back.ranges.dtype == np.dtype("<f4") and back.ranges.shape == (271,)
     np.testing.assert_array_equal(back.ranges, scan.ranges)  # NaN positions equal too
     assert np.isnan(back.ranges[0])
@@ -80,6 +83,9 @@ def test_scan_wire_layout_is_plain_msgpack_with_le_float32_bytes():
     assert "intensities" not in m
     assert m["ranges"][4:8] == msg.ranges[1:2].astype("<f4").tobytes()
     assert isinstance(m["stamp"], float) and isinstance(m["device_time_us"], int)
+    assert m["device_status"] == [2, 0]
+    del m["device_status"]  # a publisher from before the field: the status is taken as ok
+    assert ScanMsg.from_msgpack(msgpack.packb(m)).device_status == (0, 0)
 
 
 def test_lines_round_trip():
@@ -137,11 +143,16 @@ def test_status_round_trip():
         cpu=0.031,
         rss_bytes=50_000_000,
         segment_ms={"p50": 0.4, "p99": 0.9, "max": 1.5, "n": 149},
+        device_health="warning",
     )
     assert schema.unpack("a/b/status", schema.pack(msg)) == msg
     older = msg.to_dict()
     del older["segment_ms"]  # a daemon from before the field: still a valid status
-    assert StatusMsg.from_msgpack(msgpack.packb(older)).segment_ms == {}
+    del older["device_health"]
+    back = StatusMsg.from_msgpack(msgpack.packb(older))
+    assert back.segment_ms == {} and back.device_health is None
+    with pytest.raises(SchemaError, match="device_health"):
+        StatusMsg.from_msgpack(msgpack.packb({**msg.to_dict(), "device_health": 2}))
 
 
 def test_ints_written_for_floats_by_other_languages_are_accepted():
@@ -162,6 +173,9 @@ def test_ints_written_for_floats_by_other_languages_are_accepted():
         (lambda d: d.update(ranges=b"\x00\x00\x00"), "whole number"),
         (lambda d: d.update(ranges=[1.0, 2.0]), "expected bytes"),
         (lambda d: d.update(intensities=b"\x00" * 8), "intensities"),
+        (lambda d: d.update(device_status=[2]), "device_status"),
+        (lambda d: d.update(device_status=[256, 0]), "device_status"),
+        (lambda d: d.update(device_status="ok"), "device_status"),
     ],
 )
 def test_bad_scan_payloads_raise_schema_error(mutate, match):

@@ -91,3 +91,28 @@ def test_wrong_password_is_refused_without_leaking_it(procs, tmp_path, fake_sens
     assert time.monotonic() - t0 < 60
     assert secret not in out and secret not in err
     assert err.splitlines()[-1].startswith("error: ")
+
+
+def test_a_dirty_front_screen_shows_in_scans_status_and_log(procs, client_factory, fake_sensor):
+    # from its 60th scan on the device reports a contamination warning, for good
+    fs = fake_sensor(faults=["status:code=2,after=60"])
+    p, ep = start_serve(procs, "--sensor", f"tcp://127.0.0.1:{fs.ports[0]}", "--name", "d")
+    _, col = watch(client_factory, ep, "scanseg/d/*")
+
+    def warned(c) -> bool:
+        return any(
+            schema.unpack_status(b).device_health == "warning" for _, b, _ in c.of("d/status")
+        )
+
+    assert col.wait_for(warned, 30)
+    p.terminate(timeout=2.0)
+    _, err = p.close()
+    statuses = [schema.unpack_status(b) for _, b, _ in col.of("d/status")]
+    st = next(s for s in statuses if s.device_health == "warning")
+    assert st.source["device_flags"] == ["contamination_warning"]
+    assert st.source["device_status"] == [2, 0] and st.source["contamination_warning_scans"] > 0
+    assert st.source["device_error_scans"] == 0
+    scans = [schema.unpack_scan(b) for _, b, _ in col.of("d/scan")]
+    assert (2, 0) in {s.device_status for s in scans}
+    assert "the device reports contamination_warning (status 02 00)" in err
+    assert err.count("contamination_warning") == 1  # logged when it appears, not per scan
