@@ -5,6 +5,12 @@ one, the flags build a config with multicast scouting off, ``scouting/delay`` 0 
 order: a peer whose endpoint is not up yet keeps retrying in the background) and an explicit
 ``listen/endpoints`` (zenoh's default would listen on every interface). ``serve`` listens on
 :data:`DEFAULT_ENDPOINT` unless told otherwise; ``echo`` connects there.
+
+``serve`` also gets :data:`TX_QUEUE_BATCHES` batches in zenoh's transmit queues of the
+priorities it publishes on (zenoh's default is 2). A DROP publisher drops a message when no
+batch is free within ``wait_before_drop`` (1 ms): with 2 batches, a writer thread kept off the
+CPU for 100 ms (a busy host) lost 74 lines messages in 40 s, silently; with 16, none. A frozen
+subscriber still costs each put at most that 1 ms once the queue is full.
 """
 
 from __future__ import annotations
@@ -23,6 +29,11 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client", "router")
 
 Role = Literal["serve", "echo"]
+
+#: batches per transmit queue (priorities DATA_HIGH and DATA) in serve's config; each lines
+#: message is express (a batch of its own), so 16 ride out a writer stalled for 320 ms at 50 Hz
+TX_QUEUE_BATCHES = 16
+TX_QUEUE_KEYS = ("transport/link/tx/queue/size/data_high", "transport/link/tx/queue/size/data")
 
 
 @dataclass(frozen=True)
@@ -98,6 +109,9 @@ def build_config(settings: ZenohSettings, role: Role) -> zenoh.Config:
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(settings.multicast)))
         conf.insert_json5("scouting/delay", json.dumps(0))
+        if role == "serve":
+            for key in TX_QUEUE_KEYS:
+                conf.insert_json5(key, json.dumps(TX_QUEUE_BATCHES))
         for key, value in settings.extra.items():
             conf.insert_json5(key, json.dumps(value))
     except zenoh.ZError as exc:

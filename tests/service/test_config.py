@@ -11,7 +11,13 @@ import zenoh
 from driver.errors import ConfigError
 from service import config
 from service.cli.main import build_parser
-from service.zenoh_config import DEFAULT_ENDPOINT, ZenohSettings, build_config
+from service.zenoh_config import (
+    DEFAULT_ENDPOINT,
+    TX_QUEUE_BATCHES,
+    TX_QUEUE_KEYS,
+    ZenohSettings,
+    build_config,
+)
 
 
 def parse(monkeypatch, argv, env=None):
@@ -172,6 +178,16 @@ def test_zenoh_config_from_flags():
     assert json.loads(c.get_json("listen/endpoints")) == [DEFAULT_ENDPOINT]
     c = build_config(ZenohSettings(), "echo")
     assert json.loads(c.get_json("connect/endpoints")) == [DEFAULT_ENDPOINT]
+
+
+def test_serve_gets_deeper_transmit_queues_for_its_drop_publishers():
+    queue = json.loads(build_config(ZenohSettings(), "serve").get_json("transport/link/tx/queue"))
+    assert queue["size"]["data_high"] == queue["size"]["data"] == TX_QUEUE_BATCHES == 16
+    assert queue["congestion_control"]["drop"]["wait_before_drop"] == 1000  # zenoh's, unchanged
+    echo = json.loads(build_config(ZenohSettings(), "echo").get_json("transport/link/tx/queue"))
+    assert echo["size"]["data_high"] == 2  # zenoh's default: echo publishes nothing
+    mine = ZenohSettings(extra={"transport/link/tx/queue/size/data_high": 4})
+    assert json.loads(build_config(mine, "serve").get_json(TX_QUEUE_KEYS[0])) == 4
 
 
 def test_zenoh_config_file_is_used_as_is(tmp_path):
