@@ -7,7 +7,11 @@ Output lines (text)::
     lines  scanseg/lms100 seq=12 scan_seq=12 n=14 longest=4.52m age=0.9ms
     status scanseg/lms100 state=streaming in=50.0/s out=50.0/s drops=0 p50=0.6ms p99=1.2ms ...
     alive  scanseg/lms100 up | down
-    # rates scanseg/lms100/lines 50.0/s age p50=0.8ms p99=1.9ms | ...
+    # rates scanseg/lms100/lines 50.0/s age p50=0.8ms p99=1.9ms missed=2 | ...
+
+``missed`` (shown once it is not 0) counts the messages of a key that never arrived since echo
+started: gaps in ``seq``, which every publisher numbers without holes. A ``seq`` that goes back (the
+daemon restarted) starts the count afresh from there.
 
 ``--format jsonl`` prints one JSON object per message instead (arrays summarised). Exits after
 ``--count N`` messages or ``--duration S`` seconds, or on Ctrl-C.
@@ -115,6 +119,9 @@ class Echo:
         self._window: dict[str, list[float]] = {}
         self._counts: dict[str, int] = {}
         self._alive: dict[str, bool] = {}
+        self._last_seq: dict[str, int] = {}
+        #: key -> messages that never arrived (gaps in ``seq``)
+        self.missed: dict[str, int] = {}
 
     def on_sample(self, sample: zenoh.Sample) -> None:
         if len(self.inbox) == self.inbox.maxlen:
@@ -151,6 +158,7 @@ class Echo:
                     line = f"error  {key}: {exc}"
                 else:
                     age = t - msg.stamp
+                    self._note_seq(key, msg.seq)
                     self._counts[key] = self._counts.get(key, 0) + 1
                     self._window.setdefault(key, []).append(age)
                     if self.fmt == "text":
@@ -165,6 +173,12 @@ class Echo:
         self.count += printed
         return printed
 
+    def _note_seq(self, key: str, seq: int) -> None:
+        last = self._last_seq.get(key)
+        if last is not None and seq > last + 1:
+            self.missed[key] = self.missed.get(key, 0) + seq - last - 1
+        self._last_seq[key] = seq
+
     def rates(self, dt: float) -> str | None:
         """``# rates`` line over the last ``dt`` s (and reset the window)."""
         if not self._window or dt <= 0:
@@ -173,8 +187,10 @@ class Echo:
         for key in sorted(self._window):
             ages = self._window[key]
             p = percentiles_ms(ages)
+            missed = self.missed.get(key, 0)
             parts.append(
                 f"{key} {len(ages) / dt:.1f}/s age p50={_ms(p['p50'])} p99={_ms(p['p99'])}"
+                + (f" missed={missed}" if missed else "")
             )
         self._window.clear()
         return "# rates " + " | ".join(parts)

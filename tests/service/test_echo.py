@@ -55,3 +55,21 @@ def test_echo_drains_in_order_and_skips_bad_payloads():
     assert rows[0].startswith("status scanseg/front state=streaming")
     assert rows[1].startswith("error  scanseg/front/status")
     assert echo.rates(1.0).startswith("# rates scanseg/front/status 1.0/s")
+
+
+def test_echo_counts_messages_that_never_arrived_per_key():
+    out = io.StringIO()
+    echo = Echo(out, "text", quiet=True)
+    for seq in (1, 2, 5, 6, 9):  # 3, 4, 7 and 8 were lost on the way
+        echo.inbox.append(("scanseg/front/status", schema.pack(_status(seq=seq)), 100.001))
+    for seq in (0, 1):  # another sensor, nothing lost
+        echo.inbox.append(("scanseg/back/status", schema.pack(_status(seq=seq)), 100.001))
+    assert echo.drain() == 7
+    assert echo.missed == {"scanseg/front/status": 4}
+    rates = echo.rates(1.0)
+    assert "scanseg/front/status 5.0/s age p50=" in rates and rates.count("missed=4") == 1
+    assert "missed" not in rates.split(" | ")[0]  # scanseg/back/status comes first, with none
+    echo.inbox.append(("scanseg/front/status", schema.pack(_status(seq=1)), 100.001))  # restart
+    echo.inbox.append(("scanseg/front/status", schema.pack(_status(seq=2)), 100.001))
+    echo.drain()
+    assert echo.missed == {"scanseg/front/status": 4}
