@@ -402,13 +402,9 @@ class Device:
 
     def _malformed(self, session: Session, issue: ProtocolIssue) -> list[Outgoing]:
         """A well-framed request whose arguments do not parse -> sFA; anything else: silence."""
-        raw = issue.raw
-        if raw.startswith(b"\x02\x02\x02\x02") and len(raw) >= 9:
-            dialect, payload = Dialect.B, raw[8:-1]
-        elif raw.startswith(b"\x02") and raw.endswith(b"\x03"):
-            dialect, payload = Dialect.A, raw[1:-1]
-        else:
-            return []
+        dialect, payload = issue.dialect, issue.payload
+        if dialect is None or payload is None:
+            return []  # not a frame at all
         parts = payload.split(b" ", 2)
         kind = parts[0].decode("latin-1")
         if kind not in REQUEST_KINDS or len(parts) < 2:

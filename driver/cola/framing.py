@@ -63,13 +63,18 @@ class ProtocolIssue:
     """A stretch of the stream that was skipped; the stream goes on.
 
     ``offset`` is the stream offset (bytes since the connection began) where it starts,
-    ``length`` the bytes skipped, ``raw`` the skipped bytes (at most 64 KiB kept).
+    ``length`` the bytes skipped, ``raw`` the skipped bytes (at most 64 KiB kept). A well-framed
+    telegram whose payload did not decode also has its ``dialect`` and ``payload`` (the bytes
+    between the framing: ``sRN Name args`` in CoLa-A text or CoLa-B binary); a stretch that is
+    not a frame has neither.
     """
 
     offset: int
     length: int
     error: RemoteProtocolError
     raw: bytes
+    dialect: Dialect | None = None
+    payload: bytes | None = None
 
 
 @dataclass
@@ -497,8 +502,9 @@ class ColaConnection:
                 raise DecodeError(f"{tel.kind} is not expected by a {self.role.value}")
         except DecodeError as exc:
             self.stats.decode_errors += 1
+            raw = bytes(self._buf[start:stop])
             self._push_issue(
-                ProtocolIssue(self._base + start, stop - start, exc, bytes(self._buf[start:stop]))
+                ProtocolIssue(self._base + start, stop - start, exc, raw, dialect, bytes(payload))
             )
             return
         self._pending.append(

@@ -21,6 +21,7 @@ from driver.cola import (
     Role,
     Telegram,
     encode_telegram,
+    frame_a,
     frame_b,
     request_read,
 )
@@ -143,6 +144,7 @@ def test_garbage_before_and_between_frames():
         assert (g1.offset, g1.length, g1.raw) == (0, 7, b"hello\xff\x00")
         assert (g2.offset, g2.length, g2.raw) == (7 + len(a), 5, b"\x03\x03xyz")
         assert isinstance(g1.error, FramingError)
+        assert (g1.dialect, g1.payload, g2.dialect, g2.payload) == (None,) * 4  # not frames
         assert conn.stats.garbage_bytes == 12
 
 
@@ -260,7 +262,12 @@ def test_well_framed_bad_args_is_a_decode_issue():
     events, conn = feed([frame + LMS511[7]], Role.CLIENT)
     assert isinstance(events[0], ProtocolIssue) and "left over" in str(events[0].error)
     assert events[0].raw == frame
+    assert (events[0].dialect, events[0].payload) == (Dialect.B, b"sRA SCdevicestate \x00\x01")
     assert conn.stats.decode_errors == 1 and events[1].args == (0,)
+    text = frame_a(b"sMN SetAccessMode 3 zz")
+    for chunks in ([text], bytewise(text)):
+        (issue,), _ = feed(chunks, Role.DEVICE)
+        assert (issue.dialect, issue.payload) == (Dialect.A, b"sMN SetAccessMode 3 zz")
 
 
 def test_unknown_kind_is_a_decode_issue():
