@@ -318,7 +318,7 @@ class Pipeline:
             if pub.put_lines(schema.LinesMsg.pack(lines, scan, name, seq, seq)):
                 self._latency.append(time.time() - scan.stamp)
             self._lines_out += 1
-        if self.publish_scans:
+        if self.publish_scans and pub.scan_wanted():
             pub.put_scan(schema.ScanMsg.from_scan(scan, name, seq))
             self._scans_out += 1
         if lines is None:

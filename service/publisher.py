@@ -135,6 +135,14 @@ class SensorPublisher:
             return False
         return True
 
+    def scan_wanted(self) -> bool:
+        """Whether a subscriber matches ``<prefix>/scan`` (0.6 us): a scan nobody takes is not
+        packed (pack and put took 0.04 ms p50 a scan in the daemon)."""
+        try:
+            return bool(self._scan.matching_status.matching)
+        except zenoh.ZError:
+            return True  # closing: let the put fail and be counted
+
     def put_scan(self, msg: schema.ScanMsg) -> bool:
         return self._put(self._scan, msg.to_msgpack())
 

@@ -214,6 +214,30 @@ def test_a_late_subscriber_gets_the_next_scan(daemon_session, client_factory):
     assert first.scan_seq > joined_after  # no stale history, the stream goes on for it
 
 
+def test_scans_are_packed_only_while_someone_subscribes_to_them(daemon_session, client_factory):
+    session, ep = daemon_session
+    lines_only = Collector()
+    client_factory(ep).declare_subscriber(
+        "scanseg/front/lines", zenoh.handlers.Callback(lines_only.on_sample)
+    )
+    source = SyntheticSource("lab", rate_hz=50, step_deg=1.0, cache=4)  # endless
+    pipeline, pub = _pipeline(session, source)
+    wait_matching(pub._lines)
+    pipeline.start()
+    try:
+        assert lines_only.wait_for(lambda c: len(c.of("/lines")) >= 10)
+        assert pipeline._scans_out == 0 and not pub.scan_wanted()  # lines, but no scan packed
+        scans = Collector()
+        client_factory(ep).declare_subscriber(
+            "scanseg/front/scan", zenoh.handlers.Callback(scans.on_sample)
+        )
+        assert scans.wait_for(lambda c: len(c.of("/scan")) >= 5)
+    finally:
+        assert pipeline.stop()
+    assert pipeline._scans_out >= 5
+    assert all(isinstance(schema.unpack(k, b), schema.ScanMsg) for k, b, _ in scans.of("/scan"))
+
+
 def test_a_bug_on_one_scan_does_not_stop_the_worker(daemon_session, client_factory, caplog):
     """An unexpected exception (not a ScansegError) on some scans is logged and counted; the
     scans after it still get their lines."""

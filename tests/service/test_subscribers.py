@@ -128,7 +128,7 @@ def test_a_late_subscriber_gets_the_next_scan(sensor, daemon_session, client_fac
         pipeline.start()
         _wait_streaming(pipeline)
         time.sleep(0.5)  # the stream has been running for a while when the subscriber joins
-        joined_seq = pipeline._scans_out
+        joined_seq = pipeline._scans_in  # the seq of the next scan acquired
         joined = time.monotonic()
         late = client_factory(ep)
         late.declare_subscriber("scanseg/late/scan", zenoh.handlers.Callback(on_scan))
