@@ -190,23 +190,28 @@ def test_a_failing_source_is_reported_in_status(daemon_session):
     assert pipeline.join()
 
 
+def _collect(client_factory, ep, key: str) -> Collector:
+    """A subscriber on ``key`` in a session of its own."""
+    col = Collector()
+    client_factory(ep).declare_subscriber(key, zenoh.handlers.Callback(col.on_sample))
+    return col
+
+
+def _endless_lab(session):
+    """An endless pipeline of the lab scene, started once its lines have a subscriber."""
+    pipeline, pub = _pipeline(session, SyntheticSource("lab", rate_hz=50, step_deg=1.0, cache=4))
+    wait_matching(pub._lines)
+    return pipeline.start(), pub
+
+
 def test_a_late_subscriber_gets_the_next_scan(daemon_session, client_factory):
     session, ep = daemon_session
-    early = Collector()
-    client_factory(ep).declare_subscriber(
-        "scanseg/front/lines", zenoh.handlers.Callback(early.on_sample)
-    )
-    source = SyntheticSource("lab", rate_hz=50, step_deg=1.0, cache=4)  # endless
-    pipeline, pub = _pipeline(session, source)
-    wait_matching(pub._lines)
-    pipeline.start()
+    early = _collect(client_factory, ep, "scanseg/front/lines")
+    pipeline, _pub = _endless_lab(session)
     try:
         assert early.wait_for(lambda c: len(c.of("/lines")) >= 10)
-        late = Collector()
         joined_after = schema.unpack_lines(early.of("/lines")[-1][1]).scan_seq
-        client_factory(ep).declare_subscriber(
-            "scanseg/front/lines", zenoh.handlers.Callback(late.on_sample)
-        )
+        late = _collect(client_factory, ep, "scanseg/front/lines")
         assert late.wait_for(lambda c: len(c.of("/lines")) >= 3)
     finally:
         assert pipeline.stop()
@@ -216,21 +221,12 @@ def test_a_late_subscriber_gets_the_next_scan(daemon_session, client_factory):
 
 def test_scans_are_packed_only_while_someone_subscribes_to_them(daemon_session, client_factory):
     session, ep = daemon_session
-    lines_only = Collector()
-    client_factory(ep).declare_subscriber(
-        "scanseg/front/lines", zenoh.handlers.Callback(lines_only.on_sample)
-    )
-    source = SyntheticSource("lab", rate_hz=50, step_deg=1.0, cache=4)  # endless
-    pipeline, pub = _pipeline(session, source)
-    wait_matching(pub._lines)
-    pipeline.start()
+    lines_only = _collect(client_factory, ep, "scanseg/front/lines")
+    pipeline, pub = _endless_lab(session)
     try:
         assert lines_only.wait_for(lambda c: len(c.of("/lines")) >= 10)
         assert pipeline._scans_out == 0 and not pub.scan_wanted()  # lines, but no scan packed
-        scans = Collector()
-        client_factory(ep).declare_subscriber(
-            "scanseg/front/scan", zenoh.handlers.Callback(scans.on_sample)
-        )
+        scans = _collect(client_factory, ep, "scanseg/front/scan")
         assert scans.wait_for(lambda c: len(c.of("/scan")) >= 5)
     finally:
         assert pipeline.stop()
