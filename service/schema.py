@@ -582,6 +582,25 @@ def unpack_status(payload: bytes | bytearray | memoryview) -> StatusMsg:
     return StatusMsg.from_msgpack(payload)
 
 
+class SeqGaps:
+    """The messages of one stream that never arrived, from gaps in ``seq`` (every publisher numbers
+    a stream without holes). A ``seq`` that goes back means the publisher restarted: counting goes
+    on from there. ``missed`` is the total; :meth:`update` returns the gap before one message."""
+
+    __slots__ = ("last", "missed")
+
+    def __init__(self) -> None:
+        self.last: int | None = None
+        self.missed = 0
+
+    def update(self, seq: int) -> int:
+        last, self.last = self.last, seq
+        if last is None or seq <= last + 1:
+            return 0
+        self.missed += seq - last - 1
+        return seq - last - 1
+
+
 def prefix_for(name: str) -> str:
     """The default key prefix of a sensor name: ``scanseg/<name>``."""
     return f"scanseg/{name}"

@@ -278,11 +278,10 @@ class ViewStats:
         self.window_s = window_s
         self.start = time.monotonic() if start is None else start
         self.scans = 0
-        self.gaps = 0
+        self._gaps = schema.SeqGaps()
         self.source_lost = 0
         self.daemon_drops = 0
         self._first_arrival: float | None = None
-        self._last_scan_seq: int | None = None
         self._window: deque[tuple[float, int, float]] = deque()  # (arrival, n lines, latency s)
 
     def add_lines(self, msg: schema.LinesMsg, received: float) -> None:
@@ -290,15 +289,17 @@ class ViewStats:
         self.scans += 1
         if self._first_arrival is None:
             self._first_arrival = received
-        last = self._last_scan_seq
-        if last is not None and msg.scan_seq > last + 1:
-            self.gaps += msg.scan_seq - last - 1
-        self._last_scan_seq = msg.scan_seq  # a lower scan_seq: the daemon restarted its counter
+        self._gaps.update(msg.scan_seq)  # a lower scan_seq: the daemon restarted its counter
         self._window.append((received, len(msg.lines), received - msg.stamp))
 
     def add_status(self, msg: schema.StatusMsg) -> None:
         self.source_lost = int(msg.drops.get("source_lost", 0) or 0)
         self.daemon_drops = sum(int(v or 0) for k, v in msg.drops.items() if k != "source_lost")
+
+    @property
+    def gaps(self) -> int:
+        """Lines messages that never reached the view (gaps in ``scan_seq``)."""
+        return self._gaps.missed
 
     @property
     def drops(self) -> int:

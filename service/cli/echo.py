@@ -119,9 +119,7 @@ class Echo:
         self._window: dict[str, list[float]] = {}
         self._counts: dict[str, int] = {}
         self._alive: dict[str, bool] = {}
-        self._last_seq: dict[str, int] = {}
-        #: key -> messages that never arrived (gaps in ``seq``)
-        self.missed: dict[str, int] = {}
+        self._gaps: dict[str, schema.SeqGaps] = {}
 
     def on_sample(self, sample: zenoh.Sample) -> None:
         if len(self.inbox) == self.inbox.maxlen:
@@ -158,7 +156,7 @@ class Echo:
                     line = f"error  {key}: {exc}"
                 else:
                     age = t - msg.stamp
-                    self._note_seq(key, msg.seq)
+                    self._gaps.setdefault(key, schema.SeqGaps()).update(msg.seq)
                     self._counts[key] = self._counts.get(key, 0) + 1
                     self._window.setdefault(key, []).append(age)
                     if self.fmt == "text":
@@ -173,11 +171,10 @@ class Echo:
         self.count += printed
         return printed
 
-    def _note_seq(self, key: str, seq: int) -> None:
-        last = self._last_seq.get(key)
-        if last is not None and seq > last + 1:
-            self.missed[key] = self.missed.get(key, 0) + seq - last - 1
-        self._last_seq[key] = seq
+    @property
+    def missed(self) -> dict[str, int]:
+        """key -> messages that never arrived (gaps in ``seq``), for the keys with any."""
+        return {k: g.missed for k, g in self._gaps.items() if g.missed}
 
     def rates(self, dt: float) -> str | None:
         """``# rates`` line over the last ``dt`` s (and reset the window)."""
@@ -187,7 +184,8 @@ class Echo:
         for key in sorted(self._window):
             ages = self._window[key]
             p = percentiles_ms(ages)
-            missed = self.missed.get(key, 0)
+            gaps = self._gaps.get(key)
+            missed = gaps.missed if gaps is not None else 0
             parts.append(
                 f"{key} {len(ages) / dt:.1f}/s age p50={_ms(p['p50'])} p99={_ms(p['p99'])}"
                 + (f" missed={missed}" if missed else "")

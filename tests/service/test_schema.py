@@ -209,3 +209,12 @@ def test_encodings_and_names():
         ).n_inliers
         == 2
     )
+
+
+def test_seq_gaps_counts_what_never_arrived_and_survives_a_restart():
+    g = schema.SeqGaps()
+    assert [g.update(s) for s in (4, 5, 8, 9, 12)] == [0, 0, 2, 0, 2]
+    assert g.missed == 4
+    assert [g.update(s) for s in (0, 1, 3)] == [0, 0, 1]  # restarted at 0: nothing counted for it
+    assert g.missed == 5 and g.last == 3
+    assert g.update(3) == 0  # a repeat is no gap
