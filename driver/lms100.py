@@ -836,11 +836,13 @@ class Lms100:
             return self._poll_scan()
         limit = self._watchdog_limit()
         left = self._last_scan_mono + limit - time.monotonic()
-        if left <= 0:
-            self._watchdog_timeouts += 1
-            raise ColaTimeoutError(f"no scan for {limit:.2f} s (watchdog)")
-        ev = ch.next_event(min(left, 0.1))
+        ev = ch.next_event(min(max(left, 0.0), 0.1))
         if ev is None:
+            # only what is not in the socket counts as silence: after the thread was held off
+            # the CPU past the limit, the scans sent meanwhile are read first
+            if left <= 0:
+                self._watchdog_timeouts += 1
+                raise ColaTimeoutError(f"no scan for {limit:.2f} s (watchdog)")
             return None
         tel, t = ev
         if tel.name != "LMDscandata":
@@ -857,13 +859,16 @@ class Lms100:
         interval = self.config.poll_interval_s or self._period_s
         self._next_poll = now + interval
         limit = self._watchdog_limit() + interval
-        if now - self._last_scan_mono > limit:
-            self._watchdog_timeouts += 1
-            raise ColaTimeoutError(f"no new scan for {limit:.2f} s (polling)")
         tel = self._session.poll_scan()
         while self._channel.events:  # events are not expected while polling; drop them
             self._channel.events.popleft()
-        return self._accept(tel, self._channel.answer_time)
+        scan = self._accept(tel, self._channel.answer_time)
+        # the same scan again and again: the device stopped measuring (asked after the poll, so
+        # a poller held off the CPU for a while is not taken for a silent device)
+        if scan is None and time.monotonic() - self._last_scan_mono > limit:
+            self._watchdog_timeouts += 1
+            raise ColaTimeoutError(f"no new scan for {limit:.2f} s (polling)")
+        return scan
 
     def _accept(self, tel: Telegram, stamp: float) -> Scan | None:
         if not tel.args or not hasattr(tel.args[0], "channels16"):

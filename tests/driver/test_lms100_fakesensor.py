@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -161,6 +162,31 @@ def test_device_status_bits_reach_the_scans_and_the_stats(dialect, caplog):
     text = [r.getMessage() for r in caplog.records if "device" in r.getMessage()]
     assert any("contamination_warning (status 02 00)" in t for t in text), text
     assert "device status ok again" in text
+
+
+@pytest.mark.parametrize("mode", ["stream", "poll"])
+def test_a_driver_held_off_the_cpu_past_the_watchdog_is_not_a_silent_sensor(mode):
+    # the thread that iterates the scans stalls for 1.2 s (longer than the 0.5 s watchdog)
+    # while the sensor goes on measuring: streamed scans wait in the socket and are read, a poll
+    # gets the newest scan; either way no reconnect, and no streamed scan is lost
+    with (
+        FakeSensor(dialect="b", **QUICK) as fs,
+        Lms100.open(url(fs), dialect="b", watchdog_periods=5, mode=mode, **FAST) as sensor,
+    ):
+        scans = []
+        for scan in sensor.scans():
+            scans.append(scan)
+            if len(scans) == 40:
+                time.sleep(1.2)
+            if len(scans) == 120:
+                break
+        st = sensor.stats
+    assert (st.reconnects, st.timeouts, st.lost_scans) == (0, 0, 0), st
+    counters = [s.scan_counter for s in scans]
+    if mode == "stream":
+        assert counters == list(range(counters[0], counters[0] + 120))  # none lost in the stall
+    else:
+        assert counters == sorted(set(counters))  # a new scan each poll, the stall skipped
 
 
 def test_sfa_without_reconnect_raises():
