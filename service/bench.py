@@ -196,6 +196,11 @@ class Collector:
         return bool(self._lines_in or self._scans_in or self._status_in)
 
 
+#: the largest counter step (scans) read as a 16-bit wrap when the counter drops numerically;
+#: a bigger one is a restart (41248 -> 0 after a reconnect is not 24288 lost scans)
+MAX_WRAP_STEP = 3000
+
+
 def loss(lines: list[Received], counters: dict[int, int]) -> tuple[int, int, int, int]:
     """``(lost_scans, seq_gaps, scan_counter_gaps, counter_restarts)`` of a window's lines
     messages and the ``scan seq -> scan_counter`` map of the scan messages (16-bit counters).
@@ -203,10 +208,11 @@ def loss(lines: list[Received], counters: dict[int, int]) -> tuple[int, int, int
     ``seq_gaps``: missing ``scan_seq`` values between received lines (scans the daemon acquired
     whose lines never arrived). ``scan_counter_gaps``: counter steps of 2..32767 between scans with
     consecutive ``seq`` (scans lost between sensor and daemon). A step of 0 or backwards (32768 and
-    more modulo 2**16) is a ``counter_restart`` (the device began a new measurement, e.g. after a
-    reconnect; what it lost meanwhile is unknown) and counts as one step. ``lost_scans``: the
-    counter steps the window spans (first to last scan with a known counter) plus one, minus the
-    lines messages received for them."""
+    more modulo 2**16), or a numeric drop that is not a wrap (from below ``65536 -``
+    :data:`MAX_WRAP_STEP`), is a ``counter_restart`` (the device began a new measurement, e.g.
+    after a reconnect; what it lost meanwhile is unknown) and counts as one step.
+    ``lost_scans``: the counter steps the window spans (first to last scan with a known counter)
+    plus one, minus the lines messages received for them."""
     if not lines:
         return 0, 0, 0, 0
     seqs = sorted({x.scan_seq for x in lines})
@@ -218,8 +224,9 @@ def loss(lines: list[Received], counters: dict[int, int]) -> tuple[int, int, int
     counter_gaps = 0
     restarts = 0
     for a, b in itertools.pairwise(known):
-        d = (counters[b] - counters[a]) % 65536
-        if d == 0 or d >= 32768:
+        ca, cb = counters[a], counters[b]
+        d = (cb - ca) % 65536
+        if d == 0 or d >= 32768 or (cb < ca and d > MAX_WRAP_STEP):
             restarts += 1
             d = b - a  # as many steps as scans acquired in between
         elif b == a + 1 and d > 1:

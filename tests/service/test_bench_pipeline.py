@@ -68,6 +68,9 @@ def test_a_counter_restart_is_not_a_loss():
     assert loss(lines, counters) == (0, 0, 0, 1)
     counters[3] = 502  # the same counter twice is a restart too
     assert loss(lines, counters) == (0, 0, 0, 2)
+    # a restart from above 32768 is a numeric drop too, not a forward step of 24288 scans
+    counters = {0: 41246, 1: 41247, 2: 41248, 3: 0, 4: 1, 5: 2}
+    assert loss(lines, counters) == (0, 0, 0, 1)
 
 
 def test_rss_growth_is_the_slope_of_the_second_half():
