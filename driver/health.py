@@ -24,10 +24,9 @@ FLAG_NAMES: tuple[tuple[int, str], ...] = (
     (CONTAMINATION_WARNING, "contamination_warning"),
     (CONTAMINATION_ERROR, "contamination_error"),
 )
+_KNOWN = ERROR | CONTAMINATION_WARNING | CONTAMINATION_ERROR
 #: scans of a connection in which the error bit counts as start-up (real LMS111: 7)
 STARTUP_SCANS = 50
-#: what :attr:`DeviceHealth.health` says
-HEALTH_STATES = ("unknown", "ok", "warning", "error")
 
 
 def status_word(status: tuple[int, int]) -> int:
@@ -39,7 +38,7 @@ def status_flags(status: tuple[int, int]) -> tuple[str, ...]:
     """The names of the bits set in ``status``; undocumented bits as ``bit<n>`` (() = ok)."""
     word = status_word(status)
     names = [name for bit, name in FLAG_NAMES if word & bit]
-    rest = word & ~(ERROR | CONTAMINATION_WARNING | CONTAMINATION_ERROR)
+    rest = word & ~_KNOWN
     names += [f"bit{n}" for n in range(16) if rest >> n & 1]
     return tuple(names)
 
@@ -85,11 +84,8 @@ class DeviceHealth:
 
     def update(self, status: tuple[int, int], scan_in_connection: int) -> None:
         startup = scan_in_connection < STARTUP_SCANS
-        if status == self._status and startup == self._startup:
-            if self._flags:
-                self._count(startup)
-            return
-        self._change(status, startup)
+        if status != self._status or startup != self._startup:
+            self._change(status, startup)
         if self._flags:
             self._count(startup)
 
