@@ -1,19 +1,32 @@
-"""The one exception tree of scanseg.
+"""The driver's errors: CoLa protocol, device session, transport, captures.
 
-Every error the project raises on purpose derives from :class:`ScansegError`, and mixes in the
-stdlib type that fits, so callers can catch either (``except TimeoutError`` works for
-:class:`ColaTimeoutError`).
+They derive from the root :class:`scanseg.errors.ScansegError` and mix in the stdlib type that
+fits (``except TimeoutError`` works for :class:`ColaTimeoutError`). ``ScansegError`` and
+``ConfigError`` are re-exported here for the driver's users.
 """
 
 from __future__ import annotations
 
+from scanseg.errors import ConfigError, ScansegError
 
-class ScansegError(Exception):
-    """Root of every error scanseg raises on purpose."""
-
-
-class ConfigError(ScansegError, ValueError):
-    """A setting, flag or configuration file is invalid (bad usage: CLI exit status 2)."""
+__all__ = [
+    "AccessDeniedError",
+    "CaptureError",
+    "ColaError",
+    "ColaTimeoutError",
+    "ConfigError",
+    "ConfigurationRejectedError",
+    "DecodeError",
+    "DeviceError",
+    "FramingError",
+    "LocalProtocolError",
+    "ProtocolError",
+    "RemoteProtocolError",
+    "ScansegError",
+    "SopasError",
+    "TransportClosedError",
+    "TransportError",
+]
 
 
 # --- CoLa protocol --------------------------------------------------------------------------
@@ -89,10 +102,3 @@ class TransportClosedError(TransportError):
 
 class CaptureError(ScansegError, ValueError):
     """A capture or recording file is unreadable or of an unknown format."""
-
-
-# --- segmentation ---------------------------------------------------------------------------
-
-
-class SegmenterError(ScansegError, ValueError):
-    """Invalid segmentation input or parameters."""

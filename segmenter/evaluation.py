@@ -34,7 +34,7 @@ from typing import Protocol
 
 import numpy as np
 
-from driver.errors import SegmenterError
+from .errors import SegmenterError
 
 
 class LineLike(Protocol):

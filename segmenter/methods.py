@@ -31,9 +31,8 @@ from typing import Protocol
 
 import numpy as np
 
-from driver.errors import SegmenterError
-
 from .corners import settle_corners
+from .errors import SegmenterError
 from .extend import extend_lines
 from .fit import Fit, label_moments, moments
 from .line import Line, make_line

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields, replace
 
-from driver.errors import SegmenterError
+from .errors import SegmenterError
 
 #: The step at which the point-count parameters are given (deg); scaled with the real step.
 REFERENCE_STEP_DEG = 0.5

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from driver.errors import SegmenterError
+from .errors import SegmenterError
 
 _MAX_TABLE = 1 << 20  # entries of one gap-sine table; beyond it the sines are computed per scan
 

@@ -50,7 +50,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from driver.errors import ConfigError
+from scanseg.errors import ConfigError
 from service import schema
 from service.cpu_latency import CpuLatencyRequest
 from service.zenoh_config import MODES, ZenohSettings, settings_from_args

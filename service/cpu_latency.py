@@ -19,7 +19,7 @@ from __future__ import annotations
 import os
 import struct
 
-from driver.errors import ConfigError
+from scanseg.errors import ConfigError
 
 #: the PM QoS CPU latency device of Linux
 DEVICE = "/dev/cpu_dma_latency"

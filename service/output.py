@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
-from driver.errors import ConfigError
+from scanseg.errors import ConfigError
 
 if TYPE_CHECKING:
     from driver.scan import Scan

@@ -22,8 +22,8 @@ from typing import Any, Generic, TypeVar
 
 import numpy as np
 
-from driver.errors import ScansegError
 from driver.scan import Scan
+from scanseg.errors import ScansegError
 from service import schema
 from service.config import DEFAULT_QUEUE
 from service.publisher import SensorPublisher

@@ -20,7 +20,7 @@ from typing import Any
 import msgpack
 import zenoh
 
-from driver.errors import ConfigError
+from scanseg.errors import ConfigError
 from service import schema
 
 log = logging.getLogger(__name__)

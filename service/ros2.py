@@ -58,8 +58,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from driver.errors import ConfigError
 from driver.scan import Scan
+from scanseg.errors import ConfigError
 
 if TYPE_CHECKING:
     import zenoh

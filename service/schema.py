@@ -35,8 +35,8 @@ from typing import Any, ClassVar, Protocol
 import msgpack
 import numpy as np
 
-from driver.errors import ConfigError, ScansegError
 from driver.scan import Scan, beam_angles
+from scanseg.errors import ConfigError, ScansegError
 
 #: The schema version this module writes and reads.
 SCHEMA_VERSION = 1
@@ -619,3 +619,15 @@ def validate_prefix(prefix: str) -> str:
     if not prefix or any(not c or any(x in c for x in "*$?# ") for c in chunks):
         raise ConfigError(f"key prefix {prefix!r}: use chunks like scanseg/front, no wildcards")
     return prefix
+
+
+def json_safe(x: Any) -> Any:
+    """``x`` with NaN / inf floats (a percentile of nothing) as ``None``, for strict JSON; dicts,
+    lists and tuples are walked, tuples become lists."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [json_safe(v) for v in x]
+    return x

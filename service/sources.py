@@ -21,8 +21,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from driver.errors import ConfigError
 from driver.scan import LMS100_RANGE_MAX_M, Scan
+from scanseg.errors import ConfigError
 
 
 @runtime_checkable

@@ -23,7 +23,7 @@ from typing import Any, Literal
 
 import zenoh
 
-from driver.errors import ConfigError, ScansegError
+from scanseg.errors import ConfigError, ScansegError
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client", "router")

@@ -1,7 +1,7 @@
 """``scanseg bench KIND [FILE] [--json]``: benchmarks that print real, measured numbers.
 
-Each kind lives next to the code it measures, in a module with ``add_arguments(parser)`` and
-``run(args) -> int``; this module only dispatches.
+Each kind is a module of the harness (:mod:`harness`, outside the product packages) with
+``add_arguments(parser)`` and ``run(args) -> int``; this module only dispatches.
 """
 
 from __future__ import annotations
@@ -14,12 +14,12 @@ HELP = "benchmarks with real numbers (segment, decode, pipeline, fuzz, soak)"
 
 #: kind -> module that implements it
 KINDS: dict[str, str] = {
-    "decode": "driver.cola.bench",
-    "segment": "segmenter.bench",
-    "pipeline": "service.bench",
-    "fuzz": "driver.cola.fuzz",
-    "soak": "service.soak",
-    "driver": "driver.bench",
+    "decode": "harness.bench.decode",
+    "segment": "harness.bench.segment",
+    "pipeline": "harness.bench.pipeline",
+    "fuzz": "harness.fuzz",
+    "soak": "harness.soak",
+    "driver": "harness.bench.driver",
 }
 
 

@@ -29,7 +29,7 @@ from collections import deque
 from collections.abc import Iterator
 from typing import Any, TextIO
 
-from driver.errors import ConfigError, ScansegError
+from scanseg.errors import ConfigError, ScansegError
 from service import config as config_mod
 from service.zenoh_config import ZenohSettings, open_session
 

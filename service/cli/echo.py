@@ -31,9 +31,8 @@ from typing import Any, TextIO
 import numpy as np
 import zenoh
 
-from driver.errors import ConfigError
+from scanseg.errors import ConfigError
 from service import schema
-from service.bench import _finite
 from service.pipeline import percentiles_ms
 from service.zenoh_config import add_zenoh_arguments, open_session, settings_from_args
 
@@ -104,7 +103,7 @@ def as_json(key: str, msg: schema.Message, age_s: float) -> dict[str, Any]:
             d["intensities"] = {"n": int(msg.intensities.size)}
     d["key"] = key
     d["age_ms"] = age_s * 1e3
-    return _finite(d)
+    return schema.json_safe(d)
 
 
 class Echo:

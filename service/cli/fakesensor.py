@@ -10,8 +10,8 @@ import sys
 import threading
 from typing import Any
 
-from driver.errors import ConfigError
 from fakesensor import faults as faults_mod
+from scanseg.errors import ConfigError
 
 NAME = "fakesensor"
 HELP = "the LMS100 emulator: CoLa-A/B over TCP, synthetic scenes or replays, fault injection"

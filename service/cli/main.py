@@ -15,7 +15,7 @@ import os
 import sys
 from collections.abc import Sequence
 
-from driver.errors import ConfigError, ScansegError
+from scanseg.errors import ConfigError, ScansegError
 
 #: Subcommand modules, in the order ``scanseg --help`` lists them.
 COMMANDS: tuple[str, ...] = (

@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from driver.errors import ConfigError, ScansegError
+from scanseg.errors import ConfigError, ScansegError
 from service import config as config_mod
 from service import logs
 from service.cpu_latency import CpuLatencyRequest

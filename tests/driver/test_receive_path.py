@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from driver.cola import Channel, Dialect, ScanData, answer, encode_telegram, scan_equal
-from driver.cola.bench import synthetic_scan
 from driver.cola.scandata import _hex_array, _scan_a_careful, _scan_a_fast, decode_scan_a
 from driver.errors import DecodeError
 from driver.lms100 import _Converter
+from harness.bench.decode import synthetic_scan
 
 
 def _args_a(scan: ScanData) -> bytes:

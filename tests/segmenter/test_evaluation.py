@@ -10,7 +10,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from driver.errors import SegmenterError
+from segmenter.errors import SegmenterError
 from segmenter.evaluation import (
     MatchRule,
     Tally,
@@ -321,7 +321,7 @@ def test_eval_cli_table_and_usage_errors(capsys):
 
 
 def test_suite_uses_the_same_poses_for_every_configuration():
-    from service.cli.eval import SUITES, make_cases
+    from harness.eval_suite import SUITES, make_cases
 
     cases = list(make_cases(SUITES["quick"], seed=5))
     assert len(cases) == SUITES["quick"].n_scans
@@ -341,7 +341,7 @@ def test_suite_uses_the_same_poses_for_every_configuration():
 def test_run_suite_with_a_local_segmenter():
     """The harness works with any segmenter of the API: here a crude one that fits one line
     through each run of 10 consecutive valid beams."""
-    from service.cli.eval import Suite, run_suite
+    from harness.eval_suite import Suite, run_suite
 
     def factory(method, rng):
         def segment(ranges, angles):
@@ -368,7 +368,7 @@ def test_run_suite_with_a_local_segmenter():
 def test_progress_bar_on_a_terminal_and_in_a_log():
     import io
 
-    from service.cli.eval import Progress
+    from harness.eval_suite import Progress
 
     class Tty(io.StringIO):
         def isatty(self):
@@ -392,7 +392,7 @@ def test_progress_bar_on_a_terminal_and_in_a_log():
 def test_eval_filters_pick_the_same_scans_as_the_whole_suite(capsys):
     import json
 
-    from service.cli.eval import SUITES, Suite, make_cases
+    from harness.eval_suite import SUITES, Suite, make_cases
     from service.cli.main import main
 
     whole = [c for c in make_cases(SUITES["quick"], seed=2) if c.scene == "hall"]

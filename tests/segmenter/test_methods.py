@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from driver.errors import SegmenterError
 from segmenter import METHODS, Line, make_segmenter
+from segmenter.errors import SegmenterError
 
 from .synth import angles, cast
 

@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
+from harness.bench.segment import scene_scans
 from segmenter import make_segmenter
-from segmenter.bench import scene_scans
 from segmenter.methods import HybridSegmenter
 from segmenter.points import Points
 from segmenter.ransac import ransac_groups

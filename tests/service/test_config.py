@@ -8,7 +8,7 @@ import os
 import pytest
 import zenoh
 
-from driver.errors import ConfigError
+from scanseg.errors import ConfigError
 from service import config
 from service.cli.main import build_parser
 from service.zenoh_config import (

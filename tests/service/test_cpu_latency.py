@@ -7,7 +7,7 @@ import struct
 
 import pytest
 
-from driver.errors import ConfigError
+from scanseg.errors import ConfigError
 from service.cpu_latency import DEVICE, MAX_US, CpuLatencyRequest, current_limit_us
 
 WRITABLE = os.access(DEVICE, os.W_OK)

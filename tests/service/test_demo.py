@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from driver.errors import ConfigError
+from scanseg.errors import ConfigError
 from service import schema, view
 from service.cli.demo import LogTap, scan_config
 

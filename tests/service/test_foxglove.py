@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 from websockets.sync.client import connect
 
-from driver.errors import ConfigError
 from driver.scan import Scan
+from scanseg.errors import ConfigError
 from segmenter.line import Line
 from service.foxglove import SUBPROTOCOL, FoxgloveOutput, McapRecorder, record_mcap
 from service.output import Output

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from driver.errors import ConfigError
 from driver.scan import Scan
+from scanseg.errors import ConfigError
 from service.foxglove import FoxgloveOutput
 from service.output import Output, open_outputs
 from service.ros2 import Ros2Output

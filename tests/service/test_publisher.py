@@ -8,7 +8,7 @@ import msgpack
 import pytest
 import zenoh
 
-from driver.errors import ConfigError
+from scanseg.errors import ConfigError
 from service.publisher import ConfigStore, SensorPublisher
 
 from .conftest import Collector, wait_matching

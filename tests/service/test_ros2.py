@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from driver.errors import ConfigError, ScansegError
 from driver.scan import Scan
+from scanseg.errors import ConfigError, ScansegError
 from segmenter.line import Line
 from service.ros2 import Ros2Config, Ros2Encoder, Ros2Output, resolve_topic, split_stamp
 

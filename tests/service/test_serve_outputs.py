@@ -9,7 +9,7 @@ import socket
 import pytest
 import zenoh
 
-from driver.errors import ConfigError
+from scanseg.errors import ConfigError
 from service import config
 
 from .conftest import Collector

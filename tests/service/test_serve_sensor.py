@@ -11,8 +11,8 @@ import pytest
 
 from fakesensor.server import FakeSensor
 from service import schema
+from tests.service.conftest import free_port
 
-from .conftest import free_port
 from .test_serve import start_serve, watch
 
 FAST = {"warmup": 0.05, "spinup": 0.05, "respin": 0.05, "first_scan_delay": 0.02}

@@ -30,7 +30,6 @@ import math
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -42,8 +41,9 @@ from typing import IO, Any
 
 import numpy as np
 
-from driver.errors import ConfigError, ScansegError
+from scanseg.errors import ConfigError, ScansegError
 from service import schema
+from service.cli.demo import free_port
 from service.cpu_latency import current_limit_us
 
 #: the daemon's sensor name (keys under scanseg/bench)
@@ -251,12 +251,6 @@ def rss_growth_mb_per_h(samples: list[int], period_s: float = 1.0) -> float | No
 # --- processes --------------------------------------------------------------------------------
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _scanseg(argv: list[str], stdout: Any, stderr: IO[bytes]) -> subprocess.Popen[bytes]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("SCANSEG_")}
     return subprocess.Popen(
@@ -353,7 +347,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         if url is None:
             fake, port = _start_fakesensor(args.frequency, args.resolution, args.dialect, fake_err)
             url = f"tcp://127.0.0.1:{port}"
-        ep = f"tcp/127.0.0.1:{_free_port()}"
+        ep = f"tcp/127.0.0.1:{free_port()}"
         argv = ["serve", "--sensor", url, "--listen", ep, "--step", f"{args.step:g}"]
         argv += ["--method", args.method, "--name", NAME]
         if args.cpu_latency_us is not None:
@@ -523,18 +517,7 @@ def run(args: argparse.Namespace) -> int:
     make_segment(args.method)  # a bad method is a usage error here, not a dead daemon
     r = measure(args)
     if args.json:
-        print(json.dumps(_finite(r), allow_nan=False))
+        print(json.dumps(schema.json_safe(r), allow_nan=False))
     else:
         print(table(r))
     return 0
-
-
-def _finite(x: Any) -> Any:
-    """NaN / inf (e.g. a percentile of nothing) become ``null`` in the JSON."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_finite(v) for v in x]
-    return x

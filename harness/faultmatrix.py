@@ -21,9 +21,9 @@ the lines messages. Over ``duration`` seconds after the first lines:
   configuring, waiting_ready; ``opening`` while ``open()`` runs its start-up) sampled every 5 ms,
   as (state, seconds) runs in order.
 
-``scanseg bench soak --faults`` prints the matrix with the states (service/soak.py).
+``scanseg bench soak --faults`` prints the matrix with the states (harness/soak.py).
 
-``python -m service.faultmatrix [--duration S] [--only NAME] [--json]`` prints the table.
+``python -m harness.faultmatrix [--duration S] [--only NAME] [--json]`` prints the table.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from dataclasses import asdict, dataclass
 import msgpack
 import zenoh
 
-from service.bench import _free_port
+from service.cli.demo import free_port
 from service.config import SensorSettings
 from service.zenoh_config import ZenohSettings, open_session
 
@@ -181,7 +181,7 @@ def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) ->
     fs = FakeSensor(faults=[spec] if spec else [], dialect=dialect, **FAST)  # type: ignore[arg-type]
     fs.start()
     time.sleep(0.1)  # past the (short) warm-up, so every row starts from a ready device
-    ep = f"tcp/127.0.0.1:{_free_port()}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     daemon = open_session(ZenohSettings(listen=(ep,)), "serve")
     client = open_session(ZenohSettings(connect=(ep,)), "echo")
     arrivals: list[float] = []
@@ -296,7 +296,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m service.faultmatrix", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m harness.faultmatrix", description=__doc__)
     add_arguments(parser)
     logging.basicConfig(level=logging.ERROR)
     return run(parser.parse_args(argv))

@@ -9,7 +9,7 @@ import json
 from pathlib import Path
 
 from driver.cola import ColaConnection, Dialect, Role, answer, encode_telegram, scan_equal
-from driver.cola.bench import bench, synthetic_scan
+from harness.bench.decode import bench, synthetic_scan
 from service.cli.main import main
 
 DATA = Path(__file__).resolve().parents[1] / "data"

@@ -16,7 +16,7 @@ less than ``--rss-tolerance-mb`` (default 8) after the first interval. Issue 5's
 as a benchmark, 60 s in CI (``tests/service/test_soak.py``, marked slow; 15 s in the suite).
 
 ``scanseg bench soak --faults [--fault-duration S] [--only NAME] [--json]`` prints the fault
-matrix instead: one row per fake-sensor fault of :data:`service.faultmatrix.FAULTS` (the serve
+matrix instead: one row per fake-sensor fault of :data:`harness.faultmatrix.FAULTS` (the serve
 pipeline in this process, the fake sensor on loopback TCP, a zenoh subscriber): what the daemon
 did (the driver's states over the window, in order, with seconds; the start-up for faults at
 start-up), reconnects and corrupt-telegram counters, and the scans lost against the scans the
@@ -39,8 +39,10 @@ from typing import IO, Any
 
 import numpy as np
 
-from driver.errors import ConfigError, ScansegError
-from service import bench, schema
+from harness.bench import pipeline as bench
+from scanseg.errors import ConfigError, ScansegError
+from service import schema
+from service.cli.demo import free_port
 
 NAME = "soak"
 
@@ -106,7 +108,7 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
         if m is None:
             bench._stop(fake)
             raise ScansegError(f"scanseg fakesensor did not start: {_tail(fake_err)}")
-        ep = f"tcp/127.0.0.1:{bench._free_port()}"
+        ep = f"tcp/127.0.0.1:{free_port()}"
         serve = bench._scanseg(
             ["serve", "--sensor", f"tcp://127.0.0.1:{m.group(1)}", "--listen", ep,
              "--name", NAME, "--step", f"{args.step:g}", "--frequency", f"{args.frequency:g}",
@@ -244,8 +246,8 @@ def loss_bounded(r: Any, edge: int = 3) -> bool:
 
 
 def fault_matrix(names: list[str], duration: float, out: IO[str] = sys.stdout) -> list[Any]:
-    """Run and print the fault matrix (one :class:`~service.faultmatrix.FaultResult` per fault)."""
-    from service import faultmatrix
+    """Run and print the fault matrix (one :class:`~harness.faultmatrix.FaultResult` per fault)."""
+    from harness import faultmatrix
 
     rows = []
     print(
@@ -290,7 +292,7 @@ def run(args: argparse.Namespace) -> int:
 
         logging.getLogger().setLevel(logging.ERROR)
 
-        from service import faultmatrix
+        from harness import faultmatrix
 
         names = args.only or list(faultmatrix.FAULTS)
         unknown = [n for n in names if n not in faultmatrix.FAULTS]

@@ -22,11 +22,10 @@ import msgpack
 import pytest
 import zenoh
 
-from service.faultmatrix import FAULTS, FaultResult, counter_loss, run_fault
-from service.soak import fault_matrix, loss_bounded
+from harness.faultmatrix import FAULTS, FaultResult, counter_loss, run_fault
+from harness.soak import fault_matrix, loss_bounded
 from service.zenoh_config import ZenohSettings, open_session
-
-from .conftest import free_port
+from tests.service.conftest import free_port
 
 
 def check_common(r: FaultResult) -> None:

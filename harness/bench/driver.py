@@ -127,7 +127,7 @@ def _fakesensor_process(args: argparse.Namespace, stack: ExitStack) -> str:
     import re
     import subprocess
 
-    from driver.errors import ScansegError
+    from scanseg.errors import ScansegError
 
     argv = [sys.executable, "-m", "service.cli.main", "fakesensor", "--port", "0"]
     argv += ["--dialect", args.dialect, "--frequency", f"{args.frequency:g}"]

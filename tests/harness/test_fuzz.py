@@ -1,6 +1,6 @@
 """Codec fuzzing (issue 5): mutated real captures, hypothesis streams and telegrams, mutated
 pcapng files. Only typed issues, bounded work and memory, and every good frame after the damage
-is decoded (the oracle is driver.cola.fuzz.check_case; ``scanseg bench fuzz`` is the long run)."""
+is decoded (the oracle is harness.fuzz.check_case; ``scanseg bench fuzz`` is the long run)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 
 from driver.captures import read_capture
 from driver.cola import ProtocolIssue, Telegram, frame_a, frame_b
-from driver.cola.fuzz import (
+from driver.errors import CaptureError, RemoteProtocolError
+from harness.fuzz import (
     MAX_BUFFER,
     MUTATORS,
     Case,
@@ -28,7 +29,6 @@ from driver.cola.fuzz import (
     make_case,
     mutate,
 )
-from driver.errors import CaptureError, RemoteProtocolError
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 CORPUS = load_corpus(DATA)

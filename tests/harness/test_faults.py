@@ -1,11 +1,11 @@
 """The serve pipeline survives the fake sensor's faults, reconnects, says so in its status and
-loses only the scans of the outage (see service.faultmatrix; the full matrix is marked slow)."""
+loses only the scans of the outage (see harness.faultmatrix; the full matrix is marked slow)."""
 
 from __future__ import annotations
 
 import pytest
 
-from service.faultmatrix import FAULTS, run_fault
+from harness.faultmatrix import FAULTS, run_fault
 
 QUICK = {"disconnect": 2.5, "garbage": 2.0, "stall-3s": 2.5, "restart": 3.5}
 

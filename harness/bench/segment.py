@@ -23,9 +23,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from driver.errors import ConfigError
-
-from . import METHODS, make_segmenter
+from scanseg.errors import ConfigError
+from segmenter import METHODS, make_segmenter
 
 #: Beam counts of the scene benchmark, and their steps (deg).
 SCENE_STEPS: tuple[tuple[int, float], ...] = ((271, 1.0), (541, 0.5), (1081, 0.25))

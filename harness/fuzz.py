@@ -11,7 +11,7 @@ mutator, followed by a trailer of good frames of the same dialect, fed in random
 ``header`` (stray ``02 02 02 02`` + LEN), ``garbage`` (bytes between frames), ``random``,
 ``overflow`` (more than a frame's worth without an end, so the buffer bound is hit).
 
-The oracle (:func:`check_case`), shared with ``tests/driver/test_cola_fuzz.py``:
+The oracle (:func:`check_case`), shared with ``tests/harness/test_fuzz.py``:
 
 - every event is a :class:`Telegram` or a :class:`ProtocolIssue` whose error is a
   :class:`~driver.errors.RemoteProtocolError`; anything raised is a finding (``crash``);
@@ -55,7 +55,7 @@ from driver.cola.telegram import Dialect, Role, Telegram
 from driver.errors import CaptureError, DecodeError, RemoteProtocolError
 
 #: default corpus: the real captures of the test suite
-DATA_DIR = Path(__file__).resolve().parents[2] / "tests" / "data"
+DATA_DIR = Path(__file__).resolve().parents[1] / "tests" / "data"
 #: the smallest receive buffer ColaConnection allows: the bound is hit often
 MAX_BUFFER = MAX_FRAME + 16
 #: a case that takes longer than this is a hang (s)
@@ -575,7 +575,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from driver.errors import ConfigError
+    from scanseg.errors import ConfigError
 
     if args.cases <= 0:
         raise ConfigError("--cases must be positive")

@@ -8,7 +8,7 @@ import math
 import subprocess
 import sys
 
-from service.bench import Received, loss, rss_growth_mb_per_h
+from harness.bench.pipeline import Received, loss, rss_growth_mb_per_h
 
 
 def test_bench_pipeline_json_over_the_fake_sensor():
