@@ -32,6 +32,7 @@ from typing import Protocol
 import numpy as np
 
 from .corners import settle_corners
+from .draws import new_state
 from .errors import SegmenterError
 from .extend import extend_lines
 from .fit import Fit, label_moments, moments
@@ -52,13 +53,15 @@ class Segmenter(Protocol):
 
 
 class _Base:
-    """Shared state: parameters, random generator, per-geometry trig cache."""
+    """Shared state: parameters, random generator and draw stream, per-geometry trig cache."""
 
     method = ""
 
     def __init__(self, params: Params, rng: np.random.Generator) -> None:
         self.params = params
         self.rng = rng
+        # the hybrid's RANSAC stream (the same draws compiled or not), seeded from the generator
+        self._draws = new_state(int(rng.integers(1 << 63)))
         self._cache = GeometryCache()
         self._lam = math.radians(params.gap_lambda_deg)
         self._scaled: dict[float, tuple[int, int]] = {}
@@ -348,7 +351,7 @@ class HybridSegmenter(_Base):
             n_min=n_min,
             trials=ransac_trials(p.s, p.e),
             rounds=p.max_rounds,
-            rng=self.rng,
+            state=self._draws,
         )
         return eps, inliers, line_of
 

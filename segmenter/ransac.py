@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .draws import uniforms
 from .fit import Fit, label_moments, moments
 
 
@@ -32,13 +33,14 @@ def ransac_groups(
     n_min: int,
     trials: int,
     rounds: int,
-    rng: np.random.Generator,
+    state: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Lines found by RANSAC inside each group of points.
 
     ``idx`` ``(T,)`` are point indices grouped by ``label`` ``(T,)`` (sorted, ``0..G-1``, every
     group non-empty); group ``g`` is ``idx[offset[g] : offset[g] + counts[g]]`` (``offset``,
-    ``counts`` ``(G,)`` int). ``eps`` ``(P,)`` is the inlier distance per point (m).
+    ``counts`` ``(G,)`` int). ``eps`` ``(P,)`` is the inlier distance per point (m). The pairs
+    come from the stream ``state`` (:func:`~segmenter.draws.uniforms`), which advances.
     Returns ``(inliers, line_of)``: the inlier point indices of all lines, and for each the line
     number (lines numbered in order of discovery; inliers grouped by round, not by line). With
     ``idx`` ascending and a single round (the usual case), inliers are ascending and the lines
@@ -57,7 +59,7 @@ def ransac_groups(
         g = counts.shape[0]
         if g == 0:
             break
-        u = rng.random((2, trials, g))
+        u = uniforms(state, 2 * trials * g).reshape(2, trials, g)
         span = np.empty((2, 1, g))
         span[0, 0] = counts
         np.subtract(counts, 1, out=span[1, 0])

@@ -13,6 +13,7 @@ import pytest
 
 from harness.bench.segment import scene_scans
 from segmenter import make_segmenter
+from segmenter.draws import new_state
 from segmenter.methods import HybridSegmenter
 from segmenter.points import Points
 from segmenter.ransac import ransac_groups
@@ -67,9 +68,8 @@ def test_ransac_groups_finds_exact_lines_and_skips_small_groups() -> None:
     counts = np.array([10, 3, 10])
     offset = np.array([0, 10, 13])
     eps = np.full(23, 1e-6)
-    rng = np.random.default_rng(0)
     inliers, line_of = ransac_groups(
-        x, y, eps, idx, label, offset, counts, n_min=5, trials=4, rounds=3, rng=rng
+        x, y, eps, idx, label, offset, counts, n_min=5, trials=4, rounds=3, state=new_state(0)
     )
     assert inliers.tolist() == list(range(10)) + list(range(13, 23))
     assert line_of.tolist() == [0] * 10 + [1] * 10
