@@ -1,4 +1,4 @@
-"""Line segmentation of 2-D laser scans (pure numpy, no I/O).
+"""Line segmentation of 2-D laser scans (numpy and one compiled per-scan kernel, no I/O).
 
 ``make_segmenter(method)(ranges, angles) -> list[Line]``; methods: the hybrid split + RANSAC of
 the paper made robust (``"hybrid"``, the default) and the baselines ``"split"``, ``"split-merge"``

@@ -3,90 +3,97 @@
 Far along a wall seen at grazing incidence the beams hit metres apart, so those points fall out
 of every run (they are isolated). Each line is grown, in beam order, over the consecutive valid
 points right after its last inlier (and right before its first) that lie within ``eps`` of it;
-the first point off the line (an occluder, a spurious return) stops the growth.
+the first point off the line (an occluder, a spurious return) stops the growth. (Compiled
+kernel piece.)
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from .fit import Fit
-from .points import Points
+from .fit import add_point
 
 
+@njit(cache=True, nogil=True)
+def _reach(
+    x: np.ndarray,
+    y: np.ndarray,
+    r: np.ndarray,
+    fit: np.ndarray,
+    j: int,
+    p: int,
+    stop: int,
+    step: int,
+    eps: float,
+    eps_per_m: float,
+) -> int:
+    """How many consecutive points from ``p`` on (by ``step``, before ``stop``) continue line
+    ``j`` of ``fit`` ``(L, 3)``."""
+    c, s, rho = fit[j, 0], fit[j, 1], fit[j, 2]
+    t = 0
+    while p != stop and abs(x[p] * c + y[p] * s - rho) < eps + eps_per_m * r[p]:
+        p += step
+        t += 1
+    return t
+
+
+@njit(cache=True, nogil=True)
 def extend_lines(
-    pts: Points,
+    x: np.ndarray,
+    y: np.ndarray,
+    r: np.ndarray,
     m: np.ndarray,
     first: np.ndarray,
     last: np.ndarray,
-    fit: Fit,
+    fit: np.ndarray,
     eps: float,
     eps_per_m: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-    """Grow lines over the valid points that continue them.
+    """Grow lines over the valid points ``x``, ``y``, ``r`` ``(A,)`` that continue them.
 
-    ``m`` ``(6, L)`` moments of lines sorted by ``first``; ``first`` / ``last`` ``(L,)`` indices of
-    their first / last inlier in the *all* valid points of ``pts`` (``pts.all_*``); ``fit`` their
-    fits. Returns the new ``(m, first, last)`` (same indexing) and whether anything grew.
+    ``m`` ``(L, 6)`` moments of lines sorted by ``first``; ``first`` / ``last`` ``(L,)`` indices
+    of their first / last inlier among the valid points; ``fit`` ``(L, 3)`` their ``(cos, sin,
+    rho)``. A point that continues two lines goes to the nearer one (the first, in the order
+    direction (forward, backward), steps from the end, line, of equally near ones). Returns the
+    new ``(m, first, last)`` and whether anything grew.
     """
-    n_lines = m.shape[1]
-    n = pts.all_x.shape[0]
+    n_lines = m.shape[0]
+    n = x.shape[0]
     if n_lines == 0 or n == 0:
         return m, first, last, False
-    xi, yi, ri = pts.all_x.item, pts.all_y.item, pts.all_r.item  # a few points per line
-    cl, sl, rl = fit.cos.tolist(), fit.sin.tolist(), fit.rho.tolist()
-    fl, ll = first.tolist(), last.tolist()
     # forward from each line's last inlier up to the next line's first, backward likewise
-    grown: list[tuple[int, int, int, int, float, float, float]] = []
-    for j in range(n_lines):  # (direction, step, line, point, dist, x, y)
-        c, s_, rho = cl[j], sl[j], rl[j]
-        stop = fl[j + 1] if j + 1 < n_lines else n
-        p = ll[j] + 1
-        t = 0
-        while p < stop:
-            px, py = xi(p), yi(p)
-            d = abs(px * c + py * s_ - rho)
-            if not d < eps + eps_per_m * ri(p):
-                break
-            grown.append((0, t, j, p, d, px, py))
-            p += 1
-            t += 1
-        stop = ll[j - 1] if j > 0 else -1
-        p = fl[j] - 1
-        t = 0
-        while p > stop:
-            px, py = xi(p), yi(p)
-            d = abs(px * c + py * s_ - rho)
-            if not d < eps + eps_per_m * ri(p):
-                break
-            grown.append((1, t, j, p, d, px, py))
-            p -= 1
-            t += 1
-    if not grown:
+    grow = np.zeros((2, n_lines), dtype=np.intp)
+    for j in range(n_lines):
+        stop = first[j + 1] if j + 1 < n_lines else n
+        grow[0, j] = _reach(x, y, r, fit, j, last[j] + 1, stop, 1, eps, eps_per_m)
+        stop = last[j - 1] if j > 0 else -1
+        grow[1, j] = _reach(x, y, r, fit, j, first[j] - 1, stop, -1, eps, eps_per_m)
+    longest = grow.max()
+    if longest == 0:
         return m, first, last, False
-    # summed in the order direction, steps from the end, line; (direction, step, line) is unique
-    grown.sort()
-    # a point continuing two lines goes to the nearer one (the first of equally near ones)
-    best: dict[int, tuple[float, int]] = {}
-    for k, g in enumerate(grown):
-        b = best.get(g[3])
-        if b is None or g[4] < b[0]:
-            best[g[3]] = (g[4], k)
-    # the grown points' moments, each line's summed in that order from zero (as np.bincount)
-    delta = [[0.0] * n_lines for _ in range(6)]
-    d0, d1, d2, d3, d4, d5 = delta
-    for k, (_, _, j, p, _, px, py) in enumerate(grown):
-        if best[p][1] != k:
-            continue
-        d0[j] += 1.0
-        d1[j] += px
-        d2[j] += py
-        d3[j] += px * px
-        d4[j] += px * py
-        d5[j] += py * py
-        if p > ll[j]:
-            ll[j] = p
-        elif p < fl[j]:
-            fl[j] = p
-    m = m + np.array(delta)
-    return m, np.array(fl, dtype=np.intp), np.array(ll, dtype=np.intp), True
+    # two walks over the grown points in that order: the nearest distance per point, then
+    # each point to the first line at that distance; summed per line from zero (delta)
+    best = np.full(n, np.inf)
+    taken = np.zeros(n, dtype=np.bool_)
+    delta = np.zeros((n_lines, 6))
+    fl = first.copy()
+    ll = last.copy()
+    for claim in (False, True):
+        for d in range(2):
+            for t in range(longest):
+                for j in range(n_lines):
+                    if t >= grow[d, j]:
+                        continue
+                    p = last[j] + 1 + t if d == 0 else first[j] - 1 - t
+                    dist = abs(x[p] * fit[j, 0] + y[p] * fit[j, 1] - fit[j, 2])
+                    if not claim:
+                        best[p] = min(best[p], dist)
+                    elif dist == best[p] and not taken[p]:
+                        taken[p] = True
+                        add_point(delta[j], x[p], y[p], 1.0)
+                        if p > ll[j]:
+                            ll[j] = p
+                        elif p < fl[j]:
+                            fl[j] = p
+    return m + delta, fl, ll, True

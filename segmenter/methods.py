@@ -3,8 +3,8 @@
 All share one API: ``segmenter(ranges, angles) -> list[Line]`` with ``ranges`` ``(N,)`` m (NaN =
 no echo) and ``angles`` ``(N,)`` rad in the sensor frame.
 
-The hybrid, step by step (every step vectorised over the whole scan; parameters in
-:class:`~segmenter.params.Params`):
+The hybrid, step by step (one compiled call per scan, :func:`~segmenter.kernel.hybrid_scan`;
+parameters in :class:`~segmenter.params.Params`):
 
 1. valid beams to points; runs of consecutive valid beams, cut where the gap exceeds the
    adaptive breakpoint distance (grows with range and beam spacing, ``gap_lambda_deg``);
@@ -31,19 +31,28 @@ from typing import Protocol
 
 import numpy as np
 
-from .corners import settle_corners
 from .draws import new_state
 from .errors import SegmenterError
-from .extend import extend_lines
-from .fit import Fit, label_moments, moments
+from .kernel import (
+    P_MERGE_GAP_BEAMS,
+    P_N_MIN,
+    hybrid_scan,
+    line_rows,
+    lines_of_inliers,
+    param_array,
+    split_scan,
+)
 from .line import Line, make_line
-from .merge import merge_adjacent
 from .params import Params, ransac_trials, scaled_count
-from .points import GeometryCache, Points, breaks, prepare, trim_run_ends
-from .ransac import ransac_groups, sequential_ransac
-from .split import concat_ranges, split
+from .points import GeometryCache, Points, breaks, check_input, prepare
+from .ransac import sequential_ransac
 
 METHODS: tuple[str, ...] = ("hybrid", "split", "split-merge", "ransac")
+
+#: What a kernel call takes: ``(ranges, theta, cos, sin, num, den, last_gap, prm)``.
+KernelArgs = tuple[
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray
+]
 
 
 class Segmenter(Protocol):
@@ -64,12 +73,42 @@ class _Base:
         self._draws = new_state(int(rng.integers(1 << 63)))
         self._cache = GeometryCache()
         self._lam = math.radians(params.gap_lambda_deg)
-        self._scaled: dict[float, tuple[int, int]] = {}
+        self._prm: dict[float, np.ndarray] = {}
 
     def __repr__(self) -> str:
         return f"make_segmenter({self.method!r}, params={self.params!r})"
 
-    # --- steps ---------------------------------------------------------------------------
+    def _param_array(self, step: float) -> np.ndarray:
+        """The kernel's parameters for the beam step ``step`` (rad; counts scaled), cached."""
+        got = self._prm.get(step)
+        if got is None:
+            p = self.params
+            got = param_array(
+                p,
+                scaled_count(p.n_min, step, p.n_min_floor),
+                scaled_count(p.merge_gap_beams, step, 1),
+                ransac_trials(p.s, p.e),
+            )
+            self._prm[step] = got
+        return got
+
+    def _kernel_args(self, ranges: np.ndarray, angles: np.ndarray) -> KernelArgs:
+        """The scan checked, with its geometry's constants, as the kernels take them."""
+        r, a = check_input(ranges, angles)
+        cache = self._cache
+        theta = cache.update(a)
+        num, den, last_gap = cache.tables(self._lam)
+        return (
+            r.astype(np.float64, copy=False),
+            theta,
+            cache.cos,
+            cache.sin,
+            num,
+            den,
+            last_gap,
+            self._param_array(cache.step),
+        )
+
     def _points(self, ranges: np.ndarray, angles: np.ndarray, isolated: int) -> Points:
         p = self.params
         return prepare(
@@ -83,238 +122,14 @@ class _Base:
             isolated_max=isolated,
         )
 
-    def _counts(self, step: float) -> tuple[int, int]:
-        """``(n_min, merge_gap_beams)`` scaled to the beam step ``step`` (rad), cached."""
-        got = self._scaled.get(step)
-        if got is None:
-            p = self.params
-            got = (
-                scaled_count(p.n_min, step, p.n_min_floor),
-                scaled_count(p.merge_gap_beams, step, 1),
-            )
-            self._scaled[step] = got
-        return got
 
-    def _n_min(self, pts: Points) -> int:
-        return self._counts(pts.step)[0]
-
-    def _merge(
-        self, pts: Points, m: np.ndarray, first: np.ndarray, last: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        p = self.params
-        return merge_adjacent(
-            m,
-            first,
-            last,
-            pts,
-            chi2=p.merge_chi2,
-            gap_beams=self._counts(pts.step)[1],
-            gap=p.merge_gap,
-            lam=self._lam,
-            sigma_min=p.sigma_min,
-            rms=p.merge_rms,
-        )
-
-    def _lines(
-        self,
-        pts: Points,
-        m: np.ndarray,
-        first: np.ndarray,
-        last: np.ndarray,
-        fit: Fit | None = None,
-        grown: bool = False,
-    ) -> list[Line]:
-        """Line objects from moments ``(6, L)`` and first/last inlier point indices ``(L,)``.
-
-        ``first`` / ``last`` index the points of ``pts`` or, with ``grown``, all its valid points
-        (``pts.all_*``).
-        """
-        if m.shape[1] == 0:
-            return []
-        if fit is None:
-            fit = Fit(m)
-        if not grown:
-            first, last = pts.pos[first], pts.pos[last]
-        cov = fit.covariance(self.params.sigma_min)
-        # the few lines one by one in Python floats (numpy calls cost more than the arithmetic);
-        # the end points' data read point by point, only for the lines that need it
-        fl, ll = first.tolist(), last.tolist()
-        ax, ay, ar, ath, ab = (
-            pts.all_x.item,
-            pts.all_y.item,
-            pts.all_r.item,
-            pts.all_theta.item,
-            pts.all_beam.item,
-        )
-        n_min = self._n_min(pts)
-        max_rms = self.params.max_rms
-        min_length = self.params.min_length
-        pi, two_pi, isfinite, hypot = math.pi, 2.0 * math.pi, math.isfinite, math.hypot
-        out: list[Line] = []
-        rows = zip(
-            fit.cos.tolist(),
-            fit.sin.tolist(),
-            fit.rho.tolist(),
-            fit.alpha.tolist(),
-            fit.rms.tolist(),
-            m[0].tolist(),
-            strict=True,
-        )
-        for i, (c, s, rho, alpha, rms, n) in enumerate(rows):
-            if not (isfinite(rho) and n >= n_min):
-                continue
-            if max_rms > 0.0 and not rms <= max_rms:
-                continue
-            f, l_ = fl[i], ll[i]
-            xf, yf, xl, yl = ax(f), ay(f), ax(l_), ay(l_)
-            df = xf * c + yf * s - rho
-            dl = xl * c + yl * s - rho
-            sx, sy = xf - df * c, yf - df * s
-            ex, ey = xl - dl * c, yl - dl * s
-            # a line crossing beams that span dth at range >= r is at least ~ r * dth long; a
-            # shorter one is a radial smear of noisy points (near-field clutter), not a surface
-            length = hypot(ex - sx, ey - sy)
-            span = abs(ath(l_) - ath(f))
-            if not length >= 0.5 * min(ar(f), ar(l_)) * span:
-                continue
-            if min_length > 0.0 and not length >= min_length:
-                continue
-            if alpha <= -pi:
-                alpha += two_pi
-            out.append(
-                make_line((sx, sy), (ex, ey), rho, alpha, cov[i], int(n), rms, ab(f), ab(l_))
-            )
-        return out
-
-    def _from_inliers(
-        self,
-        pts: Points,
-        inliers: np.ndarray,
-        line_of: np.ndarray,
-        eps: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Moments ``(6, L)`` and first / last inlier point of lines given by their inliers.
-
-        ``inliers`` ``(T,)`` point indices and ``line_of`` ``(T,)`` their line numbers (any
-        order). Lines come out in beam order. With ``eps`` ``(P,)``, corners are settled first
-        (:func:`~segmenter.corners.settle_corners`) and a point that is an inlier of two lines (a
-        split vertex) stays only in the nearer one.
-        """
-        if inliers.shape[0] == 0:
-            e = np.empty(0, dtype=np.intp)
-            return np.empty((6, 0)), e, e
-        x, y = pts.x, pts.y
-        # the usual case (one RANSAC round): inliers ascending and lines numbered 0, 1, ... in
-        # beam order, so each line's inliers are one block, its first / last inlier the ends
-        ordered = not np.count_nonzero(inliers[1:] < inliers[:-1])
-        b = _blocks(line_of) if ordered else None
-        n_lines = int(line_of[-1]) + 1
-        if b is not None and b.shape[0] == n_lines + 1 and not line_of[0]:
-            m = label_moments(x, y, inliers, line_of, n_lines, ends=False)[0]
-            first, last = inliers[b[:-1]], inliers[b[1:] - 1]
-        else:
-            n_lines = int(line_of.max()) + 1
-            # lines renumbered in beam order (by first inlier) before their moments are summed:
-            # per line the same points in the same order, so the same sums
-            first = np.empty(n_lines, dtype=np.intp)
-            first.fill(x.shape[0])
-            np.minimum.at(first, line_of, inliers)
-            order = first.argsort(kind="stable")
-            rank = np.empty_like(order)
-            rank[order] = np.arange(n_lines)
-            line_of = rank[line_of]
-            m, first, last = label_moments(x, y, inliers, line_of, n_lines)
-        if eps is None:
-            return m, first, last
-        fit = Fit(m)
-        idx, line_of = settle_corners(
-            pts,
-            inliers,
-            line_of,
-            fit,
-            first,
-            last,
-            eps,
-            reach=self.params.corner_reach,
-        )
-        # a point in two lines (a split vertex): keep it in the nearer one
-        keep = _nearer_copy(idx, line_of, fit, x, y, ordered)
-        if keep is not None:
-            idx, line_of = idx[keep], line_of[keep]
-        # still in blocks when the corners moved points only to the neighbour's side
-        b = _blocks(line_of) if ordered else None
-        if b is None:
-            m, first, last = label_moments(x, y, idx, line_of, n_lines)
-            alive = m[0] > 0
-            if np.count_nonzero(alive) != alive.shape[0]:
-                m, first, last = m[:, alive], first[alive], last[alive]
-            return m, first, last
-        m = label_moments(x, y, idx, line_of, n_lines, ends=False)[0]
-        alive = m[0] > 0
-        if np.count_nonzero(alive) != alive.shape[0]:
-            m = m[:, alive]  # the blocks are the lines left, in order
-        return m, idx[b[:-1]], idx[b[1:] - 1]
-
-    def _split(
-        self, pts: Points, thr: np.ndarray, rs: np.ndarray, re: np.ndarray, robust: bool
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Split the runs ``[rs, re)`` with split distances ``thr`` ``(P,)`` m."""
-        long = (re - rs) >= self._n_min(pts)
-        return split(pts.x, pts.y, thr, rs[long], re[long], robust=robust)
-
-
-def _blocks(label: np.ndarray) -> np.ndarray | None:
-    """Bounds ``(B + 1,)`` of the ``B`` blocks of equal values of ``label`` ``(T,)``: block ``k``
-    is ``[b[k], b[k + 1])``; None when ``label`` is empty or decreases somewhere."""
-    if label.shape[0] == 0:
-        return None
-    d = label[1:] - label[:-1]
-    if np.count_nonzero(d < 0):
-        return None
-    cut = d.nonzero()[0]
-    b = np.empty(cut.shape[0] + 2, dtype=np.intp)
-    b[0] = 0
-    np.add(cut, 1, out=b[1:-1])
-    b[-1] = label.shape[0]
-    return b
-
-
-def _nearer_copy(
-    idx: np.ndarray, line_of: np.ndarray, fit: Fit, x: np.ndarray, y: np.ndarray, ordered: bool
-) -> np.ndarray | None:
-    """Keep mask ``(T,)`` that leaves each point of ``idx`` ``(T,)`` only in the line (of
-    ``line_of``, fitted by ``fit``) it is nearest to (the first copy on a tie); None when every
-    point is in one line. ``ordered``: ``idx`` is ascending, so a point's copies are neighbours.
-    """
-    if ordered:
-        same = (idx[1:] - idx[:-1]) < 1
-        n_same = np.count_nonzero(same)
-        if not n_same:
-            return None
-        if n_same == 1 or not np.count_nonzero(same[1:] & same[:-1]):  # only pairs
-            k = same.nonzero()[0]
-            both = np.concatenate((k, k + 1))
-            bi = idx[both]
-            dist = fit.distance(line_of[both], x[bi], y[bi])
-            keep = np.empty(idx.shape[0], dtype=bool)
-            keep.fill(True)
-            keep[(k + 1) - (dist[n_same:] < dist[:n_same])] = False
-            return keep
-    count = np.bincount(idx, minlength=x.shape[0])
-    dup = (count[idx] > 1).nonzero()[0]
-    if not dup.shape[0]:
-        return None
-    di = idx[dup]
-    dist = fit.distance(line_of[dup], x[di], y[di])
-    o = np.lexsort((dist, di))
-    worse = np.empty(o.shape[0], dtype=bool)
-    worse.fill(True)
-    worse[0] = False
-    worse[1:] = di[o][1:] == di[o][:-1]
-    keep = np.empty(idx.shape[0], dtype=bool)
-    keep.fill(True)
-    keep[dup[o[worse]]] = False
-    return keep
+def _lines(rows: np.ndarray, cov: np.ndarray) -> list[Line]:
+    """Line objects of the kernel's rows ``(K, len(ROW_FIELDS))`` and covariances
+    ``(K, 2, 2)`` (each line's covariance a view into ``cov``)."""
+    return [
+        make_line((sx, sy), (ex, ey), rho, alpha, cov[i], int(n), rms, int(fb), int(lb))
+        for i, (sx, sy, ex, ey, rho, alpha, rms, n, fb, lb) in enumerate(rows.tolist())
+    ]
 
 
 class HybridSegmenter(_Base):
@@ -322,56 +137,8 @@ class HybridSegmenter(_Base):
 
     method = "hybrid"
 
-    def _ransac(self, pts: Points) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """Steps 2-4: run ends trimmed, robust split, RANSAC in each subset. Returns ``(eps (P,)
-        m, inliers, line_of)`` as :func:`~segmenter.ransac.ransac_groups` gives them, or None
-        when no subset has ``n_min`` points."""
-        p = self.params
-        n_min = self._n_min(pts)
-        thr = p.d_max + p.d_max_per_m * pts.r
-        if p.trim_ends:
-            rs, re = trim_run_ends(pts, thr)
-        else:
-            rs, re = pts.run_start, pts.run_end
-        s, e = self._split(pts, thr, rs, re, robust=True)
-        big = (e - s) >= n_min
-        s, e = s[big], e[big]
-        if s.shape[0] == 0:
-            return None
-        idx, label, ofs = concat_ranges(s, e)
-        eps = p.eps + p.eps_per_m * pts.r
-        inliers, line_of = ransac_groups(
-            pts.x,
-            pts.y,
-            eps,
-            idx,
-            label,
-            ofs,
-            e - s,
-            n_min=n_min,
-            trials=ransac_trials(p.s, p.e),
-            rounds=p.max_rounds,
-            state=self._draws,
-        )
-        return eps, inliers, line_of
-
     def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
-        p = self.params
-        pts = self._points(ranges, angles, p.isolated_max)
-        if pts.x.shape[0] == 0:
-            return []
-        found = self._ransac(pts)
-        if found is None:
-            return []
-        eps, inliers, line_of = found
-        m, first, last = self._from_inliers(pts, inliers, line_of, eps)
-        m, first, last = self._merge(pts, m, first, last)
-        if not p.extend:
-            return self._lines(pts, m, first, last)
-        first, last = pts.pos[first], pts.pos[last]
-        fit = Fit(m)
-        m, first, last, grew = extend_lines(pts, m, first, last, fit, p.eps, p.eps_per_m)
-        return self._lines(pts, m, first, last, None if grew else fit, grown=True)
+        return _lines(*hybrid_scan(*self._kernel_args(ranges, angles), self._draws))
 
 
 class SplitSegmenter(_Base):
@@ -381,22 +148,7 @@ class SplitSegmenter(_Base):
     merge = False
 
     def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
-        pts = self._points(ranges, angles, self.params.isolated_max if self.merge else 0)
-        if pts.x.shape[0] == 0:
-            return []
-        n_min = self._n_min(pts)
-        thr = np.full(pts.r.shape, self.params.d_max)
-        s, e = self._split(pts, thr, pts.run_start, pts.run_end, robust=False)
-        big = (e - s) >= n_min
-        s, e = s[big], e[big]
-        if s.shape[0] == 0:
-            return []
-        idx, _, ofs = concat_ranges(s, e)
-        m = moments(pts.x, pts.y, idx, ofs)
-        first, last = s, e - 1
-        if self.merge:
-            return self._lines(pts, *self._merge(pts, m, first, last))
-        return self._lines(pts, m, first, last)
+        return _lines(*split_scan(*self._kernel_args(ranges, angles), self.merge))
 
 
 class SplitMergeSegmenter(SplitSegmenter):
@@ -415,13 +167,12 @@ class RansacSegmenter(_Base):
     def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
         p = self.params
         pts = self._points(ranges, angles, 0)
-        if pts.x.shape[0] == 0:
-            return []
-        n_min = self._n_min(pts)
-        if pts.x.shape[0] < n_min:
+        prm = self._param_array(pts.step)
+        n_min = int(prm[P_N_MIN])
+        if pts.x.shape[0] < n_min or pts.x.shape[0] == 0:
             return []
         eps = p.eps + p.eps_per_m * pts.r
-        gap_beams = self._counts(pts.step)[1]
+        gap_beams = int(prm[P_MERGE_GAP_BEAMS])
 
         def piece_breaks(c: np.ndarray) -> np.ndarray:
             b = breaks(pts.x[c], pts.y[c], pts.r[c], pts.theta[c], self._lam, p.gap_sigma)
@@ -437,8 +188,21 @@ class RansacSegmenter(_Base):
             window=2 * n_min,
             rng=self.rng,
         )
-        m, first, last = self._from_inliers(pts, inliers, line_of)
-        return self._lines(pts, m, first, last)
+        m, first, last = lines_of_inliers(
+            pts.x, pts.y, pts.r, pts.theta, inliers, line_of, eps, 0.0, False
+        )
+        rows, cov = line_rows(
+            m,
+            pts.pos[first],
+            pts.pos[last],
+            pts.all_x,
+            pts.all_y,
+            pts.all_r,
+            pts.all_theta,
+            pts.all_beam,
+            prm,
+        )
+        return _lines(rows, cov)
 
 
 _CLASSES: dict[str, type[_Base]] = {

@@ -1,9 +1,8 @@
 """From a scan to points: validity, Cartesian coordinates, runs of consecutive valid beams.
 
-Everything is vectorised over the beams. Per geometry (the beam angles, the same every scan) the
-cos/sin of the angles and the sines of the breakpoint rule for every beam pair close enough to
-matter are computed once, so a scan costs a few gathers and a handful of arithmetic ops (on this
-kind of machine the number of distinct numpy operations per scan matters more than the sizes).
+Per geometry (the beam angles, the same every scan) the cos/sin of the angles and the sines of
+the breakpoint rule for every beam pair close enough to matter are computed once with numpy
+(:class:`GeometryCache`); per scan, compiled loops (:func:`scan_points`) make the points and runs.
 """
 
 from __future__ import annotations
@@ -12,10 +11,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .errors import SegmenterError
+from .fit import hypot
 
 _MAX_TABLE = 1 << 20  # entries of one gap-sine table; beyond it the sines are computed per scan
+_NO_TABLE = np.empty(0)
 
 
 class GapTables:
@@ -96,6 +98,14 @@ class GeometryCache:
         self._ref = angles
         return self._angles
 
+    def tables(self, lam: float) -> tuple[np.ndarray, np.ndarray, int]:
+        """``(num, den, last_gap)`` of :meth:`gaps` for the kernel; empty arrays (and 0) when
+        there are no tables."""
+        t = self.gaps(lam)
+        if t is None:
+            return _NO_TABLE, _NO_TABLE, 0
+        return t.num, t.den, t.last_gap
+
     def gaps(self, lam: float) -> GapTables | None:
         """The gap tables for ``lam`` rad (None when the angles are not monotonic, or the tables
         would be too large: then the breakpoint rule is computed from the angles per scan)."""
@@ -155,6 +165,7 @@ def scan_step(angles: np.ndarray) -> float:
     return abs(float(angles[1] - angles[0]))
 
 
+@njit(cache=True, nogil=True)
 def breaks(
     x: np.ndarray, y: np.ndarray, r: np.ndarray, theta: np.ndarray, lam: float, sigma: float
 ) -> np.ndarray:
@@ -163,61 +174,18 @@ def breaks(
     Adaptive breakpoint rule: a gap is allowed up to ``r * sin(dth) / sin(lam - dth) + sigma``,
     the spacing of two beams ``dth`` apart on a wall seen at incidence ``90 deg - lam``.
     """
-    return _gap_breaks(
-        x[:-1], y[:-1], r[:-1], theta[:-1], x[1:], y[1:], r[1:], theta[1:], lam, sigma
-    )
+    n = x.shape[0]
+    out = np.empty(max(n - 1, 0), dtype=np.bool_)
+    for k in range(n - 1):
+        dx = x[k + 1] - x[k]
+        dy = y[k + 1] - y[k]
+        dth = abs(theta[k + 1] - theta[k])
+        thr = min(r[k], r[k + 1]) * math.sin(dth) / math.sin(max(lam - dth, 1e-3)) + sigma
+        out[k] = dx * dx + dy * dy > thr * thr or dth >= lam
+    return out
 
 
-def _gap_breaks(
-    xa: np.ndarray,
-    ya: np.ndarray,
-    ra: np.ndarray,
-    ta: np.ndarray,
-    xb: np.ndarray,
-    yb: np.ndarray,
-    rb: np.ndarray,
-    tb: np.ndarray,
-    lam: float,
-    sigma: float,
-) -> np.ndarray:
-    dx = xb - xa
-    dy = yb - ya
-    dth = np.abs(tb - ta)
-    thr = np.minimum(ra, rb) * np.sin(dth) / np.sin(np.maximum(lam - dth, 1e-3)) + sigma
-    return (dx * dx + dy * dy > thr * thr) | (dth >= lam)
-
-
-def _table_breaks(
-    beam: np.ndarray, x: np.ndarray, y: np.ndarray, r: np.ndarray, t: GapTables, sigma: float
-) -> np.ndarray:
-    """:func:`breaks` of the points at ``beam`` ``(P,)`` with the sines from the tables ``t``
-    (the same floats as computed from the angles, so the same result)."""
-    i = beam[1:] - beam[:-1]
-    np.minimum(i, t.last_gap, out=i)
-    i *= t.n
-    i += beam[:-1]
-    dx = x[1:] - x[:-1]
-    dy = y[1:] - y[:-1]
-    thr = np.minimum(r[:-1], r[1:]) * t.num[i] / t.den[i] + sigma
-    dx *= dx
-    dy *= dy
-    dx += dy
-    # NaN thresholds (dth >= lam) compare False: always a break
-    return ~(dx <= thr * thr)
-
-
-def _runs(brk: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    cut = brk.nonzero()[0]
-    k = cut.shape[0]
-    start = np.empty(k + 1, dtype=np.intp)
-    start[0] = 0
-    np.add(cut, 1, out=start[1:])
-    end = np.empty(k + 1, dtype=np.intp)
-    end[:k] = start[1:]
-    end[k] = n
-    return start, end
-
-
+@njit(cache=True, nogil=True)
 def _breaks_of(
     beam: np.ndarray,
     x: np.ndarray,
@@ -226,12 +194,121 @@ def _breaks_of(
     theta: np.ndarray,
     lam: float,
     sigma: float,
-    tables: GapTables | None,
+    num: np.ndarray,
+    den: np.ndarray,
+    last_gap: int,
+    n_beams: int,
 ) -> np.ndarray:
-    """:func:`breaks` of the points, from the geometry's tables when there are some."""
-    if tables is None:
+    """:func:`breaks`, with the sines from the geometry's tables ``num`` / ``den`` (see
+    :class:`GapTables`; NaN: always a break) when there are some (the same floats)."""
+    if num.shape[0] == 0:
         return breaks(x, y, r, theta, lam, sigma)
-    return _table_breaks(beam, x, y, r, tables, sigma)
+    n = x.shape[0]
+    out = np.empty(max(n - 1, 0), dtype=np.bool_)
+    for k in range(n - 1):
+        i = min(beam[k + 1] - beam[k], last_gap) * n_beams + beam[k]
+        dx = x[k + 1] - x[k]
+        dy = y[k + 1] - y[k]
+        thr = min(r[k], r[k + 1]) * num[i] / den[i] + sigma
+        out[k] = not dx * dx + dy * dy <= thr * thr
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _runs(brk: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(start, end)`` of the runs of ``n`` points cut at the breaks ``brk`` ``(n-1,)``."""
+    k = 1
+    for i in range(n - 1):
+        k += brk[i]
+    start = np.empty(k, dtype=np.intp)
+    end = np.empty(k, dtype=np.intp)
+    start[0] = 0
+    j = 0
+    for i in range(n - 1):
+        if brk[i]:
+            end[j] = i + 1
+            j += 1
+            start[j] = i + 1
+    end[k - 1] = n
+    return start, end
+
+
+@njit(cache=True, nogil=True)
+def scan_points(
+    ranges: np.ndarray,
+    theta: np.ndarray,
+    cos: np.ndarray,
+    sin: np.ndarray,
+    num: np.ndarray,
+    den: np.ndarray,
+    last_gap: int,
+    range_min: float,
+    range_max: float,
+    lam: float,
+    sigma: float,
+    isolated_max: int,
+) -> tuple[
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]:
+    """Valid beams of a scan as points with their runs.
+
+    ``ranges``, ``theta``, ``cos``, ``sin`` ``(N,)`` (m, rad); the gap tables as
+    :meth:`GeometryCache.tables`. Returns ``(beam, x, y, r, theta, pos, run_start, run_end)``:
+    every valid beam (``range_min <= r < range_max``) as ``(A,)`` arrays, ``pos`` ``(P,)`` the
+    points kept among them and the runs ``[run_start, run_end)`` of the kept points. Runs of at
+    most ``isolated_max`` points (a spurious return, a mixed pixel between two depth levels:
+    points far from both neighbours) are dropped and the runs recomputed, so a wall is not cut
+    by them. Longer runs in front of a wall (a post, a chair leg seen by two beams) stay: they
+    are real occluders.
+    """
+    n_beams = ranges.shape[0]
+    n = 0
+    for i in range(n_beams):
+        v = ranges[i]
+        n += v >= range_min and v < range_max
+    beam = np.empty(n, dtype=np.intp)
+    x = np.empty(n)
+    y = np.empty(n)
+    r = np.empty(n)
+    th = np.empty(n)
+    k = 0
+    for i in range(n_beams):
+        v = ranges[i]
+        if v >= range_min and v < range_max:
+            beam[k] = i
+            r[k] = v
+            th[k] = theta[i]
+            x[k] = cos[i] * v
+            y[k] = sin[i] * v
+            k += 1
+    pos = np.arange(n)
+    if n == 0:
+        e = np.empty(0, dtype=np.intp)
+        return beam, x, y, r, th, pos, e, e
+    start, end = _runs(_breaks_of(beam, x, y, r, th, lam, sigma, num, den, last_gap, n_beams), n)
+    if isolated_max > 0:
+        kept = 0
+        for j in range(start.shape[0]):
+            if end[j] - start[j] > isolated_max:
+                kept += end[j] - start[j]
+        if kept != n:
+            # the points of the short runs dropped; the breaks between the kept ones computed
+            # again (between former neighbours they are as before)
+            pos = np.empty(kept, dtype=np.intp)
+            k = 0
+            for j in range(start.shape[0]):
+                if end[j] - start[j] > isolated_max:
+                    for i in range(start[j], end[j]):
+                        pos[k] = i
+                        k += 1
+            if kept == 0:
+                e = np.empty(0, dtype=np.intp)
+                return beam, x, y, r, th, pos, e, e
+            brk = _breaks_of(
+                beam[pos], x[pos], y[pos], r[pos], th[pos], lam, sigma, num, den, last_gap, n_beams
+            )
+            start, end = _runs(brk, kept)
+    return beam, x, y, r, th, pos, start, end
 
 
 def prepare(
@@ -245,91 +322,64 @@ def prepare(
     gap_sigma: float,
     isolated_max: int,
 ) -> Points:
-    """Valid beams of a scan as points with their runs.
-
-    Runs of at most ``isolated_max`` points (a spurious return, a mixed pixel between two depth
-    levels: points far from both neighbours) are dropped and the runs recomputed, so a wall is
-    not cut by them. Longer runs in front of a wall (a post, a chair leg seen by two beams) stay:
-    they are real occluders.
-    """
+    """The :class:`Points` of a scan (:func:`scan_points`), for the numpy baseline and tests."""
     r_in, a_in = check_input(ranges, angles)
-    theta_all = cache.update(a_in)
+    theta = cache.update(a_in)
     lam = math.radians(gap_lambda_deg)
-    tables = cache.gaps(lam)
-    r_all = r_in.astype(np.float64, copy=False)
-    valid = r_all >= range_min
-    valid &= r_all < range_max
-    beam = valid.nonzero()[0]
-    r = r_all[beam]
-    theta = theta_all[beam]
-    x = cache.cos[beam]
-    x *= r
-    y = cache.sin[beam]
-    y *= r
-    n = beam.shape[0]
-    step = cache.step
-    full = (beam, x, y, r, theta)
-    pos = cache.index[:n]
-    if n == 0:
-        e = np.empty(0, dtype=np.intp)
-        return Points(beam, x, y, r, theta, e, e, step, *full, pos)
-    start, end = _runs(_breaks_of(beam, x, y, r, theta, lam, gap_sigma, tables), n)
-    if isolated_max > 0:
-        lens = end - start
-        long = lens > isolated_max
-        if np.count_nonzero(long) != long.shape[0]:
-            # the points of the short runs dropped; the breaks between the kept ones computed
-            # again (between former neighbours they are as before)
-            pos = long.repeat(lens).nonzero()[0]
-            n = pos.shape[0]
-            beam, x, y, r, theta = beam[pos], x[pos], y[pos], r[pos], theta[pos]
-            if n == 0:
-                e = np.empty(0, dtype=np.intp)
-                return Points(beam, x, y, r, theta, e, e, step, *full, pos)
-            start, end = _runs(_breaks_of(beam, x, y, r, theta, lam, gap_sigma, tables), n)
-    return Points(beam, x, y, r, theta, start, end, step, *full, pos)
+    num, den, last_gap = cache.tables(lam)
+    ab, ax, ay, ar, at, pos, start, end = scan_points(
+        r_in.astype(np.float64, copy=False),
+        theta,
+        cache.cos,
+        cache.sin,
+        num,
+        den,
+        last_gap,
+        range_min,
+        range_max,
+        lam,
+        gap_sigma,
+        isolated_max,
+    )
+    return Points(
+        ab[pos], ax[pos], ay[pos], ar[pos], at[pos], start, end, cache.step, ab, ax, ay, ar, at, pos
+    )
 
 
-_TRIM_STEPS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-
-def _trim_steps(reach: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(3, 1)`` offsets of the points c, b, a from a run's end and from its start."""
-    got = _TRIM_STEPS.get(reach)
-    if got is None:
-        got = (np.array(((1,), (2,), (reach + 1,))), np.array(((0,), (1,), (reach,))))
-        _TRIM_STEPS[reach] = got
-    return got
-
-
-def trim_run_ends(pts: Points, tol: np.ndarray, reach: int = 4) -> tuple[np.ndarray, np.ndarray]:
+@njit(cache=True, nogil=True)
+def trim_run_ends(
+    x: np.ndarray,
+    y: np.ndarray,
+    run_start: np.ndarray,
+    run_end: np.ndarray,
+    tol: np.ndarray,
+    reach: int = 4,
+) -> tuple[np.ndarray, np.ndarray]:
     """Runs without an outlier at either end (a spurious return or mixed pixel at a run's end).
 
-    The end point of a run of more than ``reach + 1`` points is dropped when it lies farther than
-    ``tol`` ``(P,)`` m from the line through the points 1 and ``reach`` places inside. Returns the
-    new ``(run_start, run_end)`` (the dropped points stay in ``pts``, outside every run).
+    The end point ``c`` of a run of more than ``reach + 1`` points is dropped when it lies
+    farther than ``tol`` ``(P,)`` m from the line through the points ``b`` 1 and ``a`` ``reach``
+    places inside. Returns the new ``(run_start, run_end)`` (the dropped points stay outside
+    every run).
     """
-    s, e = pts.run_start, pts.run_end
-    k = s.shape[0]
-    ok = (e - s) > reach + 1
-    if not np.count_nonzero(ok):
-        return s, e
-    # point indices (3, 2, k): the end point c, the points b 1 and a `reach` places inside;
-    # [:, 0] at the runs' ends, [:, 1] at their starts. Only runs that are ok count: for them
-    # every index is inside the run (P > reach + 1, so a negative one of another run is valid)
-    back, ahead = _trim_steps(reach)
-    i = np.empty((3, 2, k), dtype=np.intp)
-    np.subtract(e, back, out=i[:, 0])
-    np.add(s, ahead, out=i[:, 1])
-    np.minimum(i, pts.x.shape[0] - 1, out=i)
-    i = i.reshape(3, 2 * k)
-    xs = pts.x[i]
-    ys = pts.y[i]
-    # (c - a, b - a) per coordinate; the cross product (b - a) x (c - a) and |b - a|
-    dx = xs[:2] - xs[2]
-    dy = ys[:2] - ys[2]
-    cross = dx * dy[::-1]
-    off = np.abs(cross[1] - cross[0]) > tol[i[0]] * np.hypot(dx[1], dy[1])
-    off = off.reshape(2, k)
-    off &= ok
-    return s + off[1], e - off[0]
+    s = run_start.copy()
+    e = run_end.copy()
+    for k in range(s.shape[0]):
+        if e[k] - s[k] <= reach + 1:
+            continue
+        for at_start in (False, True):
+            if at_start:
+                c, b, a = run_start[k], run_start[k] + 1, run_start[k] + reach
+            else:
+                c, b, a = run_end[k] - 1, run_end[k] - 2, run_end[k] - 1 - reach
+            # |(b - a) x (c - a)| > tol |b - a|
+            dxc = x[c] - x[a]
+            dyc = y[c] - y[a]
+            dxb = x[b] - x[a]
+            dyb = y[b] - y[a]
+            if abs(dxb * dyc - dxc * dyb) > tol[c] * hypot(dxb, dyb):
+                if at_start:
+                    s[k] += 1
+                else:
+                    e[k] -= 1
+    return s, e

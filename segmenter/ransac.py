@@ -1,9 +1,10 @@
-"""RANSAC line search, vectorised: all hypotheses of all subsets scored as one array operation.
+"""RANSAC line search: inside the split subsets (compiled, the hybrid) and over the whole scan
+(numpy, the baseline).
 
-A round draws ``m`` point pairs in every open subset, scores the ``(m, P)`` point-to-hypothesis
-distances at once, keeps each subset's best pair when it has at least ``n_min`` inliers, refits
-it by total least squares, takes the points within ``eps`` of that fit as the line's inliers and
-removes them; subsets with at least ``n_min`` points left go to the next round.
+A round of :func:`ransac_groups` draws ``m`` point pairs in every open subset, keeps each
+subset's best pair when it has at least ``n_min`` inliers, refits it by total least squares,
+takes the points within ``eps`` of that fit as the line's inliers and removes them; subsets with
+at least ``n_min`` points left go to the next round.
 """
 
 from __future__ import annotations
@@ -11,143 +12,141 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from numba import njit
 
 from .draws import uniforms
-from .fit import Fit, label_moments, moments
+from .fit import add_point, fit_row, hypot, moments_of
 
 
-def _relabel(label: np.ndarray, keep_group: np.ndarray) -> np.ndarray:
-    new = keep_group.cumsum() - 1
-    return new[label]
-
-
+@njit(cache=True, nogil=True)
 def ransac_groups(
     x: np.ndarray,
     y: np.ndarray,
     eps: np.ndarray,
-    idx: np.ndarray,
-    label: np.ndarray,
-    offset: np.ndarray,
-    counts: np.ndarray,
-    *,
+    start: np.ndarray,
+    end: np.ndarray,
     n_min: int,
     trials: int,
     rounds: int,
     state: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Lines found by RANSAC inside each group of points.
+    """Lines found by RANSAC inside each group of points ``[start[g], end[g])``.
 
-    ``idx`` ``(T,)`` are point indices grouped by ``label`` ``(T,)`` (sorted, ``0..G-1``, every
-    group non-empty); group ``g`` is ``idx[offset[g] : offset[g] + counts[g]]`` (``offset``,
-    ``counts`` ``(G,)`` int). ``eps`` ``(P,)`` is the inlier distance per point (m). The pairs
-    come from the stream ``state`` (:func:`~segmenter.draws.uniforms`), which advances.
-    Returns ``(inliers, line_of)``: the inlier point indices of all lines, and for each the line
-    number (lines numbered in order of discovery; inliers grouped by round, not by line). With
-    ``idx`` ascending and a single round (the usual case), inliers are ascending and the lines
-    numbered in beam order.
+    ``eps`` ``(P,)`` is the inlier distance per point (m); groups may share their end points.
+    The pairs come from the stream ``state`` (:func:`~segmenter.draws.uniforms`), which
+    advances. Returns ``(inliers, line_of)``: the inlier point indices of all lines, and for each
+    the line number (lines numbered in order of discovery; inliers grouped by round, then by
+    line, ascending within a line).
     """
-    out_idx: list[np.ndarray] = []
-    out_line: list[np.ndarray] = []
+    total = 0
+    g = 0
+    for j in range(start.shape[0]):
+        if end[j] - start[j] >= n_min:
+            total += end[j] - start[j]
+            g += 1
+    # the open groups: their points idx[offset[j] : offset[j] + counts[j]]
+    idx = np.empty(total, dtype=np.intp)
+    offset = np.empty(g, dtype=np.intp)
+    counts = np.empty(g, dtype=np.intp)
+    k = 0
+    j = 0
+    for i in range(start.shape[0]):
+        if end[i] - start[i] >= n_min:
+            offset[j] = k
+            counts[j] = end[i] - start[i]
+            for p in range(start[i], end[i]):
+                idx[k] = p
+                k += 1
+            j += 1
+    out_idx = np.empty(total, dtype=np.intp)
+    out_line = np.empty(total, dtype=np.intp)
+    n_out = 0
     n_lines = 0
-    ok = counts >= n_min
-    if np.count_nonzero(ok) != ok.shape[0]:
-        m = ok[label]
-        idx, label = idx[m], _relabel(label[m], ok)
-        counts = counts[ok]
-        offset = counts.cumsum() - counts
+    taken = np.zeros(total, dtype=np.bool_)
+    m = np.empty(6)
     for _ in range(rounds):
-        g = counts.shape[0]
         if g == 0:
             break
-        u = uniforms(state, 2 * trials * g).reshape(2, trials, g)
-        span = np.empty((2, 1, g))
-        span[0, 0] = counts
-        np.subtract(counts, 1, out=span[1, 0])
-        u *= span
-        i12 = u.astype(np.intp)
-        i1, i2 = i12[0], i12[1]
-        i2 += i2 >= i1
-        i12 += offset
-        ab = idx[i12]
-        a, b = ab[0], ab[1]
-        ax = x[a]
-        ay = y[a]
-        # hypotheses (trials, g): unit normal (nx, ny) and offset c, stacked to repeat at once
-        h = np.empty((3, trials, g))
-        nx, ny, c = h[0], h[1], h[2]
-        np.subtract(ay, y[b], out=nx)
-        np.subtract(x[b], ax, out=ny)
-        norm = np.hypot(nx, ny)
-        good = norm > 1e-9
-        degenerate = np.count_nonzero(good) != good.size  # a pair of coincident points
-        inv = 1.0 / (np.where(good, norm, 1.0) if degenerate else norm)
-        nx *= inv
-        ny *= inv
-        np.multiply(nx, ax, out=c)
-        c += ny * ay
-        if degenerate:
-            c[~good] = np.inf
-        px = x[idx]
-        py = y[idx]
-        ep = eps[idx]
-        hr = h.repeat(counts, axis=2)
-        dist = px * hr[0]
-        dist += py * hr[1]
-        dist -= hr[2]
-        inl = np.abs(dist, out=dist) < ep
-        score = np.add.reduceat(inl, offset, axis=1, dtype=np.intp)
-        best = score.argmax(axis=0)
-        accept = score[best, np.arange(g)] >= n_min
-        n_acc = np.count_nonzero(accept)
-        if not n_acc:
-            break
-        take = inl[best.repeat(counts), np.arange(idx.shape[0])]
-        acc = None if n_acc == g else accept.repeat(counts)
-        if acc is not None:
-            take &= acc
-        # total least squares over the hypothesis' inliers, then the inliers of that fit
-        ti = take.nonzero()[0]
-        fit = Fit(label_moments(px, py, ti, label[ti], g, ends=False)[0])
-        take = fit.distance(label, px, py) < ep
-        if acc is not None:
-            take &= acc
-        ti = take.nonzero()[0]
-        tl = label[ti]
-        tcount = np.bincount(tl, minlength=g)
-        good_line = tcount >= n_min  # (a group not accepted has no inliers)
-        n_good = np.count_nonzero(good_line)
-        if not n_good:
-            break
-        if n_good == g:
-            out_line.append(tl + n_lines if n_lines else tl)
-        else:
-            take &= good_line[label]
-            ti = take.nonzero()[0]
-            tl = label[ti]
-            out_line.append((good_line.cumsum() - 1 + n_lines)[tl])
-        out_idx.append(idx[ti])
+        u = uniforms(state, 2 * trials * g)  # as (2, trials, g) in C order
+        tg = trials * g
+        more = 0
+        n_good = 0
+        rest = np.empty(g, dtype=np.intp)  # points left per group, 0 when it gave no line
+        for j in range(g):
+            o = offset[j]
+            cnt = counts[j]
+            best = -1
+            bnx = bny = bc = 0.0
+            for t in range(trials):
+                i1 = int(u[t * g + j] * cnt)
+                i2 = int(u[tg + t * g + j] * (cnt - 1))
+                if i2 >= i1:
+                    i2 += 1
+                a = idx[o + i1]
+                b = idx[o + i2]
+                ax = x[a]
+                ay = y[a]
+                nx = ay - y[b]
+                ny = x[b] - ax
+                norm = hypot(nx, ny)
+                if not norm > 1e-9:
+                    score = 0  # a pair of coincident points: no line
+                else:
+                    inv = 1.0 / norm
+                    nx *= inv
+                    ny *= inv
+                    c = nx * ax + ny * ay
+                    score = 0
+                    for i in range(o, o + cnt):
+                        p = idx[i]
+                        score += abs(x[p] * nx + y[p] * ny - c) < eps[p]
+                if score > best:
+                    best, bnx, bny, bc = score, nx, ny, c
+            rest[j] = 0
+            if best < n_min:
+                continue
+            # total least squares over the best pair's inliers, then the inliers of that fit
+            m[:] = 0.0
+            for i in range(o, o + cnt):
+                p = idx[i]
+                if abs(x[p] * bnx + y[p] * bny - bc) < eps[p]:
+                    add_point(m, x[p], y[p], 1.0)
+            c, s, rho, _, _, _, _, _ = fit_row(m)
+            got = 0
+            for i in range(o, o + cnt):
+                p = idx[i]
+                taken[i] = abs(x[p] * c + y[p] * s - rho) < eps[p]
+                got += taken[i]
+            if got < n_min:
+                continue
+            for i in range(o, o + cnt):
+                if taken[i]:
+                    out_idx[n_out] = idx[i]
+                    out_line[n_out] = n_lines + n_good
+                    n_out += 1
+            n_good += 1
+            rest[j] = cnt - got
+            more += rest[j] >= n_min
         n_lines += n_good
-        # the rest of the groups that gave a line goes on to the next round
-        rcount = counts - tcount
-        if n_good != g:
-            rcount *= good_line
-        more = rcount >= n_min
-        if not np.count_nonzero(more):
+        if n_good == 0 or more == 0:
             break
-        keep = ~take
-        if n_good != g:
-            keep &= good_line[label]
-        keep &= more[label]
-        idx = idx[keep]
-        label = _relabel(label[keep], more)
-        counts = rcount[more]
-        offset = counts.cumsum() - counts
-    if len(out_idx) == 1:
-        return out_idx[0], out_line[0]
-    if not out_idx:
-        empty = np.empty(0, dtype=np.intp)
-        return empty, empty
-    return np.concatenate(out_idx), np.concatenate(out_line)
+        # the rest of the groups that gave a line goes on to the next round
+        k = 0
+        jn = 0
+        for j in range(g):
+            if rest[j] < n_min:
+                continue
+            o = offset[j]
+            cnt = counts[j]
+            offset[jn] = k
+            counts[jn] = rest[j]
+            for i in range(o, o + cnt):  # k <= i: compacted in place
+                if not taken[i]:
+                    idx[k] = idx[i]
+                    k += 1
+            jn += 1
+        g = jn
+    return out_idx[:n_out], out_line[:n_out]
 
 
 def sequential_ransac(
@@ -201,11 +200,10 @@ def sequential_ransac(
         piece = cand[bounds[p] : bounds[p + 1]]
         if piece.shape[0] < n_min:
             break
-        fit = Fit(moments(x, y, piece, np.zeros(1, dtype=np.intp)))
+        fc, fs, frho = fit_row(moments_of(x, y, piece))[:3]
         lo, hi = piece[0], piece[-1]
         span = remaining[(remaining >= lo) & (remaining <= hi)]
-        zero = np.zeros(span.shape[0], dtype=np.intp)
-        piece = span[fit.distance(zero, x[span], y[span]) < eps[span]]
+        piece = span[np.abs(x[span] * fc + y[span] * fs - frho) < eps[span]]
         if piece.shape[0] < n_min:
             break
         out_line.append(np.full(piece.shape[0], len(out_idx)))

@@ -10,7 +10,7 @@ import pytest
 
 from segmenter import make_segmenter
 from segmenter.points import GeometryCache, breaks, prepare, trim_run_ends
-from segmenter.split import concat_ranges, split
+from segmenter.split import split
 
 from .synth import angles, cast
 
@@ -102,7 +102,7 @@ def test_lone_last_point_is_no_error_without_isolated_point_removal() -> None:
     r[-1] = 1.0
     pts = _prepare(r, a, GeometryCache(), 0)
     assert pts.run_end[-1] - pts.run_start[-1] == 1
-    rs, re = trim_run_ends(pts, np.full(pts.x.shape[0], 0.05))
+    rs, re = trim_run_ends(pts.x, pts.y, pts.run_start, pts.run_end, np.full(pts.x.shape[0], 0.05))
     assert rs[-1] == pts.run_start[-1] and re[-1] == pts.run_end[-1]
     lines = make_segmenter("hybrid", rng=0, isolated_max=0)(r, a)
     assert any(ln.rho == pytest.approx(3.0, abs=0.02) for ln in lines)
@@ -149,14 +149,12 @@ def test_split_matches_a_recursive_reference(robust: bool, seed: int) -> None:
     r, a = _scan(seed, 0.5)
     pts = _prepare(r, a, GeometryCache(), 1)
     thr = 0.05 + 0.002 * pts.r
-    rs, re = trim_run_ends(pts, thr)
+    rs, re = trim_run_ends(pts.x, pts.y, pts.run_start, pts.run_end, thr)
     long = (re - rs) >= 2
-    s, e = split(pts.x, pts.y, thr, rs[long], re[long], robust=robust)
+    s, e = split(pts.x, pts.y, thr, rs, re, robust, 2)
     ref = _reference_split(pts.x, pts.y, thr, rs[long], re[long], robust)
     assert list(zip(s.tolist(), e.tolist(), strict=True)) == ref
-    # the pieces concatenated: every point of every piece, labelled, with the pieces' offsets
-    idx, label, offset = concat_ranges(s, e)
-    want = np.concatenate([np.arange(u, w) for u, w in zip(s, e, strict=True)])
-    assert np.array_equal(idx, want)
-    assert np.array_equal(label, np.repeat(np.arange(s.shape[0]), e - s))
-    assert np.array_equal(offset, np.concatenate(([0], np.cumsum(e - s)[:-1])))
+    # pieces shorter than n_min are left out
+    s8, e8 = split(pts.x, pts.y, thr, rs, re, robust, 8)
+    want = [(u, w) for u, w in ref if w - u >= 8]
+    assert list(zip(s8.tolist(), e8.tolist(), strict=True)) == want

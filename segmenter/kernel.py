@@ -1,0 +1,387 @@
+"""The per-scan kernels: one compiled call per scan from ranges to line rows, no Python per line.
+
+:func:`hybrid_scan` runs the hybrid's steps (see :mod:`segmenter.methods`), :func:`split_scan`
+the split and split-merge baselines; both end in :func:`line_rows`. The steps are plain loops
+over arrays in their own modules, compiled by numba (``nogil``: the daemon's other threads run
+meanwhile; ``cache``: compiled once per install). Under ``NUMBA_DISABLE_JIT=1`` the same source
+runs as Python, the reference the compiled code is tested against.
+
+The scan's parameters come as one float64 array (:func:`param_array`, indices ``P_*``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .corners import settle_corners
+from .extend import extend_lines
+from .fit import add_point, fit_cov, fit_lines, hypot
+from .merge import merge_adjacent
+from .params import Params
+from .points import scan_points, trim_run_ends
+from .ransac import ransac_groups
+from .split import split
+
+# indices into the parameter array
+P_RANGE_MIN = 0
+P_RANGE_MAX = 1
+P_LAM = 2  # rad
+P_GAP_SIGMA = 3
+P_ISOLATED = 4
+P_TRIM = 5
+P_D_MAX = 6
+P_D_MAX_PER_M = 7
+P_EPS = 8
+P_EPS_PER_M = 9
+P_N_MIN = 10  # scaled to the scan's step
+P_TRIALS = 11
+P_ROUNDS = 12
+P_CORNER_REACH = 13
+P_EXTEND = 14
+P_MERGE_CHI2 = 15
+P_MERGE_RMS = 16
+P_MERGE_GAP_BEAMS = 17  # scaled to the scan's step
+P_MERGE_GAP = 18
+P_SIGMA_MIN = 19
+P_MIN_LENGTH = 20
+P_MAX_RMS = 21
+N_PARAMS = 22
+
+#: Columns of a line row: start (x, y), end (x, y) m, rho m, alpha rad, rms m, inliers, beams.
+ROW_FIELDS = ("sx", "sy", "ex", "ey", "rho", "alpha", "rms", "n", "first_beam", "last_beam")
+
+
+def param_array(p: Params, n_min: int, merge_gap_beams: int, trials: int) -> np.ndarray:
+    """The kernel's ``(N_PARAMS,)`` parameter array of ``p``, with the counts already scaled to
+    the scan's step and the RANSAC trials per round."""
+    a = np.empty(N_PARAMS)
+    a[P_RANGE_MIN] = p.range_min
+    a[P_RANGE_MAX] = p.range_max
+    a[P_LAM] = math.radians(p.gap_lambda_deg)
+    a[P_GAP_SIGMA] = p.gap_sigma
+    a[P_ISOLATED] = p.isolated_max
+    a[P_TRIM] = p.trim_ends
+    a[P_D_MAX] = p.d_max
+    a[P_D_MAX_PER_M] = p.d_max_per_m
+    a[P_EPS] = p.eps
+    a[P_EPS_PER_M] = p.eps_per_m
+    a[P_N_MIN] = n_min
+    a[P_TRIALS] = trials
+    a[P_ROUNDS] = p.max_rounds
+    a[P_CORNER_REACH] = p.corner_reach
+    a[P_EXTEND] = p.extend
+    a[P_MERGE_CHI2] = p.merge_chi2
+    a[P_MERGE_RMS] = p.merge_rms
+    a[P_MERGE_GAP_BEAMS] = merge_gap_beams
+    a[P_MERGE_GAP] = p.merge_gap
+    a[P_SIGMA_MIN] = p.sigma_min
+    a[P_MIN_LENGTH] = p.min_length
+    a[P_MAX_RMS] = p.max_rms
+    a.flags.writeable = False
+    return a
+
+
+@njit(cache=True, nogil=True)
+def _no_lines() -> tuple[np.ndarray, np.ndarray]:
+    return np.empty((0, len(ROW_FIELDS))), np.empty((0, 2, 2))
+
+
+@njit(cache=True, nogil=True)
+def lines_of_inliers(
+    x: np.ndarray,
+    y: np.ndarray,
+    r: np.ndarray,
+    theta: np.ndarray,
+    inliers: np.ndarray,
+    line_of: np.ndarray,
+    eps: np.ndarray,
+    reach: float,
+    settle: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Moments ``(L, 6)`` and first / last inlier point ``(L,)`` of lines given by inliers.
+
+    ``inliers`` ``(T,)`` point indices and ``line_of`` ``(T,)`` their line numbers ``0..L-1``
+    (any order). Lines come out in beam order (by first inlier), each line's moments summed in
+    the order of ``inliers``. With ``settle``, corners are settled first
+    (:func:`~segmenter.corners.settle_corners`, ``eps`` ``(P,)`` m and ``reach`` m) and a point
+    that is an inlier of two lines (a split vertex) stays only in the nearer one (the first
+    copy on a tie); lines left empty are dropped.
+    """
+    n = x.shape[0]
+    t = inliers.shape[0]
+    if t == 0:
+        e = np.empty(0, dtype=np.intp)
+        return np.empty((0, 6)), e, e
+    n_lines = line_of.max() + 1
+    first = np.full(n_lines, n, dtype=np.intp)
+    for k in range(t):
+        first[line_of[k]] = min(first[line_of[k]], inliers[k])
+    # lines renumbered in beam order (by first inlier, stable)
+    order = np.argsort(first, kind="mergesort")
+    rank = np.empty(n_lines, dtype=np.intp)
+    for i in range(n_lines):
+        rank[order[i]] = i
+    line = np.empty(t, dtype=np.intp)
+    for k in range(t):
+        line[k] = rank[line_of[k]]
+    idx = inliers
+    keep = np.ones(t, dtype=np.bool_)
+    if settle:
+        m, first, last = _sum_lines(x, y, idx, line, keep, n_lines)
+        fit = fit_lines(m)
+        idx, line = settle_corners(x, y, r, theta, idx, line, fit, first, last, eps, reach)
+        # a point in two lines (a split vertex): keep it in the nearer one
+        t = idx.shape[0]
+        keep = np.zeros(t, dtype=np.bool_)
+        best = np.full(n, np.inf)
+        best_k = np.full(n, -1, dtype=np.intp)
+        for k in range(t):
+            p = idx[k]
+            j = line[k]
+            d = abs(x[p] * fit[j, 0] + y[p] * fit[j, 1] - fit[j, 2])
+            if best_k[p] < 0 or d < best[p] or (best[p] != best[p] and d == d):
+                best[p] = d
+                best_k[p] = k
+        for k in range(t):
+            keep[k] = best_k[idx[k]] == k
+    m, first, last = _sum_lines(x, y, idx, line, keep, n_lines)
+    alive = m[:, 0] > 0.0
+    if alive.all():
+        return m, first, last
+    return m[alive], first[alive], last[alive]
+
+
+@njit(cache=True, nogil=True)
+def _sum_lines(
+    x: np.ndarray,
+    y: np.ndarray,
+    idx: np.ndarray,
+    line: np.ndarray,
+    keep: np.ndarray,
+    n_lines: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Moments ``(L, 6)`` and first / last point ``(L,)`` of the kept points ``idx`` of lines
+    ``line`` (summed in order; an empty line has zero moments)."""
+    m = np.zeros((n_lines, 6))
+    first = np.full(n_lines, x.shape[0], dtype=np.intp)
+    last = np.full(n_lines, -1, dtype=np.intp)
+    for k in range(idx.shape[0]):
+        if keep[k]:
+            p = idx[k]
+            j = line[k]
+            add_point(m[j], x[p], y[p], 1.0)
+            first[j] = min(first[j], p)
+            last[j] = max(last[j], p)
+    return m, first, last
+
+
+@njit(cache=True, nogil=True)
+def line_rows(
+    m: np.ndarray,
+    first: np.ndarray,
+    last: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    r: np.ndarray,
+    theta: np.ndarray,
+    beam: np.ndarray,
+    prm: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The output lines of moments ``(L, 6)`` with first / last inlier ``(L,)`` (indices into
+    the valid points ``x``, ``y``, ``r``, ``theta``, ``beam`` ``(A,)``).
+
+    Returns rows ``(K, len(ROW_FIELDS))`` and the ``(K, 2, 2)`` covariances of ``(rho,
+    alpha)``. Dropped: lines of fewer than ``n_min`` inliers or no finite fit, worse than
+    ``max_rms`` (when > 0), shorter than ``min_length``, and radial smears (a line crossing
+    beams that span ``dth`` at range >= ``r`` is at least ~ ``r * dth`` long; a shorter one is
+    a radial smear of noisy points, near-field clutter, not a surface).
+    """
+    n_lines = m.shape[0]
+    rows = np.empty((n_lines, len(ROW_FIELDS)))
+    cov = np.empty((n_lines, 2, 2))
+    n_min = prm[P_N_MIN]
+    max_rms = prm[P_MAX_RMS]
+    min_length = prm[P_MIN_LENGTH]
+    k = 0
+    for i in range(n_lines):
+        c, s, rho, rms, c00, c01, c11 = fit_cov(m[i], prm[P_SIGMA_MIN])
+        n = m[i, 0]
+        if not (math.isfinite(rho) and n >= n_min):
+            continue
+        if max_rms > 0.0 and not rms <= max_rms:
+            continue
+        f = first[i]
+        e = last[i]
+        df = x[f] * c + y[f] * s - rho
+        de = x[e] * c + y[e] * s - rho
+        sx = x[f] - df * c
+        sy = y[f] - df * s
+        ex = x[e] - de * c
+        ey = y[e] - de * s
+        length = hypot(ex - sx, ey - sy)
+        if not length >= 0.5 * min(r[f], r[e]) * abs(theta[e] - theta[f]):
+            continue
+        if min_length > 0.0 and not length >= min_length:
+            continue
+        alpha = math.atan2(s, c)
+        if alpha <= -math.pi:
+            alpha += 2.0 * math.pi
+        row = rows[k]
+        row[0] = sx
+        row[1] = sy
+        row[2] = ex
+        row[3] = ey
+        row[4] = rho
+        row[5] = alpha
+        row[6] = rms
+        row[7] = n
+        row[8] = beam[f]
+        row[9] = beam[e]
+        cov[k, 0, 0] = c00
+        cov[k, 0, 1] = c01
+        cov[k, 1, 0] = c01
+        cov[k, 1, 1] = c11
+        k += 1
+    return rows[:k], cov[:k]
+
+
+@njit(cache=True, nogil=True)
+def hybrid_scan(
+    ranges: np.ndarray,
+    theta: np.ndarray,
+    cos: np.ndarray,
+    sin: np.ndarray,
+    num: np.ndarray,
+    den: np.ndarray,
+    last_gap: int,
+    prm: np.ndarray,
+    state: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The hybrid on one scan: ``ranges`` ``(N,)`` m with the geometry's ``theta``, ``cos``,
+    ``sin`` ``(N,)`` and gap tables (:meth:`~segmenter.points.GeometryCache.tables`), the
+    parameters ``prm`` and the RANSAC stream ``state`` (advances). Returns
+    :func:`line_rows`."""
+    n_min = int(prm[P_N_MIN])
+    ab, ax, ay, ar, at, pos, rs, re = scan_points(
+        ranges,
+        theta,
+        cos,
+        sin,
+        num,
+        den,
+        last_gap,
+        prm[P_RANGE_MIN],
+        prm[P_RANGE_MAX],
+        prm[P_LAM],
+        prm[P_GAP_SIGMA],
+        int(prm[P_ISOLATED]),
+    )
+    if pos.shape[0] == 0:
+        return _no_lines()
+    x, y, r, th, beam = ax[pos], ay[pos], ar[pos], at[pos], ab[pos]
+    # steps 2-4: run ends trimmed, robust split, RANSAC in each subset
+    thr = prm[P_D_MAX] + prm[P_D_MAX_PER_M] * r
+    if prm[P_TRIM] != 0.0:
+        ts, te = trim_run_ends(x, y, rs, re, thr)
+    else:
+        ts, te = rs, re
+    s, e = split(x, y, thr, ts, te, True, n_min)
+    if s.shape[0] == 0:
+        return _no_lines()
+    eps = prm[P_EPS] + prm[P_EPS_PER_M] * r
+    inliers, line_of = ransac_groups(
+        x, y, eps, s, e, n_min, int(prm[P_TRIALS]), int(prm[P_ROUNDS]), state
+    )
+    # steps 5-6: corners settled, split vertices kept once, neighbours merged
+    m, first, last = lines_of_inliers(x, y, r, th, inliers, line_of, eps, prm[P_CORNER_REACH], True)
+    m, first, last = _merge(m, first, last, x, y, r, th, beam, rs, prm)
+    first = pos[first]
+    last = pos[last]
+    # step 7: lines grown over the isolated points that continue them
+    if prm[P_EXTEND] != 0.0:
+        m, first, last, _ = extend_lines(
+            ax, ay, ar, m, first, last, fit_lines(m), prm[P_EPS], prm[P_EPS_PER_M]
+        )
+    return line_rows(m, first, last, ax, ay, ar, at, ab, prm)
+
+
+@njit(cache=True, nogil=True)
+def _merge(
+    m: np.ndarray,
+    first: np.ndarray,
+    last: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    r: np.ndarray,
+    theta: np.ndarray,
+    beam: np.ndarray,
+    run_start: np.ndarray,
+    prm: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return merge_adjacent(
+        m,
+        first,
+        last,
+        x,
+        y,
+        r,
+        theta,
+        beam,
+        run_start,
+        prm[P_MERGE_CHI2],
+        int(prm[P_MERGE_GAP_BEAMS]),
+        prm[P_MERGE_GAP],
+        prm[P_LAM],
+        prm[P_SIGMA_MIN],
+        prm[P_MERGE_RMS],
+    )
+
+
+@njit(cache=True, nogil=True)
+def split_scan(
+    ranges: np.ndarray,
+    theta: np.ndarray,
+    cos: np.ndarray,
+    sin: np.ndarray,
+    num: np.ndarray,
+    den: np.ndarray,
+    last_gap: int,
+    prm: np.ndarray,
+    merge: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The split baseline (``merge``: split-merge, lone outliers dropped first and neighbouring
+    collinear lines merged) on one scan, arguments as :func:`hybrid_scan`: every split subset is
+    fitted as one line."""
+    n_min = int(prm[P_N_MIN])
+    ab, ax, ay, ar, at, pos, rs, re = scan_points(
+        ranges,
+        theta,
+        cos,
+        sin,
+        num,
+        den,
+        last_gap,
+        prm[P_RANGE_MIN],
+        prm[P_RANGE_MAX],
+        prm[P_LAM],
+        prm[P_GAP_SIGMA],
+        int(prm[P_ISOLATED]) if merge else 0,
+    )
+    if pos.shape[0] == 0:
+        return _no_lines()
+    x, y, r, th, beam = ax[pos], ay[pos], ar[pos], at[pos], ab[pos]
+    s, e = split(x, y, np.full(x.shape[0], prm[P_D_MAX]), rs, re, False, n_min)
+    if s.shape[0] == 0:
+        return _no_lines()
+    m = np.zeros((s.shape[0], 6))
+    for j in range(s.shape[0]):
+        for p in range(s[j], e[j]):
+            add_point(m[j], x[p], y[p], 1.0)
+    first = s
+    last = e - 1
+    if merge:
+        m, first, last = _merge(m, first, last, x, y, r, th, beam, rs, prm)
+    return line_rows(m, pos[first], pos[last], ax, ay, ar, at, ab, prm)
