@@ -8,7 +8,7 @@ and ``"ransac"``.
 from __future__ import annotations
 
 from .line import Line
-from .methods import METHODS, Segmenter, make_segmenter
+from .methods import METHODS, Segmenter, make_segmenter, warm
 from .params import Params
 
-__all__ = ["METHODS", "Line", "Params", "Segmenter", "make_segmenter"]
+__all__ = ["METHODS", "Line", "Params", "Segmenter", "make_segmenter", "warm"]

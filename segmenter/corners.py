@@ -12,12 +12,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from .fit import hypot
+from .jit import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def settle_corners(
     x: np.ndarray,
     y: np.ndarray,

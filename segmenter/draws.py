@@ -9,7 +9,8 @@ under ``NUMBA_DISABLE_JIT=1`` as compiled.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from .jit import kernel
 
 _GAMMA = np.uint64(0x9E3779B97F4A7C15)  # splitmix64's increment (2**64 / golden ratio)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -26,7 +27,7 @@ def new_state(seed: int) -> np.ndarray:
     return np.array([seed % (1 << 64)], dtype=np.uint64)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def uniforms(state: np.ndarray, n: int) -> np.ndarray:
     """``(n,)`` float64 in ``[0, 1)`` (multiples of 2**-53) from ``state`` ``(1,)`` uint64,
     which advances by ``n`` draws."""

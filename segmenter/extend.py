@@ -10,12 +10,12 @@ kernel piece.)
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from .fit import add_point
+from .jit import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _reach(
     x: np.ndarray,
     y: np.ndarray,
@@ -38,7 +38,7 @@ def _reach(
     return t
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def extend_lines(
     x: np.ndarray,
     y: np.ndarray,

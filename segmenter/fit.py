@@ -9,17 +9,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from .jit import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def hypot(a: float, b: float) -> float:
     """``sqrt(a^2 + b^2)`` by the correctly rounded operations only, so compiled and plain
     Python give the same float (Python's ``math.hypot`` and C's differ in the last bit)."""
     return math.sqrt(a * a + b * b)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def centred(
     n: float, sx: float, sy: float, sxx: float, sxy: float, syy: float
 ) -> tuple[float, float, float, float, float]:
@@ -31,7 +32,7 @@ def centred(
     return mx, my, sxx * inv - mx * mx, sxy * inv - mx * my, syy * inv - my * my
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def fit_row(m: np.ndarray) -> tuple[float, float, float, float, float, float, float, float]:
     """TLS fit of one line's moments ``m`` ``(6,)``: ``(cos, sin, rho, mx, my, cxx, cxy, cyy)``
     with the normal ``(cos, sin)`` and ``rho >= 0`` (m)."""
@@ -47,7 +48,7 @@ def fit_row(m: np.ndarray) -> tuple[float, float, float, float, float, float, fl
     return c, s, rho, mx, my, cxx, cxy, cyy
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def fit_lines(m: np.ndarray) -> np.ndarray:
     """``(L, 3)`` ``(cos, sin, rho)`` of the TLS fits of moments ``m`` ``(L, 6)``."""
     out = np.empty((m.shape[0], 3))
@@ -59,13 +60,13 @@ def fit_lines(m: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def spread(cxx: float, cxy: float, cyy: float) -> tuple[float, float]:
     """``(half, rad)``: the centred scatter's eigenvalues are ``half -+ rad`` (m^2)."""
     return 0.5 * (cxx + cyy), hypot(0.5 * (cxx - cyy), cxy)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def rms_of(m: np.ndarray) -> float:
     """rms orthogonal residual (m) of the TLS fit of moments ``m`` ``(6,)``."""
     _, _, cxx, cxy, cyy = centred(m[0], m[1], m[2], m[3], m[4], m[5])
@@ -73,7 +74,7 @@ def rms_of(m: np.ndarray) -> float:
     return math.sqrt(max(half - rad, 0.0))
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def fit_cov(
     m: np.ndarray, sigma_min: float
 ) -> tuple[float, float, float, float, float, float, float]:
@@ -91,7 +92,7 @@ def fit_cov(
     return c, s, rho, math.sqrt(ms), var / n + u_c * u_c * va, u_c * va, va
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def add_point(m: np.ndarray, x: float, y: float, sign: float) -> None:
     """Add (``sign`` 1) or remove (-1) the point ``(x, y)`` to / from moments ``m`` ``(6,)``."""
     m[0] += sign
@@ -102,7 +103,7 @@ def add_point(m: np.ndarray, x: float, y: float, sign: float) -> None:
     m[5] += sign * (y * y)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def moments_of(x: np.ndarray, y: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """``(6,)`` moments of the points ``idx`` of ``(x, y)``, summed in that order."""
     m = np.zeros(6)

@@ -14,11 +14,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from .corners import settle_corners
 from .extend import extend_lines
 from .fit import add_point, fit_cov, fit_lines, hypot
+from .jit import kernel
 from .merge import merge_adjacent
 from .params import Params
 from .points import scan_points, trim_run_ends
@@ -84,12 +84,12 @@ def param_array(p: Params, n_min: int, merge_gap_beams: int, trials: int) -> np.
     return a
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _no_lines() -> tuple[np.ndarray, np.ndarray]:
     return np.empty((0, len(ROW_FIELDS))), np.empty((0, 2, 2))
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def lines_of_inliers(
     x: np.ndarray,
     y: np.ndarray,
@@ -154,7 +154,7 @@ def lines_of_inliers(
     return m[alive], first[alive], last[alive]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _sum_lines(
     x: np.ndarray,
     y: np.ndarray,
@@ -178,7 +178,7 @@ def _sum_lines(
     return m, first, last
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def line_rows(
     m: np.ndarray,
     first: np.ndarray,
@@ -248,7 +248,7 @@ def line_rows(
     return rows[:k], cov[:k]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def hybrid_scan(
     ranges: np.ndarray,
     theta: np.ndarray,
@@ -308,7 +308,7 @@ def hybrid_scan(
     return line_rows(m, first, last, ax, ay, ar, at, ab, prm)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _merge(
     m: np.ndarray,
     first: np.ndarray,
@@ -340,7 +340,7 @@ def _merge(
     )
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def split_scan(
     ranges: np.ndarray,
     theta: np.ndarray,

@@ -6,18 +6,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from .fit import add_point, fit_cov, rms_of
+from .jit import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _wrap(a: float) -> float:
     """``a`` (rad) wrapped to ``[-pi, pi)``."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def chi2_of(mj: np.ndarray, mk: np.ndarray, sigma_min: float) -> float:
     """Mahalanobis distance^2 of the ``(rho, alpha)`` of the fits of moments ``mj`` and ``mk``
     ``(6,)``, covariances summed. Normals more than 90 deg apart are compared as
@@ -37,7 +37,7 @@ def chi2_of(mj: np.ndarray, mk: np.ndarray, sigma_min: float) -> float:
     return (s11 * dr * dr - 2.0 * s01 * dr * da + s00 * da * da) / det
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def merge_adjacent(
     m: np.ndarray,
     first: np.ndarray,

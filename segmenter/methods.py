@@ -27,6 +27,7 @@ parameters in :class:`~segmenter.params.Params`):
 from __future__ import annotations
 
 import math
+import time
 from typing import Protocol
 
 import numpy as np
@@ -99,7 +100,7 @@ class _Base:
         theta = cache.update(a)
         num, den, last_gap = cache.tables(self._lam)
         return (
-            r.astype(np.float64, copy=False),
+            np.ascontiguousarray(r, dtype=np.float64),
             theta,
             cache.cos,
             cache.sin,
@@ -226,3 +227,24 @@ def make_segmenter(
         raise SegmenterError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng or 0)
     return cls(Params.from_kwargs(**params), gen)
+
+
+def warm(methods: tuple[str, ...] = ("hybrid",)) -> float:
+    """Compile (or load from numba's cache) the kernels of ``methods`` by segmenting one
+    synthetic scan with a throw-away segmenter of each; returns the seconds it took.
+
+    Call it before the first real scan (``scanseg serve`` does, before the sensor is asked for
+    scans): the first call of a kernel in a process costs about half a second with a warm cache
+    and tens of seconds without.
+    """
+    t0 = time.perf_counter()
+    angles = np.radians(np.arange(-135.0, 135.25, 0.5))
+    # a 4 m x 6 m room around the sensor, with a doorway-like hole
+    c, s = np.cos(angles), np.sin(angles)
+    with np.errstate(divide="ignore"):
+        t = np.stack((2.0 / np.abs(c), 3.0 / np.abs(s)))
+    ranges = t.min(axis=0)
+    ranges[100:110] = np.nan
+    for method in methods:
+        make_segmenter(method)(ranges, angles)
+    return time.perf_counter() - t0

@@ -11,10 +11,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from .errors import SegmenterError
 from .fit import hypot
+from .jit import kernel
 
 _MAX_TABLE = 1 << 20  # entries of one gap-sine table; beyond it the sines are computed per scan
 _NO_TABLE = np.empty(0)
@@ -165,7 +165,7 @@ def scan_step(angles: np.ndarray) -> float:
     return abs(float(angles[1] - angles[0]))
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def breaks(
     x: np.ndarray, y: np.ndarray, r: np.ndarray, theta: np.ndarray, lam: float, sigma: float
 ) -> np.ndarray:
@@ -185,7 +185,7 @@ def breaks(
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _breaks_of(
     beam: np.ndarray,
     x: np.ndarray,
@@ -214,7 +214,7 @@ def _breaks_of(
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _runs(brk: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """``(start, end)`` of the runs of ``n`` points cut at the breaks ``brk`` ``(n-1,)``."""
     k = 1
@@ -233,7 +233,7 @@ def _runs(brk: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     return start, end
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def scan_points(
     ranges: np.ndarray,
     theta: np.ndarray,
@@ -346,7 +346,7 @@ def prepare(
     )
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def trim_run_ends(
     x: np.ndarray,
     y: np.ndarray,

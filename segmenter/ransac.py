@@ -12,13 +12,13 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from numba import njit
 
 from .draws import uniforms
 from .fit import add_point, fit_row, hypot, moments_of
+from .jit import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def ransac_groups(
     x: np.ndarray,
     y: np.ndarray,

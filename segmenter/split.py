@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from .fit import hypot
+from .jit import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _split_vertices(
     x: np.ndarray,
     y: np.ndarray,
@@ -68,7 +68,7 @@ def _split_vertices(
         stack.append((last, b))
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def split(
     x: np.ndarray,
     y: np.ndarray,

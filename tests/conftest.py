@@ -16,3 +16,11 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile("scanseg")
+
+
+def pytest_sessionstart(session: object) -> None:
+    """Compile the segmenter's kernels (or load them from numba's cache) once, before any test
+    runs: in a fresh checkout that takes tens of seconds, which no test's timeout should pay."""
+    from segmenter import METHODS, warm
+
+    warm(METHODS)

@@ -172,6 +172,10 @@ def build_pipeline(
 ) -> Pipeline:
     """Declare one sensor's keys on ``session`` and make (not start) its pipeline."""
     segment = make_segment(sensor.method)
+    from segmenter import warm  # lazy, as in make_segment
+
+    # the kernel compiled (or loaded from numba's cache) now, before the sensor is asked for scans
+    log.info("segmenter %s ready in %.2f s", sensor.method, warm((sensor.method,)))
     store = ConfigStore(
         sensor.public(), writable={"method": _check_method, "publish_scans": _check_bool}
     )
@@ -209,6 +213,7 @@ def build_pipeline(
 
     def apply(changes: dict[str, Any]) -> None:
         if "method" in changes:
+            warm((changes["method"],))  # compiled here, not in the worker's first scan
             pipeline.set_segment(make_segment(changes["method"]))
         if "publish_scans" in changes:
             pipeline.publish_scans = changes["publish_scans"]

@@ -1,0 +1,126 @@
+"""The compiled kernel: the same lines as its source run as plain Python, its draws, its cache.
+
+The comparison runs the scans in a subprocess with ``NUMBA_DISABLE_JIT=1`` (numba reads it at
+import) and compares every float of every line exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import segmenter
+from segmenter import jit
+from segmenter.draws import new_state, uniforms
+
+ROOT = Path(__file__).resolve().parents[2]
+JIT_METHODS = ("hybrid", "split", "split-merge")
+
+
+def dump() -> str:
+    """Lines of 3 scene scans (5 % spurious) per beam count and method, and 8 draws, as JSON."""
+    from harness.bench.segment import scene_scans
+
+    out: dict[str, object] = {"draws": uniforms(new_state(7), 8).tolist()}
+    for method in JIT_METHODS:
+        for n in (271, 541, 1081):
+            seg = segmenter.make_segmenter(method, rng=3)
+            scans = scene_scans(n, 3, spurious=0.05)
+            out[f"{method}/{n}"] = [[ln.to_dict() for ln in seg(r, a)] for r, a in scans]
+    return json.dumps(out)
+
+
+def test_compiled_kernel_gives_the_lines_of_its_plain_python_source() -> None:
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    code = "from tests.segmenter.test_kernel import dump; print(dump())"
+    plain = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=90
+    )
+    assert plain.returncode == 0, plain.stderr
+    assert segmenter.kernel.hybrid_scan.signatures  # compiled here
+    want = json.loads(plain.stdout)
+    got = json.loads(dump())
+    assert got.keys() == want.keys()
+    for key in got:
+        assert got[key] == want[key], key
+    assert sum(len(lines) for k, v in got.items() if k != "draws" for lines in v) > 100
+
+
+def test_draws_are_splitmix64() -> None:
+    mask = (1 << 64) - 1
+    x, want = 5, []
+    for _ in range(4):
+        x = (x + 0x9E3779B97F4A7C15) & mask
+        z = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & mask
+        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & mask
+        want.append(((z ^ (z >> 31)) >> 11) / 2.0**53)
+    state = new_state(5)
+    assert uniforms(state, 3).tolist() + uniforms(state, 1).tolist() == want
+
+
+def test_cache_falls_back_to_a_private_temporary_directory(tmp_path: Path) -> None:
+    # paths under a regular file cannot be made, not even by root: an unwritable install
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    assert jit.cache_dir(blocked / "pkg", blocked / "user", tmp_path) == str(
+        tmp_path / f"scanseg-numba-{os.getuid()}"
+    )
+    assert (tmp_path / f"scanseg-numba-{os.getuid()}").stat().st_mode & 0o777 == 0o700
+    assert jit.cache_dir(tmp_path / "pkg", blocked / "user", tmp_path) is None  # in-tree works
+    assert jit.cache_dir(blocked / "pkg", tmp_path / "user", tmp_path) is None  # user-wide works
+    # another user's (or a group-writable) directory is never used: a cache holds pickles
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / f"scanseg-numba-{os.getuid()}").mkdir(mode=0o777)
+    os.chmod(other / f"scanseg-numba-{os.getuid()}", 0o777)
+    assert jit.cache_dir(blocked / "pkg", blocked / "user", other) == ""
+    assert jit.cache_dir(blocked / "pkg", blocked / "user", blocked) == ""
+
+
+def test_read_only_install_segments_and_caches_in_the_fallback(tmp_path: Path) -> None:
+    # a copy of the package whose __pycache__ cannot be made, no user cache, a private TMPDIR
+    site = tmp_path / "site"
+    for pkg in ("segmenter", "scanseg"):
+        shutil.copytree(ROOT / pkg, site / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    (site / "segmenter" / "__pycache__").write_text("")
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    env.update(
+        PYTHONPATH=str(site), XDG_CACHE_HOME=str(blocked), HOME=str(blocked), TMPDIR=str(tmp)
+    )
+    code = (
+        "import segmenter, segmenter.draws as d, segmenter.jit as j; "
+        f"assert segmenter.__file__.startswith({str(site)!r}), segmenter.__file__; "
+        "print(j.CACHE, d.uniforms(d.new_state(1), 2).tolist())"
+    )
+    for _ in range(2):  # compiled and cached, then loaded from the cache
+        run = subprocess.run(
+            [sys.executable, "-c", code],
+            cwd=tmp,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=90,
+        )
+        assert run.returncode == 0, run.stderr
+        assert run.stdout.startswith("True ")
+    cached = list((tmp / f"scanseg-numba-{os.getuid()}").rglob("draws.uniforms-*.nbi"))
+    assert cached, list(tmp.rglob("*"))
+
+
+@pytest.mark.parametrize("method", segmenter.METHODS)
+def test_warm_compiles_without_touching_a_segmenters_draws(method: str) -> None:
+    seg = segmenter.make_segmenter(method, rng=4)
+    before = seg._draws.copy()
+    assert segmenter.warm((method,)) >= 0.0
+    assert np.array_equal(seg._draws, before)
