@@ -1,26 +1,41 @@
 """How the kernel pieces are compiled: numba's ``njit`` with ``nogil`` and an on-disk cache that
-also works from a read-only install.
+is invalidated by a change to any module of the package and also works from a read-only install.
 
-numba caches next to the source (``__pycache__``), else in the user's cache directory. When
-neither can be written (a read-only package under a user without a home) and
-``NUMBA_CACHE_DIR`` is unset, the cache goes to a private directory of this user under the
-temporary directory (created mode 0700 and used only if this user owns it and nobody else can
-write it: a cache holds pickles). Failing that, the functions are compiled without a cache.
+numba checks a cached function against its own source file only, but a kernel inlines the
+functions of other modules: here every function's stamp is the hash of all the package's
+sources. The cache goes where numba would put it (``NUMBA_CACHE_DIR``, the package's
+``__pycache__``, the user's cache directory), else to a private directory of this user under
+the temporary directory (mode 0700, used only if this user owns it and nobody else can write
+it: a cache holds pickles). Failing all, the functions are compiled without a cache.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 import stat
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
-import numba
 from numba import njit
+from numba.core import caching
 
 F = TypeVar("F", bound=Callable[..., object])
+
+PACKAGE = Path(__file__).resolve().parent
+
+
+@functools.cache
+def source_stamp() -> bytes:
+    """sha256 of the names and contents of the package's modules."""
+    h = hashlib.sha256()
+    for f in sorted(PACKAGE.glob("*.py")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.digest()
 
 
 def _writable(path: Path) -> bool:
@@ -34,7 +49,8 @@ def _writable(path: Path) -> bool:
 
 
 def _private_dir(path: Path) -> bool:
-    """Whether ``path`` exists or could be made as a directory of this user only."""
+    """Whether ``path`` is (or could be made) a directory of this user that only they can
+    write."""
     try:
         path.mkdir(mode=0o700, exist_ok=True)
         st = path.lstat()
@@ -49,37 +65,87 @@ def _private_dir(path: Path) -> bool:
     )
 
 
+def private_tmp(tmp: Path | None = None) -> Path:
+    """This user's fallback cache directory under ``tmp`` (default: the temporary directory)."""
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    return (tmp or Path(tempfile.gettempdir())) / f"scanseg-numba-{uid}"
+
+
 def _user_cache() -> Path:
     """numba's user-wide cache directory (``$XDG_CACHE_HOME/numba`` or ``~/.cache/numba``)."""
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "numba"
 
 
-def cache_dir(
+def cache_location(
     package: Path | None = None, user: Path | None = None, tmp: Path | None = None
-) -> str | None:
-    """The cache directory to give numba: None when numba's own choice works (or
-    ``NUMBA_CACHE_DIR`` is set), ``""`` when no directory can be used. ``package`` (the
-    in-tree ``__pycache__``), ``user`` (numba's user-wide directory) and ``tmp`` (the
-    temporary directory) default to where numba and Python look."""
-    if numba.config.CACHE_DIR:
-        return None
-    package = package or Path(__file__).parent / "__pycache__"
-    if _writable(package) or _writable(user or _user_cache()):
-        return None
-    uid = os.getuid() if hasattr(os, "getuid") else 0
-    private = (tmp or Path(tempfile.gettempdir())) / f"scanseg-numba-{uid}"
-    return str(private) if _private_dir(private) else ""
+) -> Path | None:
+    """Where the cache goes: ``NUMBA_CACHE_DIR`` when set, else the first usable of ``package``
+    (the in-tree ``__pycache__``), ``user`` (numba's user-wide directory) and this user's
+    :func:`private_tmp` directory under ``tmp``; None when none is. The defaults are where
+    numba and Python look."""
+    from numba import config
+
+    if config.CACHE_DIR:
+        return Path(config.CACHE_DIR)
+    for path in (package or PACKAGE / "__pycache__", user or _user_cache()):
+        if _writable(path):
+            return path
+    private = private_tmp(tmp)
+    return private if _private_dir(private) else None
 
 
-def _use_cache() -> bool:
-    d = cache_dir()
-    if d:
-        numba.config.CACHE_DIR = d
-    return d != ""
+class _PackageStamp:
+    """Locator mixin: only for this package's functions, stamped with :func:`source_stamp`."""
+
+    def get_source_stamp(self) -> bytes:
+        return source_stamp()
+
+    @classmethod
+    def from_function(cls, py_func: Any, py_file: str) -> Any:
+        if Path(py_file).resolve().parent != PACKAGE:
+            return None
+        return super().from_function(py_func, py_file)  # type: ignore[misc]
 
 
-CACHE = _use_cache()
+class _UserProvided(_PackageStamp, caching.UserProvidedCacheLocator):
+    pass
+
+
+class _InTree(_PackageStamp, caching.InTreeCacheLocator):
+    pass
+
+
+class _UserWide(_PackageStamp, caching.UserWideCacheLocator):
+    pass
+
+
+class _PrivateTmp(_PackageStamp, caching.UserProvidedCacheLocator):
+    """This user's private directory under the temporary directory."""
+
+    def __init__(self, py_func: Any, py_file: str) -> None:
+        self._py_file = py_file
+        self._lineno = py_func.__code__.co_firstlineno
+        self._cache_path = str(private_tmp() / self.get_suitable_cache_subpath(py_file))
+
+    @classmethod
+    def from_function(cls, py_func: Any, py_file: str) -> Any:
+        if Path(py_file).resolve().parent != PACKAGE or not _private_dir(private_tmp()):
+            return None
+        self = cls(py_func, py_file)
+        try:
+            self.ensure_cache_path()
+        except OSError:
+            return None
+        return self
+
+
+_LOCATORS = (_UserProvided, _InTree, _UserWide, _PrivateTmp)
+if not any(c in caching.CacheImpl._locator_classes for c in _LOCATORS):
+    caching.CacheImpl._locator_classes[:0] = _LOCATORS
+
+#: Whether the kernels are cached on disk (some location is usable).
+CACHE = cache_location() is not None
 
 
 def kernel(fn: F) -> F:

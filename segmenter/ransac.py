@@ -19,6 +19,17 @@ from .jit import kernel
 
 
 @kernel
+def _count(
+    x: np.ndarray, y: np.ndarray, eps: np.ndarray, lo: int, hi: int, nx: float, ny: float, c: float
+) -> int:
+    """How many of the points ``lo..hi-1`` lie within their ``eps`` of the line ``(nx, ny, c)``."""
+    score = 0
+    for i in range(lo, hi):
+        score += abs(x[i] * nx + y[i] * ny - c) < eps[i]
+    return score
+
+
+@kernel
 def ransac_groups(
     x: np.ndarray,
     y: np.ndarray,
@@ -58,6 +69,10 @@ def ransac_groups(
                 idx[k] = p
                 k += 1
             j += 1
+    # the open groups' points gathered (contiguous: the counting loops vectorise)
+    gx = x[idx]
+    gy = y[idx]
+    ge = eps[idx]
     out_idx = np.empty(total, dtype=np.intp)
     out_line = np.empty(total, dtype=np.intp)
     n_out = 0
@@ -82,12 +97,10 @@ def ransac_groups(
                 i2 = int(u[tg + t * g + j] * (cnt - 1))
                 if i2 >= i1:
                     i2 += 1
-                a = idx[o + i1]
-                b = idx[o + i2]
-                ax = x[a]
-                ay = y[a]
-                nx = ay - y[b]
-                ny = x[b] - ax
+                ax = gx[o + i1]
+                ay = gy[o + i1]
+                nx = ay - gy[o + i2]
+                ny = gx[o + i2] - ax
                 norm = hypot(nx, ny)
                 if not norm > 1e-9:
                     score = 0  # a pair of coincident points: no line
@@ -96,10 +109,7 @@ def ransac_groups(
                     nx *= inv
                     ny *= inv
                     c = nx * ax + ny * ay
-                    score = 0
-                    for i in range(o, o + cnt):
-                        p = idx[i]
-                        score += abs(x[p] * nx + y[p] * ny - c) < eps[p]
+                    score = _count(gx, gy, ge, o, o + cnt, nx, ny, c)
                 if score > best:
                     best, bnx, bny, bc = score, nx, ny, c
             rest[j] = 0
@@ -108,14 +118,12 @@ def ransac_groups(
             # total least squares over the best pair's inliers, then the inliers of that fit
             m[:] = 0.0
             for i in range(o, o + cnt):
-                p = idx[i]
-                if abs(x[p] * bnx + y[p] * bny - bc) < eps[p]:
-                    add_point(m, x[p], y[p], 1.0)
+                if abs(gx[i] * bnx + gy[i] * bny - bc) < ge[i]:
+                    add_point(m, gx[i], gy[i], 1.0)
             c, s, rho, _, _, _, _, _ = fit_row(m)
             got = 0
             for i in range(o, o + cnt):
-                p = idx[i]
-                taken[i] = abs(x[p] * c + y[p] * s - rho) < eps[p]
+                taken[i] = abs(gx[i] * c + gy[i] * s - rho) < ge[i]
                 got += taken[i]
             if got < n_min:
                 continue
@@ -143,6 +151,9 @@ def ransac_groups(
             for i in range(o, o + cnt):  # k <= i: compacted in place
                 if not taken[i]:
                     idx[k] = idx[i]
+                    gx[k] = gx[i]
+                    gy[k] = gy[i]
+                    ge[k] = ge[i]
                     k += 1
             jn += 1
         g = jn

@@ -1,9 +1,12 @@
-"""Segmenter speed: median ms per scan, one thread, warm (scenes or a capture).
+"""Segmenter speed: median and p99 ms per scan, one thread, warm (scenes or a capture), and the
+cold start.
 
 ``scanseg bench segment [FILE] [--method NAME|all] [--json]``. Without FILE the scans come from
 the fake sensor's scene generator (every built-in scene with clutter, 2 % spurious returns, mixed
 pixels) at 271, 541 and 1081 beams; with FILE, from the capture's scans. Each scan is segmented
-once to warm up, then timed ``--repeat`` times; the median over all timed calls is reported.
+once to warm up, then timed ``--repeat`` times; the median and the 99th percentile over all
+timed calls are reported. The cold start is measured once per method in a new Python process:
+``import segmenter`` plus the first scan (of the first scan set), numba's cache as it is.
 
 ``--paced MS`` also times each scan once with the thread asleep ``MS`` ms before every call, as
 in the daemon at 50 Hz (``--paced 20``). On some hosts (virtual machines above all) a call after
@@ -16,8 +19,11 @@ import argparse
 import gc
 import json
 import math
+import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 
@@ -120,6 +126,7 @@ def time_scans(
         "beams": int(scans[0][0].shape[0]) if scans else 0,
         "scans": len(scans),
         "ms_per_scan": round(ms, 4),
+        "p99_ms": round(1000.0 * float(np.percentile(times, 99)), 4),
         "scans_per_s": round(1000.0 / ms, 1) if ms > 0 else None,
     }
     if paced:
@@ -127,6 +134,40 @@ def time_scans(
         row.update(paced_ms=paced_ms, paced_ms_per_scan=round(float(p[0]), 4))
         row["paced_p90_ms"] = round(float(p[1]), 4)
     return row
+
+
+_COLD = """
+import sys, time
+t0 = time.perf_counter()
+import segmenter
+t1 = time.perf_counter()
+import numpy as np
+scan = np.load(sys.argv[1])
+ranges, angles = scan["ranges"], scan["angles"]
+seg = segmenter.make_segmenter(sys.argv[2], rng=int(sys.argv[3]))
+t2 = time.perf_counter()
+seg(ranges, angles)
+t3 = time.perf_counter()
+print(t1 - t0 + t3 - t2)
+"""
+
+
+def cold_start(method: str, scan: tuple[np.ndarray, np.ndarray], seed: int) -> float:
+    """Seconds of ``import segmenter`` plus the first call of ``method`` on ``scan`` in a new
+    Python process (numba's on-disk cache as it is: warm after any earlier run)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "scan.npz")
+        np.savez(path, ranges=scan[0], angles=scan[1])
+        out = subprocess.run(
+            [sys.executable, "-c", _COLD, path, method, str(seed)],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            check=False,
+        )
+    if out.returncode != 0:
+        raise RuntimeError(f"cold start of {method} failed: {out.stderr.strip()[-300:]}")
+    return float(out.stdout.strip().splitlines()[-1])
 
 
 def run(args: argparse.Namespace) -> int:
@@ -141,20 +182,26 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"{args.file}: no scans in this capture")
     else:
         sets = [scene_scans(n, args.scans) for n, _ in SCENE_STEPS]
+    cold = {m: round(cold_start(m, sets[0][0], args.seed), 3) for m in methods}
     if not args.json:
-        head = f"{'method':12s} {'beams':>6s} {'scans':>6s} {'ms/scan':>9s} {'scans/s':>9s}"
+        head = (
+            f"{'method':12s} {'beams':>6s} {'scans':>6s} {'ms/scan':>9s} {'p99 ms':>9s} "
+            f"{'scans/s':>9s} {'cold s':>7s}"
+        )
         if args.paced:
             head += f" {'paced p50':>10s} {'paced p90':>10s}"
         print(head)
     for scans in sets:
         for method in methods:
             row = time_scans(method, scans, args.repeat, args.seed, args.paced)
+            row["cold_start_s"] = cold[method]
             if args.json:
                 print(json.dumps(row))
             else:
                 line = (
                     f"{row['method']:12s} {row['beams']:6d} {row['scans']:6d} "
-                    f"{row['ms_per_scan']:9.3f} {row['scans_per_s']:9.1f}"
+                    f"{row['ms_per_scan']:9.3f} {row['p99_ms']:9.3f} {row['scans_per_s']:9.1f} "
+                    f"{row['cold_start_s']:7.2f}"
                 )
                 if args.paced:
                     line += f" {row['paced_ms_per_scan']:10.3f} {row['paced_p90_ms']:10.3f}"

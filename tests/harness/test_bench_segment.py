@@ -12,9 +12,19 @@ def test_bench_segment_json_on_scenes(capsys) -> None:
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [r["beams"] for r in rows] == [271, 541, 1081]
     for r in rows:
-        assert set(r) == {"method", "beams", "scans", "ms_per_scan", "scans_per_s"}
+        assert set(r) == {
+            "method",
+            "beams",
+            "scans",
+            "ms_per_scan",
+            "p99_ms",
+            "scans_per_s",
+            "cold_start_s",
+        }
         assert r["method"] == "hybrid" and r["scans"] == 2
-        assert r["ms_per_scan"] > 0 and r["scans_per_s"] > 0
+        assert 0 < r["ms_per_scan"] <= r["p99_ms"] and r["scans_per_s"] > 0
+        # a new process: import segmenter and the first scan (the kernel loaded from the cache)
+        assert 0 < r["cold_start_s"] < 60
 
 
 def test_bench_segment_every_method_and_bad_usage(capsys) -> None:

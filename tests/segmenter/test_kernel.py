@@ -13,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 
@@ -65,26 +66,31 @@ def test_draws_are_splitmix64() -> None:
     assert uniforms(state, 3).tolist() + uniforms(state, 1).tolist() == want
 
 
-def test_cache_falls_back_to_a_private_temporary_directory(tmp_path: Path) -> None:
+def test_cache_falls_back_to_a_private_temporary_directory(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setattr(numba.config, "CACHE_DIR", "")
     # paths under a regular file cannot be made, not even by root: an unwritable install
     blocked = tmp_path / "file"
     blocked.write_text("")
-    assert jit.cache_dir(blocked / "pkg", blocked / "user", tmp_path) == str(
-        tmp_path / f"scanseg-numba-{os.getuid()}"
-    )
-    assert (tmp_path / f"scanseg-numba-{os.getuid()}").stat().st_mode & 0o777 == 0o700
-    assert jit.cache_dir(tmp_path / "pkg", blocked / "user", tmp_path) is None  # in-tree works
-    assert jit.cache_dir(blocked / "pkg", tmp_path / "user", tmp_path) is None  # user-wide works
+    private = jit.private_tmp(tmp_path)
+    assert private.name == f"scanseg-numba-{os.getuid()}"
+    assert jit.cache_location(blocked / "pkg", blocked / "user", tmp_path) == private
+    assert private.stat().st_mode & 0o777 == 0o700
+    assert jit.cache_location(tmp_path / "pkg", blocked / "u", tmp_path) == tmp_path / "pkg"
+    assert jit.cache_location(blocked / "pkg", tmp_path / "u", tmp_path) == tmp_path / "u"
     # another user's (or a group-writable) directory is never used: a cache holds pickles
     other = tmp_path / "other"
     other.mkdir()
-    (other / f"scanseg-numba-{os.getuid()}").mkdir(mode=0o777)
-    os.chmod(other / f"scanseg-numba-{os.getuid()}", 0o777)
-    assert jit.cache_dir(blocked / "pkg", blocked / "user", other) == ""
-    assert jit.cache_dir(blocked / "pkg", blocked / "user", blocked) == ""
+    jit.private_tmp(other).mkdir()
+    os.chmod(jit.private_tmp(other), 0o777)
+    assert jit.cache_location(blocked / "pkg", blocked / "user", other) is None
+    assert jit.cache_location(blocked / "pkg", blocked / "user", blocked) is None
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path / "mine"))
+    assert jit.cache_location(blocked / "pkg", blocked / "user", blocked) == tmp_path / "mine"
 
 
-def test_read_only_install_segments_and_caches_in_the_fallback(tmp_path: Path) -> None:
+def test_read_only_install_caches_in_the_fallback_and_any_module_change_recompiles(
+    tmp_path: Path,
+) -> None:
     # a copy of the package whose __pycache__ cannot be made, no user cache, a private TMPDIR
     site = tmp_path / "site"
     for pkg in ("segmenter", "scanseg"):
@@ -101,10 +107,12 @@ def test_read_only_install_segments_and_caches_in_the_fallback(tmp_path: Path) -
     code = (
         "import segmenter, segmenter.draws as d, segmenter.jit as j; "
         f"assert segmenter.__file__.startswith({str(site)!r}), segmenter.__file__; "
-        "print(j.CACHE, d.uniforms(d.new_state(1), 2).tolist())"
+        "u = d.uniforms(d.new_state(1), 2).tolist(); "
+        "print(j.CACHE, j.cache_location(), sum(d.uniforms.stats.cache_hits.values()), u)"
     )
-    for _ in range(2):  # compiled and cached, then loaded from the cache
-        run = subprocess.run(
+
+    def run() -> list[str]:
+        out = subprocess.run(
             [sys.executable, "-c", code],
             cwd=tmp,
             env=env,
@@ -112,10 +120,19 @@ def test_read_only_install_segments_and_caches_in_the_fallback(tmp_path: Path) -
             text=True,
             timeout=90,
         )
-        assert run.returncode == 0, run.stderr
-        assert run.stdout.startswith("True ")
-    cached = list((tmp / f"scanseg-numba-{os.getuid()}").rglob("draws.uniforms-*.nbi"))
-    assert cached, list(tmp.rglob("*"))
+        assert out.returncode == 0, out.stderr
+        return out.stdout.split(maxsplit=3)
+
+    first, second = run(), run()  # compiled and cached, then loaded from the cache
+    assert first[:2] == ["True", str(jit.private_tmp(tmp))]
+    assert [first[2], second[2]] == ["0", "1"]
+    assert first[3] == second[3]
+    assert list(jit.private_tmp(tmp).rglob("draws.uniforms-*.nbi"))
+    # another module of the package changed: the cached uniforms is stale (kernels inline
+    # functions of other modules), so it is compiled again
+    with (site / "segmenter" / "fit.py").open("a") as f:
+        f.write("# changed\n")
+    assert run()[2] == "0"
 
 
 @pytest.mark.parametrize("method", segmenter.METHODS)
