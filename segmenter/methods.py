@@ -27,6 +27,7 @@ The hybrid, step by step (every step vectorised over the whole scan; parameters 
 from __future__ import annotations
 
 import math
+import zlib
 from typing import Protocol
 
 import numpy as np
@@ -51,20 +52,36 @@ class Segmenter(Protocol):
     def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]: ...
 
 
+def scan_seed(ranges: np.ndarray) -> int:
+    """A 32-bit seed from a scan's own beams: ``ranges`` ``(N,)`` m quantised to mm (no echo and
+    out-of-range values to fixed codes), so that float32 or float64 copies of one scan agree."""
+    r = np.asarray(ranges, dtype=np.float64)
+    mm = np.rint(np.nan_to_num(r, nan=-1.0, posinf=-2.0, neginf=-3.0) * 1000.0)
+    return zlib.crc32(np.clip(mm, -(2**31), 2**31 - 1).astype(np.int32).tobytes())
+
+
 class _Base:
-    """Shared state: parameters, random generator, per-geometry trig cache."""
+    """Shared state: parameters, base seed, per-geometry trig cache.
+
+    Every call draws its RANSAC samples from a generator seeded by ``(seed, scan_seed(ranges))``:
+    a scan's lines depend on that scan and the base seed only, not on the scans before it, the
+    thread or the process."""
 
     method = ""
 
-    def __init__(self, params: Params, rng: np.random.Generator) -> None:
+    def __init__(self, params: Params, seed: int) -> None:
         self.params = params
-        self.rng = rng
+        self.seed = seed
         self._cache = GeometryCache()
         self._lam = math.radians(params.gap_lambda_deg)
         self._scaled: dict[float, tuple[int, int]] = {}
 
     def __repr__(self) -> str:
-        return f"make_segmenter({self.method!r}, params={self.params!r})"
+        return f"make_segmenter({self.method!r}, seed={self.seed}, params={self.params!r})"
+
+    def _rng(self, ranges: np.ndarray) -> np.random.Generator:
+        """The generator of this scan's RANSAC draws."""
+        return np.random.default_rng((self.seed, scan_seed(ranges)))
 
     # --- steps ---------------------------------------------------------------------------
     def _points(self, ranges: np.ndarray, angles: np.ndarray, isolated: int) -> Points:
@@ -319,7 +336,9 @@ class HybridSegmenter(_Base):
 
     method = "hybrid"
 
-    def _ransac(self, pts: Points) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    def _ransac(
+        self, pts: Points, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """Steps 2-4: run ends trimmed, robust split, RANSAC in each subset. Returns ``(eps (P,)
         m, inliers, line_of)`` as :func:`~segmenter.ransac.ransac_groups` gives them, or None
         when no subset has ``n_min`` points."""
@@ -348,7 +367,7 @@ class HybridSegmenter(_Base):
             n_min=n_min,
             trials=ransac_trials(p.s, p.e),
             rounds=p.max_rounds,
-            rng=self.rng,
+            rng=rng,
         )
         return eps, inliers, line_of
 
@@ -357,7 +376,7 @@ class HybridSegmenter(_Base):
         pts = self._points(ranges, angles, p.isolated_max)
         if pts.x.shape[0] == 0:
             return []
-        found = self._ransac(pts)
+        found = self._ransac(pts, self._rng(ranges))
         if found is None:
             return []
         eps, inliers, line_of = found
@@ -432,7 +451,7 @@ class RansacSegmenter(_Base):
             n_min=n_min,
             trials=ransac_trials(p.s, p.e_scan),
             window=2 * n_min,
-            rng=self.rng,
+            rng=self._rng(ranges),
         )
         m, first, last = self._from_inliers(pts, inliers, line_of)
         return self._lines(pts, m, first, last)
@@ -447,15 +466,26 @@ _CLASSES: dict[str, type[_Base]] = {
 
 
 def make_segmenter(
-    method: str = "hybrid", *, rng: np.random.Generator | int | None = None, **params: object
+    method: str = "hybrid",
+    *,
+    seed: int = 0,
+    rng: np.random.Generator | int | None = None,
+    **params: object,
 ) -> Segmenter:
     """A segmenter by method name (one of :data:`METHODS`).
 
-    ``rng`` seeds the RANSAC draws (a Generator, an int seed, or None for seed 0, so that runs
-    are reproducible by default). ``params`` override :class:`~segmenter.params.Params` fields.
+    ``seed`` (int >= 0) is the base seed of the RANSAC draws; each scan's draws are seeded by the
+    base seed and the scan's own beams, so the same scan gives the same lines wherever and
+    whenever it is segmented. ``rng`` is the older spelling: an int is the base seed, a Generator
+    gives one. ``params`` override :class:`~segmenter.params.Params` fields.
     """
     cls = _CLASSES.get(method)
     if cls is None:
         raise SegmenterError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
-    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng or 0)
-    return cls(Params.from_kwargs(**params), gen)
+    if isinstance(rng, np.random.Generator):
+        seed = int(rng.integers(0, 2**32))
+    elif rng is not None:
+        seed = rng
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise SegmenterError(f"seed must be an int >= 0, got {seed!r}")
+    return cls(Params.from_kwargs(**params), int(seed))

@@ -91,7 +91,7 @@ def time_scans(
 ) -> dict[str, object]:
     """Median wall time per call (ms) of ``method`` over ``scans`` after one warm-up pass; with
     ``paced_ms``, also the median and p90 of one call per scan ``paced_ms`` ms apart."""
-    seg = make_segmenter(method, rng=seed)
+    seg = make_segmenter(method, seed=seed)
     for r, a in scans:  # warm: caches, allocator, branch predictors
         seg(r, a)
     times: list[float] = []

@@ -169,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
     ranges, angles, native = pick_scan(args.file, args.scan)
     n = decimation(native, args.step)
     ranges, angles = ranges[::n], angles[::n]
-    lines = make_segmenter(args.method, rng=args.seed)(ranges, angles)
+    lines = make_segmenter(args.method, seed=args.seed)(ranges, angles)
     step = math.degrees(abs(native)) * n
     title = args.title or (
         f"{os.path.basename(args.file)}, scan {args.scan}: {ranges.size} beams "

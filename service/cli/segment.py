@@ -88,7 +88,7 @@ def capture_scans(path: str) -> Iterator[tuple[np.ndarray, np.ndarray, float]]:
 
 
 def run(args: argparse.Namespace) -> int:
-    seg = make_segmenter(args.method, rng=args.seed)
+    seg = make_segmenter(args.method, seed=args.seed)
     out = sys.stdout
     n_scans = 0
     for i, (ranges, angles, step) in enumerate(capture_scans(args.file)):
