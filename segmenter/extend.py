@@ -22,8 +22,13 @@ def extend_lines(
     fit: Fit,
     eps: float,
     eps_per_m: float,
+    skip: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """Grow lines over the valid points that continue them.
+
+    Growth goes on past up to ``skip`` consecutive points in front of the line (spurious returns
+    between a grazing wall's sparse far points) when a point after them continues it; it stops at
+    the first point beyond the line (the scan sees past the wall's end) or at the next line.
 
     ``m`` ``(6, L)`` moments of lines sorted by ``first``; ``first`` / ``last`` ``(L,)`` indices of
     their first / last inlier in the *all* valid points of ``pts`` (``pts.all_*``); ``fit`` their
@@ -40,28 +45,25 @@ def extend_lines(
     grown: list[tuple[int, int, int, int, float, float, float]] = []
     for j in range(n_lines):  # (direction, step, line, point, dist, x, y)
         c, s_, rho = cl[j], sl[j], rl[j]
-        stop = fl[j + 1] if j + 1 < n_lines else n
-        p = ll[j] + 1
-        t = 0
-        while p < stop:
-            px, py = xi(p), yi(p)
-            d = abs(px * c + py * s_ - rho)
-            if not d < eps + eps_per_m * ri(p):
-                break
-            grown.append((0, t, j, p, d, px, py))
-            p += 1
-            t += 1
-        stop = ll[j - 1] if j > 0 else -1
-        p = fl[j] - 1
-        t = 0
-        while p > stop:
-            px, py = xi(p), yi(p)
-            d = abs(px * c + py * s_ - rho)
-            if not d < eps + eps_per_m * ri(p):
-                break
-            grown.append((1, t, j, p, d, px, py))
-            p -= 1
-            t += 1
+        for direction, p, stop, step in (
+            (0, ll[j] + 1, fl[j + 1] if j + 1 < n_lines else n, 1),
+            (1, fl[j] - 1, ll[j - 1] if j > 0 else -1, -1),
+        ):
+            t = 0
+            skipped = 0
+            while (p - stop) * step < 0:
+                px, py = xi(p), yi(p)
+                off = px * c + py * s_ - rho  # > 0: beyond the line
+                d = abs(off)
+                if d < eps + eps_per_m * ri(p):
+                    grown.append((direction, t, j, p, d, px, py))
+                    skipped = 0
+                elif off < 0.0 and skipped < skip:
+                    skipped += 1  # a return in front of the wall (spurious): look past it
+                else:
+                    break
+                p += step
+                t += 1
     if not grown:
         return m, first, last, False
     # summed in the order direction, steps from the end, line; (direction, step, line) is unique

@@ -32,6 +32,7 @@ from typing import Protocol
 
 import numpy as np
 
+from .consolidate import consolidate
 from .corners import settle_corners
 from .errors import SegmenterError
 from .extend import extend_lines
@@ -382,12 +383,37 @@ class HybridSegmenter(_Base):
         eps, inliers, line_of = found
         m, first, last = self._from_inliers(pts, inliers, line_of, eps)
         m, first, last = self._merge(pts, m, first, last)
-        if not p.extend:
-            return self._lines(pts, m, first, last)
         first, last = pts.pos[first], pts.pos[last]
-        fit = Fit(m)
-        m, first, last, grew = extend_lines(pts, m, first, last, fit, p.eps, p.eps_per_m)
-        return self._lines(pts, m, first, last, None if grew else fit, grown=True)
+        fit: Fit | None = None
+        if p.extend:
+            fit = Fit(m)
+            m, first, last, grew = extend_lines(
+                pts, m, first, last, fit, p.eps, p.eps_per_m, p.extend_skip
+            )
+            if grew:
+                fit = None
+        if p.consolidate:
+            m, first, last, merged = consolidate(
+                m,
+                first,
+                last,
+                pts,
+                ranges,
+                angles,
+                eps=p.eps,
+                eps_per_m=p.eps_per_m,
+                range_min=p.range_min,
+                sigma_min=p.sigma_min,
+                chi2=p.merge_chi2,
+                sigma_rho=p.consolidate_sigma_rho,
+                sigma_alpha=math.radians(p.consolidate_sigma_alpha_deg),
+                rms_ratio=p.consolidate_rms_ratio,
+                angle_deg=p.consolidate_angle_deg,
+                max_gap=p.consolidate_gap,
+            )
+            if merged:
+                fit = None
+        return self._lines(pts, m, first, last, fit, grown=True)
 
 
 class SplitSegmenter(_Base):

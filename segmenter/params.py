@@ -41,14 +41,22 @@ class Params:
     max_rounds: int = 4  # RANSAC rounds per subset (one line accepted per round)
     corner_reach: float = 0.15  # m, corners: intersection this near both facing line ends
     extend: int = 1  # 1: grow lines over valid points that continue them (grazing walls)
+    extend_skip: int = 2  # ... looking past this many consecutive returns in front of the line
     # --- merge -------------------------------------------------------------------------------
     merge_chi2: float = 9.21  # chi-square(2 dof) bound on the (rho, alpha) difference (99 %)
     merge_rms: float = 0.0  # m, ... or when the merged fit's rms stays within this
     merge_gap_beams: int = 2  # beams allowed between merged pieces at 0.5 deg (scaled)
     merge_gap: float = 0.3  # m, endpoint gap allowed between merged pieces (plus beam spacing)
     sigma_min: float = 0.008  # m, floor of the per-point noise used in the covariances
+    # --- consolidation (one wall, one line) -------------------------------------------------
+    consolidate: int = 1  # 1: merge final lines that are one surface (segmenter.consolidate)
+    consolidate_sigma_rho: float = 0.005  # m, model-error floor added to each line's rho sigma
+    consolidate_sigma_alpha_deg: float = 0.5  # deg, ... and to its alpha sigma
+    consolidate_rms_ratio: float = 1.5  # merged rms within this times the pooled rms
+    consolidate_angle_deg: float = 3.0  # deg, directions at most this far apart
+    consolidate_gap: float = 2.0  # m, gap along the line at most this (if the scan shows it shut)
     # --- output ------------------------------------------------------------------------------
-    min_length: float = 0.0  # m, shorter lines are dropped
+    min_length: float = 0.35  # m, shorter lines are dropped (chair legs, bins, corner cuts)
     max_rms: float = 0.0  # m, lines fitting worse than this are dropped (0: keep all)
 
     def __post_init__(self) -> None:
@@ -72,15 +80,24 @@ class Params:
             "min_length",
             "corner_reach",
             "max_rms",
+            "consolidate_gap",
+            "consolidate_sigma_rho",
+            "consolidate_sigma_alpha_deg",
         ):
             if getattr(self, name) < 0:
                 raise SegmenterError(f"{name} must be >= 0")
         if not 0.0 < self.s < 1.0 or not 0.0 <= self.e < 1.0 or not 0.0 <= self.e_scan < 1.0:
             raise SegmenterError("need 0 < s < 1 and 0 <= e, e_scan < 1")
+        if self.extend_skip < 0:
+            raise SegmenterError("need extend_skip >= 0")
         if self.n_min < 2 or self.n_min_floor < 2 or self.max_rounds < 1 or self.isolated_max < 0:
             raise SegmenterError("need n_min, n_min_floor >= 2, max_rounds >= 1, isolated_max >= 0")
         if self.merge_chi2 <= 0 or self.sigma_min <= 0 or self.merge_gap_beams < 0:
             raise SegmenterError("need merge_chi2 > 0, sigma_min > 0, merge_gap_beams >= 0")
+        if self.consolidate_rms_ratio < 1.0 or not 0.0 < self.consolidate_angle_deg < 90.0:
+            raise SegmenterError(
+                "need consolidate_rms_ratio >= 1 and consolidate_angle_deg in (0, 90)"
+            )
 
     @classmethod
     def from_kwargs(cls, **kwargs: object) -> Params:

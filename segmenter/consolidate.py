@@ -1,0 +1,188 @@
+"""One wall, one line: the final lines of a scan merged where they are one surface.
+
+After the split, RANSAC and the neighbour merge, one wall can still come out as several lines:
+pieces cut apart where a grazing wall's points thin out, or where spurious returns broke a run, and
+overlapping duplicates. Two lines merge when
+
+- their fitted lines agree: the Mahalanobis distance^2 of their ``(rho, alpha)`` is at most
+  ``chi2``, with each line's covariance widened by a model-error floor (``sigma_rho`` m,
+  ``sigma_alpha`` rad: walls are not perfectly straight, and a fit's covariance from hundreds of
+  points is far smaller than that), and their directions differ by at most ``angle_deg``;
+- their points fit one line: the rms of the merged total-least-squares fit is at most ``rms_ratio``
+  times the pooled rms of the two fits (with ``sigma_min`` as the floor);
+- they are near along the line: the gap between their extents, projected on the merged line, is
+  at most ``max_gap`` m (negative gaps, overlaps, always pass);
+- the scan shows the gap closed: no beam between them reaches farther than the line (an open
+  doorway, an occlusion edge) and no two adjacent beams stop in front of it (an occluder: the
+  wall's visible pieces stay apart). A beam without echo (a dark or glass patch) and a lone
+  nearer beam (a spurious return) do not open a gap; a beam that does not cross the merged line
+  does.
+
+Distances are perpendicular to the merged line, in m; a beam's tolerance is ``eps + eps_per_m *
+r``. Written as plain loops over arrays: the few lines of a scan cost less so than as array ops.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .merge import _chi2_one, _fit, _rms
+from .points import Points
+
+
+def consolidate(
+    m: np.ndarray,
+    first: np.ndarray,
+    last: np.ndarray,
+    pts: Points,
+    ranges: np.ndarray,
+    angles: np.ndarray,
+    *,
+    eps: float,
+    eps_per_m: float,
+    range_min: float,
+    sigma_min: float,
+    chi2: float,
+    sigma_rho: float,
+    sigma_alpha: float,
+    rms_ratio: float,
+    angle_deg: float,
+    max_gap: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """Merge the lines that are one surface (module docstring); repeat until none merge.
+
+    ``m`` ``(6, L)`` line moments, ``first`` / ``last`` ``(L,)`` indices of each line's first /
+    last inlier in the valid points ``pts.all_*``, lines sorted by ``first``; ``ranges`` /
+    ``angles`` ``(N,)`` the scan (m, NaN = no echo; rad). Returns ``(m, first, last)`` in the
+    same form and whether anything merged.
+    """
+    n_lines = m.shape[1]
+    if n_lines < 2:
+        return m, first, last, False
+    cols = m.T.tolist()
+    fl, ll = first.tolist(), last.tolist()
+    beam, ax, ay = pts.all_beam.tolist(), pts.all_x.tolist(), pts.all_y.tolist()
+    max_da = math.radians(angle_deg)
+    changed = False
+    floor_rho, floor_alpha = sigma_rho * sigma_rho, sigma_alpha * sigma_alpha
+    while len(cols) > 1:
+        fits = []
+        for col in cols:
+            rho, alpha, v_rho, c_ra, v_alpha = _fit(col, sigma_min)
+            fits.append((rho, alpha, v_rho + floor_rho, c_ra, v_alpha + floor_alpha))
+        best: tuple[float, int, int] | None = None
+        for i in range(len(cols)):
+            for j in range(i + 1, len(cols)):
+                da = abs(_wrap(fits[i][1] - fits[j][1]))
+                da = min(da, math.pi - da)  # normals of one line near the origin may flip
+                if da > max_da or _chi2_one(fits[i], fits[j]) > chi2:
+                    continue
+                score = _pair_score(
+                    cols[i], cols[j], fl[i], ll[i], fl[j], ll[j], beam, ax, ay, ranges, angles,
+                    eps, eps_per_m, range_min, sigma_min, rms_ratio, max_gap,
+                )  # fmt: skip
+                if score >= 0.0 and (best is None or score < best[0]):
+                    best = (score, i, j)
+        if best is None:
+            break
+        _, i, j = best
+        cols[i] = [u + v for u, v in zip(cols[i], cols[j], strict=True)]
+        fl[i], ll[i] = min(fl[i], fl[j]), max(ll[i], ll[j])
+        del cols[j], fl[j], ll[j]
+        order = sorted(range(len(cols)), key=fl.__getitem__)
+        cols, fl, ll = [cols[k] for k in order], [fl[k] for k in order], [ll[k] for k in order]
+        changed = True
+    if not changed:
+        return m, first, last, False
+    return (
+        np.array(cols, dtype=np.float64).T.copy(),
+        np.array(fl, dtype=np.intp),
+        np.array(ll, dtype=np.intp),
+        True,
+    )
+
+
+def _pair_score(
+    ca: list[float],
+    cb: list[float],
+    fa: int,
+    la: int,
+    fb: int,
+    lb: int,
+    beam: list[int],
+    ax: list[float],
+    ay: list[float],
+    ranges: np.ndarray,
+    angles: np.ndarray,
+    eps: float,
+    eps_per_m: float,
+    range_min: float,
+    sigma_min: float,
+    rms_ratio: float,
+    max_gap: float,
+) -> float:
+    """The merged rms over the allowed rms (< 1: merge; lower is better), or -1 when the two
+    lines (moments ``ca`` / ``cb``, first / last valid-point indices) must not merge."""
+    merged = [u + v for u, v in zip(ca, cb, strict=True)]
+    n = merged[0]
+    pooled = math.sqrt((ca[0] * _rms(ca) ** 2 + cb[0] * _rms(cb) ** 2) / n)
+    allowed = rms_ratio * max(pooled, sigma_min)
+    ratio = _rms(merged) / allowed
+    if not ratio <= 1.0:
+        return -1.0
+    rho, alpha = _fit(merged, sigma_min)[:2]
+    c, s = math.cos(alpha), math.sin(alpha)
+    tx, ty = -s, c  # direction along the line
+    ta = sorted((ax[fa] * tx + ay[fa] * ty, ax[la] * tx + ay[la] * ty))
+    tb = sorted((ax[fb] * tx + ay[fb] * ty, ax[lb] * tx + ay[lb] * ty))
+    gap = max(tb[0] - ta[1], ta[0] - tb[1])
+    if gap > max_gap:
+        return -1.0
+    if gap > 0.0:
+        lo, hi = (la, fb) if la < fb else (lb, fa)
+        k0, k1 = beam[lo] + 1, beam[hi]
+        if not _gap_closed(k0, k1, ranges, angles, rho, c, s, eps, eps_per_m, range_min):
+            return -1.0
+    return ratio
+
+
+def _gap_closed(
+    k0: int,
+    k1: int,
+    ranges: np.ndarray,
+    angles: np.ndarray,
+    rho: float,
+    c: float,
+    s: float,
+    eps: float,
+    eps_per_m: float,
+    range_min: float,
+) -> bool:
+    """Whether beams ``k0 .. k1 - 1`` show the line ``x c + y s = rho`` continuing: none reaches
+    beyond it or misses it, and no two adjacent ones stop in front of it."""
+    before = math.nan  # range of the previous beam when it stopped in front of the line
+    for k in range(k0, k1):
+        along = math.cos(float(angles[k])) * c + math.sin(float(angles[k])) * s
+        if along <= 0.02:
+            return False  # the beam runs (almost) parallel to the line or away from it
+        r = float(ranges[k])
+        if not r >= range_min:  # no echo (NaN) or too near to mean anything
+            before = math.nan
+            continue
+        offset = r * along - rho  # > 0: beyond the line
+        tol = eps + eps_per_m * rho / along
+        if offset > tol:
+            return False
+        if offset < -tol:
+            if before == before:  # two adjacent beams in front: an occluder
+                return False
+            before = r
+        else:
+            before = math.nan
+    return True
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
