@@ -3,14 +3,16 @@
 The measurement model: the nearest hit along each beam up to ``range_max`` (20 m; beyond, no echo:
 NaN), Gaussian range noise (the LMS100's 12 mm), spurious short returns on a given fraction of
 beams, mixed pixels at depth edges (a beam straddling a foreground and a background surface reads
-a range in between) and dropouts. Readings are rounded to whole millimetres, as the device sends
-them.
+a range in between), dropouts, and dark surfaces: stretches of wall (``dark``, e.g. black paint or
+a dark glass front) that return no echo. Readings are rounded to whole millimetres, as the device
+sends them.
 
 Ground truth (:class:`TrueSegment`): each visible run of one wall, i.e. consecutive beams whose
 noise-free ray hits the same wall within ``range_max``; a run ends where another wall occludes
 it or nothing is hit. Its ``first_beam``/``last_beam`` are the first and last beams of the run
-that measured the wall (not spurious, not a mixed pixel, not dropped out), and ``start``/``end``
-are their exact hit points on the wall, in the sensor frame.
+that measured the wall (not spurious, not a mixed pixel, not dropped out, not on a dark
+stretch), and ``start``/``end`` are their exact hit points on the wall, in the sensor frame. A
+dark stretch does not split the run: the wall is still one wall, it only lacks measurements there.
 
 Everything is deterministic for ``(seed, index)``.
 """
@@ -122,7 +124,8 @@ class SyntheticScan:
 class SceneSimulator:
     """Scans of ``scene`` seen from the poses of ``path`` (or one ``pose``; by default the scene's
     :meth:`~fakesensor.scene.map.SceneMap.path`). Scan ``index`` is taken at
-    ``path[index % len(path)]`` and is the same for the same ``(seed, index)``."""
+    ``path[index % len(path)]`` and is the same for the same ``(seed, index)``. Beams that hit a
+    stretch of ``dark`` (``(K, 2, 2)`` segments on walls, m, world frame) read no echo."""
 
     def __init__(
         self,
@@ -133,6 +136,7 @@ class SceneSimulator:
         path: Sequence[Pose] | None = None,
         pose: Pose | None = None,
         seed: int = 0,
+        dark: np.ndarray | None = None,
     ) -> None:
         if path is not None and pose is not None:
             raise ConfigError("give a path or a pose, not both")
@@ -151,6 +155,10 @@ class SceneSimulator:
         if not isinstance(seed, int) or seed < 0:
             raise ConfigError(f"seed must be an integer >= 0, got {seed!r}")
         self.seed = seed
+        #: ``(K, 2, 2)`` m, world frame: wall stretches that return no echo
+        self.dark = np.zeros((0, 2, 2)) if dark is None else np.asarray(dark, np.float64)
+        if self.dark.ndim != 3 or self.dark.shape[1:] != (2, 2):
+            raise ConfigError(f"dark stretches must be (K, 2, 2), got {self.dark.shape}")
         self._angles = self.geometry.angles()
         self._angles.setflags(write=False)
         self._cos, self._sin = np.cos(self._angles), np.sin(self._angles)
@@ -206,6 +214,11 @@ class SceneSimulator:
             r[beam] = near + (0.1 + 0.8 * edge_mix[k]) * (far - near) + model.sigma * noise[beam]
             outlier[beam] = True
 
+        if self.dark.shape[0]:
+            on_dark = visible & _on_segments(pose.position + true_r[:, None] * dirs, self.dark)
+            r[on_dark] = np.nan  # no echo, whether the beam was clean or a mixed pixel
+            outlier &= ~on_dark
+
         spurious = spur_draw < model.spurious_ratio
         top = np.minimum(np.where(visible, true_r, model.range_max), model.range_max)
         lo = model.range_min
@@ -237,6 +250,18 @@ class SceneSimulator:
             angle_increment=self.geometry.angle_increment,
             range_max=model.range_max,
         )
+
+
+def _on_segments(points: np.ndarray, segments: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+    """``(N,)`` bool: which ``(N, 2)`` points (m) lie within ``tol`` m of one of the ``(K, 2, 2)``
+    segments (points at infinity lie on none)."""
+    a = segments[None, :, 0]  # (1, K, 2)
+    e = segments[None, :, 1] - a
+    with np.errstate(invalid="ignore"):
+        q = points[:, None, :] - a  # (N, K, 2)
+        t = np.clip(np.sum(q * e, axis=-1) / np.sum(e * e, axis=-1), 0.0, 1.0)
+        d = np.hypot(*np.moveaxis(q - t[..., None] * e, -1, 0))
+    return np.any(d <= tol, axis=1)
 
 
 def _truth(
