@@ -1,0 +1,99 @@
+"""Lines per scan and scan-to-scan persistence (real captures, no ground truth)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fakesensor.scene import BeamGeometry, MeasurementModel, Pose, SceneSimulator, builtin_scene
+from harness.real_eval import (
+    RealResult,
+    evaluate_sequence,
+    format_real,
+    is_static,
+    persisted_lines,
+)
+from service.cli.main import main
+from tests.segmenter.test_evaluation import line  # a real Line through two points
+
+LMS511 = (
+    Path(__file__).resolve().parent.parent / "data" / "sick_scan_xd__20210302_lms511.pcapng.json"
+)
+
+
+def test_a_line_persists_within_3_deg_6_cm_and_half_its_length():
+    a = [line((1.0, -1.0), (1.0, 1.0))]
+    assert persisted_lines(a, [line((1.05, -1.0), (1.05, 1.0))]) == 1  # 5 cm off
+    assert persisted_lines(a, [line((1.07, -1.0), (1.07, 1.0))]) == 0  # 7 cm off
+    assert persisted_lines(a, [line((1.0, 0.0), (1.0, 1.1))]) == 1  # covers half of it
+    assert persisted_lines(a, [line((1.0, 0.2), (1.0, 1.1))]) == 0  # covers 40 %
+    t = math.radians(4.0)  # turned 4 deg about its midpoint
+    turned = line((1.0 - math.sin(t), -math.cos(t)), (1.0 + math.sin(t), math.cos(t)))
+    assert persisted_lines(a, [turned]) == 0
+    assert persisted_lines(a, []) == 0 and persisted_lines([], a) == 0
+    # one to one: one line of the next scan carries one line of this scan
+    two = [line((1.0, -1.0), (1.0, 1.0)), line((1.01, -1.0), (1.01, 1.0))]
+    assert persisted_lines(two, a) == 1
+
+
+def test_static_pairs_are_told_from_a_moving_sensor():
+    sim = SceneSimulator(
+        builtin_scene("office"), BeamGeometry.lms100(0.5), MeasurementModel(), seed=1
+    )
+    p = sim.pose_at(0)
+    s0, s1 = sim.scan_at(p, 0), sim.scan_at(p, 1)
+    assert is_static(s0.ranges, s1.ranges)  # the same pose, new noise
+    moved = sim.scan_at(Pose(p.x + 0.3, p.y, p.theta + 0.05), 2)
+    assert not is_static(s0.ranges, moved.ranges)
+    assert not is_static(s0.ranges, s0.ranges[:-1])
+    assert not is_static(np.full(5, np.nan), np.full(5, np.nan))
+
+
+def test_persistence_over_a_synthetic_sequence():
+    """Nine scans from one pose, then three from a moving sensor; the segmenter returns the
+    walls of the first scan, without the first of them on every third call."""
+    sim = SceneSimulator(
+        builtin_scene("office"), BeamGeometry.lms100(0.5), MeasurementModel(), seed=2
+    )
+    p = sim.pose_at(0)
+    scans = [sim.scan_at(p, i) for i in range(9)]
+    scans += [sim.scan_at(Pose(p.x + 0.5 * k, p.y, p.theta), 9 + k) for k in range(1, 4)]
+    walls = [line(t.start, t.end, t.first_beam, t.last_beam) for t in scans[0].truth]
+    k_all = len(walls)
+    calls = []
+
+    def segment(ranges, angles):
+        calls.append(1)
+        return walls[1:] if len(calls) % 3 == 0 else walls
+
+    res = evaluate_sequence(((s.ranges, s.angles) for s in scans), segment, file="x", method="m")
+    counts = [k_all - 1 if (i + 1) % 3 == 0 else k_all for i in range(12)]
+    assert res.scans == 12 and res.pairs == 11 and res.lines == sum(counts)
+    assert res.static_pairs == 8  # the pairs within the first 9 scans; moving ones left out
+    assert res.compared == sum(counts[:8])
+    lost = sum(1 for i in range(8) if counts[i + 1] < counts[i])  # the next scan lacks one
+    assert lost == 3 and res.persisted == res.compared - lost
+    assert res.persistence == pytest.approx(1 - lost / res.compared)
+    assert res.lines_per_scan == pytest.approx(sum(counts) / 12)
+    assert res.to_dict()["persistence"] == pytest.approx(res.persistence)
+
+
+@pytest.mark.skipif(not LMS511.exists(), reason="the LMS511 capture is not here")
+def test_eval_real_on_the_lms511_capture(capsys):
+    argv = ["eval", "--set", "none", "--method", "hybrid", "--real", str(LMS511), "--json"]
+    assert main(argv) == 0
+    (row,) = json.loads(capsys.readouterr().out)["real"]
+    assert row["file"] == str(LMS511) and row["method"] == "hybrid"
+    assert row["scans"] == 174 and row["pairs"] == 173 and row["static_pairs"] == 173
+    assert row["lines_per_scan"] > 1 and 0.5 < row["persistence"] <= 1.0
+    table = format_real([RealResult(**{k: row[k] for k in _COUNTS})])
+    assert "lines/scan" in table and "173/173" in table
+    assert f"{row['persistence']:.3f}" in table and str(LMS511) in table
+    assert main(["eval", "--set", "none"]) == 2  # nothing to measure
+
+
+_COUNTS = ("file", "method", "scans", "lines", "pairs", "static_pairs", "compared", "persisted")
