@@ -18,7 +18,9 @@ pixel, and dark stretches of wall that return no echo. Kinds (:data:`KINDS`):
 
 Ground truth is the simulator's (:class:`~fakesensor.scene.simulator.TrueSegment`): one segment
 per visible run of one wall, so a wall with a doorway gives two, and a cabinet in front of a wall
-cuts it into the stretches seen beside the cabinet.
+cuts it into the stretches seen beside the cabinet. A dark stretch (0.2-0.8 m of black paint, a
+dark door leaf, a radiator or glass with nothing near behind it) returns no echo, as the LMS100
+does (raw 0, read as NaN), but does not cut the wall's truth: it is still one wall.
 
 Deterministic for the generator's state; nothing else is random.
 """
@@ -64,7 +66,7 @@ class Variation:
     clutter_per_m2: tuple[float, float] = (0.0, 0.12)
     max_clutter: int = 25
     dark_stretches: tuple[int, int] = (0, 3)  # inclusive
-    dark_length: tuple[float, float] = (0.3, 1.2)
+    dark_length: tuple[float, float] = (0.2, 0.8)  # a black door, radiator, poster
     pose_clearance: float = 0.5  # m from any wall or object
 
     def __post_init__(self) -> None:
