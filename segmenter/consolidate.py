@@ -19,7 +19,8 @@ overlapping duplicates. Two lines merge when
   does.
 
 Distances are perpendicular to the merged line, in m; a beam's tolerance is ``eps + eps_per_m *
-r``. Written as plain loops over arrays: the few lines of a scan cost less so than as array ops.
+r`` or three times the pooled rms of the two lines, whichever is larger (the scan's own noise).
+Written as plain loops over arrays: the few lines of a scan cost less so than as array ops.
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ def consolidate(
     eps: float,
     eps_per_m: float,
     range_min: float,
+    lam: float,
+    gap_sigma: float,
     sigma_min: float,
     chi2: float,
     sigma_rho: float,
@@ -81,7 +84,7 @@ def consolidate(
                     continue
                 score = _pair_score(
                     cols[i], cols[j], fl[i], ll[i], fl[j], ll[j], beam, ax, ay, ranges, angles,
-                    eps, eps_per_m, range_min, sigma_min, rms_ratio, max_gap,
+                    eps, eps_per_m, range_min, lam, gap_sigma, sigma_min, rms_ratio, max_gap,
                 )  # fmt: skip
                 if score >= 0.0 and (best is None or score < best[0]):
                     best = (score, i, j)
@@ -119,6 +122,8 @@ def _pair_score(
     eps: float,
     eps_per_m: float,
     range_min: float,
+    lam: float,
+    gap_sigma: float,
     sigma_min: float,
     rms_ratio: float,
     max_gap: float,
@@ -143,7 +148,12 @@ def _pair_score(
     if gap > 0.0:
         lo, hi = (la, fb) if la < fb else (lb, fa)
         k0, k1 = beam[lo] + 1, beam[hi]
-        if not _gap_closed(k0, k1, ranges, angles, rho, c, s, eps, eps_per_m, range_min):
+        # the tolerance follows the noise the two lines show (3 sigma), never under eps
+        closed = _gap_closed(
+            k0, k1, ranges, angles, rho, c, s, eps, eps_per_m, 3.0 * pooled, range_min, lam,
+            gap_sigma,
+        )  # fmt: skip
+        if not closed:
             return -1.0
     return ratio
 
@@ -158,10 +168,16 @@ def _gap_closed(
     s: float,
     eps: float,
     eps_per_m: float,
+    noise_tol: float,
     range_min: float,
+    lam: float,
+    gap_sigma: float,
 ) -> bool:
     """Whether beams ``k0 .. k1 - 1`` show the line ``x c + y s = rho`` continuing: none reaches
-    beyond it or misses it, and no two adjacent ones stop in front of it."""
+    beyond it or misses it, and no two adjacent ones stop in front of it on one surface (``lam``
+    rad and ``gap_sigma`` m: the breakpoint rule of the runs)."""
+    inv_sin_lam = 1.0 / math.sin(lam)
+    dth = float(angles[k0] - angles[k0 - 1]) if k0 > 0 else 0.0
     before = math.nan  # range of the previous beam when it stopped in front of the line
     for k in range(k0, k1):
         along = math.cos(float(angles[k])) * c + math.sin(float(angles[k])) * s
@@ -172,11 +188,13 @@ def _gap_closed(
             before = math.nan
             continue
         offset = r * along - rho  # > 0: beyond the line
-        tol = eps + eps_per_m * rho / along
+        tol = max(eps + eps_per_m * rho / along, noise_tol)
         if offset > tol:
             return False
         if offset < -tol:
-            if before == before:  # two adjacent beams in front: an occluder
+            # two adjacent beams in front on one surface (the run rule's breakpoint distance):
+            # an occluder; spurious returns scatter in range
+            if abs(r - before) <= min(r, before) * abs(dth) * inv_sin_lam + gap_sigma:
                 return False
             before = r
         else:

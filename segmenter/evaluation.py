@@ -10,7 +10,12 @@ The rule (issue 7), with the numbers of :class:`MatchRule`:
   3 deg, both extracted endpoints lie within 6 cm of the true (infinite) line, and they overlap on
   at least 50 % of the true segment (overlap measured along the true segment, between the
   projections of the extracted endpoints and the true endpoints).
-* Matching is one-to-one, greedy by overlap (largest overlap fraction first).
+* Matching is one-to-one, greedy by overlap (largest overlap fraction first), with one
+  exception: a visible run of a wall is also found by a line already matched to another visible
+  run of the *same* wall (the two split by an occluder in front, a chair leg, a post) when it
+  passes the tests above for that run too. One wall, one line: a line across a thin occluder is
+  the wall a localizer wants, and a sensor cannot tell a one-beam occluder from a spurious
+  return. Runs of different walls (two walls in line with a doorway between) never share a line.
 * An unmatched extracted segment that lies on true segments that are *not* expected (real wall
   pieces too short or too sparse: the direction and endpoint tests as above, and together they
   cover at least half of the extracted segment) is not counted either.
@@ -77,6 +82,8 @@ class MatchRule:
     reference_step_deg: float = 0.5
     min_true_beams_floor: int = 6
     min_extracted_length: float = 0.25
+    #: 1: a line matched to a visible run of a wall also finds the wall's other runs it covers
+    same_wall_runs: int = 1
     range_min: float = 0.05
     range_max: float = 20.0
 
@@ -277,6 +284,8 @@ def evaluate_scan(
     eligible = pairs.ok & is_long[:, None] & is_expected[None, :]
     eligible &= pairs.overlap >= rule.min_overlap
     matches = _greedy(pairs, eligible)
+    if rule.same_wall_runs:
+        matches = matches + _same_wall_runs(matches, truths, eligible, pairs)
     matched = np.zeros(len(lines), dtype=bool)
     matched[[m.line for m in matches]] = True
     # unmatched long lines on minor pieces (together covering min_overlap of the line)
@@ -396,6 +405,33 @@ def _greedy(pairs: _Pairs, eligible: np.ndarray) -> tuple[Match, ...]:
             )
         )
     return tuple(out)
+
+
+def _same_wall_runs(
+    matches: tuple[Match, ...], truths: Sequence[TruthLike], eligible: np.ndarray, pairs: _Pairs
+) -> tuple[Match, ...]:
+    """Matches of the unmatched true segments to lines already matched to a segment of the same
+    wall (``truth.wall``; none for truths without it) that are eligible for them too."""
+    walls = [getattr(t, "wall", None) for t in truths]
+    found = {m.truth for m in matches}
+    extra: list[Match] = []
+    for m in matches:
+        wall = walls[m.truth]
+        if wall is None:
+            continue
+        for j in np.flatnonzero(eligible[m.line]).tolist():
+            if j not in found and walls[j] == wall:
+                found.add(j)
+                extra.append(
+                    Match(
+                        line=m.line,
+                        truth=j,
+                        overlap=float(pairs.overlap[m.line, j]),
+                        angle_error_deg=float(pairs.angle[m.line, j]),
+                        offset_error=float(pairs.offset[m.line, j]),
+                    )
+                )
+    return tuple(extra)
 
 
 def _covered(lo: np.ndarray, hi: np.ndarray) -> float:

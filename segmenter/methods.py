@@ -164,6 +164,9 @@ class _Base:
         n_min = self._n_min(pts)
         max_rms = self.params.max_rms
         min_length = self.params.min_length
+        min_density = self.params.min_density
+        curve_length, curve_t = self.params.curve_max_length, self.params.curve_t
+        sigma_min = self.params.sigma_min
         pi, two_pi, isfinite, hypot = math.pi, 2.0 * math.pi, math.isfinite, math.hypot
         out: list[Line] = []
         rows = zip(
@@ -178,9 +181,13 @@ class _Base:
         for i, (c, s, rho, alpha, rms, n) in enumerate(rows):
             if not (isfinite(rho) and n >= n_min):
                 continue
+            f, l_ = fl[i], ll[i]
+            # inliers sparse among the valid beams they span: a line drawn through scattered
+            # points (spurious returns, clutter), not a surface
+            if n < min_density * (l_ - f + 1):
+                continue
             if max_rms > 0.0 and not rms <= max_rms:
                 continue
-            f, l_ = fl[i], ll[i]
             xf, yf, xl, yl = ax(f), ay(f), ax(l_), ay(l_)
             df = xf * c + yf * s - rho
             dl = xl * c + yl * s - rho
@@ -194,6 +201,8 @@ class _Base:
                 continue
             if min_length > 0.0 and not length >= min_length:
                 continue
+            if length < curve_length and _curved(pts, f, l_, c, s, rho, curve_t, sigma_min):
+                continue  # an arc (a round pillar, a bin), not a flat surface
             if alpha <= -pi:
                 alpha += two_pi
             out.append(
@@ -278,6 +287,49 @@ class _Base:
         return split(pts.x, pts.y, thr, rs[long], re[long], robust=robust)
 
 
+def _curved(
+    pts: Points, f: int, last: int, c: float, s: float, rho: float, t_max: float, sigma_min: float
+) -> bool:
+    """Whether the valid points ``f .. last`` (indices into ``pts.all_*``) bow away from the line
+    ``x c + y s = rho``: the residuals regressed on the squared position along the line (-1 at
+    one end, 1 at the other) give a bow whose t statistic exceeds ``t_max`` and which is over
+    twice the residual sigma (``sigma_min`` m at least); a straight wall has none."""
+    x = pts.all_x[f : last + 1]
+    y = pts.all_y[f : last + 1]
+    if x.shape[0] < 6:
+        return False
+    e = x * c + y * s - rho
+    along = y * c - x * s
+    lo, hi = along.min(), along.max()
+    if not hi > lo:
+        return False
+    q = ((2.0 * along - (lo + hi)) / (hi - lo)) ** 2
+    q -= q.mean()
+    sqq = float(q @ q)
+    if not sqq > 0.0:
+        return False
+    bow = float(q @ (e - e.mean())) / sqq
+    resid = e - e.mean() - bow * q
+    sigma = max(math.sqrt(float(resid @ resid) / max(x.shape[0] - 2, 1)), sigma_min)
+    return abs(bow) > 2.0 * sigma and abs(bow) * math.sqrt(sqq) > t_max * sigma
+
+
+def range_noise(pts: Points) -> float:
+    """Robust estimate (m) of the scan's range noise sigma from the second differences of the
+    ranges of consecutive points in one run (MAD; ``sqrt(6)``: a second difference sums three
+    noisy ranges with weights 1, -2, 1). NaN with fewer than 8 such triples."""
+    r = pts.r
+    if r.shape[0] < 3:
+        return math.nan
+    d2 = np.abs(r[:-2] - 2.0 * r[1:-1] + r[2:])
+    inside = np.ones(r.shape[0], dtype=bool)
+    inside[pts.run_start] = False  # a triple must not straddle a run's start
+    ok = inside[1:-1] & inside[2:]
+    if np.count_nonzero(ok) < 8:
+        return math.nan
+    return float(np.median(d2[ok])) * 1.4826 / math.sqrt(6.0)
+
+
 def _blocks(label: np.ndarray) -> np.ndarray | None:
     """Bounds ``(B + 1,)`` of the ``B`` blocks of equal values of ``label`` ``(T,)``: block ``k``
     is ``[b[k], b[k + 1])``; None when ``label`` is empty or decreases somewhere."""
@@ -338,14 +390,14 @@ class HybridSegmenter(_Base):
     method = "hybrid"
 
     def _ransac(
-        self, pts: Points, rng: np.random.Generator
+        self, pts: Points, rng: np.random.Generator, eps0: float, d_max0: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """Steps 2-4: run ends trimmed, robust split, RANSAC in each subset. Returns ``(eps (P,)
         m, inliers, line_of)`` as :func:`~segmenter.ransac.ransac_groups` gives them, or None
         when no subset has ``n_min`` points."""
         p = self.params
         n_min = self._n_min(pts)
-        thr = p.d_max + p.d_max_per_m * pts.r
+        thr = d_max0 + p.d_max_per_m * pts.r
         if p.trim_ends:
             rs, re = trim_run_ends(pts, thr)
         else:
@@ -356,7 +408,7 @@ class HybridSegmenter(_Base):
         if s.shape[0] == 0:
             return None
         idx, label, ofs = concat_ranges(s, e)
-        eps = p.eps + p.eps_per_m * pts.r
+        eps = eps0 + p.eps_per_m * pts.r
         inliers, line_of = ransac_groups(
             pts.x,
             pts.y,
@@ -377,7 +429,11 @@ class HybridSegmenter(_Base):
         pts = self._points(ranges, angles, p.isolated_max)
         if pts.x.shape[0] == 0:
             return []
-        found = self._ransac(pts, self._rng(ranges))
+        # thresholds follow the scan's own range noise (dark or shiny surfaces, other scanners)
+        sigma = range_noise(pts)
+        eps0 = max(p.eps, p.noise_eps * sigma)
+        d_max0 = max(p.d_max, p.noise_d_max * sigma)
+        found = self._ransac(pts, self._rng(ranges), eps0, d_max0)
         if found is None:
             return []
         eps, inliers, line_of = found
@@ -388,7 +444,7 @@ class HybridSegmenter(_Base):
         if p.extend:
             fit = Fit(m)
             m, first, last, grew = extend_lines(
-                pts, m, first, last, fit, p.eps, p.eps_per_m, p.extend_skip
+                pts, m, first, last, fit, eps0, p.eps_per_m, p.extend_skip
             )
             if grew:
                 fit = None
@@ -400,9 +456,11 @@ class HybridSegmenter(_Base):
                 pts,
                 ranges,
                 angles,
-                eps=p.eps,
+                eps=eps0,
                 eps_per_m=p.eps_per_m,
                 range_min=p.range_min,
+                lam=self._lam,
+                gap_sigma=p.gap_sigma,
                 sigma_min=p.sigma_min,
                 chi2=p.merge_chi2,
                 sigma_rho=p.consolidate_sigma_rho,

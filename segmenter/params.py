@@ -33,6 +33,8 @@ class Params:
     # --- RANSAC ------------------------------------------------------------------------------
     eps: float = 0.03  # m, inlier distance at range 0 ...
     eps_per_m: float = 0.001  # ... growing by this much per metre of range
+    noise_eps: float = 2.5  # eps is at least this many times the scan's range noise sigma ...
+    noise_d_max: float = 3.0  # ... and d_max this many (segmenter.methods.range_noise)
     n_min: int = 8  # inliers for a line at 0.5 deg (scaled with the step) ...
     n_min_floor: int = 6  # ... but never fewer than this
     s: float = 0.99  # probability that one trial draws two inliers
@@ -58,6 +60,9 @@ class Params:
     # --- output ------------------------------------------------------------------------------
     min_length: float = 0.35  # m, shorter lines are dropped (chair legs, bins, corner cuts)
     max_rms: float = 0.0  # m, lines fitting worse than this are dropped (0: keep all)
+    min_density: float = 0.5  # inliers / valid beams between a line's first and last inlier
+    curve_max_length: float = 1.0  # m, lines shorter than this are tested for a bow (pillars)
+    curve_t: float = 5.0  # ... and dropped when the bow's t statistic is over this
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -81,6 +86,9 @@ class Params:
             "corner_reach",
             "max_rms",
             "consolidate_gap",
+            "min_density",
+            "curve_max_length",
+            "curve_t",
             "consolidate_sigma_rho",
             "consolidate_sigma_alpha_deg",
         ):

@@ -48,7 +48,8 @@ def run(pts, m, first, last, r):
     p = Params()
     return consolidate(
         m, first, last, pts, r, ANG,
-        eps=p.eps, eps_per_m=p.eps_per_m, range_min=p.range_min, sigma_min=p.sigma_min,
+        eps=p.eps, eps_per_m=p.eps_per_m, range_min=p.range_min,
+        lam=math.radians(p.gap_lambda_deg), gap_sigma=p.gap_sigma, sigma_min=p.sigma_min,
         chi2=p.merge_chi2, sigma_rho=p.consolidate_sigma_rho,
         sigma_alpha=math.radians(p.consolidate_sigma_alpha_deg),
         rms_ratio=p.consolidate_rms_ratio, angle_deg=p.consolidate_angle_deg,

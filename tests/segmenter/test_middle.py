@@ -25,7 +25,7 @@ def _ransac(
 ) -> tuple[Points, np.ndarray, np.ndarray, np.ndarray]:
     """The hybrid's steps up to RANSAC: ``(points, eps, inliers, line_of)``."""
     pts = seg._points(r, a, seg.params.isolated_max)
-    found = seg._ransac(pts, seg._rng(r))
+    found = seg._ransac(pts, seg._rng(r), seg.params.eps, seg.params.d_max)
     assert found is not None
     eps, inliers, line_of = found
     return pts, eps, inliers, line_of
