@@ -26,6 +26,7 @@ an extra, heavier dependency for the same four block types).
 from __future__ import annotations
 
 import json
+import math
 import struct
 from collections import deque
 from collections.abc import Iterable, Iterator
@@ -33,6 +34,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from driver.captures.base import LaserScan, ScanReadStats, linear_angles
 from driver.cola import (
     EOF,
     NEED_DATA,
@@ -699,3 +703,57 @@ def read_scans(path: str | Path, **kwargs: Any) -> Iterator[tuple[CapturedTelegr
             and isinstance(tel.args[0], ScanData)
         ):
             yield item, tel.args[0]
+
+
+# --- scans in SI units ----------------------------------------------------------------------------
+
+
+def laser_scan_of(data: ScanData, stamp: float | None) -> LaserScan | None:
+    """The :class:`~driver.captures.base.LaserScan` of one LMDscandata telegram's data, or
+    ``None`` when it has no distance channel.
+
+    ``ranges`` ``(N,)`` float32 m: DIST1 (else the first DIST channel) raw * scale / 1000 +
+    offset, raw 0 (no echo) -> NaN; ``angles`` ``(N,)`` float64 rad in the sensor frame: device
+    angle ``start_angle / 10000 + i * step / 10000`` deg minus 90 deg.
+    """
+    dist = data.channel("DIST1") or next(
+        (c for c in data.channels16 if c.name.startswith("DIST")), None
+    )
+    if dist is None:
+        return None
+    raw = np.asarray(dist.values)
+    ranges = (raw * (float(dist.scale) / 1000.0) + float(dist.offset) / 1000.0).astype(np.float32)
+    ranges[raw == 0] = np.nan
+    step = math.radians(dist.step / 10000.0)
+    start = math.radians(dist.start_angle / 10000.0 - 90.0)
+    rssi = data.channel("RSSI1")
+    intensities = (
+        np.asarray(rssi.values, dtype=np.float32)
+        if rssi is not None and len(rssi.values) == raw.shape[0]
+        else None
+    )
+    return LaserScan(
+        ranges, linear_angles(start, step, raw.shape[0]), stamp, intensities, "LMDscandata"
+    )
+
+
+def read_cola_scans(path: Path, stats: ScanReadStats) -> Iterator[LaserScan]:
+    """Every LMDscandata scan of a CoLa capture (any format :func:`read_capture` reads); a
+    stretch that cannot be framed or decoded is counted in ``stats.skipped``."""
+    st = CaptureStats()
+    for item in read_capture(path, stats=st):
+        tel = item.telegram
+        if isinstance(tel, ProtocolIssue):
+            stats.skip(f"{tel.error}")
+            continue
+        if not (tel.name == "LMDscandata" and len(tel.args) == 1):
+            continue
+        data = tel.args[0]
+        if not isinstance(data, ScanData):
+            continue
+        scan = laser_scan_of(data, item.time)
+        if scan is None:
+            stats.skip("an LMDscandata telegram without a DIST channel")
+            continue
+        yield scan
+    stats.format = f"CoLa {st.format}"

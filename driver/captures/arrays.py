@@ -1,0 +1,201 @@
+"""Plain arrays of ranges: JSON, JSON lines (plain or gzip) and numpy ``.npy`` / ``.npz``.
+
+JSON: an object per scan (the whole document, each item of a list, or each line of a JSON lines
+file) with ``ranges`` (m; a list, or a list of lists for several scans of one geometry) and the
+beam angles as one of (rad):
+
+* ``bearings`` or ``angles``: one angle per beam (kam3k/laser_line_extraction's sample scans are
+  ``{"ranges": [...], "bearings": [...]}``);
+* the LaserScan fields ``angle_min`` and ``angle_increment`` (or ``angle_max``: beams spread
+  from ``angle_min`` to ``angle_max`` inclusive).
+
+Optional: ``intensities``, ``range_min`` / ``range_max`` (m), and a time: ``stamp`` (s) or a
+ROS ``header.stamp`` (``sec``/``secs`` and ``nanosec``/``nsecs``). ``angles=(min, max)`` given
+by the caller (``--angle-min`` / ``--angle-max``) fills in for files without angles. A line or
+item that is not such an object is skipped and counted.
+
+numpy: a ``.npy`` array of ranges, ``(N,)`` (one scan) or ``(S, N)`` (S scans), needs the angle
+range from the caller. A ``.npz`` holds ``ranges`` (or a single array) and optionally
+``angles`` / ``bearings`` ``(N,)``, ``angle_min`` with ``angle_max`` or ``angle_increment``,
+``stamps`` ``(S,)`` s and ``intensities`` of the shape of ``ranges``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import zipfile
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from driver.captures.base import (
+    LaserScan,
+    ScanReadStats,
+    clean_ranges,
+    linear_angles,
+    spanned_angles,
+)
+from driver.captures.carmen import open_text
+from driver.errors import CaptureError
+
+NO_ANGLES = (
+    "no beam angles: give bearings or angles, angle_min with angle_increment or angle_max, "
+    "or the angle range (--angle-min DEG --angle-max DEG)"
+)
+
+
+def _stamp_of(doc: Mapping[str, Any]) -> float | None:
+    if isinstance(doc.get("stamp"), int | float):
+        return float(doc["stamp"])
+    header = doc.get("header")
+    st = header.get("stamp") if isinstance(header, Mapping) else None
+    if isinstance(st, Mapping):
+        sec = st.get("sec", st.get("secs", 0))
+        nsec = st.get("nanosec", st.get("nsecs", 0))
+        return float(sec) + float(nsec) * 1e-9
+    if isinstance(st, int | float):
+        return float(st)
+    return None
+
+
+def _angles_of(doc: Mapping[str, Any], n: int, default: tuple[float, float] | None) -> np.ndarray:
+    for key in ("bearings", "angles"):
+        if key in doc:
+            a = np.asarray(doc[key], dtype=np.float64)
+            if a.shape != (n,):
+                raise ValueError(f"{a.shape[0] if a.ndim == 1 else a.shape} {key} for {n} ranges")
+            return a
+    if "angle_min" in doc and "angle_increment" in doc:
+        return linear_angles(float(doc["angle_min"]), float(doc["angle_increment"]), n)
+    if "angle_min" in doc and "angle_max" in doc:
+        return spanned_angles(float(doc["angle_min"]), float(doc["angle_max"]), n)
+    if default is not None:
+        return spanned_angles(default[0], default[1], n)
+    raise ValueError(NO_ANGLES)
+
+
+def scans_of_object(doc: Any, default: tuple[float, float] | None, source: str) -> list[LaserScan]:
+    """The scans of one JSON object (``ValueError`` when it is not a scan object)."""
+    if not isinstance(doc, Mapping) or "ranges" not in doc:
+        raise ValueError("not an object with ranges")
+    values = np.asarray(doc["ranges"], dtype=np.float64)
+    rows = values if values.ndim == 2 else values.reshape(1, -1)
+    if values.ndim not in (1, 2) or rows.shape[1] == 0:
+        raise ValueError(f"ranges of shape {values.shape}")
+    angles = _angles_of(doc, rows.shape[1], default)
+    rmin = float(doc.get("range_min", 0.0) or 0.0)
+    rmax = float(doc.get("range_max", 0.0) or 0.0)
+    inten = np.asarray(doc.get("intensities") or [], dtype=np.float32)
+    inten_rows = inten if inten.shape == rows.shape else inten.reshape(1, -1)
+    stamp = _stamp_of(doc)
+    out = []
+    for k, row in enumerate(rows):
+        i_row = inten_rows[k] if inten_rows.shape == rows.shape else None
+        out.append(
+            LaserScan(
+                clean_ranges(row, rmin, rmax if rmax > 0 else math.inf),
+                angles,
+                stamp,
+                i_row,
+                source,
+            )
+        )
+    return out
+
+
+def read_json_scans(
+    path: Path, stats: ScanReadStats, angles: tuple[float, float] | None = None
+) -> Iterator[LaserScan]:
+    """The scans of a JSON document or a JSON lines file (see the module docstring)."""
+    with open_text(path) as f:
+        text = f.read()
+    try:
+        doc = json.loads(text)
+    except ValueError:
+        doc = None
+        lines = True
+    else:
+        lines = False
+    if not lines:
+        stats.format = "JSON"
+        items = doc if isinstance(doc, list) else [doc]
+        for k, item in enumerate(items):
+            try:
+                yield from scans_of_object(item, angles, "json")
+            except (ValueError, TypeError) as exc:
+                stats.skip(f"item {k}: {exc}")
+        return
+    stats.format = "JSON lines"
+    for lineno, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            yield from scans_of_object(json.loads(line), angles, "jsonl")
+        except (ValueError, TypeError) as exc:
+            stats.skip(f"line {lineno}: {exc}")
+
+
+def _npz_arrays(path: Path) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+        raise CaptureError(f"{path}: not a readable .npz archive: {exc}") from exc
+
+
+def read_array_scans(
+    path: Path, stats: ScanReadStats, angles: tuple[float, float] | None = None
+) -> Iterator[LaserScan]:
+    """The scans of a ``.npy`` or ``.npz`` file (see the module docstring)."""
+    with path.open("rb") as f:
+        npz = f.read(4) == b"PK\x03\x04"
+    if npz:
+        stats.format = ".npz arrays"
+        arrays = _npz_arrays(path)
+        if "ranges" in arrays:
+            ranges = arrays["ranges"]
+        elif len(arrays) == 1:
+            ranges = next(iter(arrays.values()))
+        else:
+            raise CaptureError(
+                f"{path}: read as .npz: no 'ranges' array (it has {', '.join(sorted(arrays))})"
+            )
+    else:
+        stats.format = ".npy array"
+        try:
+            ranges = np.load(path, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as exc:
+            raise CaptureError(f"{path}: not a readable .npy array: {exc}") from exc
+        arrays = {}
+    if ranges.dtype.kind not in "fiu" or ranges.ndim not in (1, 2) or ranges.shape[-1] == 0:
+        raise CaptureError(
+            f"{path}: read as {stats.format}: ranges must be a numeric (N,) or (S, N) array, "
+            f"got {ranges.dtype} {ranges.shape}"
+        )
+    rows = ranges.reshape(1, -1) if ranges.ndim == 1 else ranges
+    doc: dict[str, Any] = {
+        k: (v if v.ndim else v.item())
+        for k, v in arrays.items()
+        if k in ("bearings", "angles", "angle_min", "angle_max", "angle_increment")
+    }
+    try:
+        beam_angles = _angles_of(doc, rows.shape[1], angles)
+    except ValueError as exc:
+        raise CaptureError(f"{path}: read as {stats.format}: {exc}") from exc
+    stamps = arrays.get("stamps", arrays.get("stamp"))
+    if stamps is not None and np.shape(stamps) != (rows.shape[0],):
+        raise CaptureError(f"{path}: {np.shape(stamps)} stamps for {rows.shape[0]} scans")
+    inten = arrays.get("intensities")
+    if inten is not None:
+        inten = inten.reshape(rows.shape) if inten.size == rows.size else None
+    for k, row in enumerate(rows):
+        yield LaserScan(
+            clean_ranges(row),
+            beam_angles,
+            None if stamps is None else float(stamps[k]),
+            None if inten is None else inten[k].astype(np.float32),
+            "ranges",
+        )
