@@ -1,4 +1,4 @@
-"""driver.captures: raw streams, pcapng.json, pcap/pcapng (TCP reassembly) and recordings."""
+"""driver.captures.cola: raw streams, pcapng.json, pcap/pcapng (TCP reassembly) and recordings."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ from driver.cola import (
 from driver.errors import CaptureError
 from driver.recording import RecordingWriter
 
-DATA = Path(__file__).resolve().parents[1] / "data"
+DATA = Path(__file__).resolve().parents[2] / "data"
 EXAMPLE = DATA / "sick_scan_xd__example.pcapng"
 LMS511 = DATA / "sick_scan_xd__20210302_lms511.pcapng.json"
 MRS = DATA / "sick_scan_xd__mrs1xxx_test01_tcp_data.json"
