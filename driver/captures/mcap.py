@@ -104,13 +104,16 @@ def _varint(buf: memoryview, pos: int) -> tuple[int, int]:
         shift += 7
 
 
-def _protobuf_fields(buf: memoryview) -> Iterator[tuple[int, int, Any]]:
+def protobuf_fields(buf: memoryview) -> Iterator[tuple[int, int, Any]]:
     """``(field, wire type, value)`` of one protobuf message: varints as int, fixed64 as 8
-    bytes, length-delimited as a memoryview, fixed32 as 4 bytes."""
+    bytes, length-delimited as a memoryview, fixed32 as 4 bytes. ``ValueError`` when the bytes
+    are not a protobuf message (field 0, a bad wire type, a field past the end)."""
     pos, n = 0, len(buf)
     while pos < n:
         key, pos = _varint(buf, pos)
         wire = key & 7
+        if key >> 3 == 0:
+            raise ValueError("protobuf field number 0")
         if wire == 0:
             value, pos = _varint(buf, pos)
         elif wire == 1:
@@ -133,10 +136,10 @@ def decode_foxglove_protobuf(data: bytes | memoryview) -> dict[str, Any]:
     out: dict[str, Any] = {"stamp": None, "start_angle": 0.0, "end_angle": 0.0}
     ranges: list[np.ndarray] = []
     intensities: list[np.ndarray] = []
-    for num, wire, value in _protobuf_fields(memoryview(data)):
+    for num, wire, value in protobuf_fields(memoryview(data)):
         if num == 1 and wire == 2:
             sec = nanos = 0
-            for n2, w2, v2 in _protobuf_fields(value):
+            for n2, w2, v2 in protobuf_fields(value):
                 if n2 == 1 and w2 == 0:
                     sec = v2 - (1 << 64) if v2 >= 1 << 63 else v2
                 elif n2 == 2 and w2 == 0:

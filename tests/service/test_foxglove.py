@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from websockets.sync.client import connect
 
+from driver.captures.mcap import protobuf_fields
 from driver.errors import ConfigError
 from driver.scan import Scan
 from segmenter.line import Line
@@ -69,40 +70,11 @@ LINES = [make_line((1.25, -0.5), (3.5, 2.75)), make_line((-2.0, 4.0), (-2.5, -4.
 # --- protobuf wire format ---------------------------------------------------------------------
 
 
-def _varint(data: bytes, pos: int) -> tuple[int, int]:
-    value = shift = 0
-    while True:
-        b = data[pos]
-        pos += 1
-        value |= (b & 0x7F) << shift
-        shift += 7
-        if not b & 0x80:
-            return value, pos
-
-
 def pb_fields(data: bytes) -> list[tuple[int, int, Any]]:
     """``(field number, wire type, value)`` of one message; raises ValueError if not protobuf."""
-    out, pos = [], 0
-    while pos < len(data):
-        key, pos = _varint(data, pos)
-        field, wire = key >> 3, key & 7
-        if field == 0:
-            raise ValueError("field 0")
-        if wire == 0:
-            value, pos = _varint(data, pos)
-        elif wire == 1:
-            value, pos = data[pos : pos + 8], pos + 8
-        elif wire == 2:
-            n, pos = _varint(data, pos)
-            value, pos = data[pos : pos + n], pos + n
-        elif wire == 5:
-            value, pos = data[pos : pos + 4], pos + 4
-        else:
-            raise ValueError(f"wire type {wire}")
-        if pos > len(data):
-            raise ValueError("truncated")
-        out.append((field, wire, value))
-    return out
+    return [
+        (f, w, bytes(v) if w in (1, 2, 5) else v) for f, w, v in protobuf_fields(memoryview(data))
+    ]
 
 
 def pb_doubles(data: bytes) -> list[float]:
