@@ -17,9 +17,11 @@ KAM3K_ANGLES = np.linspace(-3 * math.pi / 4, 3 * math.pi / 4, 541)
 
 
 def test_kam3k_sample_scan_with_bearings(tmp_path):
-    # kam3k/laser_line_extraction's sample scans: {"ranges": [...], "bearings": [...]}, 541 beams
+    # kam3k/laser_line_extraction's sample scans: JSON in a .txt file, {"ranges": [...],
+    # "bearings": [...]}, 541 beams over +-135 deg, 0.0 where there was no echo
     ranges = room_ranges(KAM3K_ANGLES)
-    path = tmp_path / "scan.json"
+    ranges[49:56] = 0.0
+    path = tmp_path / "laser_scan_1.txt"
     path.write_text(json.dumps({"ranges": ranges.tolist(), "bearings": KAM3K_ANGLES.tolist()}))
     assert detect_scan_format(path) == "json"
     stats = ScanReadStats()
@@ -27,7 +29,8 @@ def test_kam3k_sample_scan_with_bearings(tmp_path):
     assert stats.format == "JSON" and s.n_beams == 541 and s.stamp is None
     assert s.ranges.dtype == np.float32 and s.angles.dtype == np.float64
     np.testing.assert_allclose(s.angles, KAM3K_ANGLES)
-    np.testing.assert_allclose(s.ranges, ranges, rtol=1e-6)
+    assert np.isnan(s.ranges[49:56]).all()
+    np.testing.assert_allclose(s.ranges[56:], ranges[56:], rtol=1e-6)
 
 
 def test_json_list_of_laserscan_fields_with_limits_and_header_stamps(tmp_path):
