@@ -22,6 +22,7 @@ range from the caller. A ``.npz`` holds ``ranges`` (or a single array) and optio
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import zipfile
@@ -106,36 +107,52 @@ def scans_of_object(doc: Any, default: tuple[float, float] | None, source: str) 
     return out
 
 
+def _is_one_object(line: str) -> bool:
+    """True when ``line`` is a complete JSON object on its own (a JSON lines file's first line)."""
+    try:
+        return isinstance(json.loads(line), dict)
+    except ValueError:
+        return False
+
+
 def read_json_scans(
     path: Path, stats: ScanReadStats, angles: tuple[float, float] | None = None
 ) -> Iterator[LaserScan]:
-    """The scans of a JSON document or a JSON lines file (see the module docstring)."""
+    """The scans of a JSON document or a JSON lines file (see the module docstring).
+
+    JSON lines (a first line that is a whole object, and more lines after it) are read line by
+    line; anything else is parsed as one document."""
     with open_text(path) as f:
-        text = f.read()
+        head: list[tuple[int, str]] = []  # the first two lines that are not blank
+        lineno = 0
+        for lineno, line in enumerate(f, 1):  # lineno is used after the loop too
+            if line.strip():
+                head.append((lineno, line))
+                if len(head) == 2:
+                    break
+        if len(head) == 2 and _is_one_object(head[0][1]):
+            stats.format = "JSON lines"
+            lines = itertools.chain(head, enumerate(f, lineno + 1))
+            for k, line in lines:
+                if not line.strip():
+                    continue
+                try:
+                    yield from scans_of_object(json.loads(line), angles, "jsonl")
+                except (ValueError, TypeError) as exc:
+                    stats.skip(f"line {k}: {exc}")
+            return
+        text = "".join(line for _k, line in head) + f.read()
+    stats.format = "JSON"
     try:
         doc = json.loads(text)
-    except ValueError:
-        doc = None
-        lines = True
-    else:
-        lines = False
-    if not lines:
-        stats.format = "JSON"
-        items = doc if isinstance(doc, list) else [doc]
-        for k, item in enumerate(items):
-            try:
-                yield from scans_of_object(item, angles, "json")
-            except (ValueError, TypeError) as exc:
-                stats.skip(f"item {k}: {exc}")
-        return
-    stats.format = "JSON lines"
-    for lineno, line in enumerate(text.splitlines(), 1):
-        if not line.strip():
-            continue
+    except ValueError as exc:
+        raise CaptureError(f"{path}: read as JSON: not valid JSON ({exc})") from exc
+    items = doc if isinstance(doc, list) else [doc]
+    for k, item in enumerate(items):
         try:
-            yield from scans_of_object(json.loads(line), angles, "jsonl")
+            yield from scans_of_object(item, angles, "json")
         except (ValueError, TypeError) as exc:
-            stats.skip(f"line {lineno}: {exc}")
+            stats.skip(f"item {k}: {exc}")
 
 
 def _npz_arrays(path: Path) -> dict[str, np.ndarray]:

@@ -21,7 +21,9 @@ non-finite and non-positive ranges become NaN. ``stamp``: the message timestamp,
 
 from __future__ import annotations
 
+import contextlib
 import json
+import mmap
 import struct
 import zlib
 from collections.abc import Callable, Iterator
@@ -317,13 +319,20 @@ def read_mcap_scans(
     """The LaserScans of an MCAP file, in file order (see the module docstring)."""
     stats.format = "MCAP"
     try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise CaptureError(f"{path}: cannot read: {exc.strerror or exc}") from exc
-    if data[:8] != MAGIC:
-        raise CaptureError(f"{path}: not an MCAP file (no MCAP magic)")
+        with path.open("rb") as f:
+            data = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)  # no copy of a large file
+    except (OSError, ValueError) as exc:
+        raise CaptureError(f"{path}: cannot read: {exc}") from exc
     reader = _McapScans(path, stats, topic)
-    yield from reader.records(memoryview(data), 8, top=True)
+    view = memoryview(data)
+    try:
+        if view[:8] != MAGIC:
+            raise CaptureError(f"{path}: not an MCAP file (no MCAP magic)")
+        yield from reader.records(view, 8, top=True)
+    finally:
+        view.release()
+        with contextlib.suppress(BufferError):  # views still held by an exception's traceback:
+            data.close()  # then the map is closed when they are collected
     if topic is not None and topic not in reader.laser_topics:
         have = ", ".join(sorted(reader.laser_topics)) or "none"
         raise CaptureError(f"{path}: --topic {topic}: not a LaserScan channel (LaserScan: {have})")

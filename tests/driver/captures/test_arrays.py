@@ -147,3 +147,10 @@ def test_a_text_file_without_scans_is_an_error_naming_the_formats(tmp_path):
         list(read_laser_scans(tmp_path))
     with pytest.raises(CaptureError, match="--topic is for ROS bags"):
         list(read_laser_scans(path, topic="/scan"))
+
+
+def test_broken_json_names_the_file_and_the_format(tmp_path):
+    path = tmp_path / "broken.json"
+    path.write_text('{"ranges": [1.0, 2.0\n')
+    with pytest.raises(CaptureError, match=r"broken\.json: read as JSON: not valid JSON"):
+        list(read_laser_scans(path))
