@@ -40,7 +40,7 @@ from .fit import Fit, label_moments, moments
 from .line import Line, make_line
 from .merge import merge_adjacent
 from .params import Params, ransac_trials, scaled_count
-from .points import GeometryCache, Points, breaks, prepare, trim_run_ends
+from .points import GeometryCache, Points, breaks, check_input, prepare, trim_run_ends
 from .ransac import ransac_groups, sequential_ransac
 from .split import concat_ranges, split
 
@@ -79,6 +79,26 @@ class _Base:
 
     def __repr__(self) -> str:
         return f"make_segmenter({self.method!r}, seed={self.seed}, params={self.params!r})"
+
+    def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+        """Lines of one scan: ``ranges`` ``(N,)`` m (NaN = no echo), ``angles`` ``(N,)`` rad,
+        ascending or descending (a scanner mounted upside down); beam indices refer to the
+        arrays as given."""
+        ranges, angles = check_input(ranges, angles)
+        n = angles.shape[0]
+        if n < 2 or not angles[0] > angles[n - 1]:
+            return self._segment(ranges, angles)
+        lines = self._segment(ranges[::-1], angles[::-1])
+        last = n - 1
+        out = []
+        for ln in reversed(lines):
+            beams = (last - ln.last_beam, last - ln.first_beam)
+            fields = (ln.rho, ln.alpha, ln.covariance, ln.n_inliers, ln.rms, *beams)
+            out.append(make_line(ln.end, ln.start, *fields))
+        return out
+
+    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+        raise NotImplementedError
 
     def _rng(self, ranges: np.ndarray) -> np.random.Generator:
         """The generator of this scan's RANSAC draws."""
@@ -424,7 +444,7 @@ class HybridSegmenter(_Base):
         )
         return eps, inliers, line_of
 
-    def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
         p = self.params
         pts = self._points(ranges, angles, p.isolated_max)
         if pts.x.shape[0] == 0:
@@ -480,7 +500,7 @@ class SplitSegmenter(_Base):
     method = "split"
     merge = False
 
-    def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
         pts = self._points(ranges, angles, self.params.isolated_max if self.merge else 0)
         if pts.x.shape[0] == 0:
             return []
@@ -512,7 +532,7 @@ class RansacSegmenter(_Base):
 
     method = "ransac"
 
-    def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
         p = self.params
         pts = self._points(ranges, angles, 0)
         if pts.x.shape[0] == 0:

@@ -240,3 +240,22 @@ def test_outlier_at_the_end_of_a_run_is_trimmed() -> None:
     lines = make_segmenter("hybrid", rng=0)(r, a)
     assert len(lines) == 1
     assert lines[0].first_beam == 0 and lines[0].last_beam == a.shape[0] - 2
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_descending_angles_give_the_same_lines(method):
+    """A scanner mounted upside down sends its beams in the other order: the same walls, the
+    beam indices those of the arrays as given."""
+    a = np.linspace(-3 * np.pi / 4, 3 * np.pi / 4, 541)
+    room = [((4, -3), (4, 3)), ((4, 3), (-2, 3)), ((-2, 3), (-2, -3)), ((-2, -3), (4, -3))]
+    r = cast(room, a, sigma=0.01, seed=1)
+    up = make_segmenter(method)(r, a)
+    down = make_segmenter(method)(r[::-1].copy(), a[::-1].copy())
+    last = a.shape[0] - 1
+    assert len(up) == len(down) >= 4
+    assert [(ln.first_beam, ln.last_beam) for ln in up] == [
+        (last - ln.last_beam, last - ln.first_beam) for ln in reversed(down)
+    ]
+    for u, d in zip(up, reversed(down), strict=True):
+        assert d.first_beam <= d.last_beam
+        assert np.allclose(u.start, d.end, atol=0.02) and np.allclose(u.end, d.start, atol=0.02)
