@@ -26,6 +26,7 @@ Written as plain loops over arrays: the few lines of a scan cost less so than as
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -66,19 +67,22 @@ def consolidate(
         return m, first, last, False
     cols = m.T.tolist()
     fl, ll = first.tolist(), last.tolist()
-    beam, ax, ay = pts.all_beam.tolist(), pts.all_x.tolist(), pts.all_y.tolist()
+    beam, ax, ay = pts.all_beam.item, pts.all_x.item, pts.all_y.item
     max_da = math.radians(angle_deg)
     changed = False
     floor_rho, floor_alpha = sigma_rho * sigma_rho, sigma_alpha * sigma_alpha
+
+    def widened(col: list[float]) -> tuple[float, float, float, float, float]:
+        rho, alpha, v_rho, c_ra, v_alpha = _fit(col, sigma_min)
+        return rho, alpha, v_rho + floor_rho, c_ra, v_alpha + floor_alpha
+
+    fits = [widened(col) for col in cols]
     while len(cols) > 1:
-        fits = []
-        for col in cols:
-            rho, alpha, v_rho, c_ra, v_alpha = _fit(col, sigma_min)
-            fits.append((rho, alpha, v_rho + floor_rho, c_ra, v_alpha + floor_alpha))
         best: tuple[float, int, int] | None = None
         for i in range(len(cols)):
+            ai = fits[i][1]
             for j in range(i + 1, len(cols)):
-                da = abs(_wrap(fits[i][1] - fits[j][1]))
+                da = abs(_wrap(ai - fits[j][1]))
                 da = min(da, math.pi - da)  # normals of one line near the origin may flip
                 if da > max_da or _chi2_one(fits[i], fits[j]) > chi2:
                     continue
@@ -92,10 +96,12 @@ def consolidate(
             break
         _, i, j = best
         cols[i] = [u + v for u, v in zip(cols[i], cols[j], strict=True)]
+        fits[i] = widened(cols[i])
         fl[i], ll[i] = min(fl[i], fl[j]), max(ll[i], ll[j])
-        del cols[j], fl[j], ll[j]
+        del cols[j], fl[j], ll[j], fits[j]
         order = sorted(range(len(cols)), key=fl.__getitem__)
         cols, fl, ll = [cols[k] for k in order], [fl[k] for k in order], [ll[k] for k in order]
+        fits = [fits[k] for k in order]
         changed = True
     if not changed:
         return m, first, last, False
@@ -114,9 +120,9 @@ def _pair_score(
     la: int,
     fb: int,
     lb: int,
-    beam: list[int],
-    ax: list[float],
-    ay: list[float],
+    beam: Callable[[int], int],
+    ax: Callable[[int], float],
+    ay: Callable[[int], float],
     ranges: np.ndarray,
     angles: np.ndarray,
     eps: float,
@@ -140,14 +146,14 @@ def _pair_score(
     rho, alpha = _fit(merged, sigma_min)[:2]
     c, s = math.cos(alpha), math.sin(alpha)
     tx, ty = -s, c  # direction along the line
-    ta = sorted((ax[fa] * tx + ay[fa] * ty, ax[la] * tx + ay[la] * ty))
-    tb = sorted((ax[fb] * tx + ay[fb] * ty, ax[lb] * tx + ay[lb] * ty))
+    ta = sorted((ax(fa) * tx + ay(fa) * ty, ax(la) * tx + ay(la) * ty))
+    tb = sorted((ax(fb) * tx + ay(fb) * ty, ax(lb) * tx + ay(lb) * ty))
     gap = max(tb[0] - ta[1], ta[0] - tb[1])
     if gap > max_gap:
         return -1.0
     if gap > 0.0:
         lo, hi = (la, fb) if la < fb else (lb, fa)
-        k0, k1 = beam[lo] + 1, beam[hi]
+        k0, k1 = beam(lo) + 1, beam(hi)
         # the tolerance follows the noise the two lines show (3 sigma), never under eps
         closed = _gap_closed(
             k0, k1, ranges, angles, rho, c, s, eps, eps_per_m, 3.0 * pooled, range_min, lam,

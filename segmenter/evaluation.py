@@ -157,6 +157,7 @@ class ScanScore:
             expected=len(self.expected),
             extracted=len(self.counted),
             matched=len(self.matches),
+            shared=len(self.matches) - len({m.line for m in self.matches}),
             ignored=len(self.ignored),
             short=len(self.short),
             angle_error_sum=sum(m.angle_error_deg for m in self.matches),
@@ -182,6 +183,7 @@ class Tally:
     point_distance_sum: float = 0.0  # m
     points: int = 0
     seconds: float = 0.0  # segmenter time
+    shared: int = 0  # matches by a line already matched to another run of the same wall
 
     def __add__(self, other: Tally) -> Tally:
         if not isinstance(other, Tally):
@@ -195,8 +197,11 @@ class Tally:
 
     @property
     def false_pos(self) -> float:
-        """(extracted - matched) / extracted (0 when nothing was extracted)."""
-        return (self.extracted - self.matched) / self.extracted if self.extracted else 0.0
+        """(extracted - matched lines) / extracted (0 when nothing was extracted); a line matched
+        to several runs of one wall counts once (``shared``)."""
+        if not self.extracted:
+            return 0.0
+        return (self.extracted - (self.matched - self.shared)) / self.extracted
 
     @property
     def angle_error_deg(self) -> float:
@@ -224,6 +229,7 @@ class Tally:
             "expected": self.expected,
             "extracted": self.extracted,
             "matched": self.matched,
+            "shared": self.shared,
             "ignored": self.ignored,
             "short": self.short,
         }

@@ -316,22 +316,27 @@ def _curved(
     twice the residual sigma (``sigma_min`` m at least); a straight wall has none."""
     x = pts.all_x[f : last + 1]
     y = pts.all_y[f : last + 1]
-    if x.shape[0] < 6:
+    n = x.shape[0]
+    if n < 6:
         return False
-    e = x * c + y * s - rho
+    e = x * c + y * s
     along = y * c - x * s
-    lo, hi = along.min(), along.max()
+    lo, hi = float(along.min()), float(along.max())
     if not hi > lo:
         return False
-    q = ((2.0 * along - (lo + hi)) / (hi - lo)) ** 2
-    q -= q.mean()
+    q = along - 0.5 * (lo + hi)
+    q *= q
+    q -= q.mean()  # (centred) squared position; its scale cancels in the t statistic
     sqq = float(q @ q)
     if not sqq > 0.0:
         return False
-    bow = float(q @ (e - e.mean())) / sqq
-    resid = e - e.mean() - bow * q
-    sigma = max(math.sqrt(float(resid @ resid) / max(x.shape[0] - 2, 1)), sigma_min)
-    return abs(bow) > 2.0 * sigma and abs(bow) * math.sqrt(sqq) > t_max * sigma
+    bow = float(q @ e) / sqq  # the regression slope of the residuals on q (rho cancels too)
+    se = float(e.sum())
+    ss = float(e @ e) - se * se / n - bow * bow * sqq  # residual sum of squares of that fit
+    sigma = max(math.sqrt(max(ss, 0.0) / (n - 2)), sigma_min)
+    # the bow between the middle and the ends, in m: q spans (half the extent)^2
+    sag = abs(bow) * 0.25 * (hi - lo) ** 2
+    return sag > 2.0 * sigma and abs(bow) * math.sqrt(sqq) > t_max * sigma
 
 
 def range_noise(pts: Points) -> float:

@@ -62,7 +62,7 @@ class Params:
     max_rms: float = 0.0  # m, lines fitting worse than this are dropped (0: keep all)
     min_density: float = 0.5  # inliers / valid beams between a line's first and last inlier
     curve_max_length: float = 1.0  # m, lines shorter than this are tested for a bow (pillars)
-    curve_t: float = 5.0  # ... and dropped when the bow's t statistic is over this
+    curve_t: float = 4.0  # ... and dropped when the bow's t statistic is over this
 
     def __post_init__(self) -> None:
         for f in fields(self):
