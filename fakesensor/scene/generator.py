@@ -20,7 +20,8 @@ Ground truth is the simulator's (:class:`~fakesensor.scene.simulator.TrueSegment
 per visible run of one wall, so a wall with a doorway gives two, and a cabinet in front of a wall
 cuts it into the stretches seen beside the cabinet. A dark stretch (0.2-0.8 m of black paint, a
 dark door leaf, a radiator or glass with nothing near behind it) returns no echo, as the LMS100
-does (raw 0, read as NaN), but does not cut the wall's truth: it is still one wall.
+does (raw 0, read as NaN), and cuts the wall's truth in two, as a doorway onto a space beyond
+the LMS100's 20 m would: the sensor cannot tell them apart, so no line is owed across either.
 
 Deterministic for the generator's state; nothing else is random.
 """

@@ -9,10 +9,12 @@ sends them.
 
 Ground truth (:class:`TrueSegment`): each visible run of one wall, i.e. consecutive beams whose
 noise-free ray hits the same wall within ``range_max``; a run ends where another wall occludes
-it or nothing is hit. Its ``first_beam``/``last_beam`` are the first and last beams of the run
-that measured the wall (not spurious, not a mixed pixel, not dropped out, not on a dark
-stretch), and ``start``/``end`` are their exact hit points on the wall, in the sensor frame. A
-dark stretch does not split the run: the wall is still one wall, it only lacks measurements there.
+it, nothing is hit or the wall is dark. Its ``first_beam``/``last_beam`` are the first and last
+beams of the run that measured the wall (not spurious, not a mixed pixel, not dropped out), and
+``start``/``end`` are their exact hit points on the wall, in the sensor frame. A dark stretch
+splits the run as an opening would: no echo is all the sensor gets there, the same as from a
+doorway onto a space beyond ``range_max``, so no line is owed across it. A single dropped-out beam
+does not split a run.
 
 Everything is deterministic for ``(seed, index)``.
 """
@@ -214,10 +216,12 @@ class SceneSimulator:
             r[beam] = near + (0.1 + 0.8 * edge_mix[k]) * (far - near) + model.sigma * noise[beam]
             outlier[beam] = True
 
+        seen = visible  # beams whose wall can give an echo (truth runs are runs of these)
         if self.dark.shape[0]:
             on_dark = visible & _on_segments(pose.position + true_r[:, None] * dirs, self.dark)
             r[on_dark] = np.nan  # no echo, whether the beam was clean or a mixed pixel
             outlier &= ~on_dark
+            seen = visible & ~on_dark
 
         spurious = spur_draw < model.spurious_ratio
         top = np.minimum(np.where(visible, true_r, model.range_max), model.range_max)
@@ -232,7 +236,7 @@ class SceneSimulator:
         r[(r >= model.range_max) | (r < model.range_min)] = np.nan
 
         measured = visible & ~outlier & np.isfinite(r)
-        truth = _truth(true_r, wall, visible, measured, self._cos, self._sin)
+        truth = _truth(true_r, wall, seen, measured, self._cos, self._sin)
         ranges = r.astype(np.float32)
         ranges.setflags(write=False)
         for a in (true_r, wall, outlier):

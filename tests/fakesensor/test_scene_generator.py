@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from driver.errors import ConfigError
-from fakesensor.scene import BeamGeometry, Pose, SceneBuilder, SceneSimulator
+from fakesensor.scene import BeamGeometry, MeasurementModel, Pose, SceneBuilder, SceneSimulator
 from fakesensor.scene.clutter import _distance_to_walls
 from fakesensor.scene.generator import KINDS, Variation, generate_scene
 from segmenter.evaluation import DEFAULT_RULE
@@ -144,7 +144,7 @@ def test_a_cabinet_against_a_wall_cuts_the_wall_into_the_stretches_beside_it():
     assert split > 0
 
 
-def test_a_dark_stretch_reads_no_echo_and_does_not_split_the_wall():
+def test_a_dark_stretch_reads_no_echo_and_splits_the_wall_as_an_opening_would():
     scene = SceneBuilder("wall").wall(3.0, -10.0, 3.0, 10.0).build()
     dark = np.array([[[3.0, -0.5], [3.0, 0.5]]])
     sim = SceneSimulator(scene, GEOMETRY, pose=Pose(0.0, 0.0, 0.0), dark=dark)
@@ -153,6 +153,14 @@ def test_a_dark_stretch_reads_no_echo_and_does_not_split_the_wall():
     on_dark = (scan.wall_index == 0) & (np.abs(y) < 0.5 - 1e-3)
     assert on_dark.sum() > 10 and np.all(np.isnan(scan.ranges[on_dark]))
     assert np.isfinite(scan.ranges[(scan.wall_index == 0) & (np.abs(y) > 0.6)]).mean() > 0.9
-    assert len(scan.truth) == 1  # one wall, only unmeasured in the middle
+    # one truth on each side of the dark stretch, as for a doorway onto a space beyond 20 m
+    assert len(scan.truth) == 2
+    (lo, hi) = sorted(scan.truth, key=lambda t: t.start[1])
+    assert max(lo.start[1], lo.end[1]) <= -0.5 + 0.02 and min(hi.start[1], hi.end[1]) >= 0.5 - 0.02
+    # single dropped-out beams do not split a wall
+    sim = SceneSimulator(
+        scene, GEOMETRY, MeasurementModel(dropout_ratio=0.1), pose=Pose(0.0, 0.0, 0.0)
+    )
+    assert len(sim.scan(0).truth) == 1
     with pytest.raises(ConfigError):
         SceneSimulator(scene, GEOMETRY, pose=Pose(0.0, 0.0, 0.0), dark=np.zeros((2, 2)))
