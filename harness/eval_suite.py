@@ -49,7 +49,7 @@ class Suite:
     scenes: tuple[str, ...] = KINDS  # scene kinds
     beams: tuple[int, ...] = (271, 541, 1081)
     spurious: tuple[float, ...] = (0.0, 0.02, 0.05, 0.10)
-    per_kind: int = 4  # scenes drawn per kind
+    per_kind: int = 6  # scenes drawn per kind
     poses: int = 3  # poses per scene
     variation: Variation = DEFAULT_VARIATION
     description: str = ""
@@ -63,7 +63,7 @@ class Suite:
 
 SUITES: dict[str, Suite] = {
     "default": Suite(
-        "default", description="9 kinds x 4 scenes x 3 poses x 3 beam counts x 4 spurious ratios"
+        "default", description="9 kinds x 6 scenes x 3 poses x 3 beam counts x 4 spurious ratios"
     ),
     "full": Suite("full", per_kind=12, poses=4, description="as default, 12 scenes x 4 poses"),
     "quick": Suite(
@@ -121,7 +121,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--suite",
         default="default",
         choices=sorted(SUITES),
-        help="size of the suite (default: default = 9 kinds x 4 scenes x 3 poses x 271/541/1081 "
+        help="size of the suite (default: default = 9 kinds x 6 scenes x 3 poses x 271/541/1081 "
         "beams x 0/2/5/10 %% spurious; quick; full = 12 scenes x 4 poses)",
     )
     parser.add_argument(
