@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -21,12 +21,15 @@ def add_clutter(
     keep_clear: Sequence[Pose] | None = None,
     clearance: float = 0.7,
     wall_clearance: float = 0.25,
+    bounds: tuple[float, float, float, float] | None = None,
+    inside: Callable[[float, float], bool] | None = None,
 ) -> SceneMap:
     """``scene`` with ``n_objects`` small objects added at random free places.
 
     Objects: a chair (four 3 cm legs), a stool (three legs), a bin (a 10-sided polygon of radius
-    0.1-0.2 m), a box (0.3-0.7 m) or a single 4 cm post. Centres are drawn uniformly in the
-    scene's bounds, at least ``clearance`` m from every pose of ``keep_clear`` (default: the
+    0.1-0.2 m), a box (0.3-0.7 m) or a single 4 cm post. Centres are drawn uniformly in
+    ``bounds`` (``(x_min, y_min, x_max, y_max)`` m, default: the scene's), where ``inside(x, y)``
+    holds if given, at least ``clearance`` m from every pose of ``keep_clear`` (default: the
     scene's poses) and ``wall_clearance`` m from every wall. The new segments come after the
     scene's walls, so old wall indices stay valid. Deterministic for ``rng``.
     """
@@ -34,13 +37,15 @@ def add_clutter(
         raise ConfigError(f"n_objects must be >= 0, got {n_objects}")
     rng = np.random.default_rng(rng)
     poses = scene.poses if keep_clear is None else tuple(keep_clear)
-    x0, y0, x1, y1 = scene.bounds()
+    x0, y0, x1, y1 = scene.bounds() if bounds is None else bounds
     b = SceneBuilder(scene.name)
     placed = 0
     for _ in range(200 * max(n_objects, 1)):
         if placed >= n_objects:
             break
         cx, cy = float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1))
+        if inside is not None and not inside(cx, cy):
+            continue
         if any(math.hypot(cx - p.x, cy - p.y) < clearance for p in poses):
             continue
         if _distance_to_walls(scene.walls, cx, cy) < wall_clearance + 0.4:

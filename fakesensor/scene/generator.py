@@ -95,7 +95,7 @@ class GeneratedScene:
     scene: SceneMap
     model: MeasurementModel
     dark: np.ndarray
-    clutter_objects: int
+    clutter_objects: int  # asked for; fewer when the free space has no room left
     openings: np.ndarray
     pillars: np.ndarray
 
@@ -139,7 +139,17 @@ def generate_scene(
     area = sum(_area(p) for p in layout.free)
     density = float(rng.uniform(*variation.clutter_per_m2)) * layout.clutter_scale
     n_clutter = min(variation.max_clutter, round(density * area))
-    scene = add_clutter(base, rng, n_clutter, keep_clear=poses, clearance=0.8)
+    xs = [x for poly in layout.free for x, _y in poly]
+    ys = [y for poly in layout.free for _x, y in poly]
+    scene = add_clutter(
+        base,
+        rng,
+        n_clutter,
+        keep_clear=poses,
+        clearance=0.8,
+        bounds=(min(xs), min(ys), max(xs), max(ys)),
+        inside=lambda x, y: any(_inside(poly, x, y) for poly in layout.free),
+    )
     scene = SceneMap(name=scene.name, walls=scene.walls, poses=poses, kind=kind)
     model = MeasurementModel(
         sigma=float(rng.uniform(*variation.sigma)),
