@@ -37,7 +37,9 @@ def _strip_timing(doc):
 
 
 def test_the_two_sets_share_no_scene_pose_or_noise_draw():
-    suite = replace(QUICK, spurious=(0.02,), beams=(541,))
+    """Over the default suite's scenes and poses (one beam count and spurious ratio: the others
+    reuse the same scenes, poses and noise streams)."""
+    suite = replace(SUITES["default"], spurious=(0.02,), beams=(271,))
     tuning = list(make_cases(suite, seed=0, set_name="tuning"))
     validation = list(make_cases(suite, seed=0, set_name="validation"))
     assert len(tuning) == len(validation) == suite.n_scans
