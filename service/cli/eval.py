@@ -9,6 +9,9 @@ from __future__ import annotations
 from harness.eval_suite import add_arguments, run
 
 NAME = "eval"
-HELP = "accuracy of every segmentation method against ground truth (synthetic scenes)"
+HELP = (
+    "accuracy of every segmentation method against ground truth (a tuning and a validation set "
+    "of synthetic scenes); lines per scan and persistence on real captures"
+)
 
 __all__ = ["HELP", "NAME", "add_arguments", "run"]
