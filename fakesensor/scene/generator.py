@@ -20,7 +20,8 @@ Ground truth is the simulator's (:class:`~fakesensor.scene.simulator.TrueSegment
 per visible run of one wall, so a wall with a doorway gives two, and a cabinet in front of a wall
 cuts it into the stretches seen beside the cabinet. A dark stretch (0.2-0.8 m of black paint, a
 dark door leaf, a radiator or glass with nothing near behind it) returns no echo, as the LMS100
-does (raw 0, read as NaN), but does not cut the wall's truth: it is still one wall.
+does (raw 0, read as NaN), and cuts the wall's truth in two, as a doorway onto a space beyond
+the LMS100's 20 m would: the sensor cannot tell them apart, so no line is owed across either.
 
 Deterministic for the generator's state; nothing else is random.
 """
@@ -94,7 +95,7 @@ class GeneratedScene:
     scene: SceneMap
     model: MeasurementModel
     dark: np.ndarray
-    clutter_objects: int
+    clutter_objects: int  # asked for; fewer when the free space has no room left
     openings: np.ndarray
     pillars: np.ndarray
 
@@ -138,7 +139,17 @@ def generate_scene(
     area = sum(_area(p) for p in layout.free)
     density = float(rng.uniform(*variation.clutter_per_m2)) * layout.clutter_scale
     n_clutter = min(variation.max_clutter, round(density * area))
-    scene = add_clutter(base, rng, n_clutter, keep_clear=poses, clearance=0.8)
+    xs = [x for poly in layout.free for x, _y in poly]
+    ys = [y for poly in layout.free for _x, y in poly]
+    scene = add_clutter(
+        base,
+        rng,
+        n_clutter,
+        keep_clear=poses,
+        clearance=0.8,
+        bounds=(min(xs), min(ys), max(xs), max(ys)),
+        inside=lambda x, y: any(_inside(poly, x, y) for poly in layout.free),
+    )
     scene = SceneMap(name=scene.name, walls=scene.walls, poses=poses, kind=kind)
     model = MeasurementModel(
         sigma=float(rng.uniform(*variation.sigma)),
