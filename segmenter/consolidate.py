@@ -183,7 +183,9 @@ def _gap_closed(
     beyond it or misses it, and no two adjacent ones stop in front of it on one surface (``lam``
     rad and ``gap_sigma`` m: the breakpoint rule of the runs)."""
     inv_sin_lam = 1.0 / math.sin(lam)
-    dth = float(angles[k0] - angles[k0 - 1]) if k0 > 0 else 0.0
+    if k1 <= k0:
+        return True  # no beam between them
+    dth = float(angles[k0] - angles[k0 - 1])  # k0 >= 1: a line's last beam comes before it
     before = math.nan  # range of the previous beam when it stopped in front of the line
     for k in range(k0, k1):
         along = math.cos(float(angles[k])) * c + math.sin(float(angles[k])) * s
