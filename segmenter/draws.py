@@ -22,9 +22,21 @@ _S11 = np.uint64(11)
 _ULP = 1.0 / 9007199254740992.0  # 2**-53
 
 
+_MASK = (1 << 64) - 1
+
+
 def new_state(seed: int) -> np.ndarray:
     """A ``(1,)`` uint64 stream state for a seed (any int; taken modulo 2**64)."""
-    return np.array([seed % (1 << 64)], dtype=np.uint64)
+    return np.array([seed & _MASK], dtype=np.uint64)
+
+
+def scan_state(seed: int, scan: int) -> np.ndarray:
+    """The stream state of one scan: splitmix64's finaliser of ``seed`` (the base seed, int >=
+    0) and ``scan`` (its 32-bit seed, :func:`~segmenter.methods.scan_seed`)."""
+    z = ((seed << 32) | (scan & 0xFFFFFFFF)) & _MASK
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK
+    return new_state(z ^ (z >> 31))
 
 
 @kernel

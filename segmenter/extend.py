@@ -3,8 +3,8 @@
 Far along a wall seen at grazing incidence the beams hit metres apart, so those points fall out
 of every run (they are isolated). Each line is grown, in beam order, over the consecutive valid
 points right after its last inlier (and right before its first) that lie within ``eps`` of it;
-the first point off the line (an occluder, a spurious return) stops the growth. (Compiled
-kernel piece.)
+the first point beyond the line stops the growth; a few points in front of it (spurious returns)
+are looked past. (Compiled kernel piece.)
 """
 
 from __future__ import annotations
@@ -13,29 +13,6 @@ import numpy as np
 
 from .fit import add_point
 from .jit import kernel
-
-
-@kernel
-def _reach(
-    x: np.ndarray,
-    y: np.ndarray,
-    r: np.ndarray,
-    fit: np.ndarray,
-    j: int,
-    p: int,
-    stop: int,
-    step: int,
-    eps: float,
-    eps_per_m: float,
-) -> int:
-    """How many consecutive points from ``p`` on (by ``step``, before ``stop``) continue line
-    ``j`` of ``fit`` ``(L, 3)``."""
-    c, s, rho = fit[j, 0], fit[j, 1], fit[j, 2]
-    t = 0
-    while p != stop and abs(x[p] * c + y[p] * s - rho) < eps + eps_per_m * r[p]:
-        p += step
-        t += 1
-    return t
 
 
 @kernel
@@ -49,8 +26,13 @@ def extend_lines(
     fit: np.ndarray,
     eps: float,
     eps_per_m: float,
+    skip: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """Grow lines over the valid points ``x``, ``y``, ``r`` ``(A,)`` that continue them.
+
+    Growth goes on past up to ``skip`` consecutive points in front of the line (spurious returns
+    between a grazing wall's sparse far points) when a point after them continues it; it stops
+    at the first point beyond the line (the scan sees past the wall's end) or at the next line.
 
     ``m`` ``(L, 6)`` moments of lines sorted by ``first``; ``first`` / ``last`` ``(L,)`` indices
     of their first / last inlier among the valid points; ``fit`` ``(L, 3)`` their ``(cos, sin,
@@ -62,38 +44,58 @@ def extend_lines(
     n = x.shape[0]
     if n_lines == 0 or n == 0:
         return m, first, last, False
-    # forward from each line's last inlier up to the next line's first, backward likewise
-    grow = np.zeros((2, n_lines), dtype=np.intp)
+    # the grown points: (direction, step, line) as one sort key, the line, the point, distance
+    cap = 2 * n + 2
+    key = np.empty(cap, dtype=np.int64)
+    line = np.empty(cap, dtype=np.intp)
+    point = np.empty(cap, dtype=np.intp)
+    dist = np.empty(cap)
+    k = 0
     for j in range(n_lines):
-        stop = first[j + 1] if j + 1 < n_lines else n
-        grow[0, j] = _reach(x, y, r, fit, j, last[j] + 1, stop, 1, eps, eps_per_m)
-        stop = last[j - 1] if j > 0 else -1
-        grow[1, j] = _reach(x, y, r, fit, j, first[j] - 1, stop, -1, eps, eps_per_m)
-    longest = grow.max()
-    if longest == 0:
+        c, s, rho = fit[j, 0], fit[j, 1], fit[j, 2]
+        # forward from the line's last inlier up to the next line's first, backward likewise
+        for d in range(2):
+            if d == 0:
+                p, stop, step = last[j] + 1, first[j + 1] if j + 1 < n_lines else n, 1
+            else:
+                p, stop, step = first[j] - 1, last[j - 1] if j > 0 else -1, -1
+            t = 0
+            skipped = 0
+            while (p - stop) * step < 0:
+                off = x[p] * c + y[p] * s - rho  # > 0: beyond the line
+                if abs(off) < eps + eps_per_m * r[p]:
+                    key[k] = (d * (n + 1) + t) * n_lines + j
+                    line[k] = j
+                    point[k] = p
+                    dist[k] = abs(off)
+                    k += 1
+                    skipped = 0
+                elif off < 0.0 and skipped < skip:
+                    skipped += 1  # a return in front of the wall (spurious): look past it
+                else:
+                    break
+                p += step
+                t += 1
+    if k == 0:
         return m, first, last, False
-    # two walks over the grown points in that order: the nearest distance per point, then
-    # each point to the first line at that distance; summed per line from zero (delta)
+    order = np.argsort(key[:k])
+    # the nearest distance per point, then each point to the first line at that distance;
+    # summed per line from zero (delta), in that order
     best = np.full(n, np.inf)
+    for i in order:
+        best[point[i]] = min(best[point[i]], dist[i])
     taken = np.zeros(n, dtype=np.bool_)
     delta = np.zeros((n_lines, 6))
     fl = first.copy()
     ll = last.copy()
-    for claim in (False, True):
-        for d in range(2):
-            for t in range(longest):
-                for j in range(n_lines):
-                    if t >= grow[d, j]:
-                        continue
-                    p = last[j] + 1 + t if d == 0 else first[j] - 1 - t
-                    dist = abs(x[p] * fit[j, 0] + y[p] * fit[j, 1] - fit[j, 2])
-                    if not claim:
-                        best[p] = min(best[p], dist)
-                    elif dist == best[p] and not taken[p]:
-                        taken[p] = True
-                        add_point(delta[j], x[p], y[p], 1.0)
-                        if p > ll[j]:
-                            ll[j] = p
-                        elif p < fl[j]:
-                            fl[j] = p
+    for i in order:
+        p = point[i]
+        j = line[i]
+        if dist[i] == best[p] and not taken[p]:
+            taken[p] = True
+            add_point(delta[j], x[p], y[p], 1.0)
+            if p > ll[j]:
+                ll[j] = p
+            elif p < fl[j]:
+                fl[j] = p
     return m + delta, fl, ll, True

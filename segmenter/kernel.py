@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from .consolidate import consolidate
 from .corners import settle_corners
 from .extend import extend_lines
 from .fit import add_point, fit_cov, fit_lines, hypot
@@ -48,7 +49,19 @@ P_MERGE_GAP = 18
 P_SIGMA_MIN = 19
 P_MIN_LENGTH = 20
 P_MAX_RMS = 21
-N_PARAMS = 22
+P_NOISE_EPS = 22
+P_NOISE_D_MAX = 23
+P_EXTEND_SKIP = 24
+P_CONSOLIDATE = 25
+P_CONS_SIGMA_RHO = 26
+P_CONS_SIGMA_ALPHA = 27  # rad
+P_CONS_RMS_RATIO = 28
+P_CONS_ANGLE_DEG = 29
+P_CONS_GAP = 30
+P_MIN_DENSITY = 31
+P_CURVE_LENGTH = 32
+P_CURVE_T = 33
+N_PARAMS = 34
 
 #: Columns of a line row: start (x, y), end (x, y) m, rho m, alpha rad, rms m, inliers, beams.
 ROW_FIELDS = ("sx", "sy", "ex", "ey", "rho", "alpha", "rms", "n", "first_beam", "last_beam")
@@ -80,6 +93,18 @@ def param_array(p: Params, n_min: int, merge_gap_beams: int, trials: int) -> np.
     a[P_SIGMA_MIN] = p.sigma_min
     a[P_MIN_LENGTH] = p.min_length
     a[P_MAX_RMS] = p.max_rms
+    a[P_NOISE_EPS] = p.noise_eps
+    a[P_NOISE_D_MAX] = p.noise_d_max
+    a[P_EXTEND_SKIP] = p.extend_skip
+    a[P_CONSOLIDATE] = p.consolidate
+    a[P_CONS_SIGMA_RHO] = p.consolidate_sigma_rho
+    a[P_CONS_SIGMA_ALPHA] = math.radians(p.consolidate_sigma_alpha_deg)
+    a[P_CONS_RMS_RATIO] = p.consolidate_rms_ratio
+    a[P_CONS_ANGLE_DEG] = p.consolidate_angle_deg
+    a[P_CONS_GAP] = p.consolidate_gap
+    a[P_MIN_DENSITY] = p.min_density
+    a[P_CURVE_LENGTH] = p.curve_max_length
+    a[P_CURVE_T] = p.curve_t
     a.flags.writeable = False
     return a
 
@@ -179,6 +204,88 @@ def _sum_lines(
 
 
 @kernel
+def curved(
+    x: np.ndarray,
+    y: np.ndarray,
+    f: int,
+    last: int,
+    c: float,
+    s: float,
+    rho: float,
+    t_max: float,
+    sigma_min: float,
+) -> bool:
+    """Whether the valid points ``f .. last`` of ``x``, ``y`` bow away from the line ``x c + y s
+    = rho``: the residuals regressed on the squared position along the line (-1 at one end, 1
+    at the other) give a bow whose t statistic exceeds ``t_max`` and which is over twice the
+    residual sigma (``sigma_min`` m at least); a straight wall has none."""
+    n = last + 1 - f
+    if n < 6:
+        return False
+    lo = math.inf
+    hi = -math.inf
+    for k in range(f, last + 1):
+        along = y[k] * c - x[k] * s
+        lo = min(lo, along)
+        hi = max(hi, along)
+    if not hi > lo:
+        return False
+    mid = 0.5 * (lo + hi)
+    # (centred) squared position q; its scale cancels in the t statistic (rho too)
+    q = np.empty(n)
+    mean = 0.0
+    for k in range(n):
+        a = y[f + k] * c - x[f + k] * s - mid
+        q[k] = a * a
+        mean += q[k]
+    mean /= n
+    sqq = 0.0
+    sqe = 0.0
+    se = 0.0
+    see = 0.0
+    for k in range(n):
+        q[k] -= mean
+        e = x[f + k] * c + y[f + k] * s
+        sqq += q[k] * q[k]
+        sqe += q[k] * e
+        se += e
+        see += e * e
+    if not sqq > 0.0:
+        return False
+    bow = sqe / sqq  # the regression slope of the residuals on q
+    ss = see - se * se / n - bow * bow * sqq  # residual sum of squares of that fit
+    sigma = math.sqrt(max(ss, 0.0) / (n - 2))
+    if sigma_min > sigma:
+        sigma = sigma_min
+    # the bow between the middle and the ends, in m: q spans (half the extent)^2
+    sag = abs(bow) * 0.25 * (hi - lo) ** 2
+    return sag > 2.0 * sigma and abs(bow) * math.sqrt(sqq) > t_max * sigma
+
+
+@kernel
+def range_noise(r: np.ndarray, run_start: np.ndarray) -> float:
+    """Robust estimate (m) of the scan's range noise sigma from the second differences of the
+    ranges ``r`` ``(P,)`` of consecutive points in one run (runs start at ``run_start``; MAD;
+    ``sqrt(6)``: a second difference sums three noisy ranges with weights 1, -2, 1). NaN with
+    fewer than 8 such triples."""
+    n = r.shape[0]
+    if n < 3:
+        return math.nan
+    inside = np.ones(n, dtype=np.bool_)
+    for k in run_start:
+        inside[k] = False  # a triple must not straddle a run's start
+    d2 = np.empty(n - 2)
+    k = 0
+    for i in range(n - 2):
+        if inside[i + 1] and inside[i + 2]:
+            d2[k] = abs(r[i] - 2.0 * r[i + 1] + r[i + 2])
+            k += 1
+    if k < 8:
+        return math.nan
+    return np.median(d2[:k]) * 1.4826 / math.sqrt(6.0)
+
+
+@kernel
 def line_rows(
     m: np.ndarray,
     first: np.ndarray,
@@ -194,10 +301,13 @@ def line_rows(
     the valid points ``x``, ``y``, ``r``, ``theta``, ``beam`` ``(A,)``).
 
     Returns rows ``(K, len(ROW_FIELDS))`` and the ``(K, 2, 2)`` covariances of ``(rho,
-    alpha)``. Dropped: lines of fewer than ``n_min`` inliers or no finite fit, worse than
-    ``max_rms`` (when > 0), shorter than ``min_length``, and radial smears (a line crossing
-    beams that span ``dth`` at range >= ``r`` is at least ~ ``r * dth`` long; a shorter one is
-    a radial smear of noisy points, near-field clutter, not a surface).
+    alpha)``. Dropped: lines of fewer than ``n_min`` inliers or no finite fit; lines whose
+    inliers are sparse among the valid beams they span (fewer than ``min_density`` of them: a
+    line drawn through scattered points, spurious returns, clutter); worse than ``max_rms``
+    (when > 0); radial smears (a line crossing beams that span ``dth`` at range >= ``r`` is at
+    least ~ ``r * dth`` long; a shorter one is a radial smear of noisy points, near-field
+    clutter, not a surface); shorter than ``min_length``; and arcs shorter than
+    ``curve_max_length`` (:func:`curved`: a round pillar, a bin, not a flat surface).
     """
     n_lines = m.shape[0]
     rows = np.empty((n_lines, len(ROW_FIELDS)))
@@ -211,10 +321,12 @@ def line_rows(
         n = m[i, 0]
         if not (math.isfinite(rho) and n >= n_min):
             continue
-        if max_rms > 0.0 and not rms <= max_rms:
-            continue
         f = first[i]
         e = last[i]
+        if n < prm[P_MIN_DENSITY] * (e - f + 1):
+            continue
+        if max_rms > 0.0 and not rms <= max_rms:
+            continue
         df = x[f] * c + y[f] * s - rho
         de = x[e] * c + y[e] * s - rho
         sx = x[f] - df * c
@@ -225,6 +337,10 @@ def line_rows(
         if not length >= 0.5 * min(r[f], r[e]) * abs(theta[e] - theta[f]):
             continue
         if min_length > 0.0 and not length >= min_length:
+            continue
+        if length < prm[P_CURVE_LENGTH] and curved(
+            x, y, f, e, c, s, rho, prm[P_CURVE_T], prm[P_SIGMA_MIN]
+        ):
             continue
         alpha = math.atan2(s, c)
         if alpha <= -math.pi:
@@ -282,8 +398,16 @@ def hybrid_scan(
     if pos.shape[0] == 0:
         return _no_lines()
     x, y, r, th, beam = ax[pos], ay[pos], ar[pos], at[pos], ab[pos]
+    # thresholds follow the scan's own range noise (dark or shiny surfaces, other scanners)
+    sigma = range_noise(r, rs)
+    eps0 = prm[P_EPS]
+    if prm[P_NOISE_EPS] * sigma > eps0:
+        eps0 = prm[P_NOISE_EPS] * sigma
+    d_max0 = prm[P_D_MAX]
+    if prm[P_NOISE_D_MAX] * sigma > d_max0:
+        d_max0 = prm[P_NOISE_D_MAX] * sigma
     # steps 2-4: run ends trimmed, robust split, RANSAC in each subset
-    thr = prm[P_D_MAX] + prm[P_D_MAX_PER_M] * r
+    thr = d_max0 + prm[P_D_MAX_PER_M] * r
     if prm[P_TRIM] != 0.0:
         ts, te = trim_run_ends(x, y, rs, re, thr)
     else:
@@ -291,7 +415,7 @@ def hybrid_scan(
     s, e = split(x, y, thr, ts, te, True, n_min)
     if s.shape[0] == 0:
         return _no_lines()
-    eps = prm[P_EPS] + prm[P_EPS_PER_M] * r
+    eps = eps0 + prm[P_EPS_PER_M] * r
     inliers, line_of = ransac_groups(
         x, y, eps, s, e, n_min, int(prm[P_TRIALS]), int(prm[P_ROUNDS]), state
     )
@@ -303,8 +427,17 @@ def hybrid_scan(
     # step 7: lines grown over the isolated points that continue them
     if prm[P_EXTEND] != 0.0:
         m, first, last, _ = extend_lines(
-            ax, ay, ar, m, first, last, fit_lines(m), prm[P_EPS], prm[P_EPS_PER_M]
-        )
+            ax, ay, ar, m, first, last, fit_lines(m), eps0, prm[P_EPS_PER_M],
+            int(prm[P_EXTEND_SKIP]),
+        )  # fmt: skip
+    # step 8: one wall, one line
+    if prm[P_CONSOLIDATE] != 0.0:
+        m, first, last, _ = consolidate(
+            m, first, last, ab, ax, ay, ranges, theta, eps0, prm[P_EPS_PER_M], prm[P_RANGE_MIN],
+            prm[P_LAM], prm[P_GAP_SIGMA], prm[P_SIGMA_MIN], prm[P_MERGE_CHI2],
+            prm[P_CONS_SIGMA_RHO], prm[P_CONS_SIGMA_ALPHA], prm[P_CONS_RMS_RATIO],
+            prm[P_CONS_ANGLE_DEG], prm[P_CONS_GAP],
+        )  # fmt: skip
     return line_rows(m, first, last, ax, ay, ar, at, ab, prm)
 
 

@@ -12,25 +12,35 @@ from .jit import kernel
 
 
 @kernel
-def _wrap(a: float) -> float:
+def wrap(a: float) -> float:
     """``a`` (rad) wrapped to ``[-pi, pi)``."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @kernel
-def chi2_of(mj: np.ndarray, mk: np.ndarray, sigma_min: float) -> float:
-    """Mahalanobis distance^2 of the ``(rho, alpha)`` of the fits of moments ``mj`` and ``mk``
-    ``(6,)``, covariances summed. Normals more than 90 deg apart are compared as
-    ``(-rho, alpha + pi)``: near the origin the same line may have either."""
-    cj, sj, rj, _, c00j, c01j, c11j = fit_cov(mj, sigma_min)
-    ck, sk, rk, _, c00k, c01k, c11k = fit_cov(mk, sigma_min)
+def fit5(m: np.ndarray, sigma_min: float) -> tuple[float, float, float, float, float]:
+    """``(rho, alpha, var rho, cov rho alpha, var alpha)`` of the fit of moments ``m`` ``(6,)``
+    (:func:`~segmenter.fit.fit_cov`)."""
+    c, s, rho, _, c00, c01, c11 = fit_cov(m, sigma_min)
+    return rho, math.atan2(s, c), c00, c01, c11
+
+
+@kernel
+def chi2_fits(
+    fj: tuple[float, float, float, float, float], fk: tuple[float, float, float, float, float]
+) -> float:
+    """Mahalanobis distance^2 of the ``(rho, alpha)`` of two :func:`fit5` results, covariances
+    summed. Normals more than 90 deg apart are compared as ``(-rho, alpha + pi)``: near the
+    origin the same line may have either."""
+    rj, aj, c00j, c01j, c11j = fj
+    rk, ak, c00k, c01k, c11k = fk
     s00 = c00j + c00k
     s01 = c01j + c01k
     s11 = c11j + c11k
-    da = _wrap(math.atan2(sj, cj) - math.atan2(sk, ck))
+    da = wrap(aj - ak)
     if abs(da) > 0.5 * math.pi:
         dr = rj + rk
-        da = _wrap(da - math.pi)
+        da = wrap(da - math.pi)
     else:
         dr = rj - rk
     det = max(s00 * s11 - s01 * s01, 1e-300)
@@ -95,7 +105,7 @@ def merge_adjacent(
             if dx * dx + dy * dy > thr * thr:
                 continue
             seen = True
-            good = chi2_of(m[j], m[j + 1], sigma_min) <= chi2
+            good = chi2_fits(fit5(m[j], sigma_min), fit5(m[j + 1], sigma_min)) <= chi2
             if not good and rms > 0.0:
                 both[:] = m[j] + m[j + 1]
                 good = rms_of(both) <= rms

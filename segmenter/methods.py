@@ -6,6 +6,8 @@ no echo) and ``angles`` ``(N,)`` rad in the sensor frame.
 The hybrid, step by step (one compiled call per scan, :func:`~segmenter.kernel.hybrid_scan`;
 parameters in :class:`~segmenter.params.Params`):
 
+0. the scan's range noise sigma (MAD of second differences of ranges in runs): ``eps`` and
+   ``d_max`` are at least ``noise_eps`` / ``noise_d_max`` times it;
 1. valid beams to points; runs of consecutive valid beams, cut where the gap exceeds the
    adaptive breakpoint distance (grows with range and beam spacing, ``gap_lambda_deg``);
    lone points between two runs (spurious returns, mixed pixels at depth edges) are dropped and
@@ -13,26 +15,30 @@ parameters in :class:`~segmenter.params.Params`):
 2. a point at a run's end that is off the run's line is trimmed;
 3. recursive split at the point farthest from the chord, robust: only where at least two
    adjacent points on the same side exceed ``d_max + d_max_per_m * r``;
-4. RANSAC inside each split subset (``m = log(1 - s) / log(1 - (1 - e)^2)`` pairs, all subsets
-   scored as one array), lines of at least ``n_min`` inliers within ``eps + eps_per_m * r``,
-   refitted by total least squares, removed, repeated;
+4. RANSAC inside each split subset (``m = log(1 - s) / log(1 - (1 - e)^2)`` pairs drawn from
+   a stream seeded by the base seed and the scan's own beams), lines of at least ``n_min``
+   inliers within ``eps + eps_per_m * r``, refitted by total least squares, removed, repeated;
 5. corners settled (points go to the line on their side of the intersection), a split vertex
    kept only in the nearer line;
 6. merge of beam-order neighbours across small gaps (chi-square on ``(rho, alpha)``), never
    across an occluder;
-7. lines grown over isolated points that continue them (far ends of grazing walls);
-8. total least squares fit, endpoints the projections of the extreme inliers.
+7. lines grown over isolated points that continue them (far ends of grazing walls), past up to
+   ``extend_skip`` returns in front of them;
+8. consolidation (:mod:`~segmenter.consolidate`): lines that are one surface merged;
+9. total least squares fit, endpoints the projections of the extreme inliers; lines dropped
+   when sparse among the beams they span, shorter than ``min_length`` or bowed like an arc.
 """
 
 from __future__ import annotations
 
 import math
 import time
+import zlib
 from typing import Protocol
 
 import numpy as np
 
-from .draws import new_state
+from .draws import scan_state
 from .errors import SegmenterError
 from .kernel import (
     P_MERGE_GAP_BEAMS,
@@ -62,22 +68,60 @@ class Segmenter(Protocol):
     def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]: ...
 
 
+def scan_seed(ranges: np.ndarray) -> int:
+    """A 32-bit seed from a scan's own beams: ``ranges`` ``(N,)`` m quantised to mm (no echo and
+    out-of-range values to fixed codes), so that float32 or float64 copies of one scan agree."""
+    r = np.asarray(ranges, dtype=np.float64)
+    mm = np.rint(np.nan_to_num(r, nan=-1.0, posinf=-2.0, neginf=-3.0) * 1000.0)
+    return zlib.crc32(np.clip(mm, -(2**31), 2**31 - 1).astype(np.int32).tobytes())
+
+
 class _Base:
-    """Shared state: parameters, random generator and draw stream, per-geometry trig cache."""
+    """Shared state: parameters, base seed, per-geometry trig cache.
+
+    Every call draws its RANSAC samples from a stream seeded by ``(seed, scan_seed(ranges))``:
+    a scan's lines depend on that scan and the base seed only, not on the scans before it, the
+    thread or the process."""
 
     method = ""
 
-    def __init__(self, params: Params, rng: np.random.Generator) -> None:
+    def __init__(self, params: Params, seed: int) -> None:
         self.params = params
-        self.rng = rng
-        # the hybrid's RANSAC stream (the same draws compiled or not), seeded from the generator
-        self._draws = new_state(int(rng.integers(1 << 63)))
+        self.seed = seed
         self._cache = GeometryCache()
         self._lam = math.radians(params.gap_lambda_deg)
         self._prm: dict[float, np.ndarray] = {}
 
     def __repr__(self) -> str:
-        return f"make_segmenter({self.method!r}, params={self.params!r})"
+        return f"make_segmenter({self.method!r}, seed={self.seed}, params={self.params!r})"
+
+    def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+        """Lines of one scan: ``ranges`` ``(N,)`` m (NaN = no echo), ``angles`` ``(N,)`` rad,
+        ascending or descending (a scanner mounted upside down); beam indices refer to the
+        arrays as given."""
+        ranges, angles = check_input(ranges, angles)
+        n = angles.shape[0]
+        if n < 2 or not angles[0] > angles[n - 1]:
+            return self._segment(ranges, angles)
+        lines = self._segment(ranges[::-1], angles[::-1])
+        last = n - 1
+        out = []
+        for ln in reversed(lines):
+            beams = (last - ln.last_beam, last - ln.first_beam)
+            fields = (ln.rho, ln.alpha, ln.covariance, ln.n_inliers, ln.rms, *beams)
+            out.append(make_line(ln.end, ln.start, *fields))
+        return out
+
+    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+        raise NotImplementedError
+
+    def _rng(self, ranges: np.ndarray) -> np.random.Generator:
+        """The numpy generator of this scan's draws (the ransac baseline)."""
+        return np.random.default_rng((self.seed, scan_seed(ranges)))
+
+    def _draws(self, ranges: np.ndarray) -> np.ndarray:
+        """The kernel's draw stream of this scan (:func:`~segmenter.draws.scan_state`)."""
+        return scan_state(self.seed, scan_seed(ranges))
 
     def _param_array(self, step: float) -> np.ndarray:
         """The kernel's parameters for the beam step ``step`` (rad; counts scaled), cached."""
@@ -94,13 +138,12 @@ class _Base:
         return got
 
     def _kernel_args(self, ranges: np.ndarray, angles: np.ndarray) -> KernelArgs:
-        """The scan checked, with its geometry's constants, as the kernels take them."""
-        r, a = check_input(ranges, angles)
+        """The scan (checked) with its geometry's constants, as the kernels take them."""
         cache = self._cache
-        theta = cache.update(a)
+        theta = cache.update(angles)
         num, den, last_gap = cache.tables(self._lam)
         return (
-            np.ascontiguousarray(r, dtype=np.float64),
+            np.ascontiguousarray(ranges, dtype=np.float64),
             theta,
             cache.cos,
             cache.sin,
@@ -138,8 +181,9 @@ class HybridSegmenter(_Base):
 
     method = "hybrid"
 
-    def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
-        return _lines(*hybrid_scan(*self._kernel_args(ranges, angles), self._draws))
+    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+        args = self._kernel_args(ranges, angles)
+        return _lines(*hybrid_scan(*args, self._draws(args[0])))
 
 
 class SplitSegmenter(_Base):
@@ -148,7 +192,7 @@ class SplitSegmenter(_Base):
     method = "split"
     merge = False
 
-    def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
         return _lines(*split_scan(*self._kernel_args(ranges, angles), self.merge))
 
 
@@ -165,7 +209,7 @@ class RansacSegmenter(_Base):
 
     method = "ransac"
 
-    def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
         p = self.params
         pts = self._points(ranges, angles, 0)
         prm = self._param_array(pts.step)
@@ -187,7 +231,7 @@ class RansacSegmenter(_Base):
             n_min=n_min,
             trials=ransac_trials(p.s, p.e_scan),
             window=2 * n_min,
-            rng=self.rng,
+            rng=self._rng(ranges),
         )
         m, first, last = lines_of_inliers(
             pts.x, pts.y, pts.r, pts.theta, inliers, line_of, eps, 0.0, False
@@ -215,18 +259,29 @@ _CLASSES: dict[str, type[_Base]] = {
 
 
 def make_segmenter(
-    method: str = "hybrid", *, rng: np.random.Generator | int | None = None, **params: object
+    method: str = "hybrid",
+    *,
+    seed: int = 0,
+    rng: np.random.Generator | int | None = None,
+    **params: object,
 ) -> Segmenter:
     """A segmenter by method name (one of :data:`METHODS`).
 
-    ``rng`` seeds the RANSAC draws (a Generator, an int seed, or None for seed 0, so that runs
-    are reproducible by default). ``params`` override :class:`~segmenter.params.Params` fields.
+    ``seed`` (int >= 0) is the base seed of the RANSAC draws; each scan's draws are seeded by the
+    base seed and the scan's own beams, so the same scan gives the same lines wherever and
+    whenever it is segmented. ``rng`` is the older spelling: an int is the base seed, a Generator
+    gives one. ``params`` override :class:`~segmenter.params.Params` fields.
     """
     cls = _CLASSES.get(method)
     if cls is None:
         raise SegmenterError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
-    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng or 0)
-    return cls(Params.from_kwargs(**params), gen)
+    if isinstance(rng, np.random.Generator):
+        seed = int(rng.integers(0, 2**32))
+    elif rng is not None:
+        seed = rng
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise SegmenterError(f"seed must be an int >= 0, got {seed!r}")
+    return cls(Params.from_kwargs(**params), int(seed))
 
 
 def warm(methods: tuple[str, ...] = ("hybrid",)) -> float:

@@ -14,8 +14,6 @@ import sys
 from pathlib import Path
 
 import numba
-import numpy as np
-import pytest
 
 import segmenter
 from segmenter import jit
@@ -135,9 +133,6 @@ def test_read_only_install_caches_in_the_fallback_and_any_module_change_recompil
     assert run()[2] == "0"
 
 
-@pytest.mark.parametrize("method", segmenter.METHODS)
-def test_warm_compiles_without_touching_a_segmenters_draws(method: str) -> None:
-    seg = segmenter.make_segmenter(method, rng=4)
-    before = seg._draws.copy()
-    assert segmenter.warm((method,)) >= 0.0
-    assert np.array_equal(seg._draws, before)
+def test_warm_compiles_every_kernel() -> None:
+    assert segmenter.warm(segmenter.METHODS) >= 0.0
+    assert segmenter.kernel.hybrid_scan.signatures and segmenter.kernel.split_scan.signatures
