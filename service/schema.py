@@ -30,13 +30,16 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import msgpack
 import numpy as np
 
 from driver.scan import Scan, beam_angles
 from scanseg.errors import ConfigError, ScansegError
+
+if TYPE_CHECKING:
+    from segmenter.line import Line
 
 #: The schema version this module writes and reads.
 SCHEMA_VERSION = 1
@@ -239,20 +242,6 @@ def _status_bytes(raw: Any) -> tuple[int, int]:
 # --- lines ------------------------------------------------------------------------------------
 
 
-class LineLike(Protocol):
-    """What :meth:`LineMsg.from_line` reads (``segmenter.Line`` fits)."""
-
-    start: tuple[float, float]
-    end: tuple[float, float]
-    rho: float
-    alpha: float
-    covariance: np.ndarray
-    n_inliers: int
-    rms: float
-    first_beam: int
-    last_beam: int
-
-
 @dataclass(frozen=True)
 class LineMsg:
     """One extracted line: endpoints ``start``/``end`` ``[x, y]`` m (sensor frame), normal form
@@ -271,7 +260,7 @@ class LineMsg:
     last_beam: int
 
     @classmethod
-    def from_line(cls, line: LineLike) -> LineMsg:
+    def from_line(cls, line: Line) -> LineMsg:
         c = np.asarray(line.covariance, dtype=np.float64).reshape(2, 2)
         return cls(
             start=(float(line.start[0]), float(line.start[1])),
@@ -314,7 +303,7 @@ class LineMsg:
         )
 
 
-def _line_dict(line: LineLike) -> dict[str, Any]:
+def _line_dict(line: Line | LineMsg) -> dict[str, Any]:
     """The map of one line, as :meth:`LineMsg.to_dict` writes it."""
     cov = line.covariance
     if type(cov) is np.ndarray and cov.shape == (2, 2) and cov.dtype == np.float64:
@@ -336,7 +325,12 @@ def _line_dict(line: LineLike) -> dict[str, Any]:
 
 
 def _lines_map(
-    sensor: str, seq: int, stamp: float, scan_seq: int, scan_time: float, lines: Iterable[LineLike]
+    sensor: str,
+    seq: int,
+    stamp: float,
+    scan_seq: int,
+    scan_time: float,
+    lines: Iterable[Line | LineMsg],
 ) -> dict[str, Any]:
     """The map of a lines message (version :data:`SCHEMA_VERSION`)."""
     return {
@@ -369,7 +363,7 @@ class LinesMsg:
     @classmethod
     def from_lines(
         cls,
-        lines: Iterable[LineLike],
+        lines: Iterable[Line],
         scan: Scan,
         sensor: str,
         seq: int | None = None,
@@ -395,7 +389,7 @@ class LinesMsg:
         return msgpack.packb(self.to_dict(), use_bin_type=True)
 
     @staticmethod
-    def pack(lines: Iterable[LineLike], scan: Scan, sensor: str, seq: int, scan_seq: int) -> bytes:
+    def pack(lines: Iterable[Line], scan: Scan, sensor: str, seq: int, scan_seq: int) -> bytes:
         """``LinesMsg.from_lines(lines, scan, sensor, seq, scan_seq).to_msgpack()``, the same
         bytes, without the message objects in between (the daemon's path, once per scan)."""
         m = _lines_map(sensor, seq, scan.stamp, scan_seq, scan.scan_time, lines)
