@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import msgpack
 import numpy as np
 import pytest
 
 from driver.scan import Scan
+from segmenter.line import Line
 from service import schema
 from service.schema import LineMsg, LinesMsg, ScanMsg, SchemaError, StatusMsg
 
@@ -33,19 +33,6 @@ def make_scan(n: int = 271, seq: int = 7, intensities: bool = True) -> Scan:
         intensities=rng.uniform(0, 255, n).astype(np.float32) if intensities else None,
         seq=seq,
     )
-
-
-@dataclass(frozen=True)
-class _Line:  # the segmenter's Line fields, without importing the segmenter
-    start: tuple[float, float]
-    end: tuple[float, float]
-    rho: float
-    alpha: float
-    covariance: np.ndarray
-    n_inliers: int
-    rms: float
-    first_beam: int
-    last_beam: int
 
 
 def test_scan_round_trip_keeps_every_field_and_nan():
@@ -91,8 +78,8 @@ def test_scan_wire_layout_is_plain_msgpack_with_le_float32_bytes():
 def test_lines_round_trip():
     cov = np.array([[1e-4, 2e-6], [2e-6, 3e-5]])
     lines = [
-        _Line((1.0, -0.5), (1.0, 0.5), 1.0, 0.0, cov, 30, 0.004, 10, 39),
-        _Line((0.0, 2.0), (-1.5, 2.0), 2.0, math.pi / 2, cov, 20, 0.006, 100, 119),
+        Line((1.0, -0.5), (1.0, 0.5), 1.0, 0.0, cov, 30, 0.004, 10, 39),
+        Line((0.0, 2.0), (-1.5, 2.0), 2.0, math.pi / 2, cov, 20, 0.006, 100, 119),
     ]
     scan = make_scan(seq=11)
     msg = LinesMsg.from_lines(lines, scan, "front")
@@ -205,7 +192,7 @@ def test_encodings_and_names():
         schema.validate_prefix("scanseg/*")
     assert (
         LineMsg.from_dict(
-            LineMsg.from_line(_Line((0, 0), (1, 0), 0.0, 1.0, np.eye(2), 2, 0.0, 0, 1)).to_dict()
+            LineMsg.from_line(Line((0, 0), (1, 0), 0.0, 1.0, np.eye(2), 2, 0.0, 0, 1)).to_dict()
         ).n_inliers
         == 2
     )
