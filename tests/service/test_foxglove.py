@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import struct
 import subprocess
 import sys
@@ -26,22 +25,19 @@ from scanseg.errors import ConfigError
 from segmenter.line import Line
 from service.foxglove import SUBPROTOCOL, FoxgloveOutput, McapRecorder, record_mcap
 from service.output import Output
+from tests.service.helpers import make_test_line, make_test_scan
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def make_scan(seq: int = 0, n: int = 271) -> Scan:
-    rng = np.random.default_rng(seq)
-    ranges = rng.uniform(0.1, 19.0, n).astype(np.float32)
-    ranges[::11] = np.nan
-    return Scan(
-        ranges=ranges,
-        angle_min=-3 * math.pi / 4,
-        angle_increment=math.radians(270 / (n - 1)),
+    return make_test_scan(
+        n,
+        seed=seq,
+        nan_every=11,
+        intensities=False,
         stamp=1_700_000_000.125 + 0.02 * seq,
         scan_time=1_700_000_000.1 + 0.02 * seq,
-        time_increment=1 / 50 / 360,
-        scan_period=0.02,
         device_time_us=1000 + 20_000 * seq,
         scan_counter=seq,
         telegram_counter=seq,
@@ -50,17 +46,7 @@ def make_scan(seq: int = 0, n: int = 271) -> Scan:
 
 
 def make_line(start: tuple[float, float], end: tuple[float, float]) -> Line:
-    return Line(
-        start=start,
-        end=end,
-        rho=1.0,
-        alpha=0.0,
-        covariance=np.eye(2),
-        n_inliers=5,
-        rms=0.0,
-        first_beam=0,
-        last_beam=4,
-    )
+    return make_test_line(start, end, n_inliers=5)
 
 
 LINES = [make_line((1.25, -0.5), (3.5, 2.75)), make_line((-2.0, 4.0), (-2.5, -4.0))]

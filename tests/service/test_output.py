@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -14,21 +13,11 @@ from scanseg.errors import ConfigError
 from service.foxglove import FoxgloveOutput
 from service.output import Output, open_outputs
 from service.ros2 import Ros2Output
+from tests.service.helpers import make_test_scan
 
 
-def _scan() -> Scan:
-    return Scan(
-        ranges=np.full(271, 3.0, dtype=np.float32),
-        angle_min=-3 * math.pi / 4,
-        angle_increment=math.radians(1.0),
-        stamp=1_700_000_000.0,
-        scan_time=1_700_000_000.0,
-        time_increment=1 / 50 / 360,
-        scan_period=0.02,
-        device_time_us=0,
-        scan_counter=0,
-        telegram_counter=0,
-    )
+def _scan() -> Scan:  # what it holds is not asserted: the test counts the outputs' tokens
+    return make_test_scan(ranges=np.full(271, 3.0, dtype=np.float32), intensities=False)
 
 
 def _token_count(sub: zenoh.Session, want: int) -> int:

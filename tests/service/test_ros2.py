@@ -22,6 +22,7 @@ from driver.scan import Scan
 from scanseg.errors import ConfigError, ScansegError
 from segmenter.line import Line
 from service.ros2 import Ros2Config, Ros2Encoder, Ros2Output, resolve_topic, split_stamp
+from tests.service.helpers import make_test_line, make_test_scan
 
 # Published type hashes (sensor_msgs/msg/LaserScan, visualization_msgs/msg/MarkerArray), the same
 # values other rmw_zenoh-compatible code bases hard-code.
@@ -144,36 +145,13 @@ def decode_marker_array(data: bytes) -> list[dict[str, Any]]:
 
 
 def make_scan(n: int = 271, intensities: bool = True) -> Scan:
-    rng = np.random.default_rng(3)
-    ranges = rng.uniform(0.1, 19.0, n).astype(np.float32)
-    ranges[::13] = np.nan
-    return Scan(
-        ranges=ranges,
-        angle_min=-3 * math.pi / 4,
-        angle_increment=math.radians(270 / (n - 1)),
-        stamp=1_700_000_000.125,
-        scan_time=1_700_000_000.1034,
-        time_increment=1 / 50 / 360,
-        scan_period=0.02,
-        device_time_us=123_456_789,
-        scan_counter=4242,
-        telegram_counter=4243,
-        intensities=rng.uniform(0, 255, n).astype(np.float32) if intensities else None,
+    return make_test_scan(
+        n, seed=3, nan_every=13, intensities=intensities, scan_time=1_700_000_000.1034
     )
 
 
 def make_line(start: tuple[float, float], end: tuple[float, float]) -> Line:
-    return Line(
-        start=start,
-        end=end,
-        rho=1.0,
-        alpha=0.0,
-        covariance=np.eye(2) * 1e-4,
-        n_inliers=10,
-        rms=0.01,
-        first_beam=0,
-        last_beam=9,
-    )
+    return make_test_line(start, end, n_inliers=10, covariance=np.eye(2) * 1e-4, rms=0.01)
 
 
 LINES = [make_line((1.25, -0.5), (3.5, 2.75)), make_line((-2.0, 4.0), (-2.0, -4.0))]

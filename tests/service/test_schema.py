@@ -12,25 +12,15 @@ from driver.scan import Scan
 from segmenter.line import Line
 from service import schema
 from service.schema import LineMsg, LinesMsg, ScanMsg, SchemaError, StatusMsg
+from tests.service.helpers import make_test_scan
 
 
 def make_scan(n: int = 271, seq: int = 7, intensities: bool = True) -> Scan:
-    rng = np.random.default_rng(1)
-    ranges = rng.uniform(0.1, 19.0, n).astype(np.float32)
-    ranges[::17] = np.nan
-    return Scan(
-        ranges=ranges,
-        angle_min=-3 * math.pi / 4,
+    return make_test_scan(
+        n,
+        intensities=intensities,
         angle_increment=math.radians(1.0),
-        stamp=1_700_000_000.125,
-        scan_time=1_700_000_000.1,
-        time_increment=1 / 50 / 360,
-        scan_period=0.02,
-        device_time_us=123_456_789,
-        scan_counter=4242,
-        telegram_counter=4243,
         device_status=(2, 0),
-        intensities=rng.uniform(0, 255, n).astype(np.float32) if intensities else None,
         seq=seq,
     )
 
