@@ -10,8 +10,6 @@ from __future__ import annotations
 import contextlib
 import json
 import struct
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -298,14 +296,3 @@ def test_mcap_refuses_to_overwrite(tmp_path: Path) -> None:
         McapRecorder(tmp_path / "y.mcap", compression="gzip")
     with pytest.raises(ConfigError, match="cannot write"):
         McapRecorder(tmp_path / "no" / "such" / "dir.mcap")
-
-
-def test_foxglove_is_imported_lazily() -> None:
-    code = "import sys, service.foxglove; assert 'foxglove' not in sys.modules, 'eager import'"
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
-
-
-def test_missing_foxglove_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(sys.modules, "foxglove", None)  # what an absent package gives
-    with pytest.raises(ConfigError, match=r"scanseg\[foxglove\]"):
-        FoxgloveOutput()

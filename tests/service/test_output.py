@@ -1,8 +1,12 @@
-"""open_outputs: the optional outputs from serve's config values, opened and closed together."""
+"""open_outputs: the optional outputs from serve's config values, opened and closed together; their
+extras' libraries are imported only when an output is built, and a missing one names its extra."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -12,7 +16,7 @@ from driver.scan import Scan
 from scanseg.errors import ConfigError
 from service.foxglove import FoxgloveOutput
 from service.output import Output, open_outputs
-from service.ros2 import Ros2Output
+from service.ros2 import Ros2Encoder, Ros2Output
 from tests.service.helpers import make_test_scan
 
 
@@ -72,3 +76,23 @@ def test_bad_values_leave_nothing_open(
     with pytest.raises(ConfigError, match=match):
         open_outputs(pub, ros2=ros2, foxglove=foxglove)  # type: ignore[arg-type]
     assert _token_count(sub, 0) == 0
+
+
+@pytest.mark.parametrize(
+    ("module", "package"), [("service.foxglove", "foxglove"), ("service.ros2", "rosbags")]
+)
+def test_extra_library_is_imported_lazily(module: str, package: str) -> None:
+    code = f"import sys, {module}; assert {package!r} not in sys.modules, 'eager import'"
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+@pytest.mark.parametrize(
+    ("absent", "needs_it", "extra"),
+    [("foxglove", FoxgloveOutput, "foxglove"), ("rosbags.typesys", Ros2Encoder, "ros2")],
+)
+def test_missing_extra_is_named(
+    monkeypatch: pytest.MonkeyPatch, absent: str, needs_it: Callable[[], object], extra: str
+) -> None:
+    monkeypatch.setitem(sys.modules, absent, None)  # what an absent package gives
+    with pytest.raises(ConfigError, match=rf"scanseg\[{extra}\]"):
+        needs_it()

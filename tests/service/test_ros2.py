@@ -9,8 +9,6 @@ from __future__ import annotations
 import hashlib
 import math
 import struct
-import subprocess
-import sys
 import time
 from typing import Any
 
@@ -380,14 +378,3 @@ def test_two_nodes_on_one_session_get_distinct_entity_ids(
     finally:
         front.close()
         rear.close()
-
-
-def test_rosbags_is_imported_lazily() -> None:
-    code = "import sys, service.ros2; assert 'rosbags' not in sys.modules, 'eager import'"
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
-
-
-def test_missing_rosbags_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(sys.modules, "rosbags.typesys", None)  # what an absent package gives
-    with pytest.raises(ConfigError, match=r"scanseg\[ros2\]"):
-        Ros2Encoder()
