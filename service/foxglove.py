@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
 
@@ -127,7 +127,49 @@ class _Channels:
         self.lines.close()
 
 
-class FoxgloveOutput:
+class _Sink:
+    """What :class:`FoxgloveOutput` and :class:`McapRecorder` share: a :class:`foxglove.Context`
+    of their own with the two channels, :meth:`publish` until closed, an idempotent
+    :meth:`close` and ``with`` support. A subclass frees its server or writer in :meth:`_release`.
+    """
+
+    def __init__(
+        self, *, frame_id: str, scan_topic: str, lines_topic: str, line_width: float
+    ) -> None:
+        self._context = _foxglove().Context()
+        self._channels = _Channels(
+            self._context,
+            frame_id=frame_id,
+            scan_topic=scan_topic,
+            lines_topic=lines_topic,
+            line_width=line_width,
+        )
+        self._closed = False
+
+    def publish(self, scan: Scan, lines: Sequence[Line], seq: int = 0) -> None:
+        """Log one scan and its lines (``seq`` is not sent)."""
+        if self._closed:
+            raise RuntimeError(f"{type(self).__name__} is closed")
+        self._channels.log(scan, lines)
+
+    def close(self) -> None:
+        """Release the server or the file (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._release()
+
+    def _release(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class FoxgloveOutput(_Sink):
     """A Foxglove websocket server showing the scan and the lines live.
 
     ``port=0`` lets the OS pick a free port (see :attr:`port`). The server starts in the
@@ -148,13 +190,8 @@ class FoxgloveOutput:
         if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
             raise ConfigError(f"foxglove port {port!r} must be an integer in 0..65535")
         fg = _foxglove()
-        self._context = fg.Context()
-        self._channels = _Channels(
-            self._context,
-            frame_id=frame_id,
-            scan_topic=scan_topic,
-            lines_topic=lines_topic,
-            line_width=line_width,
+        super().__init__(
+            frame_id=frame_id, scan_topic=scan_topic, lines_topic=lines_topic, line_width=line_width
         )
         self.host = host
         try:
@@ -162,7 +199,6 @@ class FoxgloveOutput:
         except Exception as exc:  # the SDK raises its own error types (e.g. address in use)
             self._channels.close()
             raise ConfigError(f"cannot start the Foxglove server on {host}:{port}: {exc}") from exc
-        self._closed = False
 
     @property
     def port(self) -> int:
@@ -174,28 +210,13 @@ class FoxgloveOutput:
         """``ws://host:port``, what the Foxglove app connects to."""
         return f"ws://{self.host}:{self.port}"
 
-    def publish(self, scan: Scan, lines: Sequence[Line], seq: int = 0) -> None:
-        """Log one scan and its lines to every connected client (``seq`` is not sent)."""
-        if self._closed:
-            raise RuntimeError("FoxgloveOutput is closed")
-        self._channels.log(scan, lines)
-
-    def close(self) -> None:
-        """Stop the server (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
+    def _release(self) -> None:
+        """Stop the server."""
         self._channels.close()
         self._server.stop()
 
-    def __enter__(self) -> FoxgloveOutput:
-        return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-class McapRecorder:
+class McapRecorder(_Sink):
     """Writes scans and lines to an MCAP file (the same channels as :class:`FoxgloveOutput`).
 
     An existing file is an error unless ``overwrite``. ``compression`` is ``"zstd"`` (default),
@@ -222,14 +243,10 @@ class McapRecorder:
         self.path = os.fspath(path)
         if os.path.exists(self.path) and not overwrite:
             raise ConfigError(f"{self.path} exists; remove it or pass overwrite")
-        self._context = fg.Context()
-        self._channels = _Channels(
-            self._context,
-            frame_id=frame_id,
-            scan_topic=scan_topic,
-            lines_topic=lines_topic,
-            line_width=line_width,
+        super().__init__(
+            frame_id=frame_id, scan_topic=scan_topic, lines_topic=lines_topic, line_width=line_width
         )
+        self.count = 0
         try:
             self._writer = fg.open_mcap(
                 self.path,
@@ -240,29 +257,16 @@ class McapRecorder:
         except Exception as exc:  # foxglove's own error types: bad directory, permissions
             self._channels.close()
             raise ConfigError(f"cannot write MCAP file {self.path}: {exc}") from exc
-        self._closed = False
-        self.count = 0
 
     def publish(self, scan: Scan, lines: Sequence[Line], seq: int = 0) -> None:
-        """Append one scan and its lines."""
-        if self._closed:
-            raise RuntimeError("McapRecorder is closed")
-        self._channels.log(scan, lines)
+        """Append one scan and its lines (``seq`` is not written)."""
+        super().publish(scan, lines, seq)
         self.count += 1
 
-    def close(self) -> None:
-        """Finish the file (summary, footer) and close it (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
+    def _release(self) -> None:
+        """Finish the file (summary, footer) and close it."""
         self._writer.close()
         self._channels.close()
-
-    def __enter__(self) -> McapRecorder:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def record_mcap(
