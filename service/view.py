@@ -241,6 +241,11 @@ def _percentile_ms(values: Sequence[float], q: float) -> float:
     return float(np.percentile(np.asarray(values, dtype=np.float64), q) * 1e3)
 
 
+def _or_dash(x: float, unit: str = "") -> str:
+    """``x`` with one decimal and ``unit``, or ``-`` when it is NaN (nothing measured yet)."""
+    return "-" if math.isnan(x) else f"{x:.1f}{unit}"
+
+
 @dataclass(frozen=True)
 class ViewSnapshot:
     """What the status line shows. ``t`` s since the view started; ``scans`` lines messages
@@ -258,14 +263,11 @@ class ViewSnapshot:
 
     def plain(self) -> str:
         """The line printed without a terminal."""
-
-        def ms(x: float) -> str:
-            return "-" if math.isnan(x) else f"{x:.1f}ms"
-
-        lps = "-" if math.isnan(self.lines_per_scan) else f"{self.lines_per_scan:.1f}"
+        lps = _or_dash(self.lines_per_scan)
+        p50, p99 = _or_dash(self.p50_ms, "ms"), _or_dash(self.p99_ms, "ms")
         return (
             f"t={self.t:.1f}s scans={self.scans} ({self.rate_hz:.1f}/s) lines/scan={lps} "
-            f"latency p50={ms(self.p50_ms)} p99={ms(self.p99_ms)} drops={self.drops}"
+            f"latency p50={p50} p99={p99} drops={self.drops}"
         )
 
 
@@ -328,14 +330,11 @@ class ViewStats:
 
 def status_text(snap: ViewSnapshot) -> str:
     """The status row of the terminal view."""
-
-    def ms(x: float) -> str:
-        return "-" if math.isnan(x) else f"{x:.1f} ms"
-
-    lps = "-" if math.isnan(snap.lines_per_scan) else f"{snap.lines_per_scan:.1f}"
+    lps = _or_dash(snap.lines_per_scan)
+    p50, p99 = _or_dash(snap.p50_ms, " ms"), _or_dash(snap.p99_ms, " ms")
     return (
         f"scans {snap.scans} ({snap.rate_hz:.1f}/s) | lines/scan {lps} | "
-        f"latency p50 {ms(snap.p50_ms)} p99 {ms(snap.p99_ms)} | drops {snap.drops}"
+        f"latency p50 {p50} p99 {p99} | drops {snap.drops}"
     )
 
 
