@@ -29,7 +29,6 @@ import argparse
 import json
 import math
 import os
-import re
 import subprocess
 import sys
 import tempfile
@@ -40,6 +39,7 @@ from typing import IO, Any
 import numpy as np
 
 from harness.bench import pipeline as bench
+from harness.procs import fakesensor_port, spawn_scanseg, stop_process
 from scanseg.errors import ConfigError, ScansegError
 from service import schema
 from service.cli.demo import free_port
@@ -98,22 +98,22 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
 
     samples: list[tuple[float, int, int, int]] = []  # (t s, rss bytes, threads, fds)
     with tempfile.TemporaryFile() as fake_err, tempfile.TemporaryFile() as serve_err:
-        fake = bench._scanseg(
+        fake = spawn_scanseg(
             ["fakesensor", "--port", "0", "--walk", "--warmup", "0.2", "--spinup", "0.2",
              "--frequency", f"{args.frequency:g}", "--resolution", f"{args.resolution:g}"],
-            subprocess.PIPE, fake_err,
+            stderr=fake_err,
         )  # fmt: skip
         assert fake.stdout is not None
-        m = re.search(r"port\(s\) (\d+)", fake.stdout.readline().decode(errors="replace"))
-        if m is None:
-            bench._stop(fake)
+        port = fakesensor_port(fake.stdout.readline())
+        if port is None:
+            stop_process(fake)
             raise ScansegError(f"scanseg fakesensor did not start: {_tail(fake_err)}")
         ep = f"tcp/127.0.0.1:{free_port()}"
-        serve = bench._scanseg(
-            ["serve", "--sensor", f"tcp://127.0.0.1:{m.group(1)}", "--listen", ep,
+        serve = spawn_scanseg(
+            ["serve", "--sensor", f"tcp://127.0.0.1:{port}", "--listen", ep,
              "--name", NAME, "--step", f"{args.step:g}", "--frequency", f"{args.frequency:g}",
              "--resolution", f"{args.resolution:g}"],
-            subprocess.DEVNULL, serve_err,
+            stdout=subprocess.DEVNULL, stderr=serve_err,
         )  # fmt: skip
         consumer = threading.Thread(target=consume, name="soak decode", daemon=True)
         session = None
@@ -164,8 +164,8 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
                 consumer.join(10.0)
             if session is not None:
                 session.close()
-            bench._stop(serve)
-            bench._stop(fake)
+            stop_process(serve)
+            stop_process(fake)
     window = [x for x in col.lines if t_start <= x.stamp < t_end]
     if not window or not samples:
         raise ScansegError("no lines message arrived during the soak")

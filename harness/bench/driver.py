@@ -123,41 +123,28 @@ def measure(
 
 def _fakesensor_process(args: argparse.Namespace, stack: ExitStack) -> str:
     """Start ``scanseg fakesensor --port 0`` as a child; its URL from the line it prints."""
-    import os
-    import re
     import subprocess
 
+    from harness.procs import fakesensor_port, spawn_scanseg, stop_process
     from scanseg.errors import ScansegError
 
-    argv = [sys.executable, "-m", "service.cli.main", "fakesensor", "--port", "0"]
-    argv += ["--dialect", args.dialect, "--frequency", f"{args.frequency:g}"]
-    argv += ["--resolution", f"{args.resolution:g}", "--warmup", "0.05", "--spinup", "0.05"]
-    env = {k: v for k, v in os.environ.items() if not k.startswith("SCANSEG_")}
-    proc = subprocess.Popen(
-        argv,
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        env=env,
-    )
+    argv = ["fakesensor", "--port", "0", "--dialect", args.dialect]
+    argv += ["--frequency", f"{args.frequency:g}", "--resolution", f"{args.resolution:g}"]
+    argv += ["--warmup", "0.05", "--spinup", "0.05"]
+    proc = spawn_scanseg(argv, stderr=subprocess.DEVNULL)
 
     def stop() -> None:
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc)
         if proc.stdout is not None:
             proc.stdout.close()
 
     stack.callback(stop)
     assert proc.stdout is not None
-    line = proc.stdout.readline().decode(errors="replace")  # "... port(s) N, CoLa-A"
-    m = re.search(r"port\(s\) (\d+)", line)
-    if m is None:
+    line = proc.stdout.readline().decode(errors="replace")
+    port = fakesensor_port(line)
+    if port is None:
         raise ScansegError(f"scanseg fakesensor did not start: {line.strip()!r}")
-    return f"tcp://127.0.0.1:{m.group(1)}"
+    return f"tcp://127.0.0.1:{port}"
 
 
 def run(args: argparse.Namespace) -> int:
