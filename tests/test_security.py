@@ -23,6 +23,7 @@ import zenoh
 from driver.session import password_hash
 from fakesensor import device as fake_device
 from fakesensor.server import FakeSensor
+from harness.procs import spawn_scanseg
 from service import config as config_mod
 from service.cli import serve as serve_cli
 from service.cli.serve import build_pipeline
@@ -77,15 +78,7 @@ def all_loopback(socks: list[tuple[str, str, int]]) -> bool:
 
 
 def _spawn(*argv: str) -> subprocess.Popen[str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("SCANSEG_")}
-    return subprocess.Popen(
-        [sys.executable, "-m", "service.cli.main", *argv],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
+    return spawn_scanseg(argv, text=True)
 
 
 def _stop(p: subprocess.Popen[str]) -> tuple[str, str]:

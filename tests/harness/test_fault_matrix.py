@@ -23,6 +23,7 @@ import pytest
 import zenoh
 
 from harness.faultmatrix import FAULTS, FaultResult, counter_loss, run_fault
+from harness.procs import spawn_scanseg, stop_process
 from harness.soak import fault_matrix, loss_bounded
 from service.zenoh_config import ZenohSettings, open_session
 from tests.service.conftest import free_port
@@ -104,23 +105,11 @@ def test_fault_matrix_prints_every_row(capsys):
 
 
 def _spawn(argv: list[str]) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [sys.executable, "-m", "service.cli.main", *argv],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    return spawn_scanseg(argv, text=True)
 
 
 def _stop(p: subprocess.Popen[str]) -> str:
-    if p.poll() is None:
-        p.terminate()
-        try:
-            p.wait(5)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+    stop_process(p)
     return p.stderr.read() if p.stderr else ""
 
 
