@@ -29,21 +29,12 @@ from service.cli import serve as serve_cli
 from service.cli.serve import build_pipeline
 from service.config import SensorSettings
 from service.zenoh_config import ZenohSettings, open_session
+from tests.service.conftest import free_port
 
 SECRET = "Sq7-unIque-pAss-93zx"
 FAST = {"warmup": 0.05, "spinup": 0.05, "respin": 0.05, "first_scan_delay": 0.02}
 LOOPBACK4 = "0100007F"  # 127.0.0.1 in /proc/net/tcp byte order
 LOOPBACK6 = "00000000000000000000000001000000"  # ::1
-
-
-def _free_port() -> int:
-    import socket
-
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def bound_sockets(pid: int) -> list[tuple[str, str, int]]:
@@ -114,7 +105,7 @@ def test_fakesensor_and_serve_processes_listen_only_on_loopback():
         fake_socks = bound_sockets(fake.pid)
         assert any(p == int(m.group(1)) for _, _, p in fake_socks), fake_socks
         assert all_loopback(fake_socks), fake_socks
-        port = _free_port()
+        port = free_port()
         serve = _spawn("serve", "--sensor", f"tcp://127.0.0.1:{m.group(1)}",
                        "--listen", f"tcp/127.0.0.1:{port}", "--name", "sec")  # fmt: skip
         got = threading.Event()
@@ -159,7 +150,7 @@ def test_serve_defaults_are_loopback_and_read_only(monkeypatch):
 
 
 def test_config_write_is_refused_by_default():
-    port = _free_port()
+    port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     settings = config_mod.resolve(_serve_args("--sensor", "synthetic://office?rate=50"))
     sensor = SensorSettings(name="ro", url="synthetic://office?rate=50")
@@ -209,7 +200,7 @@ def test_password_never_in_logs_status_config_or_errors(accepted, monkeypatch, c
     caplog.set_level(logging.DEBUG)
     fs = FakeSensor(**FAST)
     fs.start()
-    port = _free_port()
+    port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     statuses: list[bytes] = []
     lock = threading.Lock()
