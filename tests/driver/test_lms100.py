@@ -22,6 +22,7 @@ from driver.errors import (
     TransportError,
 )
 from driver.lms100 import Backoff, DialectMismatchError, DriverConfig, Lms100
+from tests.driver.helpers import take
 from tests.driver.test_session_device import ScriptedDevice
 
 FAST = {
@@ -35,22 +36,6 @@ FAST = {
 
 def cfg(dev: ScriptedDevice, **kw) -> DriverConfig:
     return DriverConfig(url=dev.url, **{**FAST, **kw})
-
-
-def take(sensor: Lms100, n: int, *, limit_s: float = 10.0, until=None) -> list:
-    """The first ``n`` scans (or until ``until(scans)``), with a safety stop after ``limit_s``."""
-    guard = threading.Timer(limit_s, sensor.stop)
-    guard.start()
-    out = []
-    try:
-        for scan in sensor.scans():
-            out.append(scan)
-            if (until is None and len(out) >= n) or (until is not None and until(out)):
-                break
-    finally:
-        guard.cancel()
-        guard.join()
-    return out
 
 
 # --- start-up in both dialects and every valid configuration ------------------------------------

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 import time
 
 import numpy as np
@@ -13,6 +12,7 @@ import pytest
 
 from driver.errors import AccessDeniedError, ConfigurationRejectedError, SopasError
 from driver.lms100 import DriverConfig, Lms100
+from tests.driver.helpers import take as take_scans
 
 fakesensor = pytest.importorskip("fakesensor.server")
 FakeSensor = fakesensor.FakeSensor
@@ -27,19 +27,9 @@ FAST = {
 QUICK = {"warmup": 0.02, "spinup": 0.05, "respin": 0.1}
 
 
-def take(sensor: Lms100, n: int, *, limit_s: float = 15.0) -> list:
-    guard = threading.Timer(limit_s, sensor.stop)
-    guard.start()
-    out = []
-    try:
-        for scan in sensor.scans():
-            out.append(scan)
-            if len(out) >= n:
-                break
-    finally:
-        guard.cancel()
-        guard.join()
-    return out
+def take(sensor: Lms100, n: int) -> list:
+    """The first ``n`` scans, with a safety stop after 15 s (the fake sensor spins up)."""
+    return take_scans(sensor, n, limit_s=15.0)
 
 
 def url(fs) -> str:
