@@ -21,7 +21,7 @@ from driver.errors import (
     SopasError,
     TransportError,
 )
-from driver.lms100 import Backoff, DialectMismatchError, DriverConfig, Lms100
+from driver.lms100 import Backoff, DialectMismatchError, DriverConfig, DriverStats, Lms100
 from tests.driver.helpers import take
 from tests.driver.test_session_device import ScriptedDevice
 
@@ -36,6 +36,12 @@ FAST = {
 
 def cfg(dev: ScriptedDevice, **kw) -> DriverConfig:
     return DriverConfig(url=dev.url, **{**FAST, **kw})
+
+
+def stream(dev: ScriptedDevice, n: int, **kw) -> tuple[list, DriverStats]:
+    """The first ``n`` scans of an Lms100 on ``dev`` (``FAST`` + ``kw``), and its stats then."""
+    with Lms100.open(cfg(dev, **kw)) as sensor:
+        return take(sensor, n), sensor.stats
 
 
 # --- start-up in both dialects and every valid configuration ------------------------------------
@@ -216,9 +222,7 @@ def test_sfa_once_at_each_step_is_survived_by_reconnecting(step):
     with ScriptedDevice() as dev:
         skip = 1 if step == "SCdevicestate" else 0  # the probe's sFA still tells the dialect
         dev.fault(step, "sfa", 13, times=1, skip=skip)
-        with Lms100.open(cfg(dev)) as sensor:
-            scans = take(sensor, 2)
-            st = sensor.stats
+        scans, st = stream(dev, 2)
         assert len(scans) == 2
         assert st.reconnects == 1 and st.sopas_errors == 1
         assert "METHODIN_SERVER_BUSY" in st.last_error
@@ -278,9 +282,7 @@ def test_disconnect_in_the_middle_of_an_answer_reconnects():
 def test_watchdog_reconnects_after_silence():
     with ScriptedDevice() as dev:
         dev.silence_after, dev.silence_count = 3, 50  # 1 s of no scans at 50 Hz
-        with Lms100.open(cfg(dev, watchdog_periods=5)) as sensor:
-            scans = take(sensor, 6)
-            st = sensor.stats
+        scans, st = stream(dev, 6, watchdog_periods=5)
         assert len(scans) == 6
         assert st.reconnects == 1 and st.timeouts >= 1
         assert "watchdog" in st.last_error
@@ -290,18 +292,14 @@ def test_watchdog_reconnects_after_silence():
 def test_lost_scans_are_counted():
     with ScriptedDevice() as dev:
         dev.silence_after, dev.silence_count = 3, 3  # 60 ms: under the watchdog
-        with Lms100.open(cfg(dev, watchdog_periods=10)) as sensor:
-            take(sensor, 6)
-            st = sensor.stats
+        _, st = stream(dev, 6, watchdog_periods=10)
         assert st.lost_scans == 3 and st.reconnects == 0
 
 
 def test_disconnect_in_the_middle_of_a_scan_reconnects():
     with ScriptedDevice() as dev:
         dev.cut_scan_after = 3
-        with Lms100.open(cfg(dev)) as sensor:
-            scans = take(sensor, 5)
-            st = sensor.stats
+        scans, st = stream(dev, 5)
         assert len(scans) == 5 and st.reconnects == 1
         assert [s.seq for s in scans] == list(range(5))
 
@@ -310,9 +308,7 @@ def test_disconnect_in_the_middle_of_a_scan_reconnects():
 def test_corrupt_scans_are_counted_and_skipped(dialect):
     with ScriptedDevice(dialect=dialect) as dev:
         dev.corrupt_every = 4
-        with Lms100.open(cfg(dev, watchdog_periods=10)) as sensor:
-            scans = take(sensor, 8)
-            st = sensor.stats
+        scans, st = stream(dev, 8, watchdog_periods=10)
         assert len(scans) == 8
         assert st.corrupt_telegrams >= 2 and st.lost_scans >= 2 and st.reconnects == 0
 
