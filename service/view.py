@@ -246,6 +246,17 @@ def _or_dash(x: float, unit: str = "") -> str:
     return "-" if math.isnan(x) else f"{x:.1f}{unit}"
 
 
+#: the status line without a terminal, and the status row of the terminal view
+_PLAIN_LINE = (
+    "t={t:.1f}s scans={scans} ({rate_hz:.1f}/s) lines/scan={lps} "
+    "latency p50={p50} p99={p99} drops={drops}"
+)
+_STATUS_ROW = (
+    "scans {scans} ({rate_hz:.1f}/s) | lines/scan {lps} | "
+    "latency p50 {p50} p99 {p99} | drops {drops}"
+)
+
+
 @dataclass(frozen=True)
 class ViewSnapshot:
     """What the status line shows. ``t`` s since the view started; ``scans`` lines messages
@@ -261,14 +272,22 @@ class ViewSnapshot:
     p99_ms: float
     drops: int
 
+    def render(self, template: str, ms_unit: str) -> str:
+        """``template`` filled in (``str.format`` fields ``t``, ``scans``, ``rate_hz``, ``drops``,
+        and ``lps``, ``p50``, ``p99`` with one decimal, ``-`` for NaN, latencies + ``ms_unit``)."""
+        return template.format(
+            t=self.t,
+            scans=self.scans,
+            rate_hz=self.rate_hz,
+            drops=self.drops,
+            lps=_or_dash(self.lines_per_scan),
+            p50=_or_dash(self.p50_ms, ms_unit),
+            p99=_or_dash(self.p99_ms, ms_unit),
+        )
+
     def plain(self) -> str:
         """The line printed without a terminal."""
-        lps = _or_dash(self.lines_per_scan)
-        p50, p99 = _or_dash(self.p50_ms, "ms"), _or_dash(self.p99_ms, "ms")
-        return (
-            f"t={self.t:.1f}s scans={self.scans} ({self.rate_hz:.1f}/s) lines/scan={lps} "
-            f"latency p50={p50} p99={p99} drops={self.drops}"
-        )
+        return self.render(_PLAIN_LINE, "ms")
 
 
 class ViewStats:
@@ -330,12 +349,7 @@ class ViewStats:
 
 def status_text(snap: ViewSnapshot) -> str:
     """The status row of the terminal view."""
-    lps = _or_dash(snap.lines_per_scan)
-    p50, p99 = _or_dash(snap.p50_ms, " ms"), _or_dash(snap.p99_ms, " ms")
-    return (
-        f"scans {snap.scans} ({snap.rate_hz:.1f}/s) | lines/scan {lps} | "
-        f"latency p50 {p50} p99 {p99} | drops {snap.drops}"
-    )
+    return snap.render(_STATUS_ROW, " ms")
 
 
 # --- the zenoh subscriber ----------------------------------------------------------------------
