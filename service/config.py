@@ -201,6 +201,25 @@ class ServeSettings:
             CpuLatencyRequest(self.cpu_latency_us)  # checks the value; serve opens it
 
 
+def add_frequency_argument(parser: Any, *, default: float | None, help: str) -> None:
+    """``--frequency {25,50}``: the scan frequency (Hz), one of :data:`FREQUENCIES_HZ`."""
+    _add_choice_argument(parser, "--frequency", FREQUENCIES_HZ, default, help)
+
+
+def add_resolution_argument(parser: Any, *, default: float | None, help: str) -> None:
+    """``--resolution {0.25,0.5}``: the angular resolution (deg), one of :data:`RESOLUTIONS_DEG`."""
+    _add_choice_argument(parser, "--resolution", RESOLUTIONS_DEG, default, help)
+
+
+def _add_choice_argument(
+    parser: Any, flag: str, choices: tuple[float, ...], default: float | None, help: str
+) -> None:
+    metavar = "{" + ",".join(f"{c:g}" for c in choices) + "}"
+    parser.add_argument(
+        flag, type=float, choices=choices, default=default, metavar=metavar, help=help
+    )
+
+
 def redact_url(url: str) -> str:
     """``url`` without a password (``tcp://user:secret@host`` -> ``tcp://user:***@host``)."""
     scheme, sep, rest = url.partition("://")

@@ -57,13 +57,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="office",
         help="built-in scene (office, corridor, hall, lab) or a JSON map file (default office)",
     )
-    parser.add_argument(
-        "--frequency",
-        type=float,
-        choices=config_mod.FREQUENCIES_HZ,
-        default=None,
-        metavar="{25,50}",
-        help="scan frequency in Hz (default 50; 25 with --step 0.25)",
+    config_mod.add_frequency_argument(
+        parser, default=None, help="scan frequency in Hz (default 50; 25 with --step 0.25)"
     )
     parser.add_argument(
         "--step",

@@ -12,6 +12,7 @@ from typing import Any
 
 from fakesensor import faults as faults_mod
 from scanseg.errors import ConfigError
+from service import config as config_mod
 
 NAME = "fakesensor"
 HELP = "the LMS100 emulator: CoLa-A/B over TCP, synthetic scenes or replays, fault injection"
@@ -69,21 +70,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--walk", action="store_true", help="walk the scene's path, one pose per scan"
     )
     parser.add_argument("--fault", action="append", default=[], metavar="SPEC", help=_FAULT_HELP)
-    parser.add_argument(
-        "--frequency",
-        type=float,
-        choices=(25.0, 50.0),
-        default=50.0,
-        metavar="25|50",
-        help="scan frequency at power-up (Hz, default 50)",
+    config_mod.add_frequency_argument(
+        parser, default=50.0, help="scan frequency at power-up (Hz, default 50)"
     )
-    parser.add_argument(
-        "--resolution",
-        type=float,
-        choices=(0.25, 0.5),
-        default=0.5,
-        metavar="0.25|0.5",
-        help="angular resolution at power-up (deg, default 0.5)",
+    config_mod.add_resolution_argument(
+        parser, default=0.5, help="angular resolution at power-up (deg, default 0.5)"
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of scene noise and faults")
     parser.add_argument(
