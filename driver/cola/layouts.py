@@ -139,6 +139,18 @@ def _next(it: Iterator[Any], what: str) -> Any:
         raise LocalProtocolError(f"missing value for {what!r}") from None
 
 
+def _read_prefix(
+    st: struct.Struct, buf: bytes, pos: int, end: int, name: str, where: str
+) -> tuple[int, int]:
+    """The unsigned prefix ``st`` (a string's length, a block's flag) at ``pos`` of a CoLa-B
+    telegram ending at ``end``, and the position after it; ``where`` the prefix stands in the
+    error text (``"inside a string length"``)."""
+    stop = pos + st.size
+    if stop > end:
+        raise DecodeError(f"{name}: telegram ends {where}")
+    return st.unpack_from(buf, pos)[0], stop
+
+
 _INT_BITS = {"B": (8, False), "b": (8, True), "H": (16, False), "h": (16, True)}
 _INT_BITS |= {"I": (32, False), "i": (32, True)}
 
@@ -240,11 +252,7 @@ class Str(Field):
         self.lenbits = lenbits
 
     def dec_b(self, buf: bytes, pos: int, end: int, out: list[Any]) -> int:
-        ls = self.lst.size
-        if pos + ls > end:
-            raise DecodeError(f"{self.name}: telegram ends inside a string length")
-        n = self.lst.unpack_from(buf, pos)[0]
-        pos += ls
+        n, pos = _read_prefix(self.lst, buf, pos, end, self.name, "inside a string length")
         if pos + n > end:
             raise DecodeError(f"{self.name}: string of {n} bytes runs past the telegram end")
         out.append(buf[pos : pos + n].decode("latin-1"))
@@ -387,11 +395,7 @@ class Opt(Field):
         return vals[0] if self.single else tuple(vals)
 
     def dec_b(self, buf: bytes, pos: int, end: int, out: list[Any]) -> int:
-        fs = self.flag.size
-        if pos + fs > end:
-            raise DecodeError(f"{self.name}: telegram ends before its flag")
-        flag = self.flag.unpack_from(buf, pos)[0]
-        pos += fs
+        flag, pos = _read_prefix(self.flag, buf, pos, end, self.name, "before its flag")
         if flag == 0:
             out.append(None)
             return pos
