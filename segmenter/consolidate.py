@@ -27,11 +27,49 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
 from .merge import _chi2_one, _fit, _rms
+from .params import Params
 from .points import Points
+
+
+@dataclass(frozen=True, slots=True)
+class Tolerances:
+    """The numbers of the merge test (module docstring); metres and radians."""
+
+    eps: float  # m, a beam's tolerance at range 0 ...
+    eps_per_m: float  # ... growing by this much per metre
+    range_min: float  # m, nearer readings say nothing
+    lam: float  # rad, the runs' breakpoint angle (adjacent in-front beams on one surface)
+    gap_sigma: float  # m, added to that breakpoint distance
+    sigma_min: float  # m, floor of the point noise
+    chi2: float  # bound on the Mahalanobis distance^2 of (rho, alpha)
+    sigma_rho: float  # m, model-error floor of rho ...
+    sigma_alpha: float  # rad, ... and of alpha
+    rms_ratio: float  # merged rms at most this times the pooled rms
+    max_angle: float  # rad, directions at most this far apart
+    max_gap: float  # m, gap along the line at most this
+
+    @classmethod
+    def of(cls, p: Params, eps: float | None = None) -> Tolerances:
+        """The tolerances of parameters ``p`` (``eps`` m: the scan's own, default ``p.eps``)."""
+        return cls(
+            eps=p.eps if eps is None else eps,
+            eps_per_m=p.eps_per_m,
+            range_min=p.range_min,
+            lam=math.radians(p.gap_lambda_deg),
+            gap_sigma=p.gap_sigma,
+            sigma_min=p.sigma_min,
+            chi2=p.merge_chi2,
+            sigma_rho=p.consolidate_sigma_rho,
+            sigma_alpha=math.radians(p.consolidate_sigma_alpha_deg),
+            rms_ratio=p.consolidate_rms_ratio,
+            max_angle=math.radians(p.consolidate_angle_deg),
+            max_gap=p.consolidate_gap,
+        )
 
 
 def consolidate(
@@ -41,19 +79,7 @@ def consolidate(
     pts: Points,
     ranges: np.ndarray,
     angles: np.ndarray,
-    *,
-    eps: float,
-    eps_per_m: float,
-    range_min: float,
-    lam: float,
-    gap_sigma: float,
-    sigma_min: float,
-    chi2: float,
-    sigma_rho: float,
-    sigma_alpha: float,
-    rms_ratio: float,
-    angle_deg: float,
-    max_gap: float,
+    tol: Tolerances,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """Merge the lines that are one surface (module docstring); repeat until none merge.
 
@@ -68,12 +94,11 @@ def consolidate(
     cols = m.T.tolist()
     fl, ll = first.tolist(), last.tolist()
     beam, ax, ay = pts.all_beam.item, pts.all_x.item, pts.all_y.item
-    max_da = math.radians(angle_deg)
     changed = False
-    floor_rho, floor_alpha = sigma_rho * sigma_rho, sigma_alpha * sigma_alpha
+    floor_rho, floor_alpha = tol.sigma_rho**2, tol.sigma_alpha**2
 
     def widened(col: list[float]) -> tuple[float, float, float, float, float]:
-        rho, alpha, v_rho, c_ra, v_alpha = _fit(col, sigma_min)
+        rho, alpha, v_rho, c_ra, v_alpha = _fit(col, tol.sigma_min)
         return rho, alpha, v_rho + floor_rho, c_ra, v_alpha + floor_alpha
 
     fits = [widened(col) for col in cols]
@@ -84,12 +109,10 @@ def consolidate(
             for j in range(i + 1, len(cols)):
                 da = abs(_wrap(ai - fits[j][1]))
                 da = min(da, math.pi - da)  # normals of one line near the origin may flip
-                if da > max_da or _chi2_one(fits[i], fits[j]) > chi2:
+                if da > tol.max_angle or _chi2_one(fits[i], fits[j]) > tol.chi2:
                     continue
-                score = _pair_score(
-                    cols[i], cols[j], fl[i], ll[i], fl[j], ll[j], beam, ax, ay, ranges, angles,
-                    eps, eps_per_m, range_min, lam, gap_sigma, sigma_min, rms_ratio, max_gap,
-                )  # fmt: skip
+                ends = (fl[i], ll[i], fl[j], ll[j])
+                score = _pair_score(cols[i], cols[j], ends, beam, ax, ay, ranges, angles, tol)
                 if score >= 0.0 and (best is None or score < best[0]):
                     best = (score, i, j)
         if best is None:
@@ -116,30 +139,23 @@ def consolidate(
 def _pair_score(
     ca: list[float],
     cb: list[float],
-    fa: int,
-    la: int,
-    fb: int,
-    lb: int,
+    ends: tuple[int, int, int, int],
     beam: Callable[[int], int],
     ax: Callable[[int], float],
     ay: Callable[[int], float],
     ranges: np.ndarray,
     angles: np.ndarray,
-    eps: float,
-    eps_per_m: float,
-    range_min: float,
-    lam: float,
-    gap_sigma: float,
-    sigma_min: float,
-    rms_ratio: float,
-    max_gap: float,
+    tol: Tolerances,
 ) -> float:
     """The merged rms over the allowed rms (< 1: merge; lower is better), or -1 when the two
-    lines (moments ``ca`` / ``cb``, first / last valid-point indices) must not merge."""
+    lines (moments ``ca`` / ``cb``; ``ends`` their first / last valid-point indices, ``(first a,
+    last a, first b, last b)``) must not merge."""
+    fa, la, fb, lb = ends
+    sigma_min = tol.sigma_min
     merged = [u + v for u, v in zip(ca, cb, strict=True)]
     n = merged[0]
     pooled = math.sqrt((ca[0] * _rms(ca) ** 2 + cb[0] * _rms(cb) ** 2) / n)
-    allowed = rms_ratio * max(pooled, sigma_min)
+    allowed = tol.rms_ratio * max(pooled, sigma_min)
     ratio = _rms(merged) / allowed
     if not ratio <= 1.0:
         return -1.0
@@ -149,16 +165,13 @@ def _pair_score(
     ta = sorted((ax(fa) * tx + ay(fa) * ty, ax(la) * tx + ay(la) * ty))
     tb = sorted((ax(fb) * tx + ay(fb) * ty, ax(lb) * tx + ay(lb) * ty))
     gap = max(tb[0] - ta[1], ta[0] - tb[1])
-    if gap > max_gap:
+    if gap > tol.max_gap:
         return -1.0
     if gap > 0.0:
         lo, hi = (la, fb) if la < fb else (lb, fa)
         k0, k1 = beam(lo) + 1, beam(hi)
         # the tolerance follows the noise the two lines show (3 sigma), never under eps
-        closed = _gap_closed(
-            k0, k1, ranges, angles, rho, c, s, eps, eps_per_m, 3.0 * pooled, range_min, lam,
-            gap_sigma,
-        )  # fmt: skip
+        closed = _gap_closed(k0, k1, ranges, angles, rho, c, s, 3.0 * pooled, tol)
         if not closed:
             return -1.0
     return ratio
@@ -172,17 +185,15 @@ def _gap_closed(
     rho: float,
     c: float,
     s: float,
-    eps: float,
-    eps_per_m: float,
     noise_tol: float,
-    range_min: float,
-    lam: float,
-    gap_sigma: float,
+    tol: Tolerances,
 ) -> bool:
     """Whether beams ``k0 .. k1 - 1`` show the line ``x c + y s = rho`` continuing: none reaches
-    beyond it or misses it, and no two adjacent ones stop in front of it on one surface (``lam``
-    rad and ``gap_sigma`` m: the breakpoint rule of the runs)."""
-    inv_sin_lam = 1.0 / math.sin(lam)
+    beyond it or misses it, and no two adjacent ones stop in front of it on one surface (the
+    breakpoint rule of the runs). A beam's tolerance is the larger of ``noise_tol`` m and
+    ``tol.eps + tol.eps_per_m * range``."""
+    inv_sin_lam = 1.0 / math.sin(tol.lam)
+    eps, eps_per_m, range_min, gap_sigma = tol.eps, tol.eps_per_m, tol.range_min, tol.gap_sigma
     if k1 <= k0:
         return True  # no beam between them
     dth = float(angles[k0] - angles[k0 - 1])  # k0 >= 1: a line's last beam comes before it

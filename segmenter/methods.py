@@ -32,7 +32,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .consolidate import consolidate
+from .consolidate import Tolerances, consolidate
 from .corners import settle_corners
 from .errors import SegmenterError
 from .extend import extend_lines
@@ -474,26 +474,8 @@ class HybridSegmenter(_Base):
             if grew:
                 fit = None
         if p.consolidate:
-            m, first, last, merged = consolidate(
-                m,
-                first,
-                last,
-                pts,
-                ranges,
-                angles,
-                eps=eps0,
-                eps_per_m=p.eps_per_m,
-                range_min=p.range_min,
-                lam=self._lam,
-                gap_sigma=p.gap_sigma,
-                sigma_min=p.sigma_min,
-                chi2=p.merge_chi2,
-                sigma_rho=p.consolidate_sigma_rho,
-                sigma_alpha=math.radians(p.consolidate_sigma_alpha_deg),
-                rms_ratio=p.consolidate_rms_ratio,
-                angle_deg=p.consolidate_angle_deg,
-                max_gap=p.consolidate_gap,
-            )
+            tol = Tolerances.of(p, eps0)
+            m, first, last, merged = consolidate(m, first, last, pts, ranges, angles, tol)
             if merged:
                 fit = None
         return self._lines(pts, m, first, last, fit, grown=True)

@@ -3,13 +3,11 @@ are never bridged (segmenter.consolidate, through the hybrid)."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
 from segmenter import make_segmenter
-from segmenter.consolidate import consolidate
+from segmenter.consolidate import Tolerances, consolidate
 from segmenter.fit import label_moments
 from segmenter.params import Params
 from segmenter.points import GeometryCache, prepare
@@ -45,16 +43,8 @@ def pieces(r: np.ndarray, cut: tuple[int, int]):
 
 
 def run(pts, m, first, last, r):
-    p = Params()
-    return consolidate(
-        m, first, last, pts, r, ANG,
-        eps=p.eps, eps_per_m=p.eps_per_m, range_min=p.range_min,
-        lam=math.radians(p.gap_lambda_deg), gap_sigma=p.gap_sigma, sigma_min=p.sigma_min,
-        chi2=p.merge_chi2, sigma_rho=p.consolidate_sigma_rho,
-        sigma_alpha=math.radians(p.consolidate_sigma_alpha_deg),
-        rms_ratio=p.consolidate_rms_ratio, angle_deg=p.consolidate_angle_deg,
-        max_gap=p.consolidate_gap,
-    )  # fmt: skip
+    tol = Tolerances.of(Params())
+    return consolidate(m, first, last, pts, r, ANG, tol)
 
 
 def test_two_pieces_of_one_wall_merge_across_a_shut_gap():
