@@ -13,10 +13,10 @@ overlapping duplicates. Two lines merge when
 - they are near along the line: the gap between their extents, projected on the merged line, is
   at most ``max_gap`` m (negative gaps, overlaps, always pass);
 - the scan shows the gap closed: no beam between them reaches farther than the line (an open
-  doorway, an occlusion edge) and no two adjacent beams stop in front of it (an occluder: the
-  wall's visible pieces stay apart). A beam without echo (a dark or glass patch) and a lone
-  nearer beam (a spurious return) do not open a gap; a beam that does not cross the merged line
-  does.
+  doorway, an occlusion edge) and no adjacent beams stop in front of it on one surface at least
+  1 cm wide (an occluder: the wall's visible pieces stay apart). A beam without echo (a dark or
+  glass patch) and a lone nearer beam (a spurious return) do not open a gap; a beam that does
+  not cross the merged line does.
 
 Distances are perpendicular to the merged line, in m; a beam's tolerance is ``eps + eps_per_m *
 r`` or three times the pooled rms of the two lines, whichever is larger (the scan's own noise).
@@ -34,6 +34,10 @@ import numpy as np
 from .merge import _chi2_one, _fit, _rms
 from .params import Params
 from .points import Points
+
+#: m, the narrowest occluder: two adjacent beams 0.5 deg apart span 1 cm at 0.57 m; a nearer pair
+#: in front of a wall is a wire at most, and far likelier two spurious returns
+MIN_OCCLUDER_WIDTH = 0.01
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,8 +200,9 @@ def _gap_closed(
     eps, eps_per_m, range_min, gap_sigma = tol.eps, tol.eps_per_m, tol.range_min, tol.gap_sigma
     if k1 <= k0:
         return True  # no beam between them
-    dth = float(angles[k0] - angles[k0 - 1])  # k0 >= 1: a line's last beam comes before it
+    dth = abs(float(angles[k0] - angles[k0 - 1]))  # k0 >= 1: a line's last beam comes before it
     before = math.nan  # range of the previous beam when it stopped in front of the line
+    width = 0.0  # m, how wide the surface in front seen by the beams so far is
     for k in range(k0, k1):
         along = math.cos(float(angles[k])) * c + math.sin(float(angles[k])) * s
         if along <= 0.02:
@@ -207,14 +212,18 @@ def _gap_closed(
             before = math.nan
             continue
         offset = r * along - rho  # > 0: beyond the line
-        tol = max(eps + eps_per_m * rho / along, noise_tol)
-        if offset > tol:
+        tol_k = max(eps + eps_per_m * rho / along, noise_tol)
+        if offset > tol_k:
             return False
-        if offset < -tol:
-            # two adjacent beams in front on one surface (the run rule's breakpoint distance):
-            # an occluder; spurious returns scatter in range
-            if abs(r - before) <= min(r, before) * abs(dth) * inv_sin_lam + gap_sigma:
-                return False
+        if offset < -tol_k:
+            # adjacent beams in front on one surface (the run rule's breakpoint distance) and
+            # together as wide as a real object: an occluder; spurious returns scatter in range
+            if abs(r - before) <= min(r, before) * dth * inv_sin_lam + gap_sigma:
+                width += r * dth
+                if width >= MIN_OCCLUDER_WIDTH:
+                    return False
+            else:
+                width = r * dth
             before = r
         else:
             before = math.nan

@@ -58,6 +58,16 @@ def test_two_pieces_of_one_wall_merge_across_a_shut_gap():
     assert m2[0, 0] == m[0].sum() and (f2[0], l2[0]) == (first[0], last[1])
 
 
+def test_two_near_returns_in_a_gap_are_no_occluder():
+    """Two adjacent returns 0.25 m from the sensor span 4 mm: spurious, not an object."""
+    r = cast([((3.0, -4.0), (3.0, 4.0))], ANG, sigma=0.012, seed=0)
+    n = int(np.isfinite(r).sum())
+    pts, m, first, last = pieces(r, (n // 2 - 3, n // 2 + 3))
+    r2 = r.copy()
+    r2[pts.all_beam[n // 2 - 1 : n // 2 + 1]] = (0.25, 0.26)
+    assert run(pts, m, first, last, r2)[3]
+
+
 def test_pieces_stay_apart_when_the_gap_is_open_or_the_lines_differ():
     r = cast([((3.0, -4.0), (3.0, 4.0))], ANG, sigma=0.012, seed=0)
     n = int(np.isfinite(r).sum())
