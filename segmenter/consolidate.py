@@ -13,10 +13,10 @@ overlapping duplicates. Two lines merge when
 - they are near along the line: the gap between their extents, projected on the merged line, is
   at most ``max_gap`` m (negative gaps, overlaps, always pass);
 - the scan shows the gap closed: no beam between them reaches farther than the line (an open
-  doorway, an occlusion edge) and no two adjacent beams stop in front of it (an occluder: the
-  wall's visible pieces stay apart). A beam without echo (a dark or glass patch) and a lone
-  nearer beam (a spurious return) do not open a gap; a beam that does not cross the merged line
-  does.
+  doorway, an occlusion edge) and no adjacent beams stop in front of it on one surface at least
+  1 cm wide (an occluder: the wall's visible pieces stay apart). A beam without echo (a dark or
+  glass patch) and a lone nearer beam (a spurious return) do not open a gap; a beam that does
+  not cross the merged line does.
 
 Distances are perpendicular to the merged line, in m; a beam's tolerance is ``eps + eps_per_m *
 r`` or three times the pooled rms of the two lines, whichever is larger (the scan's own noise).
@@ -26,12 +26,89 @@ Plain loops over arrays, compiled with the rest of the kernel.
 from __future__ import annotations
 
 import math
+from dataclasses import astuple, dataclass
 
 import numpy as np
 
 from .fit import rms_of
 from .jit import kernel
 from .merge import chi2_fits, fit5, wrap
+from .params import Params
+from .points import Points
+
+#: m, the narrowest occluder: two adjacent beams 0.5 deg apart span 1 cm at 0.57 m; a nearer pair
+#: in front of a wall is a wire at most, and far likelier two spurious returns
+MIN_OCCLUDER_WIDTH = 0.01
+
+
+@dataclass(frozen=True, slots=True)
+class Tolerances:
+    """The numbers of the merge test (module docstring); metres and radians. The kernel takes
+    them as :meth:`array` (indices ``T_*``)."""
+
+    eps: float  # m, a beam's tolerance at range 0 ...
+    eps_per_m: float  # ... growing by this much per metre
+    range_min: float  # m, nearer readings say nothing
+    lam: float  # rad, the runs' breakpoint angle (adjacent in-front beams on one surface)
+    gap_sigma: float  # m, added to that breakpoint distance
+    sigma_min: float  # m, floor of the point noise
+    chi2: float  # bound on the Mahalanobis distance^2 of (rho, alpha)
+    sigma_rho: float  # m, model-error floor of rho ...
+    sigma_alpha: float  # rad, ... and of alpha
+    rms_ratio: float  # merged rms at most this times the pooled rms
+    max_angle: float  # rad, directions at most this far apart
+    max_gap: float  # m, gap along the line at most this
+
+    @classmethod
+    def of(cls, p: Params, eps: float | None = None) -> Tolerances:
+        """The tolerances of parameters ``p`` (``eps`` m: the scan's own, default ``p.eps``)."""
+        return cls(
+            eps=p.eps if eps is None else eps,
+            eps_per_m=p.eps_per_m,
+            range_min=p.range_min,
+            lam=math.radians(p.gap_lambda_deg),
+            gap_sigma=p.gap_sigma,
+            sigma_min=p.sigma_min,
+            chi2=p.merge_chi2,
+            sigma_rho=p.consolidate_sigma_rho,
+            sigma_alpha=math.radians(p.consolidate_sigma_alpha_deg),
+            rms_ratio=p.consolidate_rms_ratio,
+            max_angle=math.radians(p.consolidate_angle_deg),
+            max_gap=p.consolidate_gap,
+        )
+
+    def array(self) -> np.ndarray:
+        """The fields in order as a float64 ``(12,)`` array."""
+        return np.array(astuple(self), dtype=np.float64)
+
+
+# indices of the fields in Tolerances.array()
+T_EPS, T_EPS_PER_M, T_RANGE_MIN, T_LAM, T_GAP_SIGMA, T_SIGMA_MIN = 0, 1, 2, 3, 4, 5
+T_CHI2, T_SIGMA_RHO, T_SIGMA_ALPHA, T_RMS_RATIO, T_MAX_ANGLE, T_MAX_GAP = 6, 7, 8, 9, 10, 11
+N_TOLERANCES = 12
+
+
+def consolidate(
+    m: np.ndarray,
+    first: np.ndarray,
+    last: np.ndarray,
+    pts: Points,
+    ranges: np.ndarray,
+    angles: np.ndarray,
+    tol: Tolerances,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """:func:`consolidate_lines` of lines on ``pts`` (its valid points ``pts.all_*``)."""
+    return consolidate_lines(
+        m,
+        first,
+        last,
+        pts.all_beam,
+        pts.all_x,
+        pts.all_y,
+        np.ascontiguousarray(ranges, dtype=np.float64),
+        np.ascontiguousarray(angles, dtype=np.float64),
+        tol.array(),
+    )
 
 
 @kernel
@@ -49,7 +126,7 @@ def _widened(
 
 
 @kernel
-def consolidate(
+def consolidate_lines(
     m: np.ndarray,
     first: np.ndarray,
     last: np.ndarray,
@@ -58,25 +135,15 @@ def consolidate(
     ay: np.ndarray,
     ranges: np.ndarray,
     angles: np.ndarray,
-    eps: float,
-    eps_per_m: float,
-    range_min: float,
-    lam: float,
-    gap_sigma: float,
-    sigma_min: float,
-    chi2: float,
-    sigma_rho: float,
-    sigma_alpha: float,
-    rms_ratio: float,
-    angle_deg: float,
-    max_gap: float,
+    tol: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """Merge the lines that are one surface (module docstring); repeat until none merge.
 
     ``m`` ``(L, 6)`` line moments, ``first`` / ``last`` ``(L,)`` indices of each line's first /
     last inlier in the valid points ``beam``, ``ax``, ``ay`` ``(A,)``, lines sorted by
-    ``first``; ``ranges`` / ``angles`` ``(N,)`` the scan (m, NaN = no echo; rad). Returns
-    ``(m, first, last)`` in the same form and whether anything merged.
+    ``first``; ``ranges`` / ``angles`` ``(N,)`` the scan (m, NaN = no echo; rad); ``tol`` the
+    :class:`Tolerances` as an array. Returns ``(m, first, last)`` in the same form and whether
+    anything merged.
     """
     n_lines = m.shape[0]
     if n_lines < 2:
@@ -84,8 +151,8 @@ def consolidate(
     cols = m.copy()
     fl = first.copy()
     ll = last.copy()
-    max_da = math.radians(angle_deg)
-    floor_rho, floor_alpha = sigma_rho * sigma_rho, sigma_alpha * sigma_alpha
+    sigma_min = tol[T_SIGMA_MIN]
+    floor_rho, floor_alpha = tol[T_SIGMA_RHO] ** 2, tol[T_SIGMA_ALPHA] ** 2
     fits = np.empty((n_lines, 5))
     for i in range(n_lines):
         _widened(cols[i], sigma_min, floor_rho, floor_alpha, fits[i])
@@ -101,12 +168,10 @@ def consolidate(
                 if math.pi - da < da:
                     da = math.pi - da  # normals of one line near the origin may flip
                 fj = (fits[j, 0], fits[j, 1], fits[j, 2], fits[j, 3], fits[j, 4])
-                if da > max_da or chi2_fits(fi, fj) > chi2:
+                if da > tol[T_MAX_ANGLE] or chi2_fits(fi, fj) > tol[T_CHI2]:
                     continue
-                score = _pair_score(
-                    cols[i], cols[j], fl[i], ll[i], fl[j], ll[j], beam, ax, ay, ranges, angles,
-                    eps, eps_per_m, range_min, lam, gap_sigma, sigma_min, rms_ratio, max_gap,
-                )  # fmt: skip
+                ends = (fl[i], ll[i], fl[j], ll[j])
+                score = _pair_score(cols[i], cols[j], ends, beam, ax, ay, ranges, angles, tol)
                 if score >= 0.0 and (bi < 0 or score < best):
                     best, bi, bj = score, i, j
         if bi < 0:
@@ -136,33 +201,25 @@ def consolidate(
 def _pair_score(
     ca: np.ndarray,
     cb: np.ndarray,
-    fa: int,
-    la: int,
-    fb: int,
-    lb: int,
+    ends: tuple[int, int, int, int],
     beam: np.ndarray,
     ax: np.ndarray,
     ay: np.ndarray,
     ranges: np.ndarray,
     angles: np.ndarray,
-    eps: float,
-    eps_per_m: float,
-    range_min: float,
-    lam: float,
-    gap_sigma: float,
-    sigma_min: float,
-    rms_ratio: float,
-    max_gap: float,
+    tol: np.ndarray,
 ) -> float:
     """The merged rms over the allowed rms (< 1: merge; lower is better), or -1 when the two
-    lines (moments ``ca`` / ``cb`` ``(6,)``, first / last valid-point indices) must not
-    merge."""
+    lines (moments ``ca`` / ``cb`` ``(6,)``; ``ends`` their first / last valid-point indices,
+    ``(first a, last a, first b, last b)``) must not merge."""
+    fa, la, fb, lb = ends
+    sigma_min = tol[T_SIGMA_MIN]
     merged = ca + cb
     n = merged[0]
     ra = rms_of(ca)
     rb = rms_of(cb)
     pooled = math.sqrt((ca[0] * (ra * ra) + cb[0] * (rb * rb)) / n)
-    allowed = rms_ratio * (sigma_min if sigma_min > pooled else pooled)
+    allowed = tol[T_RMS_RATIO] * (sigma_min if sigma_min > pooled else pooled)
     ratio = rms_of(merged) / allowed
     if not ratio <= 1.0:
         return -1.0
@@ -178,15 +235,12 @@ def _pair_score(
     gap = tb0 - ta1
     if ta0 - tb1 > gap:
         gap = ta0 - tb1
-    if gap > max_gap:
+    if gap > tol[T_MAX_GAP]:
         return -1.0
     if gap > 0.0:
         lo, hi = (la, fb) if la < fb else (lb, fa)
         # the tolerance follows the noise the two lines show (3 sigma), never under eps
-        closed = _gap_closed(
-            beam[lo] + 1, beam[hi], ranges, angles, rho, c, s, eps, eps_per_m, 3.0 * pooled,
-            range_min, lam, gap_sigma,
-        )  # fmt: skip
+        closed = _gap_closed(beam[lo] + 1, beam[hi], ranges, angles, rho, c, s, 3.0 * pooled, tol)
         if not closed:
             return -1.0
     return ratio
@@ -201,21 +255,21 @@ def _gap_closed(
     rho: float,
     c: float,
     s: float,
-    eps: float,
-    eps_per_m: float,
     noise_tol: float,
-    range_min: float,
-    lam: float,
-    gap_sigma: float,
+    tol: np.ndarray,
 ) -> bool:
     """Whether beams ``k0 .. k1 - 1`` show the line ``x c + y s = rho`` continuing: none reaches
-    beyond it or misses it, and no two adjacent ones stop in front of it on one surface (``lam``
-    rad and ``gap_sigma`` m: the breakpoint rule of the runs)."""
-    inv_sin_lam = 1.0 / math.sin(lam)
+    beyond it or misses it, and no two adjacent ones stop in front of it on one surface (the
+    breakpoint rule of the runs). A beam's tolerance is the larger of ``noise_tol`` m and
+    ``eps + eps_per_m * range``."""
+    inv_sin_lam = 1.0 / math.sin(tol[T_LAM])
+    eps, eps_per_m = tol[T_EPS], tol[T_EPS_PER_M]
+    range_min, gap_sigma = tol[T_RANGE_MIN], tol[T_GAP_SIGMA]
     if k1 <= k0:
         return True  # no beam between them
-    dth = angles[k0] - angles[k0 - 1]  # k0 >= 1: a line's last beam comes before it
+    dth = abs(angles[k0] - angles[k0 - 1])  # k0 >= 1: a line's last beam comes before it
     before = math.nan  # range of the previous beam when it stopped in front of the line
+    width = 0.0  # m, how wide the surface in front seen by the beams so far is
     for k in range(k0, k1):
         along = math.cos(angles[k]) * c + math.sin(angles[k]) * s
         if along <= 0.02:
@@ -225,17 +279,21 @@ def _gap_closed(
             before = math.nan
             continue
         offset = r * along - rho  # > 0: beyond the line
-        tol = eps + eps_per_m * rho / along
-        if noise_tol > tol:
-            tol = noise_tol
-        if offset > tol:
+        tol_k = eps + eps_per_m * rho / along
+        if noise_tol > tol_k:
+            tol_k = noise_tol
+        if offset > tol_k:
             return False
-        if offset < -tol:
-            # two adjacent beams in front on one surface (the run rule's breakpoint distance):
-            # an occluder; spurious returns scatter in range
+        if offset < -tol_k:
+            # adjacent beams in front on one surface (the run rule's breakpoint distance) and
+            # together as wide as a real object: an occluder; spurious returns scatter in range
             near = before if before < r else r
-            if abs(r - before) <= near * abs(dth) * inv_sin_lam + gap_sigma:
-                return False
+            if abs(r - before) <= near * dth * inv_sin_lam + gap_sigma:
+                width += r * dth
+                if width >= MIN_OCCLUDER_WIDTH:
+                    return False
+            else:
+                width = r * dth
             before = r
         else:
             before = math.nan

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .consolidate import consolidate
+from .consolidate import N_TOLERANCES, T_EPS, Tolerances, consolidate_lines
 from .corners import settle_corners
 from .extend import extend_lines
 from .fit import add_point, fit_cov, fit_lines, hypot
@@ -53,15 +53,11 @@ P_NOISE_EPS = 22
 P_NOISE_D_MAX = 23
 P_EXTEND_SKIP = 24
 P_CONSOLIDATE = 25
-P_CONS_SIGMA_RHO = 26
-P_CONS_SIGMA_ALPHA = 27  # rad
-P_CONS_RMS_RATIO = 28
-P_CONS_ANGLE_DEG = 29
-P_CONS_GAP = 30
-P_MIN_DENSITY = 31
-P_CURVE_LENGTH = 32
-P_CURVE_T = 33
-N_PARAMS = 34
+P_MIN_DENSITY = 26
+P_CURVE_LENGTH = 27
+P_CURVE_T = 28
+P_TOL = 29  # the consolidation's Tolerances.array() (its eps the scan's own at run time)
+N_PARAMS = P_TOL + N_TOLERANCES
 
 #: Columns of a line row: start (x, y), end (x, y) m, rho m, alpha rad, rms m, inliers, beams.
 ROW_FIELDS = ("sx", "sy", "ex", "ey", "rho", "alpha", "rms", "n", "first_beam", "last_beam")
@@ -97,14 +93,10 @@ def param_array(p: Params, n_min: int, merge_gap_beams: int, trials: int) -> np.
     a[P_NOISE_D_MAX] = p.noise_d_max
     a[P_EXTEND_SKIP] = p.extend_skip
     a[P_CONSOLIDATE] = p.consolidate
-    a[P_CONS_SIGMA_RHO] = p.consolidate_sigma_rho
-    a[P_CONS_SIGMA_ALPHA] = math.radians(p.consolidate_sigma_alpha_deg)
-    a[P_CONS_RMS_RATIO] = p.consolidate_rms_ratio
-    a[P_CONS_ANGLE_DEG] = p.consolidate_angle_deg
-    a[P_CONS_GAP] = p.consolidate_gap
     a[P_MIN_DENSITY] = p.min_density
     a[P_CURVE_LENGTH] = p.curve_max_length
     a[P_CURVE_T] = p.curve_t
+    a[P_TOL:] = Tolerances.of(p).array()
     a.flags.writeable = False
     return a
 
@@ -432,12 +424,9 @@ def hybrid_scan(
         )  # fmt: skip
     # step 8: one wall, one line
     if prm[P_CONSOLIDATE] != 0.0:
-        m, first, last, _ = consolidate(
-            m, first, last, ab, ax, ay, ranges, theta, eps0, prm[P_EPS_PER_M], prm[P_RANGE_MIN],
-            prm[P_LAM], prm[P_GAP_SIGMA], prm[P_SIGMA_MIN], prm[P_MERGE_CHI2],
-            prm[P_CONS_SIGMA_RHO], prm[P_CONS_SIGMA_ALPHA], prm[P_CONS_RMS_RATIO],
-            prm[P_CONS_ANGLE_DEG], prm[P_CONS_GAP],
-        )  # fmt: skip
+        tol = prm[P_TOL:].copy()
+        tol[T_EPS] = eps0
+        m, first, last, _ = consolidate_lines(m, first, last, ab, ax, ay, ranges, theta, tol)
     return line_rows(m, first, last, ax, ay, ar, at, ab, prm)
 
 

@@ -3,13 +3,11 @@ are never bridged (segmenter.consolidate, through the hybrid)."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
 from segmenter import make_segmenter
-from segmenter.consolidate import consolidate
+from segmenter.consolidate import N_TOLERANCES, T_EPS, T_LAM, T_MAX_GAP, Tolerances, consolidate
 from segmenter.fit import moments_of
 from segmenter.params import Params
 from segmenter.points import GeometryCache, prepare
@@ -45,14 +43,8 @@ def pieces(r: np.ndarray, cut: tuple[int, int]):
 
 
 def run(pts, m, first, last, r):
-    p = Params()
-    return consolidate(
-        m, first, last, pts.all_beam, pts.all_x, pts.all_y, np.asarray(r, dtype=np.float64), ANG,
-        p.eps, p.eps_per_m, p.range_min, math.radians(p.gap_lambda_deg), p.gap_sigma,
-        p.sigma_min, p.merge_chi2, p.consolidate_sigma_rho,
-        math.radians(p.consolidate_sigma_alpha_deg), p.consolidate_rms_ratio,
-        p.consolidate_angle_deg, p.consolidate_gap,
-    )  # fmt: skip
+    tol = Tolerances.of(Params())
+    return consolidate(m, first, last, pts, r, ANG, tol)
 
 
 def test_two_pieces_of_one_wall_merge_across_a_shut_gap():
@@ -64,6 +56,23 @@ def test_two_pieces_of_one_wall_merge_across_a_shut_gap():
     m2, f2, l2, merged = run(pts, m, first, last, r2)
     assert merged and m2.shape[0] == 1
     assert m2[0, 0] == m[:, 0].sum() and (f2[0], l2[0]) == (first[0], last[1])
+
+
+def test_tolerances_array_follows_the_kernel_indices():
+    tol = Tolerances.of(Params(), eps=0.04)
+    a = tol.array()
+    assert a.shape == (N_TOLERANCES,)
+    assert (a[T_EPS], a[T_MAX_GAP], a[T_LAM]) == (0.04, tol.max_gap, tol.lam)
+
+
+def test_two_near_returns_in_a_gap_are_no_occluder():
+    """Two adjacent returns 0.25 m from the sensor span 4 mm: spurious, not an object."""
+    r = cast([((3.0, -4.0), (3.0, 4.0))], ANG, sigma=0.012, seed=0)
+    n = int(np.isfinite(r).sum())
+    pts, m, first, last = pieces(r, (n // 2 - 3, n // 2 + 3))
+    r2 = r.copy()
+    r2[pts.all_beam[n // 2 - 1 : n // 2 + 1]] = (0.25, 0.26)
+    assert run(pts, m, first, last, r2)[3]
 
 
 def test_pieces_stay_apart_when_the_gap_is_open_or_the_lines_differ():

@@ -3,49 +3,26 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import msgpack
 import numpy as np
 import pytest
 
 from driver.scan import Scan
+from segmenter.line import Line
 from service import schema
 from service.schema import LineMsg, LinesMsg, ScanMsg, SchemaError, StatusMsg
+from tests.service.helpers import make_test_scan
 
 
 def make_scan(n: int = 271, seq: int = 7, intensities: bool = True) -> Scan:
-    rng = np.random.default_rng(1)
-    ranges = rng.uniform(0.1, 19.0, n).astype(np.float32)
-    ranges[::17] = np.nan
-    return Scan(
-        ranges=ranges,
-        angle_min=-3 * math.pi / 4,
+    return make_test_scan(
+        n,
+        intensities=intensities,
         angle_increment=math.radians(1.0),
-        stamp=1_700_000_000.125,
-        scan_time=1_700_000_000.1,
-        time_increment=1 / 50 / 360,
-        scan_period=0.02,
-        device_time_us=123_456_789,
-        scan_counter=4242,
-        telegram_counter=4243,
         device_status=(2, 0),
-        intensities=rng.uniform(0, 255, n).astype(np.float32) if intensities else None,
         seq=seq,
     )
-
-
-@dataclass(frozen=True)
-class _Line:  # the segmenter's Line fields, without importing the segmenter
-    start: tuple[float, float]
-    end: tuple[float, float]
-    rho: float
-    alpha: float
-    covariance: np.ndarray
-    n_inliers: int
-    rms: float
-    first_beam: int
-    last_beam: int
 
 
 def test_scan_round_trip_keeps_every_field_and_nan():
@@ -91,8 +68,8 @@ def test_scan_wire_layout_is_plain_msgpack_with_le_float32_bytes():
 def test_lines_round_trip():
     cov = np.array([[1e-4, 2e-6], [2e-6, 3e-5]])
     lines = [
-        _Line((1.0, -0.5), (1.0, 0.5), 1.0, 0.0, cov, 30, 0.004, 10, 39),
-        _Line((0.0, 2.0), (-1.5, 2.0), 2.0, math.pi / 2, cov, 20, 0.006, 100, 119),
+        Line((1.0, -0.5), (1.0, 0.5), 1.0, 0.0, cov, 30, 0.004, 10, 39),
+        Line((0.0, 2.0), (-1.5, 2.0), 2.0, math.pi / 2, cov, 20, 0.006, 100, 119),
     ]
     scan = make_scan(seq=11)
     msg = LinesMsg.from_lines(lines, scan, "front")
@@ -205,7 +182,7 @@ def test_encodings_and_names():
         schema.validate_prefix("scanseg/*")
     assert (
         LineMsg.from_dict(
-            LineMsg.from_line(_Line((0, 0), (1, 0), 0.0, 1.0, np.eye(2), 2, 0.0, 0, 1)).to_dict()
+            LineMsg.from_line(Line((0, 0), (1, 0), 0.0, 1.0, np.eye(2), 2, 0.0, 0, 1)).to_dict()
         ).n_inliers
         == 2
     )
