@@ -98,6 +98,7 @@ def consolidate(
     tol: Tolerances,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """:func:`consolidate_lines` of lines on ``pts`` (its valid points ``pts.all_*``)."""
+    a = np.ascontiguousarray(angles, dtype=np.float64)
     return consolidate_lines(
         m,
         first,
@@ -106,7 +107,9 @@ def consolidate(
         pts.all_x,
         pts.all_y,
         np.ascontiguousarray(ranges, dtype=np.float64),
-        np.ascontiguousarray(angles, dtype=np.float64),
+        a,
+        np.cos(a),
+        np.sin(a),
         tol.array(),
     )
 
@@ -135,15 +138,17 @@ def consolidate_lines(
     ay: np.ndarray,
     ranges: np.ndarray,
     angles: np.ndarray,
+    cos: np.ndarray,
+    sin: np.ndarray,
     tol: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """Merge the lines that are one surface (module docstring); repeat until none merge.
 
     ``m`` ``(L, 6)`` line moments, ``first`` / ``last`` ``(L,)`` indices of each line's first /
     last inlier in the valid points ``beam``, ``ax``, ``ay`` ``(A,)``, lines sorted by
-    ``first``; ``ranges`` / ``angles`` ``(N,)`` the scan (m, NaN = no echo; rad); ``tol`` the
-    :class:`Tolerances` as an array. Returns ``(m, first, last)`` in the same form and whether
-    anything merged.
+    ``first``; ``ranges`` / ``angles`` ``(N,)`` the scan (m, NaN = no echo; rad) and ``cos`` /
+    ``sin`` of the angles; ``tol`` the :class:`Tolerances` as an array. Returns ``(m, first,
+    last)`` in the same form and whether anything merged.
     """
     n_lines = m.shape[0]
     if n_lines < 2:
@@ -171,7 +176,9 @@ def consolidate_lines(
                 if da > tol[T_MAX_ANGLE] or chi2_fits(fi, fj) > tol[T_CHI2]:
                     continue
                 ends = (fl[i], ll[i], fl[j], ll[j])
-                score = _pair_score(cols[i], cols[j], ends, beam, ax, ay, ranges, angles, tol)
+                score = _pair_score(
+                    cols[i], cols[j], ends, beam, ax, ay, ranges, angles, cos, sin, tol
+                )
                 if score >= 0.0 and (bi < 0 or score < best):
                     best, bi, bj = score, i, j
         if bi < 0:
@@ -207,6 +214,8 @@ def _pair_score(
     ay: np.ndarray,
     ranges: np.ndarray,
     angles: np.ndarray,
+    cos: np.ndarray,
+    sin: np.ndarray,
     tol: np.ndarray,
 ) -> float:
     """The merged rms over the allowed rms (< 1: merge; lower is better), or -1 when the two
@@ -240,7 +249,8 @@ def _pair_score(
     if gap > 0.0:
         lo, hi = (la, fb) if la < fb else (lb, fa)
         # the tolerance follows the noise the two lines show (3 sigma), never under eps
-        closed = _gap_closed(beam[lo] + 1, beam[hi], ranges, angles, rho, c, s, 3.0 * pooled, tol)
+        k0, k1 = beam[lo] + 1, beam[hi]
+        closed = _gap_closed(k0, k1, ranges, angles, cos, sin, rho, c, s, 3.0 * pooled, tol)
         if not closed:
             return -1.0
     return ratio
@@ -252,6 +262,8 @@ def _gap_closed(
     k1: int,
     ranges: np.ndarray,
     angles: np.ndarray,
+    cos: np.ndarray,
+    sin: np.ndarray,
     rho: float,
     c: float,
     s: float,
@@ -271,7 +283,7 @@ def _gap_closed(
     before = math.nan  # range of the previous beam when it stopped in front of the line
     width = 0.0  # m, how wide the surface in front seen by the beams so far is
     for k in range(k0, k1):
-        along = math.cos(angles[k]) * c + math.sin(angles[k]) * s
+        along = cos[k] * c + sin[k] * s
         if along <= 0.02:
             return False  # the beam runs (almost) parallel to the line or away from it
         r = ranges[k]

@@ -22,21 +22,55 @@ _S11 = np.uint64(11)
 _ULP = 1.0 / 9007199254740992.0  # 2**-53
 
 
-_MASK = (1 << 64) - 1
+_S32 = np.uint64(32)
+_LOW32 = np.uint64(0xFFFFFFFF)
 
 
 def new_state(seed: int) -> np.ndarray:
-    """A ``(1,)`` uint64 stream state for a seed (any int; taken modulo 2**64)."""
-    return np.array([seed & _MASK], dtype=np.uint64)
+    """A ``(1,)`` uint64 stream state for a seed (any int >= 0; taken modulo 2**64)."""
+    return np.array([seed & ((1 << 64) - 1)], dtype=np.uint64)
 
 
+@kernel
+def _mix(z: np.ndarray) -> None:
+    """splitmix64's finaliser on every element of ``z`` (uint64), in place."""
+    z ^= z >> _S30
+    z *= _M1
+    z ^= z >> _S27
+    z *= _M2
+    z ^= z >> _S31
+
+
+@kernel
+def scan_hash(ranges: np.ndarray) -> int:
+    """A 32-bit hash of a scan's own beams: ``ranges`` ``(N,)`` float64 m quantised to mm (no
+    echo and infinities to fixed codes), so that float32 or float64 copies of one scan agree;
+    each mm value mixed with its beam index, the mixes summed modulo 2**64, folded to 32 bits."""
+    n = ranges.shape[0]
+    v = ranges * 1000.0
+    v[np.isnan(v)] = -1000.0
+    v[v == np.inf] = -2000.0
+    v[v == -np.inf] = -3000.0
+    v = np.minimum(np.maximum(np.rint(v), -2147483648.0), 2147483647.0)
+    z = v.astype(np.int64).astype(np.uint64)
+    i = np.arange(1, n + 1).astype(np.uint64)
+    i *= _GAMMA
+    z += i
+    _mix(z)
+    t = z.sum()
+    return int((t ^ (t >> _S32)) & _LOW32)
+
+
+@kernel
 def scan_state(seed: int, scan: int) -> np.ndarray:
-    """The stream state of one scan: splitmix64's finaliser of ``seed`` (the base seed, int >=
-    0) and ``scan`` (its 32-bit seed, :func:`~segmenter.methods.scan_seed`)."""
-    z = ((seed << 32) | (scan & 0xFFFFFFFF)) & _MASK
-    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
-    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK
-    return new_state(z ^ (z >> 31))
+    """The ``(1,)`` stream state of one scan: splitmix64's finaliser of ``seed`` (the base seed,
+    taken modulo 2**32) and ``scan`` (its 32-bit hash, :func:`scan_hash`)."""
+    z = np.empty(1, dtype=np.uint64)
+    z[0] = seed & 0xFFFFFFFF
+    z <<= _S32
+    z |= np.uint64(scan & 0xFFFFFFFF)
+    _mix(z)
+    return z
 
 
 @kernel
@@ -48,9 +82,5 @@ def uniforms(state: np.ndarray, n: int) -> np.ndarray:
     z += state[0]
     if n > 0:
         state[0] = z[n - 1]
-    z ^= z >> _S30
-    z *= _M1
-    z ^= z >> _S27
-    z *= _M2
-    z ^= z >> _S31
+    _mix(z)
     return (z >> _S11).astype(np.float64) * _ULP

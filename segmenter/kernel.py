@@ -17,6 +17,7 @@ import numpy as np
 
 from .consolidate import N_TOLERANCES, T_EPS, Tolerances, consolidate_lines
 from .corners import settle_corners
+from .draws import scan_hash, scan_state
 from .extend import extend_lines
 from .fit import add_point, fit_cov, fit_lines, hypot
 from .jit import kernel
@@ -366,13 +367,15 @@ def hybrid_scan(
     den: np.ndarray,
     last_gap: int,
     prm: np.ndarray,
-    state: np.ndarray,
+    seed: int,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The hybrid on one scan: ``ranges`` ``(N,)`` m with the geometry's ``theta``, ``cos``,
     ``sin`` ``(N,)`` and gap tables (:meth:`~segmenter.points.GeometryCache.tables`), the
-    parameters ``prm`` and the RANSAC stream ``state`` (advances). Returns
+    parameters ``prm`` and the base seed of the RANSAC draws (the scan's stream is
+    :func:`~segmenter.draws.scan_state` of it and the scan's hash). Returns
     :func:`line_rows`."""
     n_min = int(prm[P_N_MIN])
+    state = scan_state(seed, scan_hash(ranges))
     ab, ax, ay, ar, at, pos, rs, re = scan_points(
         ranges,
         theta,
@@ -426,7 +429,9 @@ def hybrid_scan(
     if prm[P_CONSOLIDATE] != 0.0:
         tol = prm[P_TOL:].copy()
         tol[T_EPS] = eps0
-        m, first, last, _ = consolidate_lines(m, first, last, ab, ax, ay, ranges, theta, tol)
+        m, first, last, _ = consolidate_lines(
+            m, first, last, ab, ax, ay, ranges, theta, cos, sin, tol
+        )
     return line_rows(m, first, last, ax, ay, ar, at, ab, prm)
 
 

@@ -33,12 +33,11 @@ from __future__ import annotations
 
 import math
 import time
-import zlib
 from typing import Protocol
 
 import numpy as np
 
-from .draws import scan_state
+from .draws import scan_hash
 from .errors import SegmenterError
 from .kernel import (
     P_MERGE_GAP_BEAMS,
@@ -69,17 +68,16 @@ class Segmenter(Protocol):
 
 
 def scan_seed(ranges: np.ndarray) -> int:
-    """A 32-bit seed from a scan's own beams: ``ranges`` ``(N,)`` m quantised to mm (no echo and
-    out-of-range values to fixed codes), so that float32 or float64 copies of one scan agree."""
-    r = np.asarray(ranges, dtype=np.float64)
-    mm = np.rint(np.nan_to_num(r, nan=-1.0, posinf=-2.0, neginf=-3.0) * 1000.0)
-    return zlib.crc32(np.clip(mm, -(2**31), 2**31 - 1).astype(np.int32).tobytes())
+    """A 32-bit seed from a scan's own beams (:func:`~segmenter.draws.scan_hash`): ``ranges``
+    ``(N,)`` m quantised to mm, so that float32 or float64 copies of one scan agree."""
+    return scan_hash(np.ascontiguousarray(ranges, dtype=np.float64))
 
 
 class _Base:
     """Shared state: parameters, base seed, per-geometry trig cache.
 
-    Every call draws its RANSAC samples from a stream seeded by ``(seed, scan_seed(ranges))``:
+    Every call draws its RANSAC samples from a stream seeded by ``(seed, scan_seed(ranges))``
+    (:func:`~segmenter.draws.scan_state`):
     a scan's lines depend on that scan and the base seed only, not on the scans before it, the
     thread or the process."""
 
@@ -118,10 +116,6 @@ class _Base:
     def _rng(self, ranges: np.ndarray) -> np.random.Generator:
         """The numpy generator of this scan's draws (the ransac baseline)."""
         return np.random.default_rng((self.seed, scan_seed(ranges)))
-
-    def _draws(self, ranges: np.ndarray) -> np.ndarray:
-        """The kernel's draw stream of this scan (:func:`~segmenter.draws.scan_state`)."""
-        return scan_state(self.seed, scan_seed(ranges))
 
     def _param_array(self, step: float) -> np.ndarray:
         """The kernel's parameters for the beam step ``step`` (rad; counts scaled), cached."""
@@ -182,8 +176,7 @@ class HybridSegmenter(_Base):
     method = "hybrid"
 
     def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
-        args = self._kernel_args(ranges, angles)
-        return _lines(*hybrid_scan(*args, self._draws(args[0])))
+        return _lines(*hybrid_scan(*self._kernel_args(ranges, angles), self.seed))
 
 
 class SplitSegmenter(_Base):
