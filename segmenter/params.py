@@ -58,7 +58,7 @@ class Params:
     consolidate_angle_deg: float = 3.0  # deg, directions at most this far apart
     consolidate_gap: float = 2.0  # m, gap along the line at most this (if the scan shows it shut)
     # --- output ------------------------------------------------------------------------------
-    min_length: float = 0.35  # m, shorter lines are dropped (chair legs, bins, corner cuts)
+    min_length: float = 0.4  # m, shorter lines are dropped (chair legs, bins, corner cuts)
     max_rms: float = 0.0  # m, lines fitting worse than this are dropped (0: keep all)
     min_density: float = 0.5  # inliers / valid beams between a line's first and last inlier
     curve_max_length: float = 1.0  # m, lines shorter than this are tested for a bow (pillars)
