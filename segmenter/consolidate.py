@@ -7,15 +7,16 @@ overlapping duplicates. Two lines merge when
 - their fitted lines agree: the Mahalanobis distance^2 of their ``(rho, alpha)`` is at most
   ``chi2``, with each line's covariance widened by a model-error floor (``sigma_rho`` m,
   ``sigma_alpha`` rad: walls are not perfectly straight, and a fit's covariance from hundreds of
-  points is far smaller than that), and their directions differ by at most ``angle_deg``;
+  points is far smaller than that), and their directions differ by at most ``max_angle``;
 - their points fit one line: the rms of the merged total-least-squares fit is at most ``rms_ratio``
   times the pooled rms of the two fits (with ``sigma_min`` as the floor);
 - they are near along the line: the gap between their extents, projected on the merged line, is
   at most ``max_gap`` m (negative gaps, overlaps, always pass);
-- the scan shows the gap closed: no beam between them reaches farther than the line (an open
-  doorway, an occlusion edge) and no adjacent beams stop in front of it on one surface at least
-  1 cm wide (an occluder: the wall's visible pieces stay apart). A beam without echo (a dark or
-  glass patch) and a lone nearer beam (a spurious return) do not open a gap; a beam that does
+- the scan shows the gap closed: no beam between them reaches far past the line and no two
+  adjacent beams past it at all (an open doorway, an occlusion edge), and no adjacent beams stop
+  in front of it on one surface at least 1 cm wide (an occluder: the wall's visible pieces stay
+  apart). A beam without echo (a dark or glass patch), a lone nearer beam (a spurious return)
+  and a lone beam just past the tolerance (the noise's tail) do not open a gap; a beam that does
   not cross the merged line does.
 
 Distances are perpendicular to the merged line, in m; a beam's tolerance is ``eps + eps_per_m *
@@ -203,6 +204,7 @@ def _gap_closed(
     dth = abs(float(angles[k0] - angles[k0 - 1]))  # k0 >= 1: a line's last beam comes before it
     before = math.nan  # range of the previous beam when it stopped in front of the line
     width = 0.0  # m, how wide the surface in front seen by the beams so far is
+    beyond = False  # the previous beam saw past the line
     for k in range(k0, k1):
         along = math.cos(float(angles[k])) * c + math.sin(float(angles[k])) * s
         if along <= 0.02:
@@ -210,11 +212,19 @@ def _gap_closed(
         r = float(ranges[k])
         if not r >= range_min:  # no echo (NaN) or too near to mean anything
             before = math.nan
+            beyond = False
             continue
         offset = r * along - rho  # > 0: beyond the line
         tol_k = max(eps + eps_per_m * rho / along, noise_tol)
         if offset > tol_k:
-            return False
+            # the scan sees past the line: two adjacent beams, or one far past it (a lone beam
+            # just past the tolerance is the noise's tail)
+            if beyond or offset > 3.0 * tol_k:
+                return False
+            beyond = True
+            before = math.nan
+            continue
+        beyond = False
         if offset < -tol_k:
             # adjacent beams in front on one surface (the run rule's breakpoint distance) and
             # together as wide as a real object: an occluder; spurious returns scatter in range

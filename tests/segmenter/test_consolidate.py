@@ -53,6 +53,8 @@ def test_two_pieces_of_one_wall_merge_across_a_shut_gap():
     pts, m, first, last = pieces(r, (n // 2 - 3, n // 2 + 3))  # 3 wall points between them
     r2 = r.copy()
     r2[pts.all_beam[n // 2]] *= 0.5  # and a lone spurious return among them
+    k = pts.all_beam[n // 2 + 2]
+    r2[k] += 0.05 / np.cos(ANG[k])  # and a lone reading 5 cm past the wall: the noise's tail
     m2, f2, l2, merged = run(pts, m, first, last, r2)
     assert merged and m2.shape[1] == 1
     assert m2[0, 0] == m[0].sum() and (f2[0], l2[0]) == (first[0], last[1])
