@@ -83,9 +83,9 @@ def measure(path: str, method: str) -> dict[str, Any]:
         "skipped": stats.skipped,
         "method": method,
         "lines": lines,
-        "read_s": round(read_s, 4),
+        "read_s": round(read_s, 6),
         "read_scans_per_s": round(n / read_s, 1),
-        "read_segment_s": round(both_s, 4),
+        "read_segment_s": round(both_s, 6),
         "read_segment_scans_per_s": round(n / both_s, 1),
     }
 
