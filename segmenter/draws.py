@@ -8,6 +8,8 @@ under ``NUMBA_DISABLE_JIT=1`` as compiled.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .jit import kernel
@@ -45,20 +47,21 @@ def _mix(z: np.ndarray) -> None:
 def scan_hash(ranges: np.ndarray) -> int:
     """A 32-bit hash of a scan's own beams: ``ranges`` ``(N,)`` float64 m quantised to mm (no
     echo and infinities to fixed codes), so that float32 or float64 copies of one scan agree;
-    each mm value mixed with its beam index, the mixes summed modulo 2**64, folded to 32 bits."""
-    n = ranges.shape[0]
-    v = ranges * 1000.0
-    v[np.isnan(v)] = -1000.0
-    v[v == np.inf] = -2000.0
-    v[v == -np.inf] = -3000.0
-    v = np.minimum(np.maximum(np.rint(v), -2147483648.0), 2147483647.0)
-    z = v.astype(np.int64).astype(np.uint64)
-    i = np.arange(1, n + 1).astype(np.uint64)
-    i *= _GAMMA
-    z += i
-    _mix(z)
-    t = z.sum()
-    return int((t ^ (t >> _S32)) & _LOW32)
+    a multiplicative (FNV-style) hash of the mm values' low 32 bits, modulo 2**32 (every product
+    fits in 63 bits: the same integers in numba and in Python)."""
+    h = 0x811C9DC5
+    for k in range(ranges.shape[0]):
+        v = ranges[k]
+        if v != v:
+            v = -1.0
+        elif v == math.inf:
+            v = -2.0
+        elif v == -math.inf:
+            v = -3.0
+        v = np.rint(v * 1000.0)
+        v = min(max(v, -2147483648.0), 2147483647.0)
+        h = (h * 0x01000193 + (int(v) & 0xFFFFFFFF)) & 0xFFFFFFFF
+    return h
 
 
 @kernel

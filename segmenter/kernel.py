@@ -190,7 +190,14 @@ def _sum_lines(
         if keep[k]:
             p = idx[k]
             j = line[k]
-            add_point(m[j], x[p], y[p], 1.0)
+            px = x[p]
+            py = y[p]
+            m[j, 0] += 1.0
+            m[j, 1] += px
+            m[j, 2] += py
+            m[j, 3] += px * px
+            m[j, 4] += px * py
+            m[j, 5] += py * py
             first[j] = min(first[j], p)
             last[j] = max(last[j], p)
     return m, first, last

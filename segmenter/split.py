@@ -19,17 +19,23 @@ def _split_vertices(
     vert: np.ndarray,
     d: np.ndarray,
     q: np.ndarray,
+    stack: np.ndarray,
 ) -> None:
     """Mark in ``vert`` the split vertices of the edge from point ``a`` to point ``b``.
 
     The points strictly between are measured against the chord ``a -> b``; those beyond their
     ``threshold`` qualify (with ``robust``, only when a neighbour on the same side does too);
-    the farthest qualifying one (every one at that distance) is a vertex, and the two halves are
-    split in turn. ``d`` and ``q`` are scratch arrays as long as ``x``.
+    the farthest qualifying one (every one at that distance) is a vertex, and the pieces between
+    the vertices are split in turn. ``d``, ``q`` (as long as ``x``) and ``stack`` (``(2 *
+    len(x) + 2,)`` int) are scratch space.
     """
-    stack = [(a, b)]
-    while len(stack):
-        a, b = stack.pop()
+    stack[0] = a
+    stack[1] = b
+    top = 2
+    while top:
+        top -= 2
+        a = stack[top]
+        b = stack[top + 1]
         if b - a < 2:
             continue
         xa, ya = x[a], y[a]
@@ -39,33 +45,42 @@ def _split_vertices(
         h0 *= inv
         h1 *= inv
         h2 = ya * h0 - xa * h1
-        for k in range(a + 1, b):
-            d[k] = h0 * y[k] - h1 * x[k] - h2
+        # one pass: the distances, whether each point qualifies, the farthest that does
         best = 0.0
-        if robust:
-            for k in range(a + 1, b):
-                q[k] = False
-            for k in range(a + 1, b - 1):
-                t0 = threshold[k]
-                t1 = threshold[k + 1]
-                if (d[k] > t0 and d[k + 1] > t1) or (d[k] < -t0 and d[k + 1] < -t1):
-                    q[k] = True
-                    q[k + 1] = True
-        else:
-            for k in range(a + 1, b):
-                q[k] = abs(d[k]) > threshold[k]
+        dk = h0 * y[a + 1] - h1 * x[a + 1] - h2
+        d[a + 1] = dk
+        dn = 0.0
+        pair = False  # points k - 1 and k beyond their thresholds on one side
         for k in range(a + 1, b):
-            if q[k] and abs(d[k]) > best:
-                best = abs(d[k])
+            if k + 1 < b:
+                dn = h0 * y[k + 1] - h1 * x[k + 1] - h2
+                d[k + 1] = dn
+            if robust:
+                nxt = False
+                if k + 1 < b:
+                    t0 = threshold[k]
+                    t1 = threshold[k + 1]
+                    nxt = (dk > t0 and dn > t1) or (dk < -t0 and dn < -t1)
+                q[k] = pair or nxt
+                pair = nxt
+            else:
+                q[k] = abs(dk) > threshold[k]
+            if q[k] and abs(dk) > best:
+                best = abs(dk)
+            dk = dn
         if best == 0.0:
             continue
         last = a
         for k in range(a + 1, b):
             if q[k] and abs(d[k]) == best:
                 vert[k] = True
-                stack.append((last, k))
+                stack[top] = last
+                stack[top + 1] = k
+                top += 2
                 last = k
-        stack.append((last, b))
+        stack[top] = last
+        stack[top + 1] = b
+        top += 2
 
 
 @kernel
@@ -90,7 +105,8 @@ def split(
     n = x.shape[0]
     vert = np.zeros(n, dtype=np.bool_)
     d = np.empty(n)
-    q = np.zeros(n, dtype=np.bool_)
+    q = np.empty(n, dtype=np.bool_)
+    stack = np.empty(2 * n + 2, dtype=np.intp)
     n_out = 0
     for j in range(start.shape[0]):
         s, e = start[j], end[j]
@@ -98,7 +114,7 @@ def split(
             continue
         vert[s] = True
         vert[e - 1] = True
-        _split_vertices(x, y, threshold, s, e - 1, robust, vert, d, q)
+        _split_vertices(x, y, threshold, s, e - 1, robust, vert, d, q, stack)
         for k in range(s, e):
             n_out += vert[k]
     out_s = np.empty(n_out, dtype=np.intp)
