@@ -24,8 +24,14 @@ device is busy (boot / spin-up), else 1.
 Scan timing: scan ``k`` of a measuring run starts at device time ``t0 + k * 1e6 / f`` us (or at
 the recorded offsets of a replay) and is sent ``tx_delay_us`` (about 3.2 ms) later; deadlines are
 absolute on the monotonic clock, so there is no drift. The first ``startup_status_scans`` scans
-of a run carry device status ``01 00``. A new subscriber gets its first scan no earlier than
-``first_scan_delay_s`` (78 ms) after its ``sEA``.
+of a run carry device status ``01 00``. A new subscriber's first scan is the next scan of the
+running measurement that starts after its ``sEA`` (it arrives 3-24 ms later at 50 Hz,
+cola-lms1xx.md 6.5 item 8); ``first_scan_delay_s`` and the ``late-first-scan`` fault hold it back
+further, for tests of clients that time out.
+
+The defaults model the usual case, a device that has been on for a while: measuring as soon as
+it is created (``warmup_s`` 0) and at once after ``LMCstartmeas`` (``spinup_s`` 0). A positive
+``warmup_s`` simulates a power-on.
 """
 
 from __future__ import annotations
@@ -115,10 +121,10 @@ class DeviceConfig:
     lenient: bool = False
     frequency: int = 5000
     resolution: int = 5000
-    warmup_s: float = 1.0
-    spinup_s: float = 0.5
+    warmup_s: float = 0.0
+    spinup_s: float = 0.0
     respin_s: float = 2.0
-    first_scan_delay_s: float = 0.078
+    first_scan_delay_s: float = 0.0
     startup_status_scans: int = 7
     tx_delay_us: int = 3200
     serial_number: int = 11270483
@@ -175,7 +181,7 @@ class Session:
     peer: str
     level: int = 0
     subscriptions: set[str] = field(default_factory=set)
-    stream_from: float = 0.0  # monotonic time before which no scan is streamed
+    stream_from: float = 0.0  # monotonic time; scans that start earlier are not streamed
     stream_dialect: Dialect | None = None
     ran: bool = False  # sent Run since the last login
     wrote_config: bool = False
@@ -613,7 +619,9 @@ class Device:
         if on:
             s.subscriptions.add(name)
             if name == "LMDscandata":
-                s.stream_from = now + self.config.first_scan_delay_s
+                # the next scan that starts after the sEA, unless held back on purpose
+                held = self.config.first_scan_delay_s + self.faults.first_scan_delay()
+                s.stream_from = now + held
                 s.stream_dialect = dialect
             if name == "LIDoutputstate":
                 s.outputstate_due = now + 0.2
@@ -732,7 +740,7 @@ class Device:
         receivers = tuple(
             s
             for s in self.sessions
-            if "LMDscandata" in s.subscriptions and s.stream_from <= due and not s.closed
+            if "LMDscandata" in s.subscriptions and s.stream_from <= start_t and not s.closed
         )
         # what a poll would answer; the scan itself is only made when someone gets it
         if self._paced_by_frequency:  # exactly +1e6/f us per scan

@@ -50,13 +50,18 @@ kind and parameters                                effect (what a client observe
                                                    for good) the scans' device-status word has
                                                    the bits C: 1 error, 2 contamination warning,
                                                    4 contamination error (sent low byte first)
+``late-first-scan:seconds=S[,after=N][,count=K]``  after ``sEN LMDscandata 1`` the stream begins
+                                                   with the first scan that starts S s later
+                                                   (instead of the next one); the first N
+                                                   subscriptions are served normally. clearpath
+                                                   gives up after 100 ms
 =================================================  ==============================================
 
 Faults are not special cases in the device model: the transport faults live in
 :class:`ConnectionManipulator`, which turns each outgoing telegram into a list of write steps;
-``sfa`` / ``drop`` / ``restart`` / ``dialect`` / ``status`` are hooks the device and server
-consult (:meth:`FaultPlan.answer_override`, :meth:`FaultPlan.device_actions`,
-:meth:`FaultPlan.device_status`, :meth:`FaultPlan.refusals`).
+``sfa`` / ``drop`` / ``restart`` / ``dialect`` / ``status`` / ``late-first-scan`` are hooks the
+device and server consult (:meth:`FaultPlan.answer_override`, :meth:`FaultPlan.device_actions`,
+:meth:`FaultPlan.device_status`, :meth:`FaultPlan.first_scan_delay`, :meth:`FaultPlan.refusals`).
 Every firing is counted in :class:`FaultPlan` (``plan.fired("garbage")``) so tests can see it.
 """
 
@@ -91,6 +96,11 @@ _KINDS: dict[str, tuple[frozenset[str], frozenset[str], frozenset[str]]] = {
     "restart": (frozenset({"after", "down", "every", "count"}), frozenset({"after"}), frozenset()),
     "dialect": (frozenset({"after", "to"}), frozenset({"after", "to"}), frozenset()),
     "status": (frozenset({"code", "after", "scans"}), frozenset({"code"}), frozenset()),
+    "late-first-scan": (
+        frozenset({"seconds", "after", "count"}),
+        frozenset({"seconds"}),
+        frozenset(),
+    ),
 }
 KINDS: tuple[str, ...] = tuple(_KINDS)
 _FLOAT_KEYS = frozenset({"seconds", "at", "down", "bytes_per_s"})
@@ -194,7 +204,7 @@ def _validate(spec: FaultSpec, text: str) -> None:
         raise bad("every must be >= 1")
     if spec.count is not None and spec.count < 1:
         raise bad("count must be >= 1")
-    if spec.kind in ("stall", "refuse") and spec.seconds <= 0:
+    if spec.kind in ("stall", "refuse", "late-first-scan") and spec.seconds <= 0:
         raise bad("seconds must be > 0")
     if spec.at < 0 or spec.down < 0:
         raise bad("times must be >= 0")
@@ -321,6 +331,22 @@ class FaultPlan:
             code = s.code if s.code is not None else {"sMN": 2, "sEN": 15}.get(kind, 3)
             return ("sfa", code)
         return None
+
+    def first_scan_delay(self) -> float:
+        """Seconds (0: none) by which the ``late-first-scan`` faults hold back the stream of a
+        new ``sEN LMDscandata 1``; counts the subscription."""
+        held = 0.0
+        for i, s in enumerate(self.specs):
+            if s.kind != "late-first-scan":
+                continue
+            with self._lock:
+                c = self._counters[i]
+                c.matched += 1
+                if c.matched <= s.after:
+                    continue
+            if self._try_fire(i):
+                held += s.seconds
+        return held
 
     def device_status(self, n: int) -> int:
         """The status bits the ``status`` faults set in device scan ``n`` (1-based; 0: none).

@@ -9,7 +9,7 @@ cannot kill Python (it ignores the signal and raises ``BrokenPipeError``).
 
 Python API for tests::
 
-    with FakeSensor(ports=(0, 0), dialect="b", warmup=0.05) as fs:
+    with FakeSensor(ports=(0, 0), dialect="b") as fs:   # on, measuring, OS-picked ports
         host, port = fs.host, fs.ports[0]
         ...
         fs.stats()          # counters (connections, scans produced / sent, commands, ...)
@@ -231,7 +231,9 @@ class FakeSensor:
     ``lenient``: answer each request in its own dialect. ``faults``: ``--fault`` specs (strings
     or parsed). ``frequency`` (Hz) / ``resolution`` (deg): the scan configuration at power-up.
     ``warmup`` / ``spinup`` / ``respin``: seconds from power-up to measuring, from LMCstartmeas
-    (while stopped) to measuring, and after a new frequency / resolution. ``latency``: sleep the
+    (while stopped) to measuring, and after a new frequency / resolution; by default the device
+    has been on for a while (no warm-up, no spin-up). ``first_scan_delay``: s by which the
+    stream of a new subscriber is held back (default 0: the next scan). ``latency``: sleep the
     real device's answer latencies (1.2-14 ms) before answering. ``realtime``: run the streamer
     thread under SCHED_FIFO (needs the privilege; less jitter on a busy host).
     """
@@ -248,10 +250,10 @@ class FakeSensor:
         frequency: float = 50.0,
         resolution: float = 0.5,
         seed: int = 0,
-        warmup: float = 1.0,
-        spinup: float = 0.5,
+        warmup: float = 0.0,
+        spinup: float = 0.0,
         respin: float = 2.0,
-        first_scan_delay: float = 0.078,
+        first_scan_delay: float = 0.0,
         latency: bool = False,
         realtime: bool = False,
         config: DeviceConfig | None = None,

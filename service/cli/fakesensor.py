@@ -21,7 +21,8 @@ _FAULT_HELP = (
     "stall:seconds=S[,after=N], garbage:every=N[,bytes=K], corrupt-checksum:every=N, "
     "slow-write:bytes_per_s=R, partial-writes[:max=K], refuse:seconds=S[,at=T], "
     "sfa:command=NAME[,code=C], drop:command=NAME, restart:after=N[,down=S], "
-    "dialect:after=N,to=a|b, status:code=C[,after=N][,scans=K]; after/every/count count "
+    "dialect:after=N,to=a|b, status:code=C[,after=N][,scans=K], "
+    "late-first-scan:seconds=S[,after=N]; after/every/count count "
     "scans (see fakesensor/faults.py)"
 )
 
@@ -87,13 +88,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of scene noise and faults")
     parser.add_argument(
-        "--warmup", type=float, default=2.0, help="s from power-up to measuring (default 2)"
+        "--warmup",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="simulate a power-on: s from start to measuring (default 0: a device that has been "
+        "on, measuring as soon as it listens; the real one takes up to 30 s)",
     )
     parser.add_argument(
         "--spinup",
         type=float,
-        default=1.0,
-        help="s from LMCstartmeas (stopped) to measuring (default 1)",
+        default=0.0,
+        metavar="SECONDS",
+        help="s from LMCstartmeas after LMCstopmeas to measuring (default 0)",
     )
     parser.add_argument(
         "--respin",

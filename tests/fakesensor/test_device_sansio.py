@@ -102,3 +102,45 @@ def test_startmeas_while_measuring_starts_a_new_run():
     scans = [d.telegram.args[0] for d in dev.tick(100.51 + 0.2).deliveries]
     assert [x.scan_counter for x in scans] == list(range(len(scans)))
     assert scans[0].device_status == (1, 0)
+
+
+def _first_streamed_start(dev: Device, s, t_sen: float) -> float:
+    """Subscribe at ``t_sen``; the start time (s) of the first scan streamed to ``s``."""
+    _ask(dev, s, request_event("LMDscandata", True), t_sen)
+    tx = dev.config.tx_delay_us / 1e6
+    t = t_sen
+    while True:
+        t = dev.next_scan_due()
+        if dev.tick(t).deliveries:
+            return t - tx
+
+
+def test_defaults_are_a_device_that_has_been_on():
+    cfg = DeviceConfig(dialect=Dialect.B)
+    assert (cfg.warmup_s, cfg.spinup_s, cfg.first_scan_delay_s) == (0.0, 0.0, 0.0)
+    dev = Device(cfg, SRC, now=100.0)
+    s = dev.open_session("t", 100.0)
+    assert _ask(dev, s, request_read("STlms"), 100.0).args[0] == 7  # on as soon as it exists
+    _ask(dev, s, request_method("SetAccessMode", 3, 0xF4724744), 100.001)
+    _ask(dev, s, request_method("LMCstopmeas"), 100.002)
+    _ask(dev, s, request_method("LMCstartmeas"), 100.003)
+    assert _ask(dev, s, request_read("STlms"), 100.003).args[0] == 7  # no spin-up
+
+
+def test_first_scan_after_sen_is_the_next_scan_of_the_run():
+    dev = Device(DeviceConfig(dialect=Dialect.B), SRC, now=100.0)
+    s = dev.open_session("t", 100.0)
+    t_sen = 100.0 + 0.5 + 0.007  # 7 ms into a 20 ms scan period
+    start = _first_streamed_start(dev, s, t_sen)
+    assert t_sen <= start < t_sen + 0.02  # 3..24 ms after the sEA once sent (6.5 item 8)
+
+
+def test_late_first_scan_fault_holds_the_stream_back():
+    plan = FaultPlan([parse_fault("late-first-scan:seconds=0.078,count=1")])
+    dev = Device(DeviceConfig(dialect=Dialect.B), SRC, plan, now=100.0)
+    s = dev.open_session("t", 100.0)
+    start = _first_streamed_start(dev, s, 100.5)
+    assert 100.578 <= start < 100.598 and plan.fired("late-first-scan") == 1
+    _ask(dev, s, request_event("LMDscandata", False), start + 0.05)
+    again = _first_streamed_start(dev, s, start + 0.1)  # count=1: the next one is not held
+    assert again < start + 0.1 + 0.02

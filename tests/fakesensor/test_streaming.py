@@ -20,14 +20,14 @@ LOGIN = _stx("sMN SetAccessMode 03 F4724744")
 
 
 def test_stream_timing_fields_and_start_status(make_sensor):
-    fs = make_sensor(dialect="b", first_scan_delay=0.078, warmup=1.5)
+    fs = make_sensor(dialect="b", warmup=1.5, faults=["late-first-scan:seconds=0.078"])
     with RawClient(fs.ports[0]) as c:
         assert c.request(request_event("LMDscandata", True), Dialect.B).args == (1,)
         t_sea = time.monotonic()
         assert not fs.device.measuring  # subscribed during the warm-up
         scans = c.scans(10)
         t_first = time.monotonic()
-    assert t_first - t_sea >= 0.07  # the first scan no earlier than ~78 ms after sEA
+    assert t_first - t_sea >= 0.07  # the fault: the first scan no earlier than 78 ms after sEA
     # subscribed during the warm-up: the stream starts with the measuring run, status 01 00 first
     assert [s.scan_counter for s in scans] == list(range(10))
     assert [s.device_status for s in scans] == [(1, 0)] * 7 + [(0, 0)] * 3
