@@ -241,9 +241,20 @@ class Device:
             scandatacfg=(1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1),  # DIST1, every scan
             location=config.location,
         )
+        self._factory = self.saved
         self.restarts = 0
         self.telegram_counter = 0
         self._paced_by_frequency = source.interval(0) is None
+        self._power_on(now)
+
+    def factory_reset(self, now: float) -> None:
+        """As new: sessions gone, nothing saved by ``mEEwriteall``, no restarts, powered on at
+        ``now`` (warm-up as configured)."""
+        for s in self.sessions:
+            s.closed = True
+        self.sessions = []
+        self.saved = self._factory
+        self.restarts = 0
         self._power_on(now)
 
     # --- power --------------------------------------------------------------------------------

@@ -10,7 +10,7 @@ cannot kill Python (it ignores the signal and raises ``BrokenPipeError``).
 Python API for tests::
 
     with FakeSensor(ports=(0, 0), dialect="b") as fs:   # on, measuring, OS-picked ports
-        host, port = fs.host, fs.ports[0]
+        fs.host, fs.port, fs.url      # "127.0.0.1", 40123, "tcp://127.0.0.1:40123"
         ...
         fs.stats()          # counters (connections, scans produced / sent, commands, ...)
         fs.faults.fired("garbage")
@@ -302,6 +302,40 @@ class FakeSensor:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    @property
+    def port(self) -> int:
+        """The first port served (after :meth:`start`)."""
+        if not self.ports:
+            raise ConfigError("the fake sensor is not started")
+        return self.ports[0]
+
+    @property
+    def url(self) -> str:
+        """``tcp://host:port`` of the first port, as ``scanseg serve --sensor`` takes it."""
+        return f"tcp://{self.host}:{self.port}"
+
+    @property
+    def closed(self) -> bool:
+        return self._stop.is_set()
+
+    def reset(self) -> None:
+        """Back to a fresh start on the same ports: every client dropped, the device as new
+        (power-up configuration, nothing saved), counters and fault counts at zero."""
+        with self._accept_lock:
+            dropped = self._snapshot_clients()
+            for c in dropped:
+                c.shutdown()
+        for c in dropped:
+            c.reader.join(timeout=5.0)
+        self.faults = FaultPlan(self.faults.specs, seed=self.faults.seed)
+        with self.device.lock:
+            self.device.faults = self.faults
+            self.device.factory_reset(time.monotonic())
+        with self._lock:
+            self._counters = dict.fromkeys(ServerStats.__dataclass_fields__, 0)
+        self._started_at = time.monotonic()
+        self._wake_streamer()
 
     def start(self) -> None:
         """Bind every port and start serving."""

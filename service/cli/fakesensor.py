@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import signal
 import sys
 import threading
 from typing import Any
 
-from driver.errors import ConfigError
 from fakesensor import faults as faults_mod
 
 NAME = "fakesensor"
@@ -49,7 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--scene",
         default=None,
         metavar="NAME",
-        help="built-in scene (office, corridor, hall, lab; default office) or a map file",
+        help="built-in scene (office, corridor, hall, lab; default office), a JSON map file or a "
+        "ROS map_server occupancy grid (.yaml next to its .pgm)",
     )
     src.add_argument(
         "--replay",
@@ -67,7 +66,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--pose", default=None, metavar="X,Y,DEG", help="sensor pose in the scene (m, m, deg)"
     )
     parser.add_argument(
-        "--walk", action="store_true", help="walk the scene's path, one pose per scan"
+        "--walk", action="store_true", help="walk the scene's own poses, one pose per scan"
+    )
+    parser.add_argument(
+        "--path",
+        default=None,
+        metavar="FILE",
+        help="walk these waypoints (a text file, one 'x y [heading_deg]' a line, world frame, m)",
+    )
+    parser.add_argument(
+        "--speed",
+        type=float,
+        default=None,
+        metavar="M_PER_S",
+        help="walking speed along --path / --walk (m/s; default 1)",
+    )
+    parser.add_argument(
+        "--loop",
+        choices=("bounce", "closed", "open"),
+        default="bounce",
+        help="at the end of --path: walk back, go on to the first waypoint, or stay",
     )
     parser.add_argument("--fault", action="append", default=[], metavar="SPEC", help=_FAULT_HELP)
     parser.add_argument(
@@ -126,23 +144,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _pose(text: str) -> Any:
-    from fakesensor.scene import Pose
-
-    try:
-        x, y, deg = (float(v) for v in text.split(","))
-    except ValueError as exc:
-        raise ConfigError(f"--pose {text!r}: need X,Y,DEG (m, m, deg)") from exc
-    return Pose(x, y, math.radians(deg))
-
-
 def build_source(args: argparse.Namespace) -> Any:
-    from fakesensor.sources import ReplaySource, SceneSource
+    from fakesensor.options import build_source as make
 
-    if args.replay:
-        return ReplaySource(args.replay, pace=args.pace)
-    pose = _pose(args.pose) if args.pose else None
-    return SceneSource(args.scene or "office", pose=pose, walk=args.walk, seed=args.seed)
+    return make(
+        scene=args.scene,
+        replay=args.replay,
+        pace=args.pace,
+        pose=args.pose,
+        walk=args.walk,
+        path=args.path,
+        speed=args.speed,
+        loop=args.loop,
+        frequency=args.frequency,
+        seed=args.seed,
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,5 +1,6 @@
-"""Helpers for the fake-sensor tests: a started FakeSensor with short delays, and a raw client
-that reads like clearpath (one recv per answer) or drains telegrams through the codec."""
+"""Helpers for the fake-sensor tests: a leak check on every test (the sensors themselves come from
+the project's pytest plugin, ``fake_lms`` / ``fake_lms_factory``), and a raw client that reads
+like clearpath (one recv per answer) or drains telegrams through the codec."""
 
 from __future__ import annotations
 
@@ -11,35 +12,25 @@ from collections.abc import Iterator
 import pytest
 
 from driver.cola import ColaConnection, Dialect, Role, Telegram, encode_telegram
-from fakesensor.server import FakeSensor
-
-#: Short delays for tests (the real device takes seconds).
-FAST = {"warmup": 0.05, "spinup": 0.05, "respin": 0.05, "first_scan_delay": 0.02}
 
 
-def _fs_threads() -> list[threading.Thread]:
-    return [t for t in threading.enumerate() if t.name.startswith("fs-")]
+def _fs_threads() -> set[threading.Thread]:
+    return {t for t in threading.enumerate() if t.name.startswith("fs-")}
 
 
-@pytest.fixture
-def make_sensor() -> Iterator:
-    """``make_sensor(**kw)`` -> a started FakeSensor (closed and leak-checked afterwards)."""
-    started: list[FakeSensor] = []
-
-    def make(**kw: object) -> FakeSensor:
-        opts = {**FAST, **kw}
-        fs = FakeSensor(**opts)  # type: ignore[arg-type]
-        fs.start()
-        started.append(fs)
-        return fs
-
-    yield make
-    for fs in started:
-        fs.close()
+@pytest.fixture(autouse=True)
+def no_leaked_sensor_threads(fake_lms_server) -> Iterator[None]:
+    """Every fake-sensor thread a test started (but the session's shared sensor) has ended."""
+    before = _fs_threads()
+    yield
     deadline = time.monotonic() + 5.0
-    while _fs_threads() and time.monotonic() < deadline:
+    while True:
+        shared = fake_lms_server.threads()
+        left = {t for t in _fs_threads() - before if t not in shared and t.is_alive()}
+        if not left or time.monotonic() > deadline:
+            break
         time.sleep(0.01)
-    assert not _fs_threads(), f"leaked threads: {_fs_threads()}"
+    assert not left, f"leaked threads: {left}"
 
 
 class RawClient:

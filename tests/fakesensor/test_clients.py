@@ -54,8 +54,8 @@ def _answer_a(c: RawClient) -> bytes:
 # --- clearpath LMS1xx (CoLa-A, port 2111): 6.1 ------------------------------------------------
 
 
-def test_clearpath_sequence_reaches_streaming(make_sensor):
-    fs = make_sensor(ports=(0, 0), dialect="a")
+def test_clearpath_sequence_reaches_streaming(fake_lms_factory):
+    fs = fake_lms_factory(ports=2, dialect="a")
     assert fs.wait_for(lambda: fs.device.measuring)
     with RawClient(fs.ports[0]) as c:
         # each answer must come whole in ONE read(100), alone, under 100 bytes
@@ -86,8 +86,8 @@ def test_clearpath_sequence_reaches_streaming(make_sensor):
     assert gaps == [20000] * 4
 
 
-def test_clearpath_stop_and_restart(make_sensor):
-    fs = make_sensor(dialect="a", spinup=0.2)
+def test_clearpath_stop_and_restart(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a", spinup=0.2)
     assert fs.wait_for(lambda: fs.device.measuring)
     with RawClient(fs.ports[0]) as c:
         assert c.one_read(_stx("sMN SetAccessMode 03 F4724744")) == _stx("sAN SetAccessMode 1")
@@ -122,10 +122,10 @@ def _sick_field_request(i: int) -> bytes:
     return bytes.fromhex("020202020000000c") + body + bytes([x])
 
 
-def test_sick_scan_xd_startup_reaches_streaming(make_sensor):
+def test_sick_scan_xd_startup_reaches_streaming(fake_lms_factory):
     # power up at 25 Hz so that sick_scan_xd's mLMPsetscancfg (50 Hz) re-spins the device and
     # its SCdevicestate polling sees 0 until the spin-up is over
-    fs = make_sensor(ports=(0, 0), dialect="b", frequency=25.0, respin=3600.0)
+    fs = fake_lms_factory(ports=2, dialect="b", frequency=25.0, respin=3600.0)
     assert fs.wait_for(lambda: fs.device.measuring)
     with RawClient(fs.ports[1]) as c:
 
@@ -247,9 +247,9 @@ def test_sick_scan_xd_startup_reaches_streaming(make_sensor):
     assert events[0].command == "sSN LIDoutputstate"
 
 
-def test_sick_scan_xd_dialect_switch(make_sensor):
+def test_sick_scan_xd_dialect_switch(fake_lms_factory):
     """sick_scan_xd probes CoLa-B, gets silence from a CoLa-A device, switches it and reconnects."""
-    fs = make_sensor(dialect="a")
+    fs = fake_lms_factory(dialect="a")
     assert fs.wait_for(lambda: fs.device.measuring)
     probe_b = bytes.fromhex("020202020000001173524e205343646576696365737461746530")
     with RawClient(fs.ports[0], timeout=0.3) as c:
@@ -266,8 +266,8 @@ def test_sick_scan_xd_dialect_switch(make_sensor):
 # --- sick-scan-tcp (CoLa-A polling, no login): 6.3 ----------------------------------------------
 
 
-def test_sick_scan_tcp_polling_without_login(make_sensor):
-    fs = make_sensor(dialect="a")
+def test_sick_scan_tcp_polling_without_login(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a")
     assert fs.wait_for(lambda: fs.device.measuring)
     assert fs.wait_for(lambda: fs.stats().scans_produced > 3)
     with RawClient(fs.ports[0]) as c:
@@ -288,9 +288,9 @@ def test_sick_scan_tcp_polling_without_login(make_sensor):
         assert c.recv_or_nothing(0.2) == b""
 
 
-def test_sick_scan_xd_cola_a_startup(make_sensor):
+def test_sick_scan_xd_cola_a_startup(fake_lms_factory):
     """The same start-up with use_binary_protocol:=false (6.2), incl. its backslash bug."""
-    fs = make_sensor(dialect="a")
+    fs = fake_lms_factory(dialect="a")
     assert fs.wait_for(lambda: fs.device.measuring)
     with RawClient(fs.ports[0]) as c:
 

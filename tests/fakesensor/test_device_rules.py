@@ -22,8 +22,8 @@ def _stx(text: str) -> bytes:
 LOGIN = _stx("sMN SetAccessMode 03 F4724744")
 
 
-def test_wrong_password_and_levels(make_sensor):
-    fs = make_sensor(dialect="a")
+def test_wrong_password_and_levels(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a")
     with RawClient(fs.ports[0]) as c:
         assert c.one_read(_stx("sMN SetAccessMode 03 12345678")) == _stx("sAN SetAccessMode 0")
         assert c.one_read(_stx("sMN LMCstartmeas")) == _stx("sFA 1")  # method, level 0
@@ -44,8 +44,8 @@ def test_wrong_password_and_levels(make_sensor):
         assert c.one_read(_stx("sMN SetAccessMode 4 81BE23AA")) == _stx("sAN SetAccessMode 1")
 
 
-def test_scan_config_validation(make_sensor):
-    fs = make_sensor(dialect="a", respin=0.05)
+def test_scan_config_validation(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a", respin=0.05)
     with RawClient(fs.ports[0]) as c:
         c.one_read(LOGIN)
         bad = c.one_read(_stx("sMN mLMPsetscancfg +5000 +1 +2500 -450000 +2250000"))
@@ -79,8 +79,8 @@ def test_scan_config_validation(make_sensor):
     assert scan.channel("DIST1").step == 2500
 
 
-def test_errors_and_garbage(make_sensor):
-    fs = make_sensor(dialect="b")
+def test_errors_and_garbage(fake_lms_factory):
+    fs = fake_lms_factory(dialect="b")
     assert fs.wait_for(lambda: fs.device.measuring)
     with RawClient(fs.ports[0]) as c:
         b = Dialect.B
@@ -92,7 +92,7 @@ def test_errors_and_garbage(make_sensor):
         # garbage between telegrams is skipped, the session goes on
         c.send(b"\x00\x01garbage\xff\x03")
         assert c.request(request_read("SCdevicestate"), b).args == (1,)
-    fs2 = make_sensor(dialect="a")
+    fs2 = fake_lms_factory(dialect="a")
     assert fs2.wait_for(lambda: fs2.device.measuring)
     with RawClient(fs2.ports[0]) as c:
         c.one_read(LOGIN)
@@ -108,15 +108,15 @@ def test_errors_and_garbage(make_sensor):
         assert c.one_read(_stx("sRN SCdevicestate")) == _stx("sRA SCdevicestate 1")
 
 
-def test_dialect_rules(make_sensor):
-    fs = make_sensor(dialect="a")
+def test_dialect_rules(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a")
     b_probe = bytes.fromhex("020202020000001173524e205343646576696365737461746530")
     with RawClient(fs.ports[0], timeout=0.3) as c:
         c.send(b_probe)
         c.send(_stx("sRN DeviceIdent"))  # only this one is answered
         got = c.sock.recv(200)
         assert got == _stx("sRA DeviceIdent 10 LMS10x_FieldEval 10 V1.36-21.10.2010")
-    lenient = make_sensor(dialect="a", lenient=True)
+    lenient = fake_lms_factory(dialect="a", lenient=True)
     assert lenient.wait_for(lambda: lenient.device.measuring)
     with RawClient(lenient.ports[0]) as c:
         assert c.one_read(b_probe)[:8] == b"\x02\x02\x02\x02\x00\x00\x00\x13"
@@ -132,8 +132,8 @@ def test_dialect_rules(make_sensor):
         )
 
 
-def test_concurrent_clients_have_their_own_sessions(make_sensor):
-    fs = make_sensor(ports=(0, 0), dialect="a")
+def test_concurrent_clients_have_their_own_sessions(fake_lms_factory):
+    fs = fake_lms_factory(ports=2, dialect="a")
     assert fs.wait_for(lambda: fs.device.measuring)
     with RawClient(fs.ports[0]) as a, RawClient(fs.ports[1]) as b, RawClient(fs.ports[0]) as d:
         assert a.one_read(LOGIN) == _stx("sAN SetAccessMode 1")
@@ -152,8 +152,8 @@ def test_concurrent_clients_have_their_own_sessions(make_sensor):
     assert st.connections == 3
 
 
-def test_survives_clients_that_vanish(make_sensor):
-    fs = make_sensor(dialect="b")
+def test_survives_clients_that_vanish(fake_lms_factory):
+    fs = fake_lms_factory(dialect="b")
     assert fs.wait_for(lambda: fs.device.measuring)
     for _ in range(5):  # subscribe and close without reading (sick_scan_xd's shutdown)
         c = RawClient(fs.ports[0])

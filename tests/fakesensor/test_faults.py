@@ -18,8 +18,8 @@ def _stx(text: str) -> bytes:
     return b"\x02" + text.encode() + b"\x03"
 
 
-def _streaming(make_sensor, fault: str, dialect: str = "b", **kw):
-    fs = make_sensor(dialect=dialect, faults=[fault], **kw)
+def _streaming(fake_lms_factory, fault: str, dialect: str = "b", **kw):
+    fs = fake_lms_factory(dialect=dialect, faults=[fault], **kw)
     assert fs.wait_for(lambda: fs.device.measuring)
     c = RawClient(fs.ports[0])
     d = Dialect.B if dialect == "b" else Dialect.A
@@ -42,8 +42,8 @@ def _reconnect(fs) -> RawClient:
     return box[0]
 
 
-def test_disconnect_after_n_scans(make_sensor):
-    fs, c = _streaming(make_sensor, "disconnect:after=3")
+def test_disconnect_after_n_scans(fake_lms_factory):
+    fs, c = _streaming(fake_lms_factory, "disconnect:after=3")
     with c:
         assert len(c.scans(3)) == 3
         with pytest.raises(EOFError):
@@ -53,8 +53,8 @@ def test_disconnect_after_n_scans(make_sensor):
         assert again.request(request_read("SCdevicestate"), Dialect.B).kind == "sRA"
 
 
-def test_disconnect_with_reset(make_sensor):
-    fs, c = _streaming(make_sensor, "disconnect:after=2,rst")
+def test_disconnect_with_reset(fake_lms_factory):
+    fs, c = _streaming(fake_lms_factory, "disconnect:after=2,rst")
     with c:
         c.scans(2)
         with pytest.raises((ConnectionResetError, EOFError)):
@@ -62,8 +62,8 @@ def test_disconnect_with_reset(make_sensor):
     assert fs.faults.fired("disconnect") == 1
 
 
-def test_stall(make_sensor):
-    fs, c = _streaming(make_sensor, "stall:seconds=0.5,after=2")
+def test_stall(fake_lms_factory):
+    fs, c = _streaming(fake_lms_factory, "stall:seconds=0.5,after=2")
     with c:
         first = c.scans(2)
         t0 = time.monotonic()
@@ -74,8 +74,8 @@ def test_stall(make_sensor):
     assert fs.faults.fired("stall") == 1
 
 
-def test_garbage(make_sensor):
-    fs, c = _streaming(make_sensor, "garbage:every=2,bytes=5")
+def test_garbage(fake_lms_factory):
+    fs, c = _streaming(fake_lms_factory, "garbage:every=2,bytes=5")
     with c:
         scans = c.scans(6)
         assert c.codec.stats.garbage_bytes == 15  # before scans 2, 4 and 6
@@ -84,8 +84,8 @@ def test_garbage(make_sensor):
     assert fs.faults.fired("garbage") == 3
 
 
-def test_corrupt_checksum(make_sensor):
-    _fs, c = _streaming(make_sensor, "corrupt-checksum:every=3")
+def test_corrupt_checksum(fake_lms_factory):
+    _fs, c = _streaming(fake_lms_factory, "corrupt-checksum:every=3")
     with c:
         scans = c.scans(6)  # scans 3, 6, 9 are damaged and dropped by the client's codec
         assert c.codec.stats.bad_checksums >= 2
@@ -94,8 +94,8 @@ def test_corrupt_checksum(make_sensor):
     assert steps == {1, 2}
 
 
-def test_corrupt_in_cola_a_breaks_framing(make_sensor):
-    _fs, c = _streaming(make_sensor, "corrupt-checksum:every=2", dialect="a")
+def test_corrupt_in_cola_a_breaks_framing(fake_lms_factory):
+    _fs, c = _streaming(fake_lms_factory, "corrupt-checksum:every=2", dialect="a")
     with c:
         scans = c.scans(4)
         assert c.codec.stats.garbage_bytes > 0
@@ -103,8 +103,8 @@ def test_corrupt_in_cola_a_breaks_framing(make_sensor):
     assert all(b - a == 2 for a, b in itertools.pairwise(counters))
 
 
-def test_partial_writes(make_sensor):
-    fs = make_sensor(dialect="a", faults=["partial-writes:max=2"])
+def test_partial_writes(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a", faults=["partial-writes:max=2"])
     with RawClient(fs.ports[0]) as c:
         first = c.one_read(_stx("sRN FirmwareVersion"))
         full = len(_stx("sRA FirmwareVersion 9 V1.80.2  "))
@@ -115,8 +115,8 @@ def test_partial_writes(make_sensor):
     assert fs.faults.fired("partial-writes") >= 1
 
 
-def test_slow_write(make_sensor):
-    fs = make_sensor(dialect="a", faults=["slow-write:bytes_per_s=1000"])
+def test_slow_write(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a", faults=["slow-write:bytes_per_s=1000"])
     with RawClient(fs.ports[0]) as c:
         t0 = time.monotonic()
         first = c.one_read(_stx("sRN FirmwareVersion"))
@@ -126,8 +126,8 @@ def test_slow_write(make_sensor):
         assert time.monotonic() - t0 >= 0.015  # 31 bytes cannot come faster than 1000 B/s
 
 
-def test_refuse(make_sensor):
-    fs = make_sensor(dialect="a", faults=["refuse:seconds=0.6,at=0.5"])
+def test_refuse(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a", faults=["refuse:seconds=0.6,at=0.5"])
     with RawClient(fs.ports[0]) as c:  # before the window: accepted
         assert c.one_read(_stx("sRN SCdevicestate")).startswith(b"\x02sRA")
 
@@ -145,8 +145,8 @@ def test_refuse(make_sensor):
     assert fs.faults.fired("refuse") == 1
 
 
-def test_sfa_and_drop(make_sensor):
-    fs = make_sensor(
+def test_sfa_and_drop(fake_lms_factory):
+    fs = fake_lms_factory(
         dialect="a",
         faults=["sfa:command=FirmwareVersion,code=5", "drop:command=sRN LocationName,count=1"],
     )
@@ -159,16 +159,16 @@ def test_sfa_and_drop(make_sensor):
     assert fs.faults.fired("sfa") == 1 and fs.faults.fired("drop") == 1
 
 
-def test_sfa_to_field029_by_default_code(make_sensor):
-    fs = make_sensor(dialect="b", faults=["sfa:command=sRN field029"])
+def test_sfa_to_field029_by_default_code(fake_lms_factory):
+    fs = fake_lms_factory(dialect="b", faults=["sfa:command=sRN field029"])
     with RawClient(fs.ports[0]) as c:
         assert c.request(request_read("field028"), Dialect.B).args == (0,)
         err = c.request(request_read("field029"), Dialect.B)
         assert err.kind == "sFA" and err.error_code == 3
 
 
-def test_restart(make_sensor):
-    fs = make_sensor(dialect="a", faults=["restart:after=30,down=0.3"])
+def test_restart(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a", faults=["restart:after=30,down=0.3"])
     assert fs.wait_for(lambda: fs.device.measuring)
     with RawClient(fs.ports[0]) as c:
         assert c.one_read(_stx("sEN LMDscandata 1")) == _stx("sEA LMDscandata 1")
@@ -184,8 +184,8 @@ def test_restart(make_sensor):
     assert scans[0].telegram_counter < 5  # counters reset by the power cycle
 
 
-def test_dialect_change(make_sensor):
-    fs = make_sensor(dialect="a", faults=["dialect:after=40,to=b"])
+def test_dialect_change(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a", faults=["dialect:after=40,to=b"])
     assert fs.wait_for(lambda: fs.device.measuring)
     with RawClient(fs.ports[0]) as c:
         assert c.one_read(_stx("sEN LMDscandata 1")) == _stx("sEA LMDscandata 1")
@@ -200,8 +200,8 @@ def test_dialect_change(make_sensor):
     assert fs.device.dialect is Dialect.B
 
 
-def test_restart_keeps_only_what_mEEwriteall_saved(make_sensor):
-    fs = make_sensor(dialect="a", warmup=1.0, faults=["restart:after=25,down=0.1"])
+def test_restart_keeps_only_what_mEEwriteall_saved(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a", warmup=1.0, faults=["restart:after=25,down=0.1"])
     with RawClient(fs.ports[0]) as c:
         assert c.one_read(_stx("sMN SetAccessMode 3 F4724744")) == _stx("sAN SetAccessMode 1")
         assert c.one_read(_stx("sWN LocationName B saved place")) == _stx("sWA LocationName")

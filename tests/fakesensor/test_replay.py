@@ -53,9 +53,9 @@ def _index_of(scan, recorded) -> int:
         pytest.param("sick_scan_xd__example.pcapng", marks=_NEEDS_PCAP),
     ],
 )
-def test_replay_reemits_the_recorded_scans_with_fresh_counters(make_sensor, name):
+def test_replay_reemits_the_recorded_scans_with_fresh_counters(fake_lms_factory, name):
     src = ReplaySource(DATA / name, pace="frequency")
-    fs = make_sensor(dialect="b", source=src)
+    fs = fake_lms_factory(dialect="b", source=src)
     with RawClient(fs.ports[0]) as c:
         assert c.request(request_event("LMDscandata", True), Dialect.B).args == (1,)
         got = c.scans(8)
@@ -71,7 +71,7 @@ def test_replay_reemits_the_recorded_scans_with_fresh_counters(make_sensor, name
     assert got[0].serial_number == src.scans[0].serial_number  # the rest is as recorded
 
 
-def test_replay_loops_forward_and_drops_retransmissions(make_sensor, tmp_path):
+def test_replay_loops_forward_and_drops_retransmissions(fake_lms_factory, tmp_path):
     entries = json.loads(LMS511.read_text())
     scans = [
         bytes.fromhex(e["_source"]["layers"]["tcp"]["tcp.payload"].replace(":", ""))
@@ -82,7 +82,7 @@ def test_replay_loops_forward_and_drops_retransmissions(make_sensor, tmp_path):
     raw.write_bytes(scans[0] + scans[1] + scans[1] + scans[2])  # one retransmitted copy
     src = ReplaySource(raw, pace="recorded")
     assert len(src) == 3
-    fs = make_sensor(dialect="a", source=src)  # a CoLa-B recording replayed in CoLa-A
+    fs = fake_lms_factory(dialect="a", source=src)  # a CoLa-B recording replayed in CoLa-A
     with RawClient(fs.ports[0]) as c:
         c.send(b"\x02sEN LMDscandata 1\x03")
         got = c.scans(7)
@@ -104,9 +104,9 @@ def test_replay_of_garbage_is_a_capture_error(tmp_path):
 
 
 @_NEEDS_PCAP
-def test_replay_paced_by_recorded_time(make_sensor):
+def test_replay_paced_by_recorded_time(fake_lms_factory):
     src = ReplaySource(DATA / "sick_scan_xd__example.pcapng", pace="recorded")
-    fs = make_sensor(dialect="b", source=src)
+    fs = fake_lms_factory(dialect="b", source=src)
     with RawClient(fs.ports[0]) as c:
         assert c.request(request_event("LMDscandata", True), Dialect.B).args == (1,)
         got = c.scans(4)

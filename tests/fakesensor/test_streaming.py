@@ -19,8 +19,8 @@ def _stx(text: str) -> bytes:
 LOGIN = _stx("sMN SetAccessMode 03 F4724744")
 
 
-def test_stream_timing_fields_and_start_status(make_sensor):
-    fs = make_sensor(dialect="b", warmup=1.5, faults=["late-first-scan:seconds=0.078"])
+def test_stream_timing_fields_and_start_status(fake_lms_factory):
+    fs = fake_lms_factory(dialect="b", warmup=1.5, faults=["late-first-scan:seconds=0.078"])
     with RawClient(fs.ports[0]) as c:
         assert c.request(request_event("LMDscandata", True), Dialect.B).args == (1,)
         t_sea = time.monotonic()
@@ -41,8 +41,8 @@ def test_stream_timing_fields_and_start_status(make_sensor):
         assert s.timestamp is None and s.channels8 == ()
 
 
-def test_poll_without_login_and_stream_only_when_subscribed(make_sensor):
-    fs = make_sensor(dialect="a")
+def test_poll_without_login_and_stream_only_when_subscribed(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a")
     assert fs.wait_for(lambda: fs.stats().scans_produced > 2)
     with RawClient(fs.ports[0], timeout=0.3) as c:
         c.send(_stx("sRN LMDscandata"))
@@ -63,8 +63,8 @@ def test_poll_without_login_and_stream_only_when_subscribed(make_sensor):
         assert c.recv_or_nothing(0.15) == b""
 
 
-def test_stop_measuring_stops_the_stream(make_sensor):
-    fs = make_sensor(dialect="a", spinup=0.1)
+def test_stop_measuring_stops_the_stream(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a", spinup=0.1)
     assert fs.wait_for(lambda: fs.device.measuring)
     with RawClient(fs.ports[0], timeout=2.0) as c:
         c.one_read(LOGIN)
@@ -80,8 +80,8 @@ def test_stop_measuring_stops_the_stream(make_sensor):
     assert scans[0].scan_counter < 3 and scans[0].device_status == (1, 0)
 
 
-def test_scandatacfg_changes_the_scans(make_sensor):
-    fs = make_sensor(dialect="a")
+def test_scandatacfg_changes_the_scans(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a")
     assert fs.wait_for(lambda: fs.device.measuring)
     with RawClient(fs.ports[0]) as c:
         c.one_read(LOGIN)
@@ -113,9 +113,9 @@ def test_scandatacfg_changes_the_scans(make_sensor):
     assert {y.scan_counter - x.scan_counter for x, y in itertools.pairwise(b)} == {1}
 
 
-def test_synthetic_scans_follow_the_model_and_the_output_range(make_sensor):
+def test_synthetic_scans_follow_the_model_and_the_output_range(fake_lms_factory):
     src = SceneSource("corridor", seed=3)
-    fs = make_sensor(dialect="b", source=src)
+    fs = fake_lms_factory(dialect="b", source=src)
     assert fs.wait_for(lambda: fs.device.measuring)
     with RawClient(fs.ports[0]) as c:
         scans = []

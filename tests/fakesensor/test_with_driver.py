@@ -20,8 +20,8 @@ def _take(sensor: Lms100, n: int) -> list:
 
 
 @pytest.mark.parametrize("dialect", ["a", "b"])
-def test_driver_streams_in_the_device_dialect(make_sensor, dialect):
-    fs = make_sensor(dialect=dialect)
+def test_driver_streams_in_the_device_dialect(fake_lms_factory, dialect):
+    fs = fake_lms_factory(dialect=dialect)
     cfg = DriverConfig(url=f"tcp://127.0.0.1:{fs.ports[0]}", dialect="auto", step_deg=0.5)
     with Lms100.open(cfg) as sensor:
         scans = _take(sensor, 5)
@@ -34,8 +34,8 @@ def test_driver_streams_in_the_device_dialect(make_sensor, dialect):
     assert truth is not None  # the ground truth of what the driver got, by scan counter
 
 
-def test_driver_reconnects_after_a_disconnect(make_sensor):
-    fs = make_sensor(dialect="b", faults=["disconnect:after=10"])
+def test_driver_reconnects_after_a_disconnect(fake_lms_factory):
+    fs = fake_lms_factory(dialect="b", faults=["disconnect:after=10"])
     cfg = DriverConfig(
         url=f"tcp://127.0.0.1:{fs.ports[0]}", dialect="b", backoff_initial_s=0.05, step_deg=0.5
     )
@@ -48,8 +48,8 @@ def test_driver_reconnects_after_a_disconnect(make_sensor):
     assert len(scans) >= 25
 
 
-def test_driver_polls_like_sick_scan_tcp(make_sensor):
-    fs = make_sensor(dialect="a")
+def test_driver_polls_like_sick_scan_tcp(fake_lms_factory):
+    fs = fake_lms_factory(dialect="a")
     cfg = DriverConfig(url=f"tcp://127.0.0.1:{fs.ports[0]}", dialect="a", mode="poll")
     with Lms100.open(cfg) as sensor:
         scans = _take(sensor, 3)
