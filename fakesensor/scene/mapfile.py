@@ -54,13 +54,18 @@ def load_scene(path: str | os.PathLike[str]) -> SceneMap:
 
 
 def resolve_scene(name_or_path: str) -> SceneMap:
-    """A built-in scene by name (:data:`SCENES`), else a map file by path."""
+    """A built-in scene by name (:data:`SCENES`), else a map file by path: a map_server
+    occupancy grid if it ends in ``.yaml`` / ``.yml`` (:mod:`.occupancy`), else a JSON map."""
     if name_or_path in SCENES:
         return builtin_scene(name_or_path)
     if not os.path.exists(name_or_path):
         raise ConfigError(
             f"{name_or_path!r} is neither a built-in scene ({', '.join(SCENES)}) nor a map file"
         )
+    if name_or_path.lower().endswith((".yaml", ".yml")):
+        from .occupancy import load_occupancy_scene
+
+        return load_occupancy_scene(name_or_path)
     return load_scene(name_or_path)
 
 

@@ -28,6 +28,7 @@ from driver.errors import ConfigError
 from .geometry import BeamGeometry, Pose
 from .map import SceneMap
 from .raycast import cast_rays
+from .sweep import cast_beams
 
 
 @dataclass(frozen=True)
@@ -178,7 +179,14 @@ class SceneSimulator:
         n = self.geometry.n_beams
         c, s = math.cos(pose.theta), math.sin(pose.theta)
         dirs = np.stack([c * self._cos - s * self._sin, s * self._cos + c * self._sin], axis=1)
-        true_r, wall = cast_rays(pose.position, dirs, self.scene.walls)
+        g = self.geometry
+        if g.n_beams * g.angle_increment < 2 * math.pi:  # evenly spaced, less than a turn
+            angle0 = pose.theta + g.angle_min
+            true_r, wall = cast_beams(
+                pose.position, dirs, angle0, g.angle_increment, self.scene.walls
+            )
+        else:
+            true_r, wall = cast_rays(pose.position, dirs, self.scene.walls)
 
         rng = np.random.default_rng([self.seed, index])
         noise = rng.standard_normal(n)
