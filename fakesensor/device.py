@@ -674,6 +674,14 @@ class Device:
         key = (self.frame_index, self.resolution)
         return None if self._frame_cache and self._frame_cache[0] == key else key
 
+    def sample_scan(self) -> Any:
+        """A scan of the next frame, made now and thrown away: it pays the first-use costs (the
+        source's set-up, imports) before a client waits for it. The frame is kept for use."""
+        key = (self.frame_index, self.resolution)
+        frame = self._frame(self.frame_index)
+        self.store_frame(key, frame)
+        return self._build_scan(frame, 0, 0, self.power_on_at, 0, (0, 0))
+
     def store_frame(self, key: tuple[int, int], frame: SourceFrame) -> None:
         self._frame_cache = (key, frame)
 

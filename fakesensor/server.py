@@ -32,7 +32,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from driver.cola import ColaConnection, Dialect, Role
+from driver.cola import ColaConnection, Dialect, Role, answer
 from driver.errors import ConfigError
 from fakesensor.device import Device, DeviceConfig, Outgoing, Session
 from fakesensor.faults import Close, FaultPlan, FaultSpec, Send, Sleep, parse_faults
@@ -338,7 +338,9 @@ class FakeSensor:
         self._wake_streamer()
 
     def start(self) -> None:
-        """Bind every port and start serving."""
+        """Bind every port and start serving (ready at once: the first scan is made and encoded
+        once before, so that first-use costs do not delay the first scan a client gets)."""
+        self._warm_up()
         for port in self._requested_ports:
             self._listeners.append(self._bind(port))
         self.ports = [s.getsockname()[1] for s in self._listeners]
@@ -383,6 +385,13 @@ class FakeSensor:
         for s in (self._wake_r, self._wake_w):
             if s is not None:
                 s.close()
+
+    def _warm_up(self) -> None:
+        with self.device.lock:
+            scan = self.device.sample_scan()
+        encoder = ColaConnection(Role.DEVICE)
+        for dialect in Dialect:
+            encoder.send(answer("sSN", "LMDscandata", scan), dialect)
 
     def _bind(self, port: int) -> socket.socket:
         s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)

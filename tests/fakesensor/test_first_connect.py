@@ -5,6 +5,9 @@ replayed as raw-socket scripts (tests/fakesensor/clients.py)."""
 from __future__ import annotations
 
 import itertools
+import re
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 
@@ -61,14 +64,32 @@ def test_clearpath_ros1_sees_a_power_on(fake_lms_factory):
         clients.run_clearpath(fs.port, ros=1, scans=3)
 
 
+def _first_connect_cli(name: str) -> list:
+    """The same against ``scanseg fakesensor`` with its default flags, as a user starts it."""
+    dialect, script = CLIENTS[name]
+    cmd = [sys.executable, "-m", "service.cli.main", "fakesensor", "--port", "0"]
+    proc = subprocess.Popen(
+        [*cmd, "--dialect", dialect], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+    )
+    try:
+        line = proc.stdout.readline()  # printed once it listens
+        m = re.search(r"port\(s\) (\d+)", line)
+        assert m, line
+        time.sleep(0.2)
+        return script(int(m.group(1)))
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("name", list(CLIENTS))
-def test_streams_on_first_connect_twenty_fresh_starts(fake_lms_factory, name):
+def test_streams_on_first_connect_twenty_fresh_starts(name):
     failures = []
     for _ in range(FRESH_STARTS):
         try:
-            _first_connect(fake_lms_factory, name)
+            _first_connect_cli(name)
         except clients.NotStreaming as exc:
             failures.append(str(exc))
     print(f"{name}: {len(failures)} of {FRESH_STARTS} fresh starts did not stream: {failures}")
