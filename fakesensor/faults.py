@@ -295,6 +295,16 @@ class FaultPlan:
             c.fired += 1
             return True
 
+    def _match_and_fire(self, index: int) -> bool:
+        """Count a match of spec ``index``; it fires once ``after`` matches have passed (and
+        its ``count`` allows)."""
+        with self._lock:
+            c = self._counters[index]
+            c.matched += 1
+            if c.matched <= self.specs[index].after:
+                return False
+        return self._try_fire(index)
+
     # -- server hooks
     def refusals(self) -> list[tuple[float, float]]:
         """``(start, seconds)`` windows, relative to server start, in which connects fail."""
@@ -319,12 +329,7 @@ class FaultPlan:
         for i, s in enumerate(self.specs):
             if s.kind not in ("sfa", "drop") or not s.matches(kind, name):
                 continue
-            with self._lock:
-                c = self._counters[i]
-                c.matched += 1
-                if c.matched <= s.after:
-                    continue
-            if not self._try_fire(i):
+            if not self._match_and_fire(i):
                 continue
             if s.kind == "drop":
                 return ("drop", 0)
@@ -337,14 +342,7 @@ class FaultPlan:
         new ``sEN LMDscandata 1``; counts the subscription."""
         held = 0.0
         for i, s in enumerate(self.specs):
-            if s.kind != "late-first-scan":
-                continue
-            with self._lock:
-                c = self._counters[i]
-                c.matched += 1
-                if c.matched <= s.after:
-                    continue
-            if self._try_fire(i):
+            if s.kind == "late-first-scan" and self._match_and_fire(i):
                 held += s.seconds
         return held
 

@@ -30,7 +30,6 @@ from service.config import SensorSettings
 from service.zenoh_config import ZenohSettings, open_session
 
 SECRET = "Sq7-unIque-pAss-93zx"
-FAST = {"warmup": 0.05, "spinup": 0.05, "respin": 0.05, "first_scan_delay": 0.02}
 LOOPBACK4 = "0100007F"  # 127.0.0.1 in /proc/net/tcp byte order
 LOOPBACK6 = "00000000000000000000000001000000"  # ::1
 
@@ -102,7 +101,7 @@ def _stop(p: subprocess.Popen[str]) -> tuple[str, str]:
 
 
 def test_fake_sensor_binds_loopback_by_default():
-    fs = FakeSensor(**FAST)
+    fs = FakeSensor()  # the defaults: on at once
     fs.start()
     try:
         assert fs.host == "127.0.0.1"
@@ -214,7 +213,7 @@ def test_password_never_in_logs_status_config_or_errors(accepted, monkeypatch, c
     if accepted:  # this device's level-3 password is ours
         monkeypatch.setitem(fake_device.PASSWORD_HASHES, 3, password_hash(SECRET))
     caplog.set_level(logging.DEBUG)
-    fs = FakeSensor(**FAST)
+    fs = FakeSensor()  # the defaults: on at once
     fs.start()
     port = _free_port()
     ep = f"tcp/127.0.0.1:{port}"

@@ -6,11 +6,9 @@ import itertools
 import time
 
 from driver.cola import ColaConnection, Role, Telegram
+from tests.fakesensor.clients import stx as _stx
+from tests.fakesensor.clients import sum_xor
 from tests.fakesensor.conftest import RawClient
-
-
-def _stx(text: str) -> bytes:
-    return b"\x02" + text.encode() + b"\x03"
 
 
 def _b(payload: bytes, crc: int) -> bytes:
@@ -116,10 +114,7 @@ _FIELD_CRC += [0x30, 0x31, 0x32, 0x33, 0x34, 0x35, 0x36, 0x37, 0x38, 0x39]
 
 def _sick_field_request(i: int) -> bytes:
     body = b"sRN field" + f"{i:03d}".encode()
-    x = 0
-    for ch in body:
-        x ^= ch
-    return bytes.fromhex("020202020000000c") + body + bytes([x])
+    return bytes.fromhex("020202020000000c") + body + bytes([sum_xor(body)])
 
 
 def test_sick_scan_xd_startup_reaches_streaming(fake_lms_factory):

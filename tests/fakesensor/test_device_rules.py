@@ -12,12 +12,8 @@ from driver.cola import (
     request_read,
     request_write,
 )
+from tests.fakesensor.clients import stx as _stx
 from tests.fakesensor.conftest import RawClient
-
-
-def _stx(text: str) -> bytes:
-    return b"\x02" + text.encode() + b"\x03"
-
 
 LOGIN = _stx("sMN SetAccessMode 03 F4724744")
 

@@ -9,13 +9,10 @@ import time
 import pytest
 
 from driver.cola import Dialect, Telegram, request_event, request_read
+from tests.fakesensor.clients import stx as _stx
 from tests.fakesensor.conftest import RawClient
 
 SUB_B = bytes.fromhex("020202020000001173454e204c4d447363616e64617461200133")
-
-
-def _stx(text: str) -> bytes:
-    return b"\x02" + text.encode() + b"\x03"
 
 
 def _streaming(fake_lms_factory, fault: str, dialect: str = "b", **kw):

@@ -9,11 +9,8 @@ import subprocess
 import sys
 import textwrap
 
+from tests.fakesensor.clients import stx as _stx
 from tests.fakesensor.conftest import RawClient
-
-
-def _stx(text: str) -> bytes:
-    return b"\x02" + text.encode() + b"\x03"
 
 
 def test_fake_lms_is_on_and_measuring(fake_lms):

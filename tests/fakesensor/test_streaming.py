@@ -9,12 +9,8 @@ import numpy as np
 
 from driver.cola import Dialect, Telegram, frame_b, request_event
 from fakesensor.sources import SceneSource
+from tests.fakesensor.clients import stx as _stx
 from tests.fakesensor.conftest import RawClient
-
-
-def _stx(text: str) -> bytes:
-    return b"\x02" + text.encode() + b"\x03"
-
 
 LOGIN = _stx("sMN SetAccessMode 03 F4724744")
 

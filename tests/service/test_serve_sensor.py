@@ -4,37 +4,18 @@ including a fault the daemon must survive and a login it must refuse without lea
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
 
-from fakesensor.server import FakeSensor
 from service import schema
 
 from .conftest import free_port
 from .test_serve import start_serve, watch
 
-FAST = {"warmup": 0.05, "spinup": 0.05, "respin": 0.05, "first_scan_delay": 0.02}
 
-
-@pytest.fixture
-def fake_sensor() -> Iterator:
-    started: list[FakeSensor] = []
-
-    def make(**kw: object) -> FakeSensor:
-        fs = FakeSensor(**{**FAST, **kw})  # type: ignore[arg-type]
-        fs.start()
-        started.append(fs)
-        return fs
-
-    yield make
-    for fs in started:
-        fs.close()
-
-
-def test_lines_for_every_scan_over_tcp(procs, client_factory, fake_sensor):
-    fs = fake_sensor(frequency=50.0, resolution=0.5)
+def test_lines_for_every_scan_over_tcp(procs, client_factory, fake_lms_factory):
+    fs = fake_lms_factory(frequency=50.0, beams=541)
     url = f"tcp://127.0.0.1:{fs.ports[0]}"
     p, ep = start_serve(procs, "--sensor", url, "--step", "0.5", "--name", "lms")
     _, col = watch(client_factory, ep, "scanseg/lms/*")
@@ -63,8 +44,8 @@ def test_lines_for_every_scan_over_tcp(procs, client_factory, fake_sensor):
     assert st.config["url"] == url and st.scans_in >= 50
 
 
-def test_disconnects_are_survived_and_counted(procs, client_factory, fake_sensor):
-    fs = fake_sensor(faults=["disconnect:after=30,count=1"])
+def test_disconnects_are_survived_and_counted(procs, client_factory, fake_lms_factory):
+    fs = fake_lms_factory(faults=["disconnect:after=30,count=1"])
     p, ep = start_serve(procs, "--sensor", f"tcp://127.0.0.1:{fs.ports[0]}", "--name", "f")
     _, col = watch(client_factory, ep, "scanseg/f/*")
 
@@ -79,8 +60,8 @@ def test_disconnects_are_survived_and_counted(procs, client_factory, fake_sensor
     assert p.popen.returncode == 0
 
 
-def test_wrong_password_is_refused_without_leaking_it(procs, tmp_path, fake_sensor):
-    fs = fake_sensor()
+def test_wrong_password_is_refused_without_leaking_it(procs, tmp_path, fake_lms_factory):
+    fs = fake_lms_factory()
     secret = "not-the-password-7f3a"
     cfg = tmp_path / "s.toml"
     cfg.write_text(f'[[sensor]]\nurl = "tcp://127.0.0.1:{fs.ports[0]}"\npassword = "{secret}"\n')
@@ -93,9 +74,11 @@ def test_wrong_password_is_refused_without_leaking_it(procs, tmp_path, fake_sens
     assert err.splitlines()[-1].startswith("error: ")
 
 
-def test_a_dirty_front_screen_shows_in_scans_status_and_log(procs, client_factory, fake_sensor):
+def test_a_dirty_front_screen_shows_in_scans_status_and_log(
+    procs, client_factory, fake_lms_factory
+):
     # from its 60th scan on the device reports a contamination warning, for good
-    fs = fake_sensor(faults=["status:code=2,after=60"])
+    fs = fake_lms_factory(faults=["status:code=2,after=60"])
     p, ep = start_serve(procs, "--sensor", f"tcp://127.0.0.1:{fs.ports[0]}", "--name", "d")
     _, col = watch(client_factory, ep, "scanseg/d/*")
 
@@ -115,4 +98,6 @@ def test_a_dirty_front_screen_shows_in_scans_status_and_log(procs, client_factor
     scans = [schema.unpack_scan(b) for _, b, _ in col.of("d/scan")]
     assert (2, 0) in {s.device_status for s in scans}
     assert "the device reports contamination_warning (status 02 00)" in err
-    assert err.count("contamination_warning") == 1  # logged when it appears, not per scan
+    # logged when it appears, not per scan (a run that starts inside it shows 03 00 first: the
+    # start-up bit with it)
+    assert err.count("contamination_warning (status 02 00)") == 1

@@ -24,15 +24,10 @@ from service.config import SensorSettings
 
 from .conftest import Collector, release_stuck_subscriber, start_stuck_subscriber
 
-FAST = {"warmup": 0.05, "spinup": 0.05, "respin": 0.05, "first_scan_delay": 0.02}
-
 
 @pytest.fixture
-def sensor():
-    fs = FakeSensor(**FAST)
-    fs.start()
-    yield fs
-    fs.close()
+def sensor(fake_lms_factory):
+    return fake_lms_factory()
 
 
 def _pipeline(session, fs: FakeSensor, name: str):
