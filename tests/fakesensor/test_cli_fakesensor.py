@@ -47,3 +47,22 @@ def test_short_run_serves_a_client():
         _, err = proc.communicate(timeout=10)
     assert proc.returncode == 0
     assert "connected" in err and "sRN DeviceIdent" in err  # each client and command is logged
+
+
+def test_walking_flags_are_checked(capsys, tmp_path):
+    assert main(["fakesensor", "--port", "0", "--speed", "1"]) == 2
+    assert "a speed needs a path" in capsys.readouterr().err
+    (tmp_path / "route.txt").write_text("0 0\nnorth\n")
+    assert main(["fakesensor", "--port", "0", "--path", str(tmp_path / "route.txt")]) == 2
+    assert "route.txt:2: not numbers" in capsys.readouterr().err
+
+
+def test_defaults_are_a_device_that_has_been_on():
+    import argparse
+
+    from service.cli.fakesensor import add_arguments
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    args = p.parse_args([])
+    assert (args.warmup, args.spinup) == (0.0, 0.0)
