@@ -3,12 +3,14 @@ scan sources (synthetic scenes with ground truth, replays of recordings) and fau
 
 >>> from fakesensor import FakeSensor
 >>> with FakeSensor(ports=(0,), dialect="b") as fs:   # doctest: +SKIP
-...     port = fs.ports[0]
+...     url = fs.url    # on and measuring at once: tcp://127.0.0.1:PORT
 
 Modules: :mod:`~fakesensor.device` (state machine), :mod:`~fakesensor.server` (TCP),
 :mod:`~fakesensor.sources` (scenes, replay), :mod:`~fakesensor.faults` (``--fault`` grammar),
-:mod:`~fakesensor.fields` (field configuration), :mod:`~fakesensor.scene` (synthetic scenes),
-:mod:`~fakesensor.ratecheck` (measures the streaming rate).
+:mod:`~fakesensor.fields` (field configuration), :mod:`~fakesensor.scene` (synthetic scenes,
+occupancy grids, walked paths), :mod:`~fakesensor.options` (user options -> source),
+:mod:`~fakesensor.pytest_plugin` (the ``fake_lms`` fixtures), :mod:`~fakesensor.ratecheck`
+(measures the streaming rate and the sensor's CPU).
 """
 
 from __future__ import annotations
