@@ -59,6 +59,8 @@ CLEARPATH_REQUESTS = (
     "sMN Run",
     "sEN LMDscandata 1",
 )
+#: What clearpath sends when its node exits.
+CLEARPATH_STOP = ("sEN LMDscandata 0", "sMN LMCstopmeas")
 #: clearpath's getScanData waits "a total of up to 100ms" for a whole scan (s).
 CLEARPATH_SCAN_TIMEOUT_S = 0.1
 
@@ -93,7 +95,10 @@ def run_clearpath(port: int, *, ros: int, scans: int = 50) -> list[Telegram]:
                 answer.startswith(b"\x02sRA STlms ") and int(answer[10:].split()[0]) == 7
             ):
                 raise NotStreaming(f"STlms {answer!r}: not 7, it disconnects and retries in 1 s")
-        return _clearpath_scans(sock, scans)
+        got_scans = _clearpath_scans(sock, scans)
+        for request in CLEARPATH_STOP:  # on exit (noetic): the device is left stopped
+            sock.sendall(stx(request))
+        return got_scans
     finally:
         sock.close()
 

@@ -14,6 +14,7 @@ from collections.abc import Callable
 import pytest
 
 from tests.fakesensor import clients
+from tests.fakesensor.conftest import RawClient
 
 #: (client, dialect the client expects the device in, script)
 CLIENTS: dict[str, tuple[str, Callable[[int], list]]] = {
@@ -49,6 +50,22 @@ def test_streams_on_first_connect(fake_lms_factory, name):
         for a, b in itertools.pairwise(scans)
     }
     assert gaps == {20000}
+
+
+def test_clients_restarted_on_a_stopped_device_stream_on_their_first_connect(fake_lms_factory):
+    """A previous client left the device stopped (sick_scan_xd's exit: SetAccessMode,
+    LMCstopmeas); LMCstartmeas measures again at once, so the next start streams."""
+    fs = fake_lms_factory()
+    for run in (
+        lambda: clients.run_clearpath(fs.port, ros=1, scans=10),
+        lambda: clients.run_clearpath(fs.port, ros=2, scans=10),
+        lambda: clients.run_sicktoolbox(fs.port, scans=10),
+    ):
+        with RawClient(fs.port) as c:
+            c.one_read(clients.stx("sMN SetAccessMode 03 F4724744"))
+            assert c.one_read(clients.stx("sMN LMCstopmeas")) == clients.stx("sAN LMCstopmeas 0")
+        assert fs.device.phase == "stopped"
+        assert len(run()) == 10
 
 
 def test_clearpath_gives_up_on_a_late_first_scan(fake_lms_factory):
