@@ -9,8 +9,8 @@ cannot kill Python (it ignores the signal and raises ``BrokenPipeError``).
 
 Python API for tests::
 
-    with FakeSensor(ports=(0, 0), dialect="b", warmup=0.05) as fs:
-        host, port = fs.host, fs.ports[0]
+    with FakeSensor(ports=(0, 0), dialect="b") as fs:   # on, measuring, OS-picked ports
+        fs.host, fs.port, fs.url      # "127.0.0.1", 40123, "tcp://127.0.0.1:40123"
         ...
         fs.stats()          # counters (connections, scans produced / sent, commands, ...)
         fs.faults.fired("garbage")
@@ -32,7 +32,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from driver.cola import ColaConnection, Dialect, Role
+from driver.cola import ColaConnection, Dialect, Role, answer
 from driver.errors import ConfigError
 from fakesensor.device import Device, DeviceConfig, Outgoing, Session
 from fakesensor.faults import Close, FaultPlan, FaultSpec, Send, Sleep, parse_faults
@@ -231,7 +231,9 @@ class FakeSensor:
     ``lenient``: answer each request in its own dialect. ``faults``: ``--fault`` specs (strings
     or parsed). ``frequency`` (Hz) / ``resolution`` (deg): the scan configuration at power-up.
     ``warmup`` / ``spinup`` / ``respin``: seconds from power-up to measuring, from LMCstartmeas
-    (while stopped) to measuring, and after a new frequency / resolution. ``latency``: sleep the
+    (while stopped) to measuring, and after a new frequency / resolution; by default the device
+    has been on for a while (no warm-up, no spin-up). ``first_scan_delay``: s by which the
+    stream of a new subscriber is held back (default 0: the next scan). ``latency``: sleep the
     real device's answer latencies (1.2-14 ms) before answering. ``realtime``: run the streamer
     thread under SCHED_FIFO (needs the privilege; less jitter on a busy host).
     """
@@ -248,10 +250,10 @@ class FakeSensor:
         frequency: float = 50.0,
         resolution: float = 0.5,
         seed: int = 0,
-        warmup: float = 1.0,
-        spinup: float = 0.5,
+        warmup: float = 0.0,
+        spinup: float = 0.0,
         respin: float = 2.0,
-        first_scan_delay: float = 0.078,
+        first_scan_delay: float = 0.0,
         latency: bool = False,
         realtime: bool = False,
         config: DeviceConfig | None = None,
@@ -301,8 +303,44 @@ class FakeSensor:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    @property
+    def port(self) -> int:
+        """The first port served (after :meth:`start`)."""
+        if not self.ports:
+            raise ConfigError("the fake sensor is not started")
+        return self.ports[0]
+
+    @property
+    def url(self) -> str:
+        """``tcp://host:port`` of the first port, as ``scanseg serve --sensor`` takes it."""
+        return f"tcp://{self.host}:{self.port}"
+
+    @property
+    def closed(self) -> bool:
+        return self._stop.is_set()
+
+    def reset(self) -> None:
+        """Back to a fresh start on the same ports: every client dropped, the device as new
+        (power-up configuration, nothing saved), counters and fault counts at zero."""
+        with self._accept_lock:
+            dropped = self._snapshot_clients()
+            for c in dropped:
+                c.shutdown()
+        for c in dropped:
+            c.reader.join(timeout=5.0)
+        self.faults = FaultPlan(self.faults.specs, seed=self.faults.seed)
+        with self.device.lock:
+            self.device.faults = self.faults
+            self.device.factory_reset(time.monotonic())
+        with self._lock:
+            self._counters = dict.fromkeys(ServerStats.__dataclass_fields__, 0)
+        self._started_at = time.monotonic()
+        self._wake_streamer()
+
     def start(self) -> None:
-        """Bind every port and start serving."""
+        """Bind every port and start serving (ready at once: the first scan is made and encoded
+        once before, so that first-use costs do not delay the first scan a client gets)."""
+        self._warm_up()
         for port in self._requested_ports:
             self._listeners.append(self._bind(port))
         self.ports = [s.getsockname()[1] for s in self._listeners]
@@ -347,6 +385,13 @@ class FakeSensor:
         for s in (self._wake_r, self._wake_w):
             if s is not None:
                 s.close()
+
+    def _warm_up(self) -> None:
+        with self.device.lock:
+            scan = self.device.sample_scan()
+        encoder = ColaConnection(Role.DEVICE)
+        for dialect in Dialect:
+            encoder.send(answer("sSN", "LMDscandata", scan), dialect)
 
     def _bind(self, port: int) -> socket.socket:
         s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
