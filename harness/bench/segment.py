@@ -5,8 +5,10 @@ cold start.
 the fake sensor's scene generator (every built-in scene with clutter, 2 % spurious returns, mixed
 pixels) at 271, 541 and 1081 beams; with FILE, from the capture's scans. Each scan is segmented
 once to warm up, then timed ``--repeat`` times; the median and the 99th percentile over all
-timed calls are reported. The cold start is measured once per method in a new Python process:
-``import segmenter`` plus the first scan (of the first scan set), numba's cache as it is.
+timed calls are reported, of the wall time and of the calling thread's CPU time (on a shared
+host the wall time's tail is other processes holding the CPU). The cold start is measured once
+per method in a new Python process: ``import segmenter`` plus the first scan (of the first scan
+set), numba's cache as it is.
 
 ``--paced MS`` also times each scan once with the thread asleep ``MS`` ms before every call, as
 in the daemon at 50 Hz (``--paced 20``). On some hosts (virtual machines above all) a call after
@@ -101,15 +103,19 @@ def time_scans(
     for r, a in scans:  # warm: caches, allocator, branch predictors
         seg(r, a)
     times: list[float] = []
+    cpu: list[float] = []  # the calling thread's CPU time: the call without the host's preemption
     gc_was = gc.isenabled()
     gc.disable()
     try:
         clock = time.perf_counter
+        thread_clock = time.thread_time
         for r, a in scans:
             for _ in range(repeat):
+                c0 = thread_clock()
                 t0 = clock()
                 seg(r, a)
                 times.append(clock() - t0)
+                cpu.append(thread_clock() - c0)
         paced: list[float] = []
         if paced_ms > 0:
             for r, a in scans:
@@ -127,6 +133,8 @@ def time_scans(
         "scans": len(scans),
         "ms_per_scan": round(ms, 4),
         "p99_ms": round(1000.0 * float(np.percentile(times, 99)), 4),
+        "cpu_ms": round(1000.0 * statistics.median(cpu), 4),
+        "cpu_p99_ms": round(1000.0 * float(np.percentile(cpu, 99)), 4),
         "scans_per_s": round(1000.0 / ms, 1) if ms > 0 else None,
     }
     if paced:
@@ -186,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.json:
         head = (
             f"{'method':12s} {'beams':>6s} {'scans':>6s} {'ms/scan':>9s} {'p99 ms':>9s} "
-            f"{'scans/s':>9s} {'cold s':>7s}"
+            f"{'cpu ms':>9s} {'cpu p99':>9s} {'scans/s':>9s} {'cold s':>7s}"
         )
         if args.paced:
             head += f" {'paced p50':>10s} {'paced p90':>10s}"
@@ -200,8 +208,8 @@ def run(args: argparse.Namespace) -> int:
             else:
                 line = (
                     f"{row['method']:12s} {row['beams']:6d} {row['scans']:6d} "
-                    f"{row['ms_per_scan']:9.3f} {row['p99_ms']:9.3f} {row['scans_per_s']:9.1f} "
-                    f"{row['cold_start_s']:7.2f}"
+                    f"{row['ms_per_scan']:9.3f} {row['p99_ms']:9.3f} {row['cpu_ms']:9.3f} "
+                    f"{row['cpu_p99_ms']:9.3f} {row['scans_per_s']:9.1f} {row['cold_start_s']:7.2f}"
                 )
                 if args.paced:
                     line += f" {row['paced_ms_per_scan']:10.3f} {row['paced_p90_ms']:10.3f}"

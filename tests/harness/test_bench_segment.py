@@ -18,11 +18,14 @@ def test_bench_segment_json_on_scenes(capsys) -> None:
             "scans",
             "ms_per_scan",
             "p99_ms",
+            "cpu_ms",
+            "cpu_p99_ms",
             "scans_per_s",
             "cold_start_s",
         }
         assert r["method"] == "hybrid" and r["scans"] == 2
         assert 0 < r["ms_per_scan"] <= r["p99_ms"] and r["scans_per_s"] > 0
+        assert 0 < r["cpu_ms"] <= r["cpu_p99_ms"]
         # a new process: import segmenter and the first scan (the kernel loaded from the cache)
         assert 0 < r["cold_start_s"] < 60
 
