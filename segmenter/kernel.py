@@ -64,39 +64,46 @@ N_PARAMS = P_TOL + N_TOLERANCES
 ROW_FIELDS = ("sx", "sy", "ex", "ey", "rho", "alpha", "rms", "n", "first_beam", "last_beam")
 
 
+#: The parameter-array slots that hold a :class:`~segmenter.params.Params` field as it is.
+_AS_IS: tuple[tuple[int, str], ...] = (
+    (P_RANGE_MIN, "range_min"),
+    (P_RANGE_MAX, "range_max"),
+    (P_GAP_SIGMA, "gap_sigma"),
+    (P_ISOLATED, "isolated_max"),
+    (P_TRIM, "trim_ends"),
+    (P_D_MAX, "d_max"),
+    (P_D_MAX_PER_M, "d_max_per_m"),
+    (P_EPS, "eps"),
+    (P_EPS_PER_M, "eps_per_m"),
+    (P_ROUNDS, "max_rounds"),
+    (P_CORNER_REACH, "corner_reach"),
+    (P_EXTEND, "extend"),
+    (P_MERGE_CHI2, "merge_chi2"),
+    (P_MERGE_RMS, "merge_rms"),
+    (P_MERGE_GAP, "merge_gap"),
+    (P_SIGMA_MIN, "sigma_min"),
+    (P_MIN_LENGTH, "min_length"),
+    (P_MAX_RMS, "max_rms"),
+    (P_NOISE_EPS, "noise_eps"),
+    (P_NOISE_D_MAX, "noise_d_max"),
+    (P_EXTEND_SKIP, "extend_skip"),
+    (P_CONSOLIDATE, "consolidate"),
+    (P_MIN_DENSITY, "min_density"),
+    (P_CURVE_LENGTH, "curve_max_length"),
+    (P_CURVE_T, "curve_t"),
+)
+
+
 def param_array(p: Params, n_min: int, merge_gap_beams: int, trials: int) -> np.ndarray:
     """The kernel's ``(N_PARAMS,)`` parameter array of ``p``, with the counts already scaled to
     the scan's step and the RANSAC trials per round."""
     a = np.empty(N_PARAMS)
-    a[P_RANGE_MIN] = p.range_min
-    a[P_RANGE_MAX] = p.range_max
+    for i, name in _AS_IS:
+        a[i] = getattr(p, name)
     a[P_LAM] = math.radians(p.gap_lambda_deg)
-    a[P_GAP_SIGMA] = p.gap_sigma
-    a[P_ISOLATED] = p.isolated_max
-    a[P_TRIM] = p.trim_ends
-    a[P_D_MAX] = p.d_max
-    a[P_D_MAX_PER_M] = p.d_max_per_m
-    a[P_EPS] = p.eps
-    a[P_EPS_PER_M] = p.eps_per_m
     a[P_N_MIN] = n_min
     a[P_TRIALS] = trials
-    a[P_ROUNDS] = p.max_rounds
-    a[P_CORNER_REACH] = p.corner_reach
-    a[P_EXTEND] = p.extend
-    a[P_MERGE_CHI2] = p.merge_chi2
-    a[P_MERGE_RMS] = p.merge_rms
     a[P_MERGE_GAP_BEAMS] = merge_gap_beams
-    a[P_MERGE_GAP] = p.merge_gap
-    a[P_SIGMA_MIN] = p.sigma_min
-    a[P_MIN_LENGTH] = p.min_length
-    a[P_MAX_RMS] = p.max_rms
-    a[P_NOISE_EPS] = p.noise_eps
-    a[P_NOISE_D_MAX] = p.noise_d_max
-    a[P_EXTEND_SKIP] = p.extend_skip
-    a[P_CONSOLIDATE] = p.consolidate
-    a[P_MIN_DENSITY] = p.min_density
-    a[P_CURVE_LENGTH] = p.curve_max_length
-    a[P_CURVE_T] = p.curve_t
     a[P_TOL:] = Tolerances.of(p).array()
     a.flags.writeable = False
     return a

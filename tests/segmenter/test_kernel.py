@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import numba
+import numpy as np
 
 import segmenter
 from segmenter import jit
@@ -136,3 +137,13 @@ def test_read_only_install_caches_in_the_fallback_and_any_module_change_recompil
 def test_warm_compiles_every_kernel() -> None:
     assert segmenter.warm(segmenter.METHODS) >= 0.0
     assert segmenter.kernel.hybrid_scan.signatures and segmenter.kernel.split_scan.signatures
+
+
+def test_every_parameter_slot_is_filled_once() -> None:
+    from segmenter import kernel as k
+    from segmenter.params import Params
+
+    slots = [i for i, _ in k._AS_IS] + [k.P_LAM, k.P_N_MIN, k.P_TRIALS, k.P_MERGE_GAP_BEAMS]
+    assert sorted(slots) == list(range(k.P_TOL))
+    a = k.param_array(Params(), 8, 2, 7)
+    assert a.shape == (k.N_PARAMS,) and np.all(np.isfinite(a)) and not a.flags.writeable
