@@ -147,3 +147,8 @@ def test_every_parameter_slot_is_filled_once() -> None:
     assert sorted(slots) == list(range(k.P_TOL))
     a = k.param_array(Params(), 8, 2, 7)
     assert a.shape == (k.N_PARAMS,) and np.all(np.isfinite(a)) and not a.flags.writeable
+
+
+def test_the_kernels_release_the_gil() -> None:
+    for fn in (segmenter.kernel.hybrid_scan, segmenter.kernel.split_scan):
+        assert fn.targetoptions["nogil"] is True and fn.targetoptions["cache"] is jit.CACHE
