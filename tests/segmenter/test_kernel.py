@@ -151,4 +151,5 @@ def test_every_parameter_slot_is_filled_once() -> None:
 
 def test_the_kernels_release_the_gil() -> None:
     for fn in (segmenter.kernel.hybrid_scan, segmenter.kernel.split_scan):
-        assert fn.targetoptions["nogil"] is True and fn.targetoptions["cache"] is jit.CACHE
+        assert fn.targetoptions["nogil"] is True
+        assert (type(fn._cache).__name__ == "FunctionCache") is jit.CACHE
