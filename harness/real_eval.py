@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
+
+from segmenter.evaluation import json_fields, ratio
 
 #: Pairs of scans whose median |range change| is at most this (m) count as static.
 STATIC_TOL = 0.03
@@ -37,27 +39,15 @@ class RealResult:
 
     @property
     def lines_per_scan(self) -> float:
-        return self.lines / self.scans if self.scans else math.nan
+        return ratio(self.lines, self.scans)
 
     @property
     def persistence(self) -> float:
-        return self.persisted / self.compared if self.compared else math.nan
+        return ratio(self.persisted, self.compared)
 
     def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {
-            "file": self.file,
-            "method": self.method,
-            "scans": self.scans,
-            "lines": self.lines,
-            "pairs": self.pairs,
-            "static_pairs": self.static_pairs,
-            "compared": self.compared,
-            "persisted": self.persisted,
-        }
-        for name in ("lines_per_scan", "persistence"):
-            v = float(getattr(self, name))
-            out[name] = None if math.isnan(v) else v
-        return out
+        plain = [f.name for f in fields(self)]
+        return json_fields(self, plain, ("lines_per_scan", "persistence"))
 
 
 def is_static(r0: np.ndarray, r1: np.ndarray, tol: float = STATIC_TOL) -> bool:

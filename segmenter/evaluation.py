@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 from collections.abc import Hashable, Iterable, Sequence
 from dataclasses import dataclass, fields
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -68,6 +68,21 @@ class TruthLike(Protocol):
     def end(self) -> tuple[float, float]: ...
     @property
     def n_beams(self) -> int: ...
+
+
+def ratio(num: float, den: float) -> float:
+    """``num / den``; NaN when ``den`` is 0 (nothing to divide by)."""
+    return num / den if den else math.nan
+
+
+def json_fields(obj: object, plain: Sequence[str], derived: Sequence[str]) -> dict[str, Any]:
+    """``{name: getattr(obj, name)}`` for JSON: the ``plain`` names as they are, the ``derived``
+    ones as floats with NaN as ``None`` (JSON has no NaN); in the order given."""
+    out: dict[str, Any] = {name: getattr(obj, name) for name in plain}
+    for name in derived:
+        v = float(getattr(obj, name))
+        out[name] = None if math.isnan(v) else v
+    return out
 
 
 @dataclass(frozen=True)
@@ -193,7 +208,7 @@ class Tally:
     @property
     def true_pos(self) -> float:
         """matched / expected (NaN when nothing was expected)."""
-        return self.matched / self.expected if self.expected else math.nan
+        return ratio(self.matched, self.expected)
 
     @property
     def false_pos(self) -> float:
@@ -206,44 +221,36 @@ class Tally:
     @property
     def angle_error_deg(self) -> float:
         """Mean angle error of the matches (deg)."""
-        return self.angle_error_sum / self.matched if self.matched else math.nan
+        return ratio(self.angle_error_sum, self.matched)
 
     @property
     def offset_error(self) -> float:
         """Mean offset error of the matches (m)."""
-        return self.offset_error_sum / self.matched if self.matched else math.nan
+        return ratio(self.offset_error_sum, self.matched)
 
     @property
     def paper_metric(self) -> float:
         """Mean orthogonal distance of measured points to their extracted line (m)."""
-        return self.point_distance_sum / self.points if self.points else math.nan
+        return ratio(self.point_distance_sum, self.points)
 
     @property
     def ms_per_scan(self) -> float:
-        return 1000.0 * self.seconds / self.scans if self.scans else math.nan
+        return ratio(1000.0 * self.seconds, self.scans)
 
     def to_dict(self) -> dict[str, float | int | None]:
         """JSON-ready: the counts and the derived metrics (NaN as ``None``)."""
-        out: dict[str, float | int | None] = {
-            "scans": self.scans,
-            "expected": self.expected,
-            "extracted": self.extracted,
-            "matched": self.matched,
-            "shared": self.shared,
-            "ignored": self.ignored,
-            "short": self.short,
-        }
-        for name in (
-            "true_pos",
-            "false_pos",
-            "angle_error_deg",
-            "offset_error",
-            "paper_metric",
-            "ms_per_scan",
-        ):
-            v = float(getattr(self, name))
-            out[name] = None if math.isnan(v) else v
-        return out
+        return json_fields(
+            self,
+            ("scans", "expected", "extracted", "matched", "shared", "ignored", "short"),
+            (
+                "true_pos",
+                "false_pos",
+                "angle_error_deg",
+                "offset_error",
+                "paper_metric",
+                "ms_per_scan",
+            ),
+        )
 
 
 def aggregate(items: Iterable[tuple[Hashable, Tally]]) -> dict[Hashable, Tally]:
