@@ -42,13 +42,18 @@ import numpy as np
 from .errors import SegmenterError
 
 
-class LineLike(Protocol):
-    """What evaluation reads of an extracted line (:class:`segmenter.Line` has it all)."""
+class SegmentLike(Protocol):
+    """What extracted and true segments both have: their end points (m, sensor frame)."""
 
     @property
     def start(self) -> tuple[float, float]: ...
     @property
     def end(self) -> tuple[float, float]: ...
+
+
+class LineLike(SegmentLike, Protocol):
+    """What evaluation reads of an extracted line (:class:`segmenter.Line` has it all)."""
+
     @property
     def rho(self) -> float: ...
     @property
@@ -59,13 +64,9 @@ class LineLike(Protocol):
     def last_beam(self) -> int: ...
 
 
-class TruthLike(Protocol):
+class TruthLike(SegmentLike, Protocol):
     """What evaluation reads of a true segment (:class:`fakesensor.scene.TrueSegment`)."""
 
-    @property
-    def start(self) -> tuple[float, float]: ...
-    @property
-    def end(self) -> tuple[float, float]: ...
     @property
     def n_beams(self) -> int: ...
 
@@ -344,7 +345,7 @@ class _Pairs:
     line_hi: np.ndarray
 
 
-def _endpoints(items: Sequence[LineLike] | Sequence[TruthLike]) -> np.ndarray:
+def _endpoints(items: Sequence[SegmentLike]) -> np.ndarray:
     """``(K, 2, 2)`` float64 start/end points."""
     if not items:
         return np.zeros((0, 2, 2))
