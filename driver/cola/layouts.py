@@ -344,26 +344,23 @@ class Repeat(Field):
             for f in self.items:
                 f.dec_a(cur, out)
 
-    def _count(self, it: Iterator[Any]) -> tuple[int, Iterator[Any]]:
+    def _encode(self, it: Iterator[Any], out: list[Any], method: str) -> None:
+        """The count, then ``n`` x the items, each written by its ``method`` (enc_a or enc_b)."""
         v = _next(it, self.name)
         n = self.count.count_of(v)
         if self.max_count is not None and n > self.max_count:
             raise LocalProtocolError(f"{self.name}: count {n} above {self.max_count}")
-        return n, it
+        getattr(self.count, method)(iter((n,)), out)
+        encoders = [getattr(f, method) for f in self.items]
+        for _ in range(n):
+            for enc in encoders:
+                enc(it, out)
 
     def enc_b(self, it: Iterator[Any], out: list[bytes]) -> None:
-        n, _ = self._count(it)
-        self.count.enc_b(iter((n,)), out)
-        for _ in range(n):
-            for f in self.items:
-                f.enc_b(it, out)
+        self._encode(it, out, "enc_b")
 
     def enc_a(self, it: Iterator[Any], out: list[str]) -> None:
-        n, _ = self._count(it)
-        self.count.enc_a(iter((n,)), out)
-        for _ in range(n):
-            for f in self.items:
-                f.enc_a(it, out)
+        self._encode(it, out, "enc_a")
 
     def describe(self, it: Iterator[Any], out: dict[str, Any]) -> None:
         n = _next(it, self.name)
