@@ -23,7 +23,7 @@ from __future__ import annotations
 import re
 import struct
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import Any, TypeVar
 
 from driver.cola.telegram import (
     ALL_KINDS,
@@ -578,6 +578,10 @@ class OutputStates(Field):
 # --- layouts ----------------------------------------------------------------------------------
 
 
+#: what :meth:`Layout._write` fills: the parts of an encoding, or the values by field name
+_Out = TypeVar("_Out", list[Any], dict[str, Any])
+
+
 class Layout:
     """A sequence of fields, decoded from and encoded to either dialect."""
 
@@ -607,30 +611,23 @@ class Layout:
             raise DecodeError(f"{cur.tokens_left()} CoLa-A argument tokens left over")
         return tuple(out)
 
-    def encode_b(self, args: tuple[Any, ...]) -> bytes:
+    def _write(self, args: tuple[Any, ...], method: str, out: _Out) -> _Out:
+        """Every field's ``method`` (enc_a, enc_b or describe) over ``args`` into ``out``."""
         it = iter(args)
-        out: list[bytes] = []
         for f in self.fields:
-            f.enc_b(it, out)
+            getattr(f, method)(it, out)
         _check_done(it, "arguments")
-        return b"".join(out)
+        return out
+
+    def encode_b(self, args: tuple[Any, ...]) -> bytes:
+        return b"".join(self._write(args, "enc_b", []))
 
     def encode_a(self, args: tuple[Any, ...]) -> bytes:
-        it = iter(args)
-        out: list[str] = []
-        for f in self.fields:
-            f.enc_a(it, out)
-        _check_done(it, "arguments")
-        return " ".join(out).encode("latin-1")
+        return " ".join(self._write(args, "enc_a", [])).encode("latin-1")
 
     def describe(self, args: tuple[Any, ...]) -> dict[str, Any]:
         """The values by field name (for ``scanseg decode``)."""
-        out: dict[str, Any] = {}
-        it = iter(args)
-        for f in self.fields:
-            f.describe(it, out)
-        _check_done(it, "arguments")
-        return out
+        return self._write(args, "describe", {})
 
 
 class Choice(Layout):
