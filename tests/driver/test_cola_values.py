@@ -6,15 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from driver.cola import SOPAS_ERRORS, sopas_error, sopas_error_name
-from driver.cola.values import (
-    format_a_float,
-    format_a_int,
-    format_a_uint,
-    parse_a_float,
-    parse_a_int,
-    parse_a_uint,
-)
+from driver.cola import SOPAS_ERRORS, sopas_error, sopas_error_name, values
 from driver.errors import DecodeError, LocalProtocolError
 
 
@@ -33,7 +25,7 @@ from driver.errors import DecodeError, LocalProtocolError
     ],
 )
 def test_parse_uint(token, bits, value):
-    assert parse_a_uint(token, bits) == value
+    assert values.parse_a_uint(token, bits) == value
 
 
 @pytest.mark.parametrize(
@@ -48,56 +40,56 @@ def test_parse_uint(token, bits, value):
     ],
 )
 def test_parse_int(token, bits, value):
-    assert parse_a_int(token, bits) == value
+    assert values.parse_a_int(token, bits) == value
 
 
 @pytest.mark.parametrize("token", [b"", b"+", b"-1x", b"G1", b"1 2", b"+-1"])
 def test_parse_bad_tokens(token):
     with pytest.raises(DecodeError):
-        parse_a_uint(token, 32)
+        values.parse_a_uint(token, 32)
 
 
 def test_parse_out_of_range():
     with pytest.raises(DecodeError):
-        parse_a_uint(b"100", 8)
+        values.parse_a_uint(b"100", 8)
     with pytest.raises(DecodeError):
-        parse_a_uint(b"-1", 8)
+        values.parse_a_uint(b"-1", 8)
     with pytest.raises(DecodeError):
-        parse_a_int(b"+128", 8)
+        values.parse_a_int(b"+128", 8)
     with pytest.raises(DecodeError):
-        parse_a_int(b"1FFFFFFFF", 32)
+        values.parse_a_int(b"1FFFFFFFF", 32)
 
 
 def test_format_device_rules():
-    assert format_a_uint(5000, 32) == "1388"
-    assert format_a_uint(0, 16) == "0"
-    assert format_a_uint(541, 16) == "21D"
-    assert format_a_int(-450000, 32) == "FFF92230"
-    assert format_a_int(2250000, 32) == "225510"
-    assert format_a_int(-500, 16) == "FE0C"
-    assert format_a_float(1.0) == "3F800000"
-    assert format_a_float(0.0) == "00000000"
-    assert format_a_float(2.0) == "40000000"
-    assert parse_a_float(b"3F800000") == 1.0
+    assert values.format_a_uint(5000, 32) == "1388"
+    assert values.format_a_uint(0, 16) == "0"
+    assert values.format_a_uint(541, 16) == "21D"
+    assert values.format_a_int(-450000, 32) == "FFF92230"
+    assert values.format_a_int(2250000, 32) == "225510"
+    assert values.format_a_int(-500, 16) == "FE0C"
+    assert values.format_a_float(1.0) == "3F800000"
+    assert values.format_a_float(0.0) == "00000000"
+    assert values.format_a_float(2.0) == "40000000"
+    assert values.parse_a_float(b"3F800000") == 1.0
     with pytest.raises(DecodeError):
-        parse_a_float(b"3F8")
+        values.parse_a_float(b"3F8")
     with pytest.raises(LocalProtocolError):
-        format_a_uint(-1, 8)
+        values.format_a_uint(-1, 8)
     with pytest.raises(LocalProtocolError):
-        format_a_int(1 << 31, 32)
+        values.format_a_int(1 << 31, 32)
 
 
 @given(st.integers(-(1 << 31), (1 << 31) - 1))
 def test_int32_roundtrip(v):
-    tok = format_a_int(v, 32)
+    tok = values.format_a_int(v, 32)
     assert tok == tok.upper() and (tok == "0" or not tok.startswith("0"))
-    assert parse_a_int(tok.encode(), 32) == v
-    assert parse_a_int(f"{v:+d}".encode(), 32) == v
+    assert values.parse_a_int(tok.encode(), 32) == v
+    assert values.parse_a_int(f"{v:+d}".encode(), 32) == v
 
 
 @given(st.integers(0, (1 << 32) - 1))
 def test_uint32_roundtrip(v):
-    assert parse_a_uint(format_a_uint(v, 32).encode(), 32) == v
+    assert values.parse_a_uint(values.format_a_uint(v, 32).encode(), 32) == v
 
 
 def test_sopas_names():
