@@ -9,38 +9,32 @@ from hypothesis import strategies as st
 from driver.cola import SOPAS_ERRORS, sopas_error, sopas_error_name, values
 from driver.errors import DecodeError, LocalProtocolError
 
-
-@pytest.mark.parametrize(
-    ("token", "bits", "value"),
-    [
-        (b"3", 8, 3),
-        (b"03", 8, 3),
-        (b"1388", 32, 5000),
-        (b"+5000", 32, 5000),
-        (b"+1", 16, 1),
-        (b"0", 32, 0),
-        (b"21D", 16, 541),
-        (b"5000", 32, 0x5000),  # the pitfall: unsigned decimal without sign is hex
-        (b"ff", 8, 255),  # lower-case accepted on input
-    ],
-)
-def test_parse_uint(token, bits, value):
-    assert values.parse_a_uint(token, bits) == value
+#: the integer parsers by signedness
+PARSE = {"uint": values.parse_a_uint, "int": values.parse_a_int}
 
 
 @pytest.mark.parametrize(
-    ("token", "bits", "value"),
+    ("kind", "token", "bits", "value"),
     [
-        (b"FFF92230", 32, -450000),
-        (b"-450000", 32, -450000),
-        (b"+2250000", 32, 2250000),
-        (b"225510", 32, 2250000),
-        (b"FE0C", 16, -500),
-        (b"FA", 16, 250),
+        ("uint", b"3", 8, 3),
+        ("uint", b"03", 8, 3),
+        ("uint", b"1388", 32, 5000),
+        ("uint", b"+5000", 32, 5000),
+        ("uint", b"+1", 16, 1),
+        ("uint", b"0", 32, 0),
+        ("uint", b"21D", 16, 541),
+        ("uint", b"5000", 32, 0x5000),  # the pitfall: unsigned decimal without sign is hex
+        ("uint", b"ff", 8, 255),  # lower-case accepted on input
+        ("int", b"FFF92230", 32, -450000),
+        ("int", b"-450000", 32, -450000),
+        ("int", b"+2250000", 32, 2250000),
+        ("int", b"225510", 32, 2250000),
+        ("int", b"FE0C", 16, -500),
+        ("int", b"FA", 16, 250),
     ],
 )
-def test_parse_int(token, bits, value):
-    assert values.parse_a_int(token, bits) == value
+def test_parse(kind, token, bits, value):
+    assert PARSE[kind](token, bits) == value
 
 
 @pytest.mark.parametrize("token", [b"", b"+", b"-1x", b"G1", b"1 2", b"+-1"])
@@ -49,15 +43,13 @@ def test_parse_bad_tokens(token):
         values.parse_a_uint(token, 32)
 
 
-def test_parse_out_of_range():
+@pytest.mark.parametrize(
+    ("kind", "token", "bits"),
+    [("uint", b"100", 8), ("uint", b"-1", 8), ("int", b"+128", 8), ("int", b"1FFFFFFFF", 32)],
+)
+def test_parse_out_of_range(kind, token, bits):
     with pytest.raises(DecodeError):
-        values.parse_a_uint(b"100", 8)
-    with pytest.raises(DecodeError):
-        values.parse_a_uint(b"-1", 8)
-    with pytest.raises(DecodeError):
-        values.parse_a_int(b"+128", 8)
-    with pytest.raises(DecodeError):
-        values.parse_a_int(b"1FFFFFFFF", 32)
+        PARSE[kind](token, bits)
 
 
 def test_format_device_rules():
