@@ -20,7 +20,10 @@ import statistics
 import sys
 import time
 from contextlib import ExitStack
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from driver.lms100 import DriverConfig
 
 NAME = "driver"
 
@@ -41,29 +44,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
 
 
-def measure(
-    url: str,
-    *,
-    duration: float,
-    dialect: str,
-    frequency: float,
-    resolution: float,
-    step: float,
-    rssi: bool,
-) -> dict[str, Any]:
-    """Stream for ``duration`` s and return the numbers (see the module docstring)."""
-    from driver.lms100 import DriverConfig, Lms100
+def measure(cfg: DriverConfig, duration: float) -> dict[str, Any]:
+    """Stream with ``cfg`` for ``duration`` s and return the numbers (see the module docstring)."""
+    from driver.lms100 import Lms100
 
-    cfg = DriverConfig(
-        url=url,
-        dialect=dialect,
-        frequency_hz=frequency,
-        resolution_deg=resolution,
-        step_deg=step,
-        rssi=rssi,
-        reconnect=False,
-        ready_poll_s=0.05,
-    )
     per_scan: list[float] = []
     beams = 0
     with Lms100.open(cfg) as sensor:
@@ -90,10 +74,10 @@ def measure(
         identity = sensor.identity
     return {
         "kind": "driver",
-        "sensor": url,
-        "dialect": identity.dialect if identity else dialect.upper(),
-        "frequency_hz": identity.scan_frequency_hz if identity else frequency,
-        "resolution_deg": identity.resolution_deg if identity else resolution,
+        "sensor": cfg.url,
+        "dialect": identity.dialect if identity else cfg.dialect.upper(),
+        "frequency_hz": identity.scan_frequency_hz if identity else cfg.frequency_hz,
+        "resolution_deg": identity.resolution_deg if identity else cfg.resolution_deg,
         "beams": beams,
         "scans": scans,
         "seconds": round(wall, 3),
@@ -148,7 +132,8 @@ def _fakesensor_process(args: argparse.Namespace, stack: ExitStack) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    step = args.step if args.step is not None else args.resolution
+    from driver.lms100 import DriverConfig
+
     with ExitStack() as stack:
         url = args.sensor
         if url is None and not args.in_process:
@@ -168,15 +153,17 @@ def run(args: argparse.Namespace) -> int:
                 )
             )
             url = f"tcp://{fs.host}:{fs.ports[0]}"
-        result = measure(
-            url,
-            duration=args.duration,
+        cfg = DriverConfig(
+            url=url,
             dialect=args.dialect,
-            frequency=args.frequency,
-            resolution=args.resolution,
-            step=step,
+            frequency_hz=args.frequency,
+            resolution_deg=args.resolution,
+            step_deg=args.step if args.step is not None else args.resolution,
             rssi=args.rssi,
+            reconnect=False,
+            ready_poll_s=0.05,
         )
+        result = measure(cfg, args.duration)
     if args.json:
         print(json.dumps(result))
         return 0
