@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import logging
 import math
 import os
@@ -159,25 +160,17 @@ def quiet_logs(level: int, tap: LogTap | None) -> Iterator[None]:
 class Demo:
     """The fake sensor, the service pipeline and the view; :meth:`close` ends all of them."""
 
-    def __init__(
-        self,
-        *,
-        scene: str,
-        frequency_hz: float,
-        resolution_deg: float,
-        step_deg: float,
-        method: str,
-        seed: int = 0,
-        name: str = "lms100",
-    ) -> None:
+    def __init__(self, settings: config_mod.SensorSettings, *, scene: str, seed: int = 0) -> None:
+        """``settings``: the pipeline's (its ``url`` is filled in with the fake sensor's, which
+        scans at its ``frequency_hz`` and ``resolution_deg``)."""
         from fakesensor.server import FakeSensor
         from fakesensor.sources import SceneSource
         from service.cli.serve import build_pipeline, make_segment
         from service.view import LiveView
 
-        make_segment(method)  # an unknown method is a usage error before anything starts
-        self.scene, self.frequency_hz, self.step_deg = scene, frequency_hz, step_deg
-        self.method = method
+        make_segment(settings.method)  # an unknown method is a usage error before anything starts
+        self.scene = scene
+        self.settings = settings
         self.sensor: Any = None
         self.daemon: Any = None
         self.viewer: Any = None
@@ -188,22 +181,15 @@ class Demo:
             self.sensor = FakeSensor(
                 ports=(0,),
                 source=source,
-                frequency=frequency_hz,
-                resolution=resolution_deg,
+                frequency=settings.frequency_hz,
+                resolution=settings.resolution_deg,
                 seed=seed,
                 warmup=0.2,
                 spinup=0.2,
             )
             self.sensor.start()
             self.sensor_url = f"tcp://127.0.0.1:{self.sensor.ports[0]}"
-            settings = config_mod.SensorSettings(
-                name=name,
-                url=self.sensor_url,
-                frequency_hz=frequency_hz,
-                resolution_deg=resolution_deg,
-                step_deg=step_deg,
-                method=method,
-            )
+            self.settings = settings = dataclasses.replace(settings, url=self.sensor_url)
             self.daemon, self.endpoint = open_listening_session()
             self.pipeline = build_pipeline(self.daemon, settings, allow_config_writes=False)
             self.viewer = open_session(ZenohSettings(connect=(self.endpoint,)), "echo")
@@ -215,14 +201,15 @@ class Demo:
 
     @property
     def beams(self) -> int:
-        return round(270.0 / self.step_deg) + 1
+        return round(270.0 / self.settings.step_deg) + 1
 
     def title(self, width: int = 1000) -> str:
         """The title row; parts are left out, least important first, to fit ``width``."""
         parts = [
             "scanseg demo",
-            f"fake LMS100, scene {self.scene}, {self.frequency_hz:g} Hz, {self.beams} beams",
-            self.method,
+            f"fake LMS100, scene {self.scene}, {self.settings.frequency_hz:g} Hz, "
+            f"{self.beams} beams",
+            self.settings.method,
             f"zenoh {self.endpoint}",
             "Ctrl-C or q quits",
         ]
@@ -338,14 +325,14 @@ def run(args: argparse.Namespace) -> int:
     sys.setswitchinterval(0.001)  # sensor, daemon and view share one interpreter: hand over often
     try:
         with quiet_logs(logging.DEBUG if debug else logging.WARNING, tap):
-            demo = Demo(
-                scene=args.scene,
+            settings = config_mod.SensorSettings(
+                name="lms100",
                 frequency_hz=frequency,
                 resolution_deg=resolution,
                 step_deg=args.step,
                 method=args.method,
-                seed=args.seed,
             )
+            demo = Demo(settings, scene=args.scene, seed=args.seed)
             try:
                 t0 = time.monotonic()
                 deadline = None if args.duration is None else t0 + args.duration
