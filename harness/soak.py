@@ -43,12 +43,13 @@ from harness.procs import fakesensor_port, spawn_scanseg, stop_process
 from scanseg.errors import ConfigError, ScansegError
 from service import schema
 from service.cli.demo import free_port
+from service.config import add_duration_argument
 
 NAME = "soak"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--duration", type=float, default=600.0, metavar="S", help="default 600")
+    add_duration_argument(parser, default=600.0, help="default 600")
     parser.add_argument("--interval", type=float, default=10.0, metavar="S", help="progress")
     parser.add_argument("--frequency", type=float, choices=(25.0, 50.0), default=50.0)
     parser.add_argument("--resolution", type=float, choices=(0.25, 0.5), default=0.5)

@@ -211,6 +211,11 @@ def add_resolution_argument(parser: Any, *, default: float | None, help: str) ->
     _add_choice_argument(parser, "--resolution", RESOLUTIONS_DEG, default, help)
 
 
+def add_duration_argument(parser: Any, *, default: float | None, help: str) -> None:
+    """``--duration S``: how long a command runs (s)."""
+    parser.add_argument("--duration", type=float, default=default, metavar="S", help=help)
+
+
 def _add_choice_argument(
     parser: Any, flag: str, choices: tuple[float, ...], default: float | None, help: str
 ) -> None:

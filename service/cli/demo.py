@@ -46,12 +46,8 @@ PLAIN_PERIOD_S = 1.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--duration",
-        type=float,
-        default=None,
-        metavar="S",
-        help="stop after S seconds (default: run until Ctrl-C)",
+    config_mod.add_duration_argument(
+        parser, default=None, help="stop after S seconds (default: run until Ctrl-C)"
     )
     parser.add_argument(
         "--scene",

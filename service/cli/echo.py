@@ -33,6 +33,7 @@ import zenoh
 
 from scanseg.errors import ConfigError
 from service import schema
+from service.config import add_duration_argument
 from service.pipeline import percentiles_ms
 from service.zenoh_config import add_zenoh_arguments, open_session, settings_from_args
 
@@ -46,9 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--count", type=int, default=None, metavar="N", help="exit after N messages"
     )
-    parser.add_argument(
-        "--duration", type=float, default=None, metavar="S", help="exit after S seconds"
-    )
+    add_duration_argument(parser, default=None, help="exit after S seconds")
     parser.add_argument(
         "--interval", type=float, default=1.0, metavar="S", help="rates every S s (0: never)"
     )
