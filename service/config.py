@@ -216,6 +216,11 @@ def add_duration_argument(parser: Any, *, default: float | None, help: str) -> N
     parser.add_argument("--duration", type=float, default=default, metavar="S", help=help)
 
 
+def add_format_argument(parser: Any, *, help: str | None = None) -> None:
+    """``--format {text,jsonl}``: lines for people (the default) or one JSON object a line."""
+    parser.add_argument("--format", choices=("text", "jsonl"), default="text", help=help)
+
+
 def _add_choice_argument(
     parser: Any, flag: str, choices: tuple[float, ...], default: float | None, help: str
 ) -> None:

@@ -21,17 +21,16 @@ import math
 import sys
 from typing import IO, Any
 
+from service.config import add_format_argument
+
 NAME = "decode"
 HELP = "decode a capture (raw CoLa stream, pcap/pcapng, sick_scan_xd pcapng.json, recording)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", help="capture file (raw CoLa, pcap/pcapng, pcapng.json, recording)")
-    parser.add_argument(
-        "--format",
-        choices=("text", "jsonl"),
-        default="text",
-        help="text (one line per telegram, default) or jsonl (one JSON object per telegram)",
+    add_format_argument(
+        parser, help="text (one line per telegram, default) or jsonl (one JSON object per telegram)"
     )
     parser.add_argument(
         "--port",

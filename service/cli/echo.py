@@ -33,7 +33,7 @@ import zenoh
 
 from scanseg.errors import ConfigError
 from service import schema
-from service.config import add_duration_argument
+from service.config import add_duration_argument, add_format_argument
 from service.pipeline import percentiles_ms
 from service.zenoh_config import add_zenoh_arguments, open_session, settings_from_args
 
@@ -51,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--interval", type=float, default=1.0, metavar="S", help="rates every S s (0: never)"
     )
-    parser.add_argument("--format", choices=("text", "jsonl"), default="text")
+    add_format_argument(parser)
     parser.add_argument("--quiet", action="store_true", help="print only the rates")
 
 
