@@ -133,19 +133,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(default: the tuning table, then the validation table), none (only --real)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument(
-        "--method",
-        action="append",
-        default=None,
-        metavar="NAME",
-        help="evaluate only this method (repeatable; default: every method)",
+    repeatable = _repeatable_adder(parser)
+    repeatable(
+        "--method", "NAME", str, "evaluate only this method (repeatable; default: every method)"
     )
-    parser.add_argument(
+    repeatable(
         "--param",
-        action="append",
-        default=None,
-        metavar="NAME=VALUE",
-        help="a segmenter parameter for every method (repeatable; see segmenter.params.Params)",
+        "NAME=VALUE",
+        str,
+        "a segmenter parameter for every method (repeatable; see segmenter.params.Params)",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of scenes, noise and RANSAC")
     parser.add_argument(
@@ -154,28 +150,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--per-kind", type=int, default=None, help="scenes per kind (default: the suite's)"
     )
-    parser.add_argument(
-        "--scene",
-        action="append",
-        default=None,
-        metavar="KIND",
-        help=f"only this scene kind (repeatable: {', '.join(KINDS)})",
-    )
-    parser.add_argument(
+    repeatable("--scene", "KIND", str, f"only this scene kind (repeatable: {', '.join(KINDS)})")
+    repeatable(
         "--step",
-        action="append",
-        type=float,
-        default=None,
-        metavar="DEG",
-        help="only scans at this angular step (repeatable: 1 = 271, 0.5 = 541, 0.25 = 1081 beams)",
+        "DEG",
+        float,
+        "only scans at this angular step (repeatable: 1 = 271, 0.5 = 541, 0.25 = 1081 beams)",
     )
-    parser.add_argument(
+    repeatable(
         "--spurious",
-        action="append",
-        type=float,
-        default=None,
-        metavar="RATIO",
-        help="spurious-return ratios to use instead of the suite's (repeatable, 0..1)",
+        "RATIO",
+        float,
+        "spurious-return ratios to use instead of the suite's (repeatable, 0..1)",
     )
     parser.add_argument(
         "--worst",
@@ -184,14 +170,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="also list the N scans per method and set with the most misses + false positives",
     )
-    parser.add_argument(
+    repeatable(
         "--real",
-        action="append",
-        default=None,
-        metavar="FILE",
-        help="also measure lines per scan and scan-to-scan persistence on this capture "
+        "FILE",
+        str,
+        "also measure lines per scan and scan-to-scan persistence on this capture "
         "(repeatable; e.g. tests/data/sick_scan_xd__20210302_lms511.pcapng.json)",
     )
+
+
+def _repeatable_adder(
+    parser: argparse.ArgumentParser,
+) -> Callable[[str, str, Callable[[str], Any], str], None]:
+    """``add(flag, metavar, type, help)``: an option that may be given several times; its
+    values in a list (``None`` when never given)."""
+
+    def add(flag: str, metavar: str, kind: Callable[[str], Any], help: str) -> None:
+        parser.add_argument(
+            flag, action="append", type=kind, default=None, metavar=metavar, help=help
+        )
+
+    return add
 
 
 def parse_params(items: Sequence[str] | None) -> dict[str, float | int]:
