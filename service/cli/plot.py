@@ -103,6 +103,14 @@ def _matplotlib() -> tuple[Any, Any]:
     return Figure, FigureCanvasAgg
 
 
+def _figure(width_in: float, height_in: float, dpi: int) -> Any:
+    """A matplotlib Figure of that size (inches) on an Agg canvas (PNG, no display needed)."""
+    Figure, FigureCanvasAgg = _matplotlib()
+    fig = Figure(figsize=(width_in, height_in), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
 def parse_slice(text: str) -> slice:
     """``"A:B[:S]"`` (each part optional, ints) -> a slice; a ConfigError otherwise."""
     parts = text.split(":")
@@ -247,10 +255,8 @@ def draw(
 ) -> None:
     """Write the PNG: ``ranges`` ``(N,)`` m (NaN = no echo), ``angles`` ``(N,)`` rad (sensor
     frame), ``lines`` with ``start`` / ``end`` ``(x, y)`` m."""
-    Figure, FigureCanvasAgg = _matplotlib()
     x, y = _xy(ranges, angles)
-    fig = Figure(figsize=(8, 8), dpi=dpi, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = _figure(8, 8, dpi)
     _panel(fig.add_subplot(), x, y, lines, title, _limits(x, y, range_m))
     _save(fig, out)
 
@@ -275,11 +281,9 @@ def draw_strip(
     dpi: int = 150,
 ) -> None:
     """Write a PNG of several scans side by side (up to 4 per row), all at the same scale."""
-    Figure, FigureCanvasAgg = _matplotlib()
     cols = min(4, len(panels))
     rows = math.ceil(len(panels) / cols)
-    fig = Figure(figsize=(3.2 * cols, 3.2 * rows + 0.4), dpi=dpi, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = _figure(3.2 * cols, 3.2 * rows + 0.4, dpi)
     limits = _shared_limits(panels, range_m)
     for k, (name, r, a, lines) in enumerate(panels):
         x, y = _xy(r, a)
@@ -298,7 +302,7 @@ def write_video(
 ) -> None:
     """Write an animation, one frame per panel, same scale throughout: ``.gif`` (Pillow, which
     matplotlib brings) or ``.mp4`` (needs ffmpeg on PATH)."""
-    Figure, FigureCanvasAgg = _matplotlib()
+    _matplotlib()  # the extra's error before matplotlib.animation's
     from matplotlib import animation
 
     ext = os.path.splitext(out)[1].lower()
@@ -310,8 +314,7 @@ def write_video(
         writer = animation.FFMpegWriter(fps=fps)
     else:
         raise ConfigError(f"--video {out}: write a .gif (or an .mp4 with ffmpeg installed)")
-    fig = Figure(figsize=(6, 6), dpi=dpi, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = _figure(6, 6, dpi)
     ax = fig.add_subplot()
     limits = _shared_limits(panels, range_m)
     try:
