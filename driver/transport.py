@@ -209,6 +209,14 @@ class Transport(abc.ABC):
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def _error(self, what: str) -> TransportError:
+        """A :class:`TransportError` naming this sensor: ``"URL: what"``."""
+        return TransportError(f"{self.url.describe()}: {what}")
+
+    def _closed(self, what: str) -> TransportClosedError:
+        """A :class:`TransportClosedError` (the stream is gone) naming this sensor."""
+        return TransportClosedError(f"{self.url.describe()}: {what}")
+
     def __repr__(self) -> str:
         state = "open" if self.is_open else "closed"
         return f"<{type(self).__name__} {self.url.describe()} {state}>"
@@ -240,11 +248,9 @@ class TcpTransport(Transport):
                 (self.url.host, self.url.port), timeout=self.connect_timeout
             )
         except TimeoutError as exc:
-            raise TransportError(
-                f"{self.url.describe()}: connect timed out after {self.connect_timeout:g} s"
-            ) from exc
+            raise self._error(f"connect timed out after {self.connect_timeout:g} s") from exc
         except OSError as exc:
-            raise TransportError(f"{self.url.describe()}: connect failed: {exc}") from exc
+            raise self._error(f"connect failed: {exc}") from exc
         with contextlib.suppress(OSError):
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._sock = sock
@@ -260,7 +266,7 @@ class TcpTransport(Transport):
     def read(self, max_bytes: int = 65536, timeout: float | None = None) -> bytes:
         sock = self._sock
         if sock is None:
-            raise TransportClosedError(f"{self.url.describe()}: transport is not open")
+            raise self._closed("transport is not open")
         self._settimeout(sock, timeout)
         try:
             data = sock.recv(max_bytes)
@@ -269,28 +275,26 @@ class TcpTransport(Transport):
         except BlockingIOError:
             return b""
         except (ConnectionResetError, ConnectionAbortedError, BrokenPipeError) as exc:
-            raise TransportClosedError(f"{self.url.describe()}: connection lost: {exc}") from exc
+            raise self._closed(f"connection lost: {exc}") from exc
         except OSError as exc:
-            raise TransportError(f"{self.url.describe()}: read failed: {exc}") from exc
+            raise self._error(f"read failed: {exc}") from exc
         if not data:
-            raise TransportClosedError(f"{self.url.describe()}: the sensor closed the connection")
+            raise self._closed("the sensor closed the connection")
         return data
 
     def write(self, data: bytes) -> None:
         sock = self._sock
         if sock is None:
-            raise TransportClosedError(f"{self.url.describe()}: transport is not open")
+            raise self._closed("transport is not open")
         self._settimeout(sock, self.write_timeout)
         try:
             sock.sendall(data)
         except TimeoutError as exc:
-            raise TransportError(
-                f"{self.url.describe()}: write timed out after {self.write_timeout:g} s"
-            ) from exc
+            raise self._error(f"write timed out after {self.write_timeout:g} s") from exc
         except (ConnectionResetError, ConnectionAbortedError, BrokenPipeError) as exc:
-            raise TransportClosedError(f"{self.url.describe()}: connection lost: {exc}") from exc
+            raise self._closed(f"connection lost: {exc}") from exc
         except OSError as exc:
-            raise TransportError(f"{self.url.describe()}: write failed: {exc}") from exc
+            raise self._error(f"write failed: {exc}") from exc
 
     def close(self) -> None:
         sock, self._sock = self._sock, None
@@ -350,7 +354,7 @@ class SerialTransport(Transport):
                     self.url.device, timeout=0, write_timeout=self.write_timeout
                 )
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise TransportError(f"{self.url.describe()}: open failed: {exc}") from exc
+            raise self._error(f"open failed: {exc}") from exc
         self._port = port
         self._timeout = 0
         self._pending_error = None
@@ -358,13 +362,13 @@ class SerialTransport(Transport):
     def _closed_or_failed(self, exc: BaseException, what: str) -> TransportError:
         text = str(exc)
         if "disconnected" in text or "returned no data" in text or "closed" in text:
-            return TransportClosedError(f"{self.url.describe()}: {what}: {text}")
-        return TransportError(f"{self.url.describe()}: {what}: {text}")
+            return self._closed(f"{what}: {text}")
+        return self._error(f"{what}: {text}")
 
     def read(self, max_bytes: int = 65536, timeout: float | None = None) -> bytes:
         port = self._port
         if port is None:
-            raise TransportClosedError(f"{self.url.describe()}: transport is not open")
+            raise self._closed("transport is not open")
         import serial
 
         if self._pending_error is not None:
@@ -380,7 +384,7 @@ class SerialTransport(Transport):
         except serial.SerialException as exc:
             raise self._closed_or_failed(exc, "read failed") from exc
         except OSError as exc:
-            raise TransportError(f"{self.url.describe()}: read failed: {exc}") from exc
+            raise self._error(f"read failed: {exc}") from exc
         if data and len(data) < max_bytes:
             try:  # whatever came in meanwhile, without waiting again
                 more = port.in_waiting
@@ -394,23 +398,19 @@ class SerialTransport(Transport):
     def write(self, data: bytes) -> None:
         port = self._port
         if port is None:
-            raise TransportClosedError(f"{self.url.describe()}: transport is not open")
+            raise self._closed("transport is not open")
         import serial
 
         try:
             written = port.write(data)
             if written is not None and written != len(data):
-                raise TransportError(
-                    f"{self.url.describe()}: short write ({written} of {len(data)} bytes)"
-                )
+                raise self._error(f"short write ({written} of {len(data)} bytes)")
         except serial.SerialTimeoutException as exc:
-            raise TransportError(
-                f"{self.url.describe()}: write timed out after {self.write_timeout:g} s"
-            ) from exc
+            raise self._error(f"write timed out after {self.write_timeout:g} s") from exc
         except serial.SerialException as exc:
             raise self._closed_or_failed(exc, "write failed") from exc
         except OSError as exc:
-            raise TransportError(f"{self.url.describe()}: write failed: {exc}") from exc
+            raise self._error(f"write failed: {exc}") from exc
 
     def close(self) -> None:
         port, self._port = self._port, None
