@@ -26,6 +26,7 @@ outage cost.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -34,6 +35,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from typing import IO, Any
 
 import numpy as np
@@ -79,15 +81,10 @@ def _tail(f: IO[bytes]) -> str:
     return " | ".join(f.read().decode(errors="replace").strip().splitlines()[-4:])
 
 
-def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
-    import zenoh
-
-    from service.zenoh_config import ZenohSettings, open_session
-
-    if not sys.platform.startswith("linux"):
-        raise ConfigError("bench soak reads /proc/<pid>: it runs on Linux only")
-    sys.setswitchinterval(0.0005)
-    col = bench.Collector()
+@contextlib.contextmanager
+def _draining(col: bench.Collector) -> Iterator[None]:
+    """While the block runs, a thread decodes what ``col`` received (every 20 ms); at its end,
+    the rest (the thread is joined, 10 s at the most)."""
     done = threading.Event()
 
     def consume() -> None:
@@ -97,6 +94,24 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
         while col.drain():
             pass
 
+    consumer = threading.Thread(target=consume, name="soak decode", daemon=True)
+    consumer.start()
+    try:
+        yield
+    finally:
+        done.set()
+        consumer.join(10.0)
+
+
+def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
+    import zenoh
+
+    from service.zenoh_config import ZenohSettings, open_session
+
+    if not sys.platform.startswith("linux"):
+        raise ConfigError("bench soak reads /proc/<pid>: it runs on Linux only")
+    sys.setswitchinterval(0.0005)
+    col = bench.Collector()
     samples: list[tuple[float, int, int, int]] = []  # (t s, rss bytes, threads, fds)
     with tempfile.TemporaryFile() as fake_err, tempfile.TemporaryFile() as serve_err:
         fake = spawn_scanseg(
@@ -116,16 +131,17 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
              "--resolution", f"{args.resolution:g}"],
             stdout=subprocess.DEVNULL, stderr=serve_err,
         )  # fmt: skip
-        consumer = threading.Thread(target=consume, name="soak decode", daemon=True)
-        session = None
-        try:
+        with contextlib.ExitStack() as stack:
+            stack.callback(stop_process, fake)
+            stack.callback(stop_process, serve)
             session = open_session(ZenohSettings(connect=(ep,)), "echo")
+            stack.callback(session.close)
             prefix = schema.prefix_for(NAME)
             cb = zenoh.handlers.Callback
             session.declare_subscriber(f"{prefix}/lines", cb(col.on_lines))
             session.declare_subscriber(f"{prefix}/scan", cb(col.on_scan))
             session.declare_subscriber(f"{prefix}/status", cb(col.on_status))
-            consumer.start()
+            stack.enter_context(_draining(col))
             deadline = time.monotonic() + 60.0
             while not col.first.wait(0.1):
                 if serve.poll() is not None or time.monotonic() > deadline:
@@ -159,14 +175,6 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
             settle = time.monotonic() + 3.0
             while time.monotonic() < settle and (col.status is None or col.status.stamp < t_end):
                 time.sleep(0.05)
-        finally:
-            done.set()
-            if consumer.is_alive():
-                consumer.join(10.0)
-            if session is not None:
-                session.close()
-            stop_process(serve)
-            stop_process(fake)
     window = [x for x in col.lines if t_start <= x.stamp < t_end]
     if not window or not samples:
         raise ScansegError("no lines message arrived during the soak")
