@@ -35,20 +35,25 @@ from __future__ import annotations
 import math
 from collections.abc import Hashable, Iterable, Sequence
 from dataclasses import dataclass, fields
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from .errors import SegmenterError
 
 
-class LineLike(Protocol):
-    """What evaluation reads of an extracted line (:class:`segmenter.Line` has it all)."""
+class SegmentLike(Protocol):
+    """What extracted and true segments both have: their end points (m, sensor frame)."""
 
     @property
     def start(self) -> tuple[float, float]: ...
     @property
     def end(self) -> tuple[float, float]: ...
+
+
+class LineLike(SegmentLike, Protocol):
+    """What evaluation reads of an extracted line (:class:`segmenter.Line` has it all)."""
+
     @property
     def rho(self) -> float: ...
     @property
@@ -59,15 +64,26 @@ class LineLike(Protocol):
     def last_beam(self) -> int: ...
 
 
-class TruthLike(Protocol):
+class TruthLike(SegmentLike, Protocol):
     """What evaluation reads of a true segment (:class:`fakesensor.scene.TrueSegment`)."""
 
     @property
-    def start(self) -> tuple[float, float]: ...
-    @property
-    def end(self) -> tuple[float, float]: ...
-    @property
     def n_beams(self) -> int: ...
+
+
+def ratio(num: float, den: float) -> float:
+    """``num / den``; NaN when ``den`` is 0 (nothing to divide by)."""
+    return num / den if den else math.nan
+
+
+def json_fields(obj: object, plain: Sequence[str], derived: Sequence[str]) -> dict[str, Any]:
+    """``{name: getattr(obj, name)}`` for JSON: the ``plain`` names as they are, the ``derived``
+    ones as floats with NaN as ``None`` (JSON has no NaN); in the order given."""
+    out: dict[str, Any] = {name: getattr(obj, name) for name in plain}
+    for name in derived:
+        v = float(getattr(obj, name))
+        out[name] = None if math.isnan(v) else v
+    return out
 
 
 @dataclass(frozen=True)
@@ -193,7 +209,7 @@ class Tally:
     @property
     def true_pos(self) -> float:
         """matched / expected (NaN when nothing was expected)."""
-        return self.matched / self.expected if self.expected else math.nan
+        return ratio(self.matched, self.expected)
 
     @property
     def false_pos(self) -> float:
@@ -206,44 +222,36 @@ class Tally:
     @property
     def angle_error_deg(self) -> float:
         """Mean angle error of the matches (deg)."""
-        return self.angle_error_sum / self.matched if self.matched else math.nan
+        return ratio(self.angle_error_sum, self.matched)
 
     @property
     def offset_error(self) -> float:
         """Mean offset error of the matches (m)."""
-        return self.offset_error_sum / self.matched if self.matched else math.nan
+        return ratio(self.offset_error_sum, self.matched)
 
     @property
     def paper_metric(self) -> float:
         """Mean orthogonal distance of measured points to their extracted line (m)."""
-        return self.point_distance_sum / self.points if self.points else math.nan
+        return ratio(self.point_distance_sum, self.points)
 
     @property
     def ms_per_scan(self) -> float:
-        return 1000.0 * self.seconds / self.scans if self.scans else math.nan
+        return ratio(1000.0 * self.seconds, self.scans)
 
     def to_dict(self) -> dict[str, float | int | None]:
         """JSON-ready: the counts and the derived metrics (NaN as ``None``)."""
-        out: dict[str, float | int | None] = {
-            "scans": self.scans,
-            "expected": self.expected,
-            "extracted": self.extracted,
-            "matched": self.matched,
-            "shared": self.shared,
-            "ignored": self.ignored,
-            "short": self.short,
-        }
-        for name in (
-            "true_pos",
-            "false_pos",
-            "angle_error_deg",
-            "offset_error",
-            "paper_metric",
-            "ms_per_scan",
-        ):
-            v = float(getattr(self, name))
-            out[name] = None if math.isnan(v) else v
-        return out
+        return json_fields(
+            self,
+            ("scans", "expected", "extracted", "matched", "shared", "ignored", "short"),
+            (
+                "true_pos",
+                "false_pos",
+                "angle_error_deg",
+                "offset_error",
+                "paper_metric",
+                "ms_per_scan",
+            ),
+        )
 
 
 def aggregate(items: Iterable[tuple[Hashable, Tally]]) -> dict[Hashable, Tally]:
@@ -337,7 +345,7 @@ class _Pairs:
     line_hi: np.ndarray
 
 
-def _endpoints(items: Sequence[LineLike] | Sequence[TruthLike]) -> np.ndarray:
+def _endpoints(items: Sequence[SegmentLike]) -> np.ndarray:
     """``(K, 2, 2)`` float64 start/end points."""
     if not items:
         return np.zeros((0, 2, 2))

@@ -23,7 +23,7 @@ from __future__ import annotations
 import re
 import struct
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import Any, TypeVar
 
 from driver.cola.telegram import (
     ALL_KINDS,
@@ -344,26 +344,23 @@ class Repeat(Field):
             for f in self.items:
                 f.dec_a(cur, out)
 
-    def _count(self, it: Iterator[Any]) -> tuple[int, Iterator[Any]]:
+    def _encode(self, it: Iterator[Any], out: list[Any], method: str) -> None:
+        """The count, then ``n`` x the items, each written by its ``method`` (enc_a or enc_b)."""
         v = _next(it, self.name)
         n = self.count.count_of(v)
         if self.max_count is not None and n > self.max_count:
             raise LocalProtocolError(f"{self.name}: count {n} above {self.max_count}")
-        return n, it
+        getattr(self.count, method)(iter((n,)), out)
+        encoders = [getattr(f, method) for f in self.items]
+        for _ in range(n):
+            for enc in encoders:
+                enc(it, out)
 
     def enc_b(self, it: Iterator[Any], out: list[bytes]) -> None:
-        n, _ = self._count(it)
-        self.count.enc_b(iter((n,)), out)
-        for _ in range(n):
-            for f in self.items:
-                f.enc_b(it, out)
+        self._encode(it, out, "enc_b")
 
     def enc_a(self, it: Iterator[Any], out: list[str]) -> None:
-        n, _ = self._count(it)
-        self.count.enc_a(iter((n,)), out)
-        for _ in range(n):
-            for f in self.items:
-                f.enc_a(it, out)
+        self._encode(it, out, "enc_a")
 
     def describe(self, it: Iterator[Any], out: dict[str, Any]) -> None:
         n = _next(it, self.name)
@@ -581,6 +578,10 @@ class OutputStates(Field):
 # --- layouts ----------------------------------------------------------------------------------
 
 
+#: what :meth:`Layout._write` fills: the parts of an encoding, or the values by field name
+_Out = TypeVar("_Out", list[Any], dict[str, Any])
+
+
 class Layout:
     """A sequence of fields, decoded from and encoded to either dialect."""
 
@@ -610,30 +611,23 @@ class Layout:
             raise DecodeError(f"{cur.tokens_left()} CoLa-A argument tokens left over")
         return tuple(out)
 
-    def encode_b(self, args: tuple[Any, ...]) -> bytes:
+    def _write(self, args: tuple[Any, ...], method: str, out: _Out) -> _Out:
+        """Every field's ``method`` (enc_a, enc_b or describe) over ``args`` into ``out``."""
         it = iter(args)
-        out: list[bytes] = []
         for f in self.fields:
-            f.enc_b(it, out)
+            getattr(f, method)(it, out)
         _check_done(it, "arguments")
-        return b"".join(out)
+        return out
+
+    def encode_b(self, args: tuple[Any, ...]) -> bytes:
+        return b"".join(self._write(args, "enc_b", []))
 
     def encode_a(self, args: tuple[Any, ...]) -> bytes:
-        it = iter(args)
-        out: list[str] = []
-        for f in self.fields:
-            f.enc_a(it, out)
-        _check_done(it, "arguments")
-        return " ".join(out).encode("latin-1")
+        return " ".join(self._write(args, "enc_a", [])).encode("latin-1")
 
     def describe(self, args: tuple[Any, ...]) -> dict[str, Any]:
         """The values by field name (for ``scanseg decode``)."""
-        out: dict[str, Any] = {}
-        it = iter(args)
-        for f in self.fields:
-            f.describe(it, out)
-        _check_done(it, "arguments")
-        return out
+        return self._write(args, "describe", {})
 
 
 class Choice(Layout):
