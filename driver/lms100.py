@@ -456,6 +456,10 @@ class Lms100:
         self._next_poll = 0.0
         self._period_s = 0.02
         self._health = DeviceHealth()
+        #: perf_counter times (read done, parse start, converted) of the scan returned last:
+        #: ``parse start - read done`` is how long its bytes waited in the process, ``converted
+        #: - parse start`` the codec plus the conversion to a Scan (the pipeline's stages)
+        self.last_scan_timing = (0.0, 0.0, 0.0)
         # cumulative counters
         self._scans = 0
         self._reconnects = 0
@@ -848,7 +852,11 @@ class Lms100:
         if tel.name != "LMDscandata":
             log.debug("event %s", tel.command)
             return None
-        return self._accept(tel, t)
+        scan = self._accept(tel, t)
+        if scan is not None:
+            t_read, t_parse, _ = ch.last_event_timing
+            self.last_scan_timing = (t_read, t_parse, time.perf_counter())
+        return scan
 
     def _poll_scan(self) -> Scan | None:
         assert self._session is not None and self._channel is not None

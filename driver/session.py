@@ -134,8 +134,12 @@ class ColaChannel:
         self.wall = wall
         self.conn = ColaConnection(Role.CLIENT)
         self.stats = ChannelStats()
-        #: received events (sSN ...) with their receive time, oldest first
-        self.events: deque[tuple[Telegram, float]] = deque()
+        #: received events (sSN ...): (telegram, receive time epoch s, (read done, parse
+        #: start, parse done) perf_counter s), oldest first
+        self.events: deque[tuple[Telegram, float, tuple[float, float, float]]] = deque()
+        #: the perf_counter times (read done, parse start, parse done) of the event that
+        #: :meth:`next_event` returned last (how long the bytes waited and the codec took)
+        self.last_event_timing = (0.0, 0.0, 0.0)
         self._outstanding: Telegram | None = None
         self._answer: Telegram | None = None
         self._answer_time = 0.0
@@ -165,22 +169,25 @@ class ColaChannel:
             data = self.transport.read(READ_CHUNK, max(0.0, min(timeout, MAX_READ_SLICE)))
         except TransportClosedError as exc:
             self.conn.receive_data(b"")
-            self._dispatch(self.wall())
+            self._dispatch(self.wall(), time.perf_counter())
             self._closed_error = exc
             raise
         if not data:
             return False
         now = self.wall()
+        t_read = time.perf_counter()
         self.stats.bytes_in += len(data)
         if self.on_bytes is not None:
             self.on_bytes("rx", data, now)
         self.conn.receive_data(data)
-        self._dispatch(now)
+        self._dispatch(now, t_read)
         return True
 
-    def _dispatch(self, now: float) -> None:
+    def _dispatch(self, now: float, t_read: float) -> None:
         nxt = self.conn.next_event  # (not conn.events(): no generator per read)
+        pc = time.perf_counter
         while True:
+            t_parse = pc()
             ev = nxt()
             if ev is NEED_DATA or ev is EOF:
                 return
@@ -193,7 +200,7 @@ class ColaChannel:
                 continue
             if ev.kind == "sSN":
                 self.stats.events += 1
-                self.events.append((ev, now))
+                self.events.append((ev, now, (t_read, t_parse, pc())))
                 continue
             req = self._outstanding
             if (
@@ -282,19 +289,22 @@ class ColaChannel:
         return self._answer_time
 
     def next_event(self, timeout: float) -> tuple[Telegram, float] | None:
-        """The oldest queued event, reading up to ``timeout`` s for one; None if none came."""
-        if self.events:
-            return self.events.popleft()
-        deadline = self.clock() + timeout
-        while True:
-            if self.stop_event is not None and self.stop_event.is_set():
-                return None
-            left = deadline - self.clock()
-            self.pump(max(left, 0.0))
-            if self.events:
-                return self.events.popleft()
-            if left <= 0:
-                return None
+        """The oldest queued event and its receive time, reading up to ``timeout`` s for one;
+        None if none came. Its codec timing goes to :attr:`last_event_timing`."""
+        events = self.events
+        if not events:
+            deadline = self.clock() + timeout
+            while True:
+                if self.stop_event is not None and self.stop_event.is_set():
+                    return None
+                left = deadline - self.clock()
+                self.pump(max(left, 0.0))
+                if events:
+                    break
+                if left <= 0:
+                    return None
+        ev, now, self.last_event_timing = events.popleft()
+        return ev, now
 
 
 # --- the LMS1xx steps ------------------------------------------------------------------------

@@ -28,6 +28,7 @@ pipeline and key prefix, all on one zenoh session::
     publish_scans = true              # also publish <prefix>/scan
     watchdog_periods = 25             # reconnect after this many scan periods without a scan
     queue = 8                         # scans waiting for the segmenter at most (newest kept)
+    handoff = "thread"                # thread: a segmentation worker; inline: the reading thread
     [sensor.ros2]                     # optional: a ROS 2 node (rmw_zenoh) with /scan, /lines
     node = "front_lidar"              # keys of service.ros2.Ros2Config
     [sensor.foxglove]                 # optional: a Foxglove websocket server
@@ -88,6 +89,7 @@ _SENSOR_KEYS = {
     "foxglove",
     "watchdog_periods",
     "queue",
+    "handoff",
 }
 _FOXGLOVE_KEYS = {"host", "port", "frame_id", "scan_topic", "lines_topic", "line_width"}
 #: scan periods without a scan before serve's driver reconnects (the driver's own default is 5:
@@ -96,6 +98,8 @@ _FOXGLOVE_KEYS = {"host", "port", "frame_id", "scan_topic", "lines_topic", "line
 DEFAULT_WATCHDOG_PERIODS = 25.0
 #: scans that may wait for the segmentation worker (the oldest is dropped, counted, beyond)
 DEFAULT_QUEUE = 8
+#: inline: the reading thread segments and publishes; thread: a worker behind a mailbox
+HANDOFFS = ("inline", "thread")
 #: the Foxglove websocket port of ``--foxglove`` without a number (the Foxglove app's default)
 FOXGLOVE_DEFAULT_PORT = 8765
 
@@ -119,6 +123,7 @@ class SensorSettings:
     foxglove: Mapping[str, Any] | None = None
     watchdog_periods: float = DEFAULT_WATCHDOG_PERIODS
     queue: int = DEFAULT_QUEUE
+    handoff: str = "thread"
 
     def __post_init__(self) -> None:
         schema.validate_name(self.name)
@@ -128,6 +133,10 @@ class SensorSettings:
         q = self.queue
         if isinstance(q, bool) or not isinstance(q, int) or not 1 <= q <= 100:
             raise ConfigError(f"sensor {self.name}: queue {q!r}: use 1..100 scans")
+        if self.handoff not in HANDOFFS:
+            raise ConfigError(
+                f"sensor {self.name}: handoff {self.handoff!r}: use {' or '.join(HANDOFFS)}"
+            )
         if self.ros2 is not None:
             from service.ros2 import Ros2Config
 
@@ -165,6 +174,7 @@ class SensorSettings:
             "publish_scans": self.publish_scans,
             "watchdog_periods": self.watchdog_periods,
             "queue": self.queue,
+            "handoff": self.handoff,
             "ros2": None if self.ros2 is None else dict(self.ros2),
             "foxglove": None if self.foxglove is None else dict(self.foxglove),
         }
@@ -317,6 +327,7 @@ def sensor_from_table(table: Mapping[str, Any], where: str) -> SensorSettings:
         "publish_scans": ("publish_scans", bool),
         "watchdog_periods": ("watchdog_periods", number),
         "queue": ("queue", int),
+        "handoff": ("handoff", str),
     }
     for key, (attr, kinds) in names.items():
         if key in table:
@@ -394,6 +405,7 @@ def resolve(args: Any) -> ServeSettings:
         "resolution_deg": getattr(args, "resolution", None),
         "step_deg": getattr(args, "step", None),
         "method": getattr(args, "method", None),
+        "handoff": getattr(args, "handoff", None),
     }
     overrides = {k: v for k, v in device_flags.items() if v is not None}
     if "dialect" in overrides:

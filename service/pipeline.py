@@ -1,12 +1,20 @@
-"""One sensor's pipeline: acquisition thread -> bounded latest-wins mailbox -> segmentation
-worker -> publishers, plus a 1 Hz status thread.
+"""One sensor's pipeline: the source's scans -> segmentation -> publishers, plus a 1 Hz status
+thread.
 
-The acquisition thread only reads scans from the source and drops them into the :class:`Mailbox`;
-it never waits on the worker or the network. When the worker is still busy and the mailbox is
-full (``queue``, 8 scans by default) it keeps the newest and counts the oldest it dropped
-(``drops["mailbox"]``). The worker publishes the scan (``<prefix>/scan``) and its lines
-(``<prefix>/lines``); every put uses congestion control DROP, so a slow subscriber cannot stall
-it either.
+``handoff="inline"``: the acquisition thread decodes, segments and publishes each
+scan itself, lines first, then the scan message, then the optional outputs; no thread hand-off on
+the critical path (``bench pipeline`` measured it against the hand-off: see README,
+Performance). Scans that arrive while one is being segmented wait in the socket and are all
+processed, oldest first.
+
+``handoff="thread"`` (the default): the acquisition thread only reads scans and drops them into
+a bounded latest-wins :class:`Mailbox` that a segmentation worker empties; when the worker is
+still busy and the mailbox is full (``queue``, 8 scans by default) it keeps the newest and
+counts the oldest it dropped (``drops["mailbox"]``).
+
+Every put uses congestion control DROP, so a slow subscriber cannot stall the path. The time each
+scan spends in each stage (receive, decode, hand-off, segment, encode, put) is kept for the
+status (``stages_ms``).
 """
 
 from __future__ import annotations
@@ -25,7 +33,7 @@ import numpy as np
 from driver.scan import Scan
 from scanseg.errors import ScansegError
 from service import schema
-from service.config import DEFAULT_QUEUE
+from service.config import DEFAULT_QUEUE, HANDOFFS
 from service.publisher import SensorPublisher
 from service.sources import Source, as_dict
 
@@ -135,6 +143,45 @@ def percentiles_ms(samples: Sequence[float]) -> dict[str, float]:
     return {"p50": float(p50), "p99": float(p99), "max": float(a.max()), "n": len(a)}
 
 
+#: the stages of one scan's path through the daemon, in order (see :class:`StageMeter`)
+STAGES = ("receive", "decode", "handoff", "segment", "encode", "put")
+
+
+class StageMeter:
+    """The seconds the last ``window`` scans spent in each of :data:`STAGES`: a preallocated
+    ``(window, 6)`` float64 ring written once per scan (no allocation, no lock; a status read
+    may see one row half written, which moves a percentile by nothing that matters).
+
+    ``receive``: read returned -> the codec starts on the telegram (bytes waiting behind other
+    telegrams of the same read); ``decode``: framing, payload decode and conversion to a
+    :class:`~driver.scan.Scan`; ``handoff``: scan ready -> segmentation starts (0 inline);
+    ``segment``; ``encode``: the lines message's msgpack; ``put``: the zenoh put of the lines.
+    """
+
+    def __init__(self, window: int = 1000) -> None:
+        self._rows = np.zeros((window, len(STAGES)), dtype=np.float64)
+        self._i = 0
+        self.count = 0
+
+    def add(self, stages: tuple[float, float, float, float, float, float]) -> None:
+        self._rows[self._i] = stages
+        self._i = (self._i + 1) % len(self._rows)
+        self.count += 1
+
+    def percentiles_ms(self) -> dict[str, dict[str, float]]:
+        """``{stage: {"p50", "p99", "max", "n"}}`` in ms over the window (empty before a scan)."""
+        n = min(self.count, len(self._rows))
+        if n == 0:
+            return {}
+        a = self._rows[:n] * 1e3
+        p = np.percentile(a, [50, 99], axis=0)
+        top = a.max(axis=0)
+        return {
+            name: {"p50": float(p[0, k]), "p99": float(p[1, k]), "max": float(top[k]), "n": n}
+            for k, name in enumerate(STAGES)
+        }
+
+
 class Pipeline:
     """The pipeline of sensor ``name``: ``open_source()`` runs in the acquisition thread (it may
     do I/O and block while connecting); ``segment`` is swapped at run time by :meth:`set_segment`.
@@ -144,7 +191,9 @@ class Pipeline:
     the source ends or fails (``pipeline.error`` says why). ``outputs`` (see
     :mod:`service.output`) get ``publish(scan, lines, seq)`` after the zenoh puts, in the worker
     thread; one that raises is logged, closed and dropped. They are closed in :meth:`join`.
-    ``mailbox_depth`` scans wait for the worker at most (see :class:`Mailbox`).
+    ``mailbox_depth`` scans wait for the worker at most (see :class:`Mailbox`), with ``handoff``
+    ``"thread"``; ``"inline"`` segments and publishes in the acquisition thread (see the module
+    docstring).
     """
 
     def __init__(
@@ -160,8 +209,12 @@ class Pipeline:
         on_exit: Callable[[Pipeline], None] | None = None,
         outputs: Sequence[Any] = (),
         mailbox_depth: int = DEFAULT_QUEUE,
+        handoff: str = "thread",
     ) -> None:
+        if handoff not in HANDOFFS:
+            raise ValueError(f"handoff {handoff!r}: use one of {', '.join(HANDOFFS)}")
         self.name = name
+        self.handoff = handoff
         self.publisher = publisher
         self.publish_scans = publish_scans
         self.status_period = status_period
@@ -173,7 +226,9 @@ class Pipeline:
         self._on_exit = on_exit
         self._outputs = list(outputs)
         self._source: Source | None = None
-        self._mailbox: Mailbox[tuple[int, Scan]] = Mailbox(mailbox_depth)
+        self._mailbox: Mailbox[tuple[int, Scan, tuple[float, float, float] | None]] = Mailbox(
+            mailbox_depth
+        )
         self._stop = threading.Event()
         self._state = "starting"
         self._scans_in = 0
@@ -182,15 +237,19 @@ class Pipeline:
         self._segment_errors = 0
         self._latency: deque[float] = deque(maxlen=latency_window)
         self._segment_s: deque[float] = deque(maxlen=latency_window)
+        self._stages = StageMeter(latency_window)
         self._status_seq = 0
         self._meter = ProcessMeter()
         self._last_rates = (time.monotonic(), 0, 0)
         self._scan_done = threading.Event()  # set by the worker after each scan
         self._threads = [
             threading.Thread(target=self._acquire, name=f"acquire {name}", daemon=True),
-            threading.Thread(target=self._work, name=f"segment {name}", daemon=True),
             threading.Thread(target=self._report, name=f"status {name}", daemon=True),
         ]
+        if handoff == "thread":
+            self._threads.insert(
+                1, threading.Thread(target=self._work, name=f"segment {name}", daemon=True)
+            )
         self._started = False
 
     # -- control ---------------------------------------------------------------------------------
@@ -218,18 +277,17 @@ class Pipeline:
         status and undeclare the sensor's keys. True if every thread ended in time."""
         self.request_stop()
         deadline = time.monotonic() + timeout
-        acquire, work, report = self._threads
         if self._started:
-            acquire.join(max(0.0, deadline - time.monotonic()))
+            self._threads[0].join(max(0.0, deadline - time.monotonic()))
             self._mailbox.close()
-            work.join(max(0.0, deadline - time.monotonic()))
-            report.join(max(0.0, deadline - time.monotonic()))
+            for t in self._threads[1:]:
+                t.join(max(0.0, deadline - time.monotonic()))
         ended = not any(t.is_alive() for t in self._threads)
         if self._state not in ("failed",):
             self._state = "stopped"
         self.publisher.put_status(self.status())
         self.publisher.close()
-        if not self._threads[1].is_alive():
+        if ended:
             for out in self._outputs:
                 self._close_output(out)
             self._outputs.clear()
@@ -255,9 +313,16 @@ class Pipeline:
             self._source = source
             if self._stop.is_set():
                 source.stop()
+            timing = getattr(source, "last_scan_timing", None) is not None
+            inline = self.handoff == "inline"
             for seq, scan in enumerate(source.scans()):
                 self._scans_in += 1
-                self._mailbox.put((seq, scan))
+                # (read done, parse start, scan ready) perf_counter s, or None
+                t = source.last_scan_timing if timing else None  # type: ignore[attr-defined]
+                if inline:
+                    self._run_one(seq, scan, t)
+                else:
+                    self._mailbox.put((seq, scan, t))
                 if self._stop.is_set():
                     source.stop()
                     break
@@ -292,31 +357,50 @@ class Pipeline:
             item = self._mailbox.get()
             if item is None:
                 return
-            try:
-                self._process(*item)
-                if not len(self._mailbox):
-                    self._scan_done.set()
-            except Exception:  # a bug on one scan must not silence the sensor for good
-                self._segment_errors += 1
-                if self._segment_errors == 1 or self._segment_errors % 1000 == 0:
-                    log.exception(
-                        "%s: scan %d failed (%d)", self.name, item[0], self._segment_errors
-                    )
+            self._run_one(*item)
 
-    def _process(self, seq: int, scan: Scan) -> None:
-        name, pub = self.name, self.publisher
+    def _run_one(self, seq: int, scan: Scan, timing: tuple[float, float, float] | None) -> None:
         try:
-            t0 = time.perf_counter()
+            self._process(seq, scan, timing)
+            if not len(self._mailbox):
+                self._scan_done.set()
+        except Exception:  # a bug on one scan must not silence the sensor for good
+            self._segment_errors += 1
+            if self._segment_errors == 1 or self._segment_errors % 1000 == 0:
+                log.exception("%s: scan %d failed (%d)", self.name, seq, self._segment_errors)
+
+    def _process(self, seq: int, scan: Scan, timing: tuple[float, float, float] | None) -> None:
+        name, pub = self.name, self.publisher
+        pc = time.perf_counter
+        t0 = pc()
+        try:
             lines = self._segment(scan.ranges, scan.angles)
-            self._segment_s.append(time.perf_counter() - t0)
         except ScansegError as exc:
             lines = None
             self._segment_errors += 1
             if self._segment_errors == 1 or self._segment_errors % 1000 == 0:
                 log.warning("%s: segmentation failed (%d): %s", name, self._segment_errors, exc)
+        t1 = pc()
         if lines is not None:  # lines first: their latency is what subscribers wait for
-            if pub.put_lines(schema.LinesMsg.pack(lines, scan, name, seq, seq)):
+            self._segment_s.append(t1 - t0)
+            payload = schema.LinesMsg.pack(lines, scan, name, seq, seq)
+            t2 = pc()
+            ok = pub.put_lines(payload)
+            t3 = pc()
+            if ok:
                 self._latency.append(time.time() - scan.stamp)
+                if timing is not None and timing[0] > 0.0:
+                    t_read, t_parse, t_ready = timing
+                    self._stages.add(
+                        (
+                            t_parse - t_read,
+                            t_ready - t_parse,
+                            t0 - t_ready,
+                            t1 - t0,
+                            t2 - t1,
+                            t3 - t2,
+                        )
+                    )
             self._lines_out += 1
         if self.publish_scans and pub.scan_wanted():
             pub.put_scan(schema.ScanMsg.from_scan(scan, name, seq))
@@ -389,6 +473,7 @@ class Pipeline:
             reconnects=int((stats or {}).get("reconnects", 0) or 0),
             latency_ms=percentiles_ms(list(self._latency)),
             segment_ms=percentiles_ms(list(self._segment_s)),
+            stages_ms=self._stages.percentiles_ms(),
             cpu=self._meter.cpu(),
             rss_bytes=ProcessMeter.rss_bytes(),
             source=stats or {},

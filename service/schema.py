@@ -439,7 +439,10 @@ class StatusMsg:
     ``latency_ms`` (empty from a daemon that does not send it). ``device_health``: what the last
     scan's device-status bytes say, ``ok`` / ``warning`` (contamination warning) / ``error``
     (device error, contamination error) or ``unknown`` before the first scan; ``None`` from a
-    source without them (``source`` has the bytes, flags and counters).
+    source without them (``source`` has the bytes, flags and counters). ``stages_ms``: where the
+    time of ``latency_ms`` went, ``{stage: {"p50", "p99", "max", "n"}}`` for the stages
+    ``receive``, ``decode``, ``handoff``, ``segment``, ``encode``, ``put`` (see
+    :class:`service.pipeline.StageMeter`; empty from a source without codec timing).
     """
 
     sensor: str
@@ -461,6 +464,7 @@ class StatusMsg:
     error: str | None = None
     segment_ms: dict[str, float] = field(default_factory=dict)
     device_health: str | None = None
+    stages_ms: dict[str, dict[str, float]] = field(default_factory=dict)
     v: int = SCHEMA_VERSION
 
     SCHEMA: ClassVar[str] = STATUS_SCHEMA
@@ -487,6 +491,10 @@ class StatusMsg:
             "error": self.error,
             "segment_ms": {k: int(x) if k == "n" else float(x) for k, x in self.segment_ms.items()},
             "device_health": self.device_health,
+            "stages_ms": {
+                stage: {k: int(x) if k == "n" else float(x) for k, x in p.items()}
+                for stage, p in self.stages_ms.items()
+            },
         }
 
     def to_msgpack(self) -> bytes:
@@ -502,6 +510,11 @@ class StatusMsg:
         segment = m.get("segment_ms", {})
         if not isinstance(segment, Mapping):
             raise SchemaError("field 'segment_ms': expected a map")
+        stages = m.get("stages_ms", {})
+        if not isinstance(stages, Mapping) or not all(
+            isinstance(p, Mapping) for p in stages.values()
+        ):
+            raise SchemaError("field 'stages_ms': expected a map of maps")
         health = m.get("device_health")
         if health is not None and not isinstance(health, str):
             raise SchemaError("field 'device_health': expected a string or nil")
@@ -525,6 +538,7 @@ class StatusMsg:
             error=None if error is None else str(error),
             segment_ms=dict(segment),
             device_health=health,
+            stages_ms={str(k): dict(p) for k, p in stages.items()},
         )
 
     @classmethod

@@ -1,7 +1,8 @@
 """Pipeline end to end: fake sensor -> scanseg serve -> zenoh -> a subscriber in this process.
 
 ``scanseg bench pipeline [--duration S] [--frequency 50] [--resolution 0.5] [--step 0.5]
-[--sensor URL] [--cpu-latency-us US] [--json]`` starts ``scanseg fakesensor`` (the office scene,
+[--sensor URL] [--sensors N] [--handoff inline|thread] [--no-floor] [--cpu-latency-us US]
+[--json]`` starts ``scanseg fakesensor`` (the office scene,
 walked; an OS-picked 127.0.0.1 port) and ``scanseg serve --sensor tcp://... --step 0.5 --listen
 tcp/127.0.0.1:PORT`` on it, each in its own process (unless ``--sensor`` names a sensor for
 serve), and subscribes to ``<prefix>/lines``, ``<prefix>/scan`` and ``<prefix>/status`` here.
@@ -18,7 +19,16 @@ Measured over ``--duration`` seconds after the first lines and one settling seco
   counters from its last status;
 - the daemon's CPU (utime + stime of ``/proc/<pid>/stat`` over wall time, % of one core) and
   resident memory (``VmRSS`` of ``/proc/<pid>/status``: first and last second, and the peak);
-- how long the daemon took to exit after SIGTERM.
+- how long the daemon took to exit after SIGTERM;
+- where the daemon's time went: the per-stage p50 / p99 of its last status (``stages_ms``:
+  receive, decode, handoff, segment, encode, put; see :class:`service.pipeline.StageMeter`).
+
+``--sensors N`` starts N fake sensors and one serve with N ``[[sensor]]`` tables (CPU is also
+given per sensor). Then, in the same invocation, the **floor** (:mod:`harness.bench.floor`): a
+bare zenoh publisher process -> a subscriber here, with the chain's mean lines and scan payload
+sizes, its rate and N streams, for as long. The difference of the two at p50 / p99 / max, and
+that less the daemon's segmentation p50, is the daemon's own overhead; both sides share what the
+machine's load does to a hop, which is why they are measured side by side.
 """
 
 from __future__ import annotations
@@ -99,6 +109,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--warmup", type=float, default=60.0, metavar="S", help="s to wait for the first lines"
     )
+    parser.add_argument(
+        "--sensors",
+        type=int,
+        default=1,
+        metavar="N",
+        help="N fake sensors in one serve (one config, one process; default 1)",
+    )
+    parser.add_argument(
+        "--handoff",
+        choices=("inline", "thread"),
+        default=None,
+        help="serve --handoff (default: serve's)",
+    )
+    parser.add_argument(
+        "--no-floor",
+        dest="floor",
+        action="store_false",
+        help="skip the floor (a bare zenoh hop with the same payloads, measured after the chain)",
+    )
     parser.add_argument("--json", action="store_true", help="one JSON object instead of a table")
 
 
@@ -147,17 +176,25 @@ class Collector:
         self.counters: dict[int, int] = {}  # scan seq -> device scan counter
         self.status: schema.StatusMsg | None = None
         self.errors = 0
+        #: lines / scan messages received and their bytes (the floor's payload sizes)
+        self.lines_count = self.lines_bytes = self.scans_count = self.scan_bytes = 0
         self.first = threading.Event()
         #: set by every lines message: the decoder runs a few ms after it, between two scans
         self.arrived = threading.Event()
 
     def on_lines(self, sample: Any) -> None:  # zenoh thread: stamp, copy, hand off
-        self._lines_in.append((time.time(), sample.payload.to_bytes()))
+        recv, payload = time.time(), sample.payload.to_bytes()
+        self._lines_in.append((recv, payload))
+        self.lines_count += 1
+        self.lines_bytes += len(payload)
         self.first.set()
         self.arrived.set()
 
     def on_scan(self, sample: Any) -> None:
-        self._scans_in.append(sample.payload.to_bytes())
+        payload = sample.payload.to_bytes()
+        self._scans_in.append(payload)
+        self.scans_count += 1
+        self.scan_bytes += len(payload)
 
     def on_status(self, sample: Any) -> None:
         self._status_in.append(sample.payload.to_bytes())
@@ -314,61 +351,104 @@ def _start_fakesensor(
 # --- the run ----------------------------------------------------------------------------------
 
 
-def measure(args: argparse.Namespace) -> dict[str, Any]:
-    """Run the benchmark; the result as a JSON-ready map."""
+def _serve_config(urls: list[str], args: argparse.Namespace) -> str:
+    """A TOML config with one ``[[sensor]]`` per URL (names bench1, bench2, ...)."""
+    rows = []
+    for i, url in enumerate(urls, 1):
+        rows += [
+            "[[sensor]]",
+            f'name = "{NAME}{i}"',
+            f'url = "{url}"',
+            f"step = {args.step!r}",
+            f'method = "{args.method}"',
+            f"frequency = {args.frequency!r}",
+            f"resolution = {args.resolution!r}",
+        ]
+        if args.handoff is not None:
+            rows.append(f'handoff = "{args.handoff}"')
+        rows.append("")
+    return "\n".join(rows)
+
+
+def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
+    """The full chain, fake sensor(s) -> serve -> subscriber here; a JSON-ready map."""
     import zenoh
 
     from service.zenoh_config import ZenohSettings, open_session
 
-    if not sys.platform.startswith("linux"):
-        raise ConfigError("bench pipeline reads /proc/<pid>: it runs on Linux only")
-    sys.setswitchinterval(0.0005)  # callbacks here get the GIL within 0.5 ms, not 5 ms
-    collector = Collector()
-    prefix = schema.prefix_for(NAME)
+    n_sensors = int(getattr(args, "sensors", 1) or 1)
+    if n_sensors > 1 and args.sensor is not None:
+        raise ConfigError("--sensors N starts N fake sensors: it does not go with --sensor")
+    names = [NAME] if n_sensors == 1 else [f"{NAME}{i}" for i in range(1, n_sensors + 1)]
+    collectors = {name: Collector() for name in names}
     done = threading.Event()
 
     def consume() -> None:
         # decode in the quiet middle of a scan period (DRAIN_DELAY_S after a lines message), so
         # that the decoder never holds the GIL when the next lines message comes in: the
         # measurement must not add to what it measures
+        first = collectors[names[0]]
         while not done.is_set():
-            if collector.arrived.wait(0.25):
-                collector.arrived.clear()
+            if first.arrived.wait(0.25):
+                first.arrived.clear()
                 if done.wait(DRAIN_DELAY_S):
                     break
-            while collector.drain():
+            while sum(c.drain() for c in collectors.values()):
                 time.sleep(0)
-        while collector.drain():
+        while sum(c.drain() for c in collectors.values()):
             pass
 
-    with tempfile.TemporaryFile() as fake_err, tempfile.TemporaryFile() as serve_err:
-        fake = None
-        url = args.sensor
-        if url is None:
-            fake, port = _start_fakesensor(args.frequency, args.resolution, args.dialect, fake_err)
-            url = f"tcp://127.0.0.1:{port}"
-        ep = f"tcp/127.0.0.1:{free_port()}"
-        argv = ["serve", "--sensor", url, "--listen", ep, "--step", f"{args.step:g}"]
-        argv += ["--method", args.method, "--name", NAME]
-        if args.cpu_latency_us is not None:
-            argv += ["--cpu-latency-us", str(args.cpu_latency_us)]
-        if not url.startswith("synthetic:"):
-            argv += ["--frequency", f"{args.frequency:g}", "--resolution", f"{args.resolution:g}"]
-        serve = _scanseg(argv, subprocess.DEVNULL, serve_err)
-        consumer = threading.Thread(target=consume, name="bench decode", daemon=True)
+    with (
+        tempfile.TemporaryFile() as fake_err,
+        tempfile.TemporaryFile() as serve_err,
+        tempfile.NamedTemporaryFile("w", suffix=".toml") as conf,
+    ):
+        fakes: list[subprocess.Popen[bytes]] = []
+        subs: list[Any] = []
         session = None
+        serve = None
+        consumer = threading.Thread(target=consume, name="bench decode", daemon=True)
         stop_s = math.nan
         try:
+            url = args.sensor
+            urls = []
+            if url is None:
+                for _ in range(n_sensors):
+                    fake, port = _start_fakesensor(
+                        args.frequency, args.resolution, args.dialect, fake_err
+                    )
+                    fakes.append(fake)
+                    urls.append(f"tcp://127.0.0.1:{port}")
+            else:
+                urls = [url]
+            ep = f"tcp/127.0.0.1:{free_port()}"
+            if n_sensors == 1:
+                argv = ["serve", "--sensor", urls[0], "--listen", ep, "--step", f"{args.step:g}"]
+                argv += ["--method", args.method, "--name", NAME]
+                if args.handoff is not None:
+                    argv += ["--handoff", args.handoff]
+                if not urls[0].startswith("synthetic:"):
+                    argv += ["--frequency", f"{args.frequency:g}"]
+                    argv += ["--resolution", f"{args.resolution:g}"]
+            else:
+                conf.write(_serve_config(urls, args))
+                conf.flush()
+                argv = ["serve", "--config", conf.name, "--listen", ep]
+            if args.cpu_latency_us is not None:
+                argv += ["--cpu-latency-us", str(args.cpu_latency_us)]
+            serve = _scanseg(argv, subprocess.DEVNULL, serve_err)
             session = open_session(ZenohSettings(connect=(ep,)), "echo")
             cb = zenoh.handlers.Callback
-            subs = [
-                session.declare_subscriber(f"{prefix}/lines", cb(collector.on_lines)),
-                session.declare_subscriber(f"{prefix}/scan", cb(collector.on_scan)),
-                session.declare_subscriber(f"{prefix}/status", cb(collector.on_status)),
-            ]
+            for name, c in collectors.items():
+                prefix = schema.prefix_for(name)
+                subs += [
+                    session.declare_subscriber(f"{prefix}/lines", cb(c.on_lines)),
+                    session.declare_subscriber(f"{prefix}/scan", cb(c.on_scan)),
+                    session.declare_subscriber(f"{prefix}/status", cb(c.on_status)),
+                ]
             consumer.start()
             deadline = time.monotonic() + args.warmup
-            while not collector.first.wait(0.1):
+            while not all(c.first.wait(0.1) for c in collectors.values()):
                 if serve.poll() is not None:
                     raise ScansegError(
                         f"scanseg serve exited with status {serve.returncode}: {_tail(serve_err)}"
@@ -393,7 +473,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                 rss.append(rss_bytes(serve.pid))
             cpu1, wall1 = cpu_seconds(serve.pid), time.monotonic()
             t_end = time.time()
-            time.sleep(0.3)  # the window's last scans are still on their way
+            time.sleep(1.2)  # the window's last scans are on their way; a status after the window
             stop_s = _stop(serve)
             for sub in subs:
                 sub.undeclare()
@@ -403,25 +483,30 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                 consumer.join(10.0)
             if session is not None:
                 session.close()
-            if serve.poll() is None:
+            if serve is not None and serve.poll() is None:
                 stop_s = _stop(serve)
-            if fake is not None:
+            for fake in fakes:
                 _stop(fake)
             warnings = _warnings(serve_err)
     duration = wall1 - wall0
-    window = [x for x in collector.lines if t_start <= x.stamp < t_end]
-    if not window:
-        raise ScansegError("no lines message arrived during the measurement")
+    windows = {n: [x for x in c.lines if t_start <= x.stamp < t_end] for n, c in collectors.items()}
+    window = [x for w in windows.values() for x in w]
+    if not window or not all(windows.values()):
+        raise ScansegError("no lines message arrived during the measurement (of some sensor)")
     lat = np.array([x.recv - x.stamp for x in window], dtype=np.float64) * 1e3
     p50, p90, p99 = np.percentile(lat, [50, 90, 99])
-    lost, seq_gaps, counter_gaps, restarts = loss(window, collector.counters)
-    st = collector.status
+    losses = [loss(windows[n], collectors[n].counters) for n in names]
+    lost, seq_gaps, counter_gaps, restarts = (sum(x[i] for x in losses) for i in range(4))
     beams = round(270.0 / args.step) + 1
+    n_lines = sum(c.lines_count for c in collectors.values())
+    n_scans = sum(c.scans_count for c in collectors.values())
     result: dict[str, Any] = {
         "kind": "pipeline",
         "sensor": url
         if args.sensor is not None
         else f"scanseg fakesensor (office, walked, CoLa-{args.dialect.upper()})",
+        "sensors": n_sensors,
+        "handoff": args.handoff or "serve's default",
         "frequency_hz": args.frequency,
         "step_deg": args.step,
         "beams": beams,
@@ -432,13 +517,16 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "lines_msgs": len(window),
         "lines_per_s": len(window) / duration,
         "lines_per_scan": float(np.mean([x.n_lines for x in window])),
+        "lines_bytes": round(sum(c.lines_bytes for c in collectors.values()) / max(1, n_lines)),
+        "scan_bytes": round(sum(c.scan_bytes for c in collectors.values()) / max(1, n_scans)),
         "latency_ms": {"p50": float(p50), "p90": float(p90), "p99": float(p99)}
         | {"max": float(lat.max())},
         "lost_scans": lost,
         "seq_gaps": seq_gaps,
         "scan_counter_gaps": counter_gaps,
         "counter_restarts": restarts,
-        "decode_errors": collector.errors,
+        "reordered": sum(_reordered(windows[n]) for n in names),
+        "decode_errors": sum(c.errors for c in collectors.values()),
         "daemon_cpu_pct": 100.0 * (cpu1 - cpu0) / duration,
         "daemon_rss_mb": {
             "first": rss[0] / 2**20,
@@ -449,31 +537,101 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "stop_s": stop_s,
         "daemon_warnings": warnings,
     }
-    if st is not None:
+    statuses = [c.status for c in collectors.values() if c.status is not None]
+    if statuses:
+        st = statuses[0]
         result["daemon"] = {
-            "drops": dict(st.drops),
-            "reconnects": st.reconnects,
-            "scans_in": st.scans_in,
-            "lines_out": st.lines_out,
+            "drops": {k: sum(int(s.drops.get(k, 0)) for s in statuses) for k in st.drops},
+            "reconnects": sum(s.reconnects for s in statuses),
+            "scans_in": sum(s.scans_in for s in statuses),
+            "lines_out": sum(s.lines_out for s in statuses),
             "latency_ms_to_publish": dict(st.latency_ms),
             "segment_ms": dict(st.segment_ms),
+            "stages_ms": {k: dict(v) for k, v in st.stages_ms.items()},
+            "source": {
+                k: st.source.get(k) for k in ("corrupt_telegrams", "timeouts", "garbage_bytes")
+            },
         }
+    return result
+
+
+def _reordered(lines: list[Received]) -> int:
+    """Lines messages that arrived after one of a later scan."""
+    top, n = -1, 0
+    for x in lines:
+        if x.scan_seq < top:
+            n += 1
+        top = max(top, x.scan_seq)
+    return n
+
+
+def measure(args: argparse.Namespace) -> dict[str, Any]:
+    """The chain, then (unless ``--no-floor``) the floor with the chain's payload sizes, rate and
+    number of streams, and their difference; a JSON-ready map."""
+    if not sys.platform.startswith("linux"):
+        raise ConfigError("bench pipeline reads /proc/<pid>: it runs on Linux only")
+    sys.setswitchinterval(0.0005)  # callbacks here get the GIL within 0.5 ms, not 5 ms
+    result = measure_chain(args)
+    if not getattr(args, "floor", True):
+        return result
+    from harness.bench.floor import measure_floor
+
+    keys = [f"scanseg/floor{i}" for i in range(result["sensors"])]
+    floor = measure_floor(
+        keys,
+        result["lines_bytes"],
+        result["scan_bytes"],
+        frequency=args.frequency,
+        duration=args.duration,
+        settle=SETTLE_S,
+    )
+    result["floor"] = floor
+    seg = (result.get("daemon") or {}).get("segment_ms", {}).get("p50", math.nan)
+    chain, bare = result["latency_ms"], floor["latency_ms"]
+    over = {k: chain[k] - bare[k] for k in ("p50", "p99", "max")}
+    result["overhead_ms"] = over | {
+        "segment_p50": seg,
+        "p50_less_segment": over["p50"] - seg,
+        "p99_less_segment": over["p99"] - seg,
+    }
+    result["daemon_cpu_pct_per_sensor"] = result["daemon_cpu_pct"] / result["sensors"]
     return result
 
 
 def table(r: dict[str, Any]) -> str:
     lat, rss = r["latency_ms"], r["daemon_rss_mb"]
+    sensors = f"{r['sensors']} x " if r.get("sensors", 1) > 1 else ""
     rows = [
-        f"scanseg bench pipeline: {r['sensor']}, {r['frequency_hz']:g} Hz, {r['beams']} beams "
-        f"(step {r['step_deg']:g} deg), {r['method']}, {r['duration_s']:.1f} s measured"
-        + _latency_setting(r),
+        f"scanseg bench pipeline: {sensors}{r['sensor']}, {r['frequency_hz']:g} Hz, "
+        f"{r['beams']} beams (step {r['step_deg']:g} deg), {r['method']}, handoff "
+        f"{r.get('handoff', 'inline')}, {r['duration_s']:.1f} s measured" + _latency_setting(r),
         f"  lines received       {r['lines_msgs']} ({r['lines_per_s']:.2f}/s), "
-        f"{r['lines_per_scan']:.1f} lines/scan",
-        f"  latency telegram -> subscriber  p50 {lat['p50']:.2f}  p90 {lat['p90']:.2f}  "
+        f"{r['lines_per_scan']:.1f} lines/scan, {r['lines_bytes']} B (scan {r['scan_bytes']} B)",
+        f"  chain: telegram -> subscriber   p50 {lat['p50']:.2f}  p90 {lat['p90']:.2f}  "
         f"p99 {lat['p99']:.2f}  max {lat['max']:.2f} ms",
+    ]
+    fl = r.get("floor")
+    if fl is not None:
+        b, o = fl["latency_ms"], r["overhead_ms"]
+        rows += [
+            f"  floor: bare zenoh hop, same sizes and rate  p50 {b['p50']:.2f}  "
+            f"p90 {b['p90']:.2f}  p99 {b['p99']:.2f}  max {b['max']:.2f} ms "
+            f"({fl['messages']} msgs, {fl['lost']} lost, publisher {fl['publisher_cpu_pct']:.1f} "
+            "% of a core)",
+            f"  chain - floor        p50 {o['p50']:+.2f}  p99 {o['p99']:+.2f}  "
+            f"max {o['max']:+.2f} ms; less segmentation p50 ({o['segment_p50']:.2f} ms): p50 "
+            f"{o['p50_less_segment']:+.2f}  p99 {o['p99_less_segment']:+.2f} ms",
+        ]
+    rows += [
         f"  scans lost           {r['lost_scans']} (scan_seq gaps {r['seq_gaps']}, "
-        f"scan_counter gaps {r['scan_counter_gaps']}, counter restarts {r['counter_restarts']})",
-        f"  daemon CPU           {r['daemon_cpu_pct']:.1f} % of one core",
+        f"scan_counter gaps {r['scan_counter_gaps']}, counter restarts {r['counter_restarts']})"
+        f", reordered {r.get('reordered', 0)}",
+        f"  daemon CPU           {r['daemon_cpu_pct']:.1f} % of one core"
+        + (
+            f" ({r['daemon_cpu_pct'] / r['sensors']:.1f} % per sensor)"
+            if r.get("sensors", 1) > 1
+            else ""
+        ),
         f"  daemon RSS           first {rss['first']:.1f} MB, last {rss['last']:.1f} MB, "
         f"max {rss['max']:.1f} MB, second half {_growth(rss['growth_mb_per_h'])}",
     ]
@@ -490,6 +648,12 @@ def table(r: dict[str, Any]) -> str:
             f"p50 {p.get('p50', math.nan):.2f} p99 {p.get('p99', math.nan):.2f} ms; "
             f"segmentation p50 {sg.get('p50', math.nan):.2f} p99 {sg.get('p99', math.nan):.2f} ms"
         )
+        stages = d.get("stages_ms") or {}
+        if stages:
+            rows.append(
+                "  stages p50/p99 ms    "
+                + "  ".join(f"{k} {v['p50']:.3f}/{v['p99']:.3f}" for k, v in stages.items())
+            )
     rows.append(f"  SIGTERM -> exit      {r['stop_s'] * 1e3:.0f} ms")
     for w in r.get("daemon_warnings", []):
         rows.append(f"  daemon said          {w}")
@@ -510,6 +674,8 @@ def _growth(x: float | None) -> str:
 def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigError("--duration must be a positive number of seconds")
+    if not 1 <= args.sensors <= 16:
+        raise ConfigError("--sensors must be 1..16")
     if not (math.isfinite(args.warmup) and args.warmup > 0):
         raise ConfigError("--warmup must be a positive number of seconds")
     from service.cli.serve import make_segment

@@ -71,6 +71,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--dialect", choices=config_mod.DIALECTS, default=None, help="CoLa dialect (default auto)"
     )
     parser.add_argument("--method", default=None, help="segmentation method (default hybrid)")
+    parser.add_argument(
+        "--handoff",
+        choices=config_mod.HANDOFFS,
+        default=None,
+        help="thread (default): a segmentation worker behind a latest-wins queue; inline: the "
+        "thread that reads the sensor segments and publishes",
+    )
     add_zenoh_arguments(parser, "serve")
     parser.add_argument(
         "--allow-config-writes",
@@ -205,6 +212,7 @@ def build_pipeline(
         on_exit=on_exit,
         outputs=outputs,
         mailbox_depth=sensor.queue,
+        handoff=sensor.handoff,
     )
 
     def apply(changes: dict[str, Any]) -> None:

@@ -44,6 +44,24 @@ def test_bench_pipeline_json_over_the_fake_sensor():
     assert r["daemon"]["scans_in"] >= r["lines_msgs"] and r["daemon"]["reconnects"] >= 0
     assert math.isfinite(r["stop_s"]) and r["stop_s"] < 5
     assert isinstance(r["daemon_warnings"], list)
+    assert r["sensors"] == 1 and r["reordered"] == 0 and r["lines_bytes"] > 100
+    # the floor, measured in the same run with the chain's payload sizes
+    fl = r["floor"]
+    assert fl["lines_bytes"] == r["lines_bytes"] and fl["scan_bytes"] == r["scan_bytes"]
+    assert fl["messages"] > 0 and fl["lost"] >= 0 and 0 <= fl["publisher_cpu_pct"] < 400
+    b = fl["latency_ms"]
+    assert 0 < b["p50"] <= b["p90"] <= b["p99"] <= b["max"] < 10_000
+    o = r["overhead_ms"]
+    assert o["p99"] == lat["p99"] - b["p99"] and o["segment_p50"] > 0
+    assert o["p99_less_segment"] == o["p99"] - o["segment_p50"]
+    assert set(r["daemon"]["stages_ms"]) == {
+        "receive",
+        "decode",
+        "handoff",
+        "segment",
+        "encode",
+        "put",
+    }
 
 
 def rx(seq: int) -> Received:

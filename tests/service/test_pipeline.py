@@ -12,7 +12,7 @@ import zenoh
 
 from segmenter import make_segmenter
 from service import schema
-from service.pipeline import Mailbox, Pipeline, percentiles_ms
+from service.pipeline import STAGES, Mailbox, Pipeline, StageMeter, percentiles_ms
 from service.publisher import ConfigStore, SensorPublisher
 from service.sources import SyntheticSource
 
@@ -73,20 +73,33 @@ def test_percentiles():
     assert math.isnan(percentiles_ms([])["p50"])
 
 
+def test_stage_meter_keeps_the_last_window_per_stage():
+    meter = StageMeter(window=4)
+    assert meter.percentiles_ms() == {}
+    for i in range(6):  # the first two fall out of the window
+        meter.add(tuple(float(i + k) / 1000 for k in range(len(STAGES))))
+    p = meter.percentiles_ms()
+    assert list(p) == list(STAGES) and all(v["n"] == 4 for v in p.values())
+    assert p["receive"]["max"] == 5.0 and p["receive"]["p50"] == 3.5
+    assert p["put"]["max"] == 10.0
+
+
 def _pipeline(session, source, prefix="scanseg/front", name="front", **kw):
     store = ConfigStore({"name": name, "step_deg": source.step_deg})
     pub = SensorPublisher(session, prefix, store)
     return Pipeline(name, lambda: source, pub, make_segmenter("hybrid"), **kw), pub
 
 
-def test_lines_arrive_for_every_scan_with_fields_and_units(daemon_session, client_factory):
+@pytest.mark.parametrize("handoff", ["thread", "inline"])
+def test_lines_arrive_for_every_scan_with_fields_and_units(daemon_session, client_factory, handoff):
     session, ep = daemon_session
     client = client_factory(ep)
     col = Collector()
     client.declare_subscriber("scanseg/front/*", zenoh.handlers.Callback(col.on_sample))
     n = 40
     source = SyntheticSource("office", rate_hz=50, step_deg=1.0, count=n, cache=8)
-    pipeline, pub = _pipeline(session, source, status_period=0.2)
+    pipeline, pub = _pipeline(session, source, status_period=0.2, handoff=handoff)
+    assert len(pipeline._threads) == (3 if handoff == "thread" else 2)
     wait_matching(pub._lines)
     wait_matching(pub._scan)
     pipeline.start()

@@ -144,13 +144,17 @@ def test_status_round_trip():
         rss_bytes=50_000_000,
         segment_ms={"p50": 0.4, "p99": 0.9, "max": 1.5, "n": 149},
         device_health="warning",
+        stages_ms={"segment": {"p50": 0.4, "p99": 0.9, "max": 1.5, "n": 149}},
     )
     assert schema.unpack("a/b/status", schema.pack(msg)) == msg
     older = msg.to_dict()
     del older["segment_ms"]  # a daemon from before the field: still a valid status
     del older["device_health"]
+    del older["stages_ms"]
     back = StatusMsg.from_msgpack(msgpack.packb(older))
-    assert back.segment_ms == {} and back.device_health is None
+    assert back.segment_ms == {} and back.device_health is None and back.stages_ms == {}
+    with pytest.raises(SchemaError, match="stages_ms"):
+        StatusMsg.from_msgpack(msgpack.packb({**msg.to_dict(), "stages_ms": {"put": 1.0}}))
     with pytest.raises(SchemaError, match="device_health"):
         StatusMsg.from_msgpack(msgpack.packb({**msg.to_dict(), "device_health": 2}))
 

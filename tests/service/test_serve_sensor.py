@@ -61,6 +61,10 @@ def test_lines_for_every_scan_over_tcp(procs, client_factory, fake_sensor):
     assert st.device is not None and st.device["dialect"] in ("A", "B")
     assert st.device["scan_frequency_hz"] == 50.0 and st.device["resolution_deg"] == 0.5
     assert st.config["url"] == url and st.scans_in >= 50
+    # where the time went, stage by stage, for scans from the driver (no timing asserted)
+    assert list(st.stages_ms) == ["receive", "decode", "handoff", "segment", "encode", "put"]
+    for stage in st.stages_ms.values():
+        assert 0 <= stage["p50"] <= stage["p99"] <= stage["max"] and stage["n"] >= 1
 
 
 def test_disconnects_are_survived_and_counted(procs, client_factory, fake_sensor):
