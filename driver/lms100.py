@@ -235,6 +235,11 @@ class DriverStats:
     device_error_scans: int = 0
     contamination_warning_scans: int = 0
     contamination_error_scans: int = 0
+    #: bytes from the sensor that were no telegram (skipped by the codec), counted as they
+    #: come, on every connection; ``unframed_bytes``: bytes of this connection that began a
+    #: frame that has not ended yet (a frame that never ends shows here until its 64 KiB bound)
+    garbage_bytes: int = 0
+    unframed_bytes: int = 0
 
 
 def _health_fields(h: HealthSnapshot) -> dict[str, Any]:
@@ -467,6 +472,7 @@ class Lms100:
         self._timeouts_done = 0
         self._sopas_done = 0
         self._late_done = 0
+        self._garbage_done = 0
         self._watchdog_timeouts = 0
         self._lost = 0
         self._duplicates = 0
@@ -546,6 +552,8 @@ class Lms100:
             connects=self._connects,
             outage_scans=self._outage,
             **_health_fields(self._health.snapshot()),
+            garbage_bytes=self._garbage_done + (ch.conn.stats.garbage_bytes if ch else 0),
+            unframed_bytes=ch.conn.unframed if ch is not None else 0,
         )
 
     def clock_jitter(self) -> JitterStats:
@@ -668,6 +676,7 @@ class Lms100:
             self._timeouts_done += ch.stats.timeouts
             self._sopas_done += ch.stats.sopas_errors
             self._late_done += ch.stats.late_answers
+            self._garbage_done += ch.conn.stats.garbage_bytes
         self._channel = None
         self._transport = None
         self._subscribed = False

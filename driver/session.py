@@ -431,6 +431,8 @@ class Lms100Session:
         Returns (dialect, device state). The answer's own dialect decides, so a slow answer to
         an earlier probe still tells the truth. Raises :class:`ColaTimeoutError` if none answers.
         """
+        codec = self.ch.conn
+        before = codec.stats.garbage_bytes
         for dialect in order:
             self.ch.dialect = dialect
             try:
@@ -450,7 +452,9 @@ class Lms100Session:
             log.info("sensor speaks CoLa-%s (SCdevicestate %d)", got.value, state)
             return got, state
         names = "/".join(f"CoLa-{d.value}" for d in order)
-        raise ColaTimeoutError(f"the sensor answered no SCdevicestate probe ({names})")
+        junk = codec.stats.garbage_bytes - before + codec.unframed
+        sent = f"; it sent {junk} bytes that form no telegram" if junk else ""
+        raise ColaTimeoutError(f"the sensor answered no SCdevicestate probe ({names}){sent}")
 
     def switch_dialect(self, target: Dialect, password: str) -> None:
         """Log in and write EIHstCola (0 = CoLa-A, 1 = CoLa-B); the caller reconnects after it."""

@@ -240,7 +240,9 @@ def open_source(
     password: str | None = None,
     watchdog_periods: float | None = None,
 ) -> Source:
-    """The source for a ``--sensor`` URL (I/O happens here: call it in the acquisition thread)."""
+    """The source for a ``--sensor`` URL (call it in the acquisition thread). A driver source is
+    returned before it connects: its first connection happens in ``scans()``, so the status
+    shows the driver's counters while it connects (junk from a device that is not one, say)."""
     if url.startswith("synthetic:"):
         kw = parse_synthetic_url(url)
         if frequency_hz is not None:
@@ -261,4 +263,4 @@ def open_source(
         step_deg=step_deg,
         **extra,
     )
-    return Lms100.open(cfg)
+    return Lms100(cfg)

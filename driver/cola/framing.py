@@ -5,7 +5,9 @@ the stream rules of cola-lms1xx.md 8.1 apply:
 
 * a bounded receive buffer with an offset pointer (compacted in place, never copied per frame);
 * bytes outside a frame are garbage: skipped, counted, reported as one :class:`ProtocolIssue`
-  per stretch;
+  per stretch, a long stretch once per :data:`MAX_STRETCH` bytes (so junk that never forms a
+  frame is reported while it comes); :attr:`ColaConnection.garbage_pending` and
+  :attr:`ColaConnection.unframed` are the bytes not yet reported either way;
 * CoLa-B: a LEN of 0 or above 64 KiB drops one byte and rescans; a good frame is consumed by its
   length (payloads do contain ``02 02 02 02``); a frame failing its XOR is reported and dropped,
   decoding resumes at its declared end when ``02 02 02 02`` follows there, else at the next
@@ -42,6 +44,10 @@ from driver.errors import (
 MAX_FRAME = 64 * 1024
 #: At most this many skipped bytes are kept in :attr:`ProtocolIssue.raw`.
 MAX_RAW_KEPT = 64 * 1024
+#: A garbage stretch is reported once it reaches this many bytes, and goes on as a new one: a
+#: stream of junk with no frame start is seen while it comes (the same issues however the
+#: bytes are split into reads)
+MAX_STRETCH = 64 * 1024
 
 _B_HEADER = b"\x02\x02\x02\x02"
 _LEN = struct.Struct(">I")
@@ -176,6 +182,19 @@ class ColaConnection:
         """Bytes received but not yet parsed."""
         return len(self._buf) - self._pos
 
+    @property
+    def garbage_pending(self) -> int:
+        """Bytes of the garbage stretch being skipped now and not yet reported as a
+        :class:`ProtocolIssue` (one is reported when a frame start or EOF closes the stretch;
+        they are already in ``stats.garbage_bytes``)."""
+        return self._g_len
+
+    @property
+    def unframed(self) -> int:
+        """Bytes received that are neither a telegram nor skipped yet: a frame that has begun
+        and not ended (a CoLa-A telegram waiting for its ETX, a CoLa-B frame for its LEN)."""
+        return len(self._buf) - self._pos
+
     def receive_data(self, data: bytes | bytearray | memoryview) -> None:
         """Feed received bytes; ``b""`` means the peer closed (EOF)."""
         if not data:
@@ -258,13 +277,21 @@ class ColaConnection:
     # --- garbage bookkeeping ------------------------------------------------------------------
 
     def _garbage(self, start: int, stop: int, reason: str = "garbage") -> None:
-        """Mark buf[start:stop] skipped (merged into the current stretch)."""
+        """Mark buf[start:stop] skipped (merged into the current stretch; a stretch that
+        reaches :data:`MAX_STRETCH` bytes is reported and a new one begins)."""
+        while stop > start:
+            astart = self._base + start
+            if self._g_start >= 0 and self._g_start + self._g_len != astart:
+                self._flush_garbage()
+            cut = min(stop, start + MAX_STRETCH - self._g_len)
+            self._garbage_part(start, cut, reason)
+            if self._g_len >= MAX_STRETCH:
+                self._flush_garbage()
+            start = cut
+
+    def _garbage_part(self, start: int, stop: int, reason: str) -> None:
         n = stop - start
-        if n <= 0:
-            return
         astart = self._base + start
-        if self._g_start >= 0 and self._g_start + self._g_len != astart:
-            self._flush_garbage()
         if self._g_start < 0:
             self._g_start = astart
             self._g_reason = reason

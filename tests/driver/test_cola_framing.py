@@ -345,3 +345,53 @@ def test_truncated_header_overlapping_a_real_frame():
     events, conn = feed([b"\x02\x02\x02\x02\x00\x00" + real])
     assert [t.command for t in tels(events)] == ["sRN SCdevicestate"]
     assert sum(i.length for i in issues(events)) == 6 and conn.stats.truncated == 1
+
+
+def _junk(n: int, seed: int = 7) -> bytes:
+    """``n`` random bytes with no 0x02: never a frame start, so nothing closes the stretch."""
+    import random
+
+    rng = random.Random(seed)
+    return bytes(b if b != 2 else 3 for b in rng.randbytes(n))
+
+
+JUNK = _junk(3 * 65536 + 1000)
+
+
+@pytest.mark.parametrize(
+    "chunking",
+    [
+        lambda s: [s],
+        lambda s: [s[:100_001], s[100_001:]],
+        lambda s: [s[k : k + 1500] for k in range(0, len(s), 1500)],
+        bytewise,
+    ],
+    ids=["whole", "split", "1500", "bytewise"],
+)
+def test_junk_that_never_frames_is_reported_while_it_comes(chunking):
+    # no EOF: a sensor that keeps sending junk; each full 64 KiB stretch is reported at once
+    events, conn = feed(chunking(JUNK), Role.CLIENT, eof=False)
+    got = issues(events)
+    assert [(i.offset, i.length) for i in got] == [(k * 65536, 65536) for k in range(3)]
+    assert all(isinstance(i.error, FramingError) and not tels(events) for i in got)
+    assert b"".join(i.raw for i in got) == JUNK[: 3 * 65536]
+    assert conn.stats.garbage_bytes == len(JUNK)  # counted as it came, reported or not
+    assert conn.garbage_pending == 1000 and conn.unframed == 0
+    # a frame start closes the rest of the stretch; the telegram after it still decodes
+    conn.receive_data(frame_a(b"sRA SCdevicestate 1"))
+    rest = list(conn.events())
+    assert [(i.offset, i.length) for i in issues(rest)] == [(3 * 65536, 1000)]
+    assert [t.command for t in tels(rest)] == ["sRA SCdevicestate"]
+    assert conn.garbage_pending == 0
+
+
+@pytest.mark.parametrize("split", [False, True])
+def test_a_frame_that_never_ends_is_unframed_until_its_bound(split):
+    start = b"\x02sRA LMDscandata " + b"1" * 40_000  # printable, no ETX (yet)
+    chunks = [*bytewise(start[:300]), start[300:]] if split else [start]
+    events, conn = feed(chunks, Role.CLIENT, eof=False)
+    assert events == [] and conn.unframed == len(start) and conn.garbage_pending == 0
+    conn.receive_data(b"1" * 30_000)  # past the 64 KiB bound: dropped as an overflow
+    (issue,) = issues(list(conn.events()))
+    assert issue.offset == 0 and issue.length >= 65536 and conn.stats.overflows == 1
+    assert conn.unframed < 65536

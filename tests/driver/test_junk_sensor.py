@@ -1,0 +1,82 @@
+"""A "sensor" that answers only junk, over a real TCP socket: the driver's stats show the bytes
+while they arrive (not only when a later frame start or the probe's end closes the stretch)."""
+
+from __future__ import annotations
+
+import random
+import socket
+import threading
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from driver.errors import ColaTimeoutError
+from driver.lms100 import DriverConfig, Lms100
+
+
+@pytest.fixture
+def junk_server() -> Iterator[tuple[int, threading.Event]]:
+    """127.0.0.1 server: every connection gets random bytes without 0x02 (never a frame
+    start), 64 KiB every 5 ms, until the test ends."""
+    srv = socket.create_server(("127.0.0.1", 0))
+    srv.settimeout(0.2)
+    done = threading.Event()
+    rng = random.Random(1)
+    chunk = bytes(b if b != 2 else 3 for b in rng.randbytes(65536))
+
+    def serve() -> None:
+        while not done.is_set():
+            try:
+                conn, _ = srv.accept()
+            except TimeoutError:
+                continue
+            with conn:
+                try:
+                    while not done.is_set():
+                        conn.sendall(chunk)
+                        time.sleep(0.005)
+                except OSError:
+                    pass
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    yield srv.getsockname()[1], done
+    done.set()
+    t.join(5)
+    srv.close()
+
+
+def test_junk_is_counted_while_it_comes_and_named_when_the_probe_fails(junk_server):
+    port, _ = junk_server
+    sensor = Lms100(
+        DriverConfig(
+            url=f"tcp://127.0.0.1:{port}", dialect="a", request_timeout_s=1.5, reconnect=False
+        )
+    )
+    failure: list[BaseException] = []
+
+    def connect() -> None:
+        try:
+            sensor.connect()
+        except ColaTimeoutError as exc:
+            failure.append(exc)
+
+    t = threading.Thread(target=connect)
+    t.start()
+    try:
+        deadline = time.monotonic() + 1.0  # still inside the probe's 1.5 s
+        seen = sensor.stats
+        while time.monotonic() < deadline and seen.corrupt_telegrams < 2:
+            time.sleep(0.02)
+            seen = sensor.stats
+        assert not failure  # the probe is still waiting...
+        assert seen.garbage_bytes >= 2 * 65536 and seen.corrupt_telegrams >= 2  # ...and it shows
+        assert seen.timeouts == 0
+    finally:
+        t.join(10)
+    (exc,) = failure
+    assert "answered no SCdevicestate probe" in str(exc)
+    assert "bytes that form no telegram" in str(exc)
+    st = sensor.stats
+    assert st.garbage_bytes >= seen.garbage_bytes and st.corrupt_telegrams >= seen.corrupt_telegrams
