@@ -37,7 +37,7 @@ from typing import Any, Self
 import numpy as np
 
 from driver.clock import ClockFilter, JitterStats
-from driver.cola import Dialect, Telegram
+from driver.cola import Dialect, Telegram, request_read
 from driver.cola.telegram import fast_new
 from driver.errors import (
     AccessDeniedError,
@@ -46,12 +46,14 @@ from driver.errors import (
     ConfigurationRejectedError,
     DeviceError,
     ScansegError,
+    SopasError,
 )
 from driver.health import DeviceHealth, HealthSnapshot
 from driver.scan import Scan, beam_angles
 from driver.session import (
     BytesHook,
     ColaChannel,
+    DeviceStatus,
     Lms100Session,
     ScanConfig,
     ScanDataConfig,
@@ -75,6 +77,8 @@ STATES = ("connecting", "configuring", "waiting_ready", "streaming", "backoff", 
 #: device angles (deg) the LMS1xx covers
 DEVICE_ANGLE_MIN = -45.0
 DEVICE_ANGLE_MAX = 225.0
+#: STlms polls unanswered in a row after which a connection polls no more
+STATUS_POLL_GIVE_UP = 3
 
 
 class DialectMismatchError(DeviceError):
@@ -129,6 +133,12 @@ class DriverConfig:
     output_interval: int | None = None  #: every n-th scan; None: 1 on TCP, fitted on serial
     poll_interval_s: float | None = None  #: mode poll: time between polls (None: scan period)
     max_attempts: int | None = None  #: give up after this many failed attempts in a row
+    #: stream mode: ask ``sRN STlms`` every this many s while scans stream on (never waiting
+    #: for it: the answer is caught between scans); None: never. Whether an LMS100 answers
+    #: requests while it streams is unverified (cola-lms1xx.md, open question 14): a poll
+    #: unanswered within ``request_timeout_s`` is counted, and after
+    #: :data:`STATUS_POLL_GIVE_UP` in a row the connection polls no more
+    status_poll_s: float | None = None
 
     def __post_init__(self) -> None:
         parse_sensor_url(self.url)  # raises ConfigError
@@ -176,6 +186,9 @@ class DriverConfig:
             raise ConfigError("poll_interval_s must be positive")
         if self.max_attempts is not None and self.max_attempts < 1:
             raise ConfigError("max_attempts must be at least 1")
+        p = self.status_poll_s
+        if p is not None and not (math.isfinite(p) and p >= 0.1):
+            raise ConfigError("status_poll_s must be at least 0.1 s (or None: no poll)")
 
     @property
     def preferred_dialects(self) -> tuple[Dialect, ...]:
@@ -240,6 +253,18 @@ class DriverStats:
     #: frame that has not ended yet (a frame that never ends shows here until its 64 KiB bound)
     garbage_bytes: int = 0
     unframed_bytes: int = 0
+    #: the last STlms answer while streaming (see ``status_poll_s``; None before one): device
+    #: state (7 = ready for measurement) and its name, the temperature flag (True: within
+    #: range), the device clock ("dd.mm.yyyy hh:mm:ss" as sent)
+    stlms_state: int | None = None
+    stlms_state_name: str | None = None
+    stlms_temperature_ok: bool | None = None
+    stlms_clock: str | None = None
+    #: STlms polls sent, answered, unanswered (given up), and answers with a state other than 7
+    stlms_polls: int = 0
+    stlms_answers: int = 0
+    stlms_unanswered: int = 0
+    stlms_not_measuring: int = 0
 
 
 def _health_fields(h: HealthSnapshot) -> dict[str, Any]:
@@ -474,6 +499,15 @@ class Lms100:
         self._late_done = 0
         self._garbage_done = 0
         self._watchdog_timeouts = 0
+        # the STlms poll while streaming (see DriverConfig.status_poll_s)
+        self._stlms: DeviceStatus | None = None
+        self._stlms_polls = 0
+        self._stlms_answers = 0
+        self._stlms_unanswered = 0
+        self._stlms_unanswered_row = 0
+        self._stlms_not_measuring = 0
+        self._stlms_sent = 0.0  # monotonic time of the poll waiting for its answer
+        self._stlms_next = 0.0  # monotonic time of the next poll
         self._lost = 0
         self._duplicates = 0
         self._restarts = 0
@@ -537,6 +571,7 @@ class Lms100:
     def stats(self) -> DriverStats:
         ch = self._channel
         live = ch.stats if ch is not None else None
+        st = self._stlms
         return DriverStats(
             state=self._state,
             scans=self._scans,
@@ -554,6 +589,14 @@ class Lms100:
             **_health_fields(self._health.snapshot()),
             garbage_bytes=self._garbage_done + (ch.conn.stats.garbage_bytes if ch else 0),
             unframed_bytes=ch.conn.unframed if ch is not None else 0,
+            stlms_state=None if st is None else st.state,
+            stlms_state_name=None if st is None else st.state_name,
+            stlms_temperature_ok=None if st is None else st.temperature_ok,
+            stlms_clock=None if st is None else f"{st.date} {st.time}",
+            stlms_polls=self._stlms_polls,
+            stlms_answers=self._stlms_answers,
+            stlms_unanswered=self._stlms_unanswered,
+            stlms_not_measuring=self._stlms_not_measuring,
         )
 
     def clock_jitter(self) -> JitterStats:
@@ -663,6 +706,7 @@ class Lms100:
         session, ch, transport = self._session, self._channel, self._transport
         self._session = None
         if ch is not None:
+            ch.abandon_request()  # an STlms poll must not block the clean stop's requests
             if clean and session is not None:
                 try:
                     session.shutdown(
@@ -796,6 +840,8 @@ class Lms100:
         self._conn_scans = 0
         self._last_scan_mono = time.monotonic()
         self._next_poll = 0.0
+        self._stlms_next = time.monotonic() + float(cfg.status_poll_s or 0.0)
+        self._stlms_unanswered_row = 0
         self._state = "streaming"
         log.info(
             "streaming from %s: %s %s, firmware %s, CoLa-%s, %g Hz / %g deg, every %d. scan",
@@ -847,6 +893,8 @@ class Lms100:
         assert ch is not None and self._session is not None
         if self.config.mode == "poll":
             return self._poll_scan()
+        if self.config.status_poll_s is not None:
+            self._poll_status(ch)
         limit = self._watchdog_limit()
         left = self._last_scan_mono + limit - time.monotonic()
         ev = ch.next_event(min(max(left, 0.0), 0.1))
@@ -866,6 +914,55 @@ class Lms100:
             t_read, t_parse, _ = ch.last_event_timing
             self.last_scan_timing = (t_read, t_parse, time.perf_counter())
         return scan
+
+    def _poll_status(self, ch: ColaChannel) -> None:
+        """Start, collect or give up the STlms poll; never waits (the scans stream on)."""
+        now = time.monotonic()
+        if ch.outstanding is not None:
+            ans = ch.take_answer()
+            if ans is not None:
+                self._stlms_status(ans)
+            elif now - self._stlms_sent > self.config.request_timeout_s:
+                ch.abandon_request()
+                self._stlms_unanswered += 1
+                self._stlms_unanswered_row += 1
+                if self._stlms_unanswered_row >= STATUS_POLL_GIVE_UP:
+                    self._stlms_next = math.inf  # until the next connection
+                    log.warning(
+                        "the sensor answered none of %d STlms polls while streaming; no more "
+                        "polls on this connection",
+                        self._stlms_unanswered_row,
+                    )
+            return
+        if now >= self._stlms_next and self._subscribed and self._got_scan:
+            ch.start_request(request_read("STlms"))
+            self._stlms_polls += 1
+            self._stlms_sent = now
+            self._stlms_next = now + float(self.config.status_poll_s or math.inf)
+
+    def _stlms_status(self, ans: Telegram) -> None:
+        try:
+            st = DeviceStatus.from_answer(ans)
+        except (DeviceError, SopasError) as exc:
+            self._stlms_unanswered += 1
+            log.info("STlms while streaming: %s", exc)
+            return
+        self._stlms_answers += 1
+        self._stlms_unanswered_row = 0
+        prev = self._stlms
+        self._stlms = st
+        if st.state != 7:
+            self._stlms_not_measuring += 1
+            if prev is None or prev.state != st.state:
+                log.warning(
+                    "the device left state 7 while streaming: STlms %d (%s)",
+                    st.state,
+                    st.state_name,
+                )
+        elif prev is not None and prev.state != 7:
+            log.info("the device is back in STlms state 7 (ready for measurement)")
+        if not st.temperature_ok and (prev is None or prev.temperature_ok):
+            log.warning("the device reports its temperature out of range (STlms)")
 
     def _poll_scan(self) -> Scan | None:
         assert self._session is not None and self._channel is not None

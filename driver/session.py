@@ -283,6 +283,41 @@ class ColaChannel:
             raise SopasError(code, ans.error_name or "unknown", telegram.command)
         return ans
 
+    def start_request(self, telegram: Telegram) -> None:
+        """Send ``telegram`` without waiting: its answer is caught by later reads (while
+        scans stream on) and handed out by :meth:`take_answer`; :meth:`abandon_request` gives
+        up on it (an answer after that counts as late)."""
+        if self._outstanding is not None:
+            raise LocalProtocolError(
+                f"{telegram.command}: {self._outstanding.command} is still outstanding"
+            )
+        self._outstanding = telegram
+        self._answer = None
+        self.stats.requests += 1
+        self.send(telegram)
+
+    def take_answer(self) -> Telegram | None:
+        """The answer to the request of :meth:`start_request` once it came (``sFA`` included),
+        which ends that request; None while it has not."""
+        ans = self._answer
+        if ans is None or self._outstanding is None:
+            return None
+        self._outstanding = None
+        self._answer = None
+        if ans.kind == "sFA":
+            self.stats.sopas_errors += 1
+        return ans
+
+    def abandon_request(self) -> None:
+        """Stop waiting for the request of :meth:`start_request` (the caller counts it)."""
+        self._outstanding = None
+        self._answer = None
+
+    @property
+    def outstanding(self) -> Telegram | None:
+        """The request waiting for its answer, if any."""
+        return self._outstanding
+
     @property
     def answer_time(self) -> float:
         """Host receive time (epoch s) of the last answer returned by :meth:`request`."""
@@ -410,6 +445,52 @@ def _text(value: object) -> str:
     if isinstance(value, bytes):
         value = value.decode("latin-1")
     return str(value).strip()
+
+
+#: STlms status codes (cola-lms1xx.md 3.8); 7 is the only one a measuring device reports
+STLMS_STATES = {
+    0: "undefined",
+    1: "initialisation",
+    2: "configuration",
+    3: "idle",
+    4: "rotated",
+    5: "in preparation",
+    6: "ready",
+    7: "ready for measurement",
+}
+
+
+@dataclass(frozen=True)
+class DeviceStatus:
+    """An STlms answer: ``state`` 0..7 (7: measuring), ``temperature_ok`` (the flag is 0:
+    within the operating range), the device's clock as it sent it (``time`` "hh:mm:ss",
+    ``date`` "dd.mm.yy[yy]") and the three values of unknown meaning that follow (open
+    question 2 of cola-lms1xx.md)."""
+
+    state: int
+    temperature_ok: bool
+    time: str
+    date: str
+    extra: tuple[int, ...] = ()
+
+    @property
+    def state_name(self) -> str:
+        return STLMS_STATES.get(self.state, "unknown")
+
+    @classmethod
+    def from_answer(cls, ans: Telegram) -> DeviceStatus:
+        """From ``sRA STlms``; :class:`DeviceError` for anything else (an ``sFA`` included)."""
+        if ans.kind == "sFA":
+            raise SopasError(
+                ans.error_code if ans.error_code is not None else -1,
+                ans.error_name or "unknown",
+                "sRN STlms",
+            )
+        a = ans.args
+        if ans.name != "STlms" or len(a) < 4 or not isinstance(a[0], int):
+            raise DeviceError(f"not an STlms answer: {ans.command} {a!r}")
+        extra = tuple(int(x) for x in a[4:] if isinstance(x, int))
+        return cls(int(a[0]), int(a[1]) == 0, _text(a[2]), _text(a[3]), extra)
 
 
 class Lms100Session:
@@ -610,6 +691,10 @@ class Lms100Session:
             if stop is not None and stop.is_set():
                 raise ColaTimeoutError("stopped while waiting for the sensor to be ready")
             wait(min(poll_interval, max(0.0, timeout - waited)))
+
+    def device_status(self, timeout: float | None = None) -> DeviceStatus:
+        """``sRN STlms``: the device's state, temperature flag and clock (cola-lms1xx.md 3.8)."""
+        return DeviceStatus.from_answer(self.ch.request(request_read("STlms"), timeout))
 
     def subscribe_scans(self, on: bool = True, timeout: float | None = None) -> None:
         """``sEN LMDscandata 1|0`` and its ``sEA``."""

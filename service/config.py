@@ -29,6 +29,7 @@ pipeline and key prefix, all on one zenoh session::
     watchdog_periods = 25             # reconnect after this many scan periods without a scan
     queue = 8                         # scans waiting for the segmenter at most (newest kept)
     handoff = "thread"                # thread: a segmentation worker; inline: the reading thread
+    status_poll = 10.0                # s between STlms polls while streaming (0: none)
     [sensor.ros2]                     # optional: a ROS 2 node (rmw_zenoh) with /scan, /lines
     node = "front_lidar"              # keys of service.ros2.Ros2Config
     [sensor.foxglove]                 # optional: a Foxglove websocket server
@@ -90,6 +91,7 @@ _SENSOR_KEYS = {
     "watchdog_periods",
     "queue",
     "handoff",
+    "status_poll",
 }
 _FOXGLOVE_KEYS = {"host", "port", "frame_id", "scan_topic", "lines_topic", "line_width"}
 #: scan periods without a scan before serve's driver reconnects (the driver's own default is 5:
@@ -100,6 +102,8 @@ DEFAULT_WATCHDOG_PERIODS = 25.0
 DEFAULT_QUEUE = 8
 #: inline: the reading thread segments and publishes; thread: a worker behind a mailbox
 HANDOFFS = ("inline", "thread")
+#: s between the device-status (STlms) polls while streaming; 0 turns them off
+DEFAULT_STATUS_POLL_S = 10.0
 #: the Foxglove websocket port of ``--foxglove`` without a number (the Foxglove app's default)
 FOXGLOVE_DEFAULT_PORT = 8765
 
@@ -124,6 +128,7 @@ class SensorSettings:
     watchdog_periods: float = DEFAULT_WATCHDOG_PERIODS
     queue: int = DEFAULT_QUEUE
     handoff: str = "thread"
+    status_poll_s: float = DEFAULT_STATUS_POLL_S
 
     def __post_init__(self) -> None:
         schema.validate_name(self.name)
@@ -133,6 +138,9 @@ class SensorSettings:
         q = self.queue
         if isinstance(q, bool) or not isinstance(q, int) or not 1 <= q <= 100:
             raise ConfigError(f"sensor {self.name}: queue {q!r}: use 1..100 scans")
+        sp = self.status_poll_s
+        if not (math.isfinite(sp) and (sp == 0 or 0.1 <= sp <= 3600)):
+            raise ConfigError(f"sensor {self.name}: status_poll {sp!r}: use 0 (off) or 0.1..3600 s")
         if self.handoff not in HANDOFFS:
             raise ConfigError(
                 f"sensor {self.name}: handoff {self.handoff!r}: use {' or '.join(HANDOFFS)}"
@@ -175,6 +183,7 @@ class SensorSettings:
             "watchdog_periods": self.watchdog_periods,
             "queue": self.queue,
             "handoff": self.handoff,
+            "status_poll_s": self.status_poll_s,
             "ros2": None if self.ros2 is None else dict(self.ros2),
             "foxglove": None if self.foxglove is None else dict(self.foxglove),
         }
@@ -328,6 +337,7 @@ def sensor_from_table(table: Mapping[str, Any], where: str) -> SensorSettings:
         "watchdog_periods": ("watchdog_periods", number),
         "queue": ("queue", int),
         "handoff": ("handoff", str),
+        "status_poll": ("status_poll_s", number),
     }
     for key, (attr, kinds) in names.items():
         if key in table:
@@ -406,6 +416,7 @@ def resolve(args: Any) -> ServeSettings:
         "step_deg": getattr(args, "step", None),
         "method": getattr(args, "method", None),
         "handoff": getattr(args, "handoff", None),
+        "status_poll_s": getattr(args, "status_poll", None),
     }
     overrides = {k: v for k, v in device_flags.items() if v is not None}
     if "dialect" in overrides:

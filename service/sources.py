@@ -239,6 +239,7 @@ def open_source(
     step_deg: float = 1.0,
     password: str | None = None,
     watchdog_periods: float | None = None,
+    status_poll_s: float | None = None,
 ) -> Source:
     """The source for a ``--sensor`` URL (call it in the acquisition thread). A driver source is
     returned before it connects: its first connection happens in ``scans()``, so the status
@@ -255,6 +256,8 @@ def open_source(
     extra: dict[str, Any] = {} if password is None else {"password": password}
     if watchdog_periods is not None:
         extra["watchdog_periods"] = float(watchdog_periods)
+    if status_poll_s:  # None or 0: no STlms poll
+        extra["status_poll_s"] = float(status_poll_s)
     cfg = DriverConfig(
         url=url,
         dialect=dialect,

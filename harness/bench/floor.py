@@ -6,10 +6,13 @@ A publisher process (``python -m harness.bench.floor --listen EP --keys K[,K...]
 ``1 / HZ`` s, congestion control DROP: the daemon's publishers and order, without a sensor,
 decoding or segmentation. The first 16 bytes of each payload are the host time just before the
 put (float64 Unix s) and a sequence number (uint64), little-endian; the rest is zeros. It prints
-``ready`` once every key's lines has a subscriber, then publishes for ``S`` seconds and exits.
+``ready`` once every key's lines has a subscriber, then publishes for ``S`` seconds (or until
+SIGTERM) and exits.
 
-:func:`measure_floor` runs it and subscribes here, the way the pipeline benchmark subscribes to
-the daemon: the callback takes the receive time and the header only.
+:class:`Floor` runs it and subscribes here (a session of its own), the way the pipeline benchmark
+subscribes to the daemon: the callback takes the receive time and the header only. ``bench
+pipeline`` runs it beside the chain, over the same window, so that both see the same load;
+:func:`measure_floor` runs it alone.
 """
 
 from __future__ import annotations
@@ -18,7 +21,6 @@ import argparse
 import struct
 import subprocess
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -98,6 +100,116 @@ def main(argv: list[str] | None = None) -> int:
     return _publish(p.parse_args(argv))
 
 
+class Floor:
+    """One floor run: :meth:`start` launches the publisher and subscribes (returns once it
+    publishes), :meth:`open_window` / :meth:`close_window` bound the measured time,
+    :meth:`stop` ends it, :meth:`result` gives the numbers of the window."""
+
+    def __init__(
+        self, keys: list[str], lines_bytes: int, scan_bytes: int, *, frequency: float
+    ) -> None:
+        self.keys = keys
+        self.lines_bytes = lines_bytes
+        self.scan_bytes = scan_bytes
+        self.frequency = frequency
+        self._got: dict[str, list[FloorSample]] = {k: [] for k in keys}
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._session: Any = None
+        self._subs: list[Any] = []
+        self._t = (0.0, 0.0)  # window, host Unix s
+        self._cpu = (0.0, 0.0, 0.0, 0.0)  # cpu0, wall0, cpu1, wall1
+
+    def _callback(self, key: str) -> Any:
+        out = self._got[key]
+
+        def cb(sample: Any) -> None:  # zenoh thread: stamp, take the header, return
+            recv = time.time()
+            sent, seq = HEADER.unpack(sample.payload.to_bytes()[: HEADER.size])
+            out.append(FloorSample(recv, sent, seq))
+
+        return cb
+
+    def start(self, max_duration: float) -> None:
+        import zenoh
+
+        from service.cli.demo import free_port
+        from service.zenoh_config import ZenohSettings, open_session
+
+        ep = f"tcp/127.0.0.1:{free_port()}"
+        argv = [sys.executable, "-m", "harness.bench.floor", "--listen", ep]
+        argv += ["--keys", ",".join(self.keys)]
+        argv += ["--sizes", f"{self.lines_bytes},{self.scan_bytes}"]
+        argv += ["--frequency", f"{self.frequency:g}", "--duration", f"{max_duration:g}"]
+        self._proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE)
+        self._session = open_session(ZenohSettings(connect=(ep,)), "echo")
+        cb = zenoh.handlers.Callback
+        for k in self.keys:
+            self._subs.append(self._session.declare_subscriber(f"{k}/lines", cb(self._callback(k))))
+            self._subs.append(self._session.declare_subscriber(f"{k}/scan", cb(lambda _s: None)))
+        assert self._proc.stdout is not None
+        line = self._proc.stdout.readline().decode(errors="replace").strip()
+        if line != "ready":
+            self.stop()
+            raise ScansegError(f"the floor publisher did not start: {line or 'no output'}")
+
+    def open_window(self) -> None:
+        from harness.bench.pipeline import cpu_seconds
+
+        assert self._proc is not None
+        self._t = (time.time(), 0.0)
+        self._cpu = (cpu_seconds(self._proc.pid), time.monotonic(), 0.0, 0.0)
+
+    def close_window(self) -> None:
+        from harness.bench.pipeline import cpu_seconds
+
+        assert self._proc is not None
+        self._t = (self._t[0], time.time())
+        self._cpu = (*self._cpu[:2], cpu_seconds(self._proc.pid), time.monotonic())
+
+    def stop(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        self._subs.clear()
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+        if self._proc is not None and self._proc.poll() is None:
+            self._proc.terminate()
+            try:
+                self._proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+
+    def result(self) -> dict[str, Any]:
+        """``latency_ms`` (``p50`` / ``p90`` / ``p99`` / ``max`` over every key's lines
+        payloads sent in the window), ``messages``, ``lost`` (sequence gaps),
+        ``publisher_cpu_pct`` (% of a core), the payload sizes and the window's length."""
+        import numpy as np
+
+        t0, t1 = self._t
+        window = {k: [x for x in v if t0 <= x.sent < t1] for k, v in self._got.items()}
+        lat = np.array([x.recv - x.sent for v in window.values() for x in v]) * 1e3
+        if lat.size == 0:
+            raise ScansegError("no floor payload arrived during the measurement")
+        lost = 0
+        for v in window.values():
+            seqs = sorted(x.seq for x in v)
+            lost += seqs[-1] - seqs[0] + 1 - len(seqs) if seqs else 0
+        p50, p90, p99 = np.percentile(lat, [50, 90, 99])
+        cpu0, wall0, cpu1, wall1 = self._cpu
+        return {
+            "latency_ms": {"p50": float(p50), "p90": float(p90), "p99": float(p99)}
+            | {"max": float(lat.max())},
+            "messages": int(lat.size),
+            "lost": int(lost),
+            "publisher_cpu_pct": 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
+            "lines_bytes": int(self.lines_bytes),
+            "scan_bytes": int(self.scan_bytes),
+            "duration_s": wall1 - wall0,
+        }
+
+
 def measure_floor(
     keys: list[str],
     lines_bytes: int,
@@ -107,78 +219,19 @@ def measure_floor(
     duration: float,
     settle: float = 1.0,
 ) -> dict[str, Any]:
-    """Run the floor publisher for ``settle + duration`` s and measure the hop; a map with
-    ``latency_ms`` (``p50`` / ``p90`` / ``p99`` / ``max`` over every key's lines payloads),
-    ``messages``, ``lost`` (gaps in the sequence numbers), ``publisher_cpu_pct`` (% of a core)
-    and the payload sizes."""
-    import numpy as np
-    import zenoh
-
-    from harness.bench.pipeline import cpu_seconds
-    from service.cli.demo import free_port
-    from service.zenoh_config import ZenohSettings, open_session
-
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    argv = [sys.executable, "-m", "harness.bench.floor", "--listen", ep, "--keys", ",".join(keys)]
-    argv += ["--sizes", f"{lines_bytes},{scan_bytes}", "--frequency", f"{frequency:g}"]
-    argv += ["--duration", f"{settle + duration + 0.5:g}"]
-    got: dict[str, list[FloorSample]] = {k: [] for k in keys}
-    lock = threading.Lock()
-
-    def on_lines(key: str) -> Any:
-        out = got[key]
-
-        def cb(sample: Any) -> None:  # zenoh thread: stamp, take the header, return
-            recv = time.time()
-            sent, seq = HEADER.unpack(sample.payload.to_bytes()[: HEADER.size])
-            with lock:
-                out.append(FloorSample(recv, sent, seq))
-
-        return cb
-
-    proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE)
-    session = open_session(ZenohSettings(connect=(ep,)), "echo")
+    """A floor run of its own: ``settle`` s, then ``duration`` s measured (see
+    :meth:`Floor.result`)."""
+    floor = Floor(keys, lines_bytes, scan_bytes, frequency=frequency)
     try:
-        cb = zenoh.handlers.Callback
-        subs = [session.declare_subscriber(f"{k}/lines", cb(on_lines(k))) for k in keys]
-        subs += [session.declare_subscriber(f"{k}/scan", cb(lambda _s: None)) for k in keys]
-        assert proc.stdout is not None
-        line = proc.stdout.readline().decode(errors="replace").strip()
-        if line != "ready":
-            raise ScansegError(f"the floor publisher did not start: {line or 'no output'}")
+        floor.start(settle + duration + 5.0)
         time.sleep(settle)
-        t_start, cpu0, wall0 = time.time(), cpu_seconds(proc.pid), time.monotonic()
+        floor.open_window()
         time.sleep(duration)
-        t_end, cpu1, wall1 = time.time(), cpu_seconds(proc.pid), time.monotonic()
+        floor.close_window()
         time.sleep(0.3)
-        for s in subs:
-            s.undeclare()
     finally:
-        session.close()
-        try:
-            proc.wait(10.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    window = {k: [x for x in v if t_start <= x.sent < t_end] for k, v in got.items()}
-    lat = np.array([x.recv - x.sent for v in window.values() for x in v]) * 1e3
-    if lat.size == 0:
-        raise ScansegError("no floor payload arrived during the measurement")
-    lost = 0
-    for v in window.values():
-        seqs = sorted(x.seq for x in v)
-        lost += seqs[-1] - seqs[0] + 1 - len(seqs) if seqs else 0
-    p50, p90, p99 = np.percentile(lat, [50, 90, 99])
-    return {
-        "latency_ms": {"p50": float(p50), "p90": float(p90), "p99": float(p99)}
-        | {"max": float(lat.max())},
-        "messages": int(lat.size),
-        "lost": int(lost),
-        "publisher_cpu_pct": 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
-        "lines_bytes": int(lines_bytes),
-        "scan_bytes": int(scan_bytes),
-        "duration_s": wall1 - wall0,
-    }
+        floor.stop()
+    return floor.result()
 
 
 if __name__ == "__main__":

@@ -24,11 +24,12 @@ Measured over ``--duration`` seconds after the first lines and one settling seco
   receive, decode, handoff, segment, encode, put; see :class:`service.pipeline.StageMeter`).
 
 ``--sensors N`` starts N fake sensors and one serve with N ``[[sensor]]`` tables (CPU is also
-given per sensor). Then, in the same invocation, the **floor** (:mod:`harness.bench.floor`): a
-bare zenoh publisher process -> a subscriber here, with the chain's mean lines and scan payload
-sizes, its rate and N streams, for as long. The difference of the two at p50 / p99 / max, and
-that less the daemon's segmentation p50, is the daemon's own overhead; both sides share what the
-machine's load does to a hop, which is why they are measured side by side.
+given per sensor). In the same invocation, the **floor** (:mod:`harness.bench.floor`): a bare
+zenoh publisher process -> a subscriber here, with the chain's mean lines and scan payload sizes
+(from the settling second), its rate and N streams, over the same window as the chain
+(``--floor beside``, the default, so both see the same load; ``after``: once the chain is done).
+The difference of the two at p50 / p99 / max, and that less the daemon's segmentation p50, is
+the daemon's own overhead.
 """
 
 from __future__ import annotations
@@ -123,10 +124,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="serve --handoff (default: serve's)",
     )
     parser.add_argument(
-        "--no-floor",
-        dest="floor",
-        action="store_false",
-        help="skip the floor (a bare zenoh hop with the same payloads, measured after the chain)",
+        "--floor",
+        choices=("beside", "after", "none"),
+        default="beside",
+        help="the floor, a bare zenoh hop with the chain's payloads: beside the chain over the "
+        "same window (default: both see the same load), after it, or none",
     )
     parser.add_argument("--json", action="store_true", help="one JSON object instead of a table")
 
@@ -409,6 +411,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
         serve = None
         consumer = threading.Thread(target=consume, name="bench decode", daemon=True)
         stop_s = math.nan
+        floor = None
         try:
             url = args.sensor
             urls = []
@@ -458,6 +461,19 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
                         f"no lines from scanseg serve within {args.warmup:g} s: {_tail(serve_err)}"
                     )
             time.sleep(SETTLE_S)
+            if getattr(args, "floor", "none") == "beside":
+                from harness.bench.floor import Floor
+
+                cs = collectors.values()
+                floor = Floor(
+                    [f"scanseg/floor{i}" for i in range(n_sensors)],
+                    round(sum(c.lines_bytes for c in cs) / max(1, sum(c.lines_count for c in cs))),
+                    round(sum(c.scan_bytes for c in cs) / max(1, sum(c.scans_count for c in cs))),
+                    frequency=args.frequency,
+                )
+                floor.start(args.duration + 4 * SETTLE_S + 10.0)
+                time.sleep(SETTLE_S)
+                floor.open_window()
             t_start = time.time()
             cpu0, wall0 = cpu_seconds(serve.pid), time.monotonic()
             rss: list[int] = []
@@ -473,11 +489,15 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
                 rss.append(rss_bytes(serve.pid))
             cpu1, wall1 = cpu_seconds(serve.pid), time.monotonic()
             t_end = time.time()
+            if floor is not None:
+                floor.close_window()
             time.sleep(1.2)  # the window's last scans are on their way; a status after the window
             stop_s = _stop(serve)
             for sub in subs:
                 sub.undeclare()
         finally:
+            if floor is not None:
+                floor.stop()
             done.set()
             if consumer.is_alive():
                 consumer.join(10.0)
@@ -537,6 +557,8 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
         "stop_s": stop_s,
         "daemon_warnings": warnings,
     }
+    if floor is not None:
+        result["floor"] = floor.result() | {"when": "beside"}
     statuses = [c.status for c in collectors.values() if c.status is not None]
     if statuses:
         st = statuses[0]
@@ -572,20 +594,23 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         raise ConfigError("bench pipeline reads /proc/<pid>: it runs on Linux only")
     sys.setswitchinterval(0.0005)  # callbacks here get the GIL within 0.5 ms, not 5 ms
     result = measure_chain(args)
-    if not getattr(args, "floor", True):
+    result["daemon_cpu_pct_per_sensor"] = result["daemon_cpu_pct"] / result["sensors"]
+    mode = getattr(args, "floor", "none")
+    if mode == "none":
         return result
-    from harness.bench.floor import measure_floor
+    if mode == "after":
+        from harness.bench.floor import measure_floor
 
-    keys = [f"scanseg/floor{i}" for i in range(result["sensors"])]
-    floor = measure_floor(
-        keys,
-        result["lines_bytes"],
-        result["scan_bytes"],
-        frequency=args.frequency,
-        duration=args.duration,
-        settle=SETTLE_S,
-    )
-    result["floor"] = floor
+        keys = [f"scanseg/floor{i}" for i in range(result["sensors"])]
+        result["floor"] = measure_floor(
+            keys,
+            result["lines_bytes"],
+            result["scan_bytes"],
+            frequency=args.frequency,
+            duration=args.duration,
+            settle=SETTLE_S,
+        ) | {"when": "after"}
+    floor = result["floor"]
     seg = (result.get("daemon") or {}).get("segment_ms", {}).get("p50", math.nan)
     chain, bare = result["latency_ms"], floor["latency_ms"]
     over = {k: chain[k] - bare[k] for k in ("p50", "p99", "max")}
@@ -594,7 +619,6 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "p50_less_segment": over["p50"] - seg,
         "p99_less_segment": over["p99"] - seg,
     }
-    result["daemon_cpu_pct_per_sensor"] = result["daemon_cpu_pct"] / result["sensors"]
     return result
 
 
@@ -614,7 +638,8 @@ def table(r: dict[str, Any]) -> str:
     if fl is not None:
         b, o = fl["latency_ms"], r["overhead_ms"]
         rows += [
-            f"  floor: bare zenoh hop, same sizes and rate  p50 {b['p50']:.2f}  "
+            f"  floor ({fl.get('when', '')} the chain): bare zenoh hop, same sizes and rate  "
+            f"p50 {b['p50']:.2f}  "
             f"p90 {b['p90']:.2f}  p99 {b['p99']:.2f}  max {b['max']:.2f} ms "
             f"({fl['messages']} msgs, {fl['lost']} lost, publisher {fl['publisher_cpu_pct']:.1f} "
             "% of a core)",

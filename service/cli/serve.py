@@ -72,6 +72,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--method", default=None, help="segmentation method (default hybrid)")
     parser.add_argument(
+        "--status-poll",
+        type=float,
+        default=None,
+        metavar="S",
+        help="s between device-status (STlms) polls while streaming, shown in the status "
+        f"(default {config_mod.DEFAULT_STATUS_POLL_S:g}; 0: none)",
+    )
+    parser.add_argument(
         "--handoff",
         choices=config_mod.HANDOFFS,
         default=None,
@@ -195,6 +203,7 @@ def build_pipeline(
             step_deg=sensor.step_deg,
             password=sensor.password,
             watchdog_periods=sensor.watchdog_periods,
+            status_poll_s=sensor.status_poll_s,
         )
 
     try:

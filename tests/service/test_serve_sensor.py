@@ -67,6 +67,86 @@ def test_lines_for_every_scan_over_tcp(procs, client_factory, fake_sensor):
         assert 0 <= stage["p50"] <= stage["p99"] <= stage["max"] and stage["n"] >= 1
 
 
+def test_the_device_status_poll_shows_in_the_status_while_lines_flow(
+    procs, client_factory, fake_sensor
+):
+    fs = fake_sensor()
+    url = f"tcp://127.0.0.1:{fs.ports[0]}"
+    p, ep = start_serve(
+        procs, "--sensor", url, "--name", "st", "--status-poll", "0.2", "--handoff", "inline"
+    )
+    _, col = watch(client_factory, ep, "scanseg/st/*")
+
+    def polled(c) -> bool:
+        st = [schema.unpack_status(b) for _, b, _ in c.of("st/status")]
+        return any(s.source.get("stlms_answers", 0) >= 3 for s in st)
+
+    assert col.wait_for(polled, 30)
+    n = len(col.of("st/lines"))
+    assert col.wait_for(lambda c: len(c.of("st/lines")) >= n + 25, 20)
+    p.terminate(timeout=2.0)
+    st = schema.unpack_status(col.of("st/status")[-1][1])
+    src = st.source
+    assert src["stlms_state"] == 7 and src["stlms_state_name"] == "ready for measurement"
+    assert src["stlms_temperature_ok"] is True and src["stlms_unanswered"] == 0
+    assert src["stlms_not_measuring"] == 0 and st.reconnects == 0
+    assert st.config["status_poll_s"] == 0.2 and st.config["handoff"] == "inline"
+
+
+def test_junk_from_the_sensor_shows_in_the_status_while_it_comes(procs, client_factory):
+    import socket
+    import threading
+
+    srv = socket.create_server(("127.0.0.1", 0))
+    srv.settimeout(0.2)
+    done = threading.Event()
+    junk = bytes(range(3, 256)) * 256  # no 0x02: never a frame start; 64768 bytes
+
+    def serve() -> None:
+        while not done.is_set():
+            try:
+                conn, _ = srv.accept()
+            except TimeoutError:
+                continue
+            with conn:
+                try:
+                    while not done.is_set():
+                        conn.sendall(junk)
+                        time.sleep(0.01)
+                except OSError:
+                    pass
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    try:
+        url = f"tcp://127.0.0.1:{srv.getsockname()[1]}"
+        p, ep = start_serve(procs, "--sensor", url, "--name", "junk", "--dialect", "a")
+        _, col = watch(client_factory, ep, "scanseg/junk/*")
+
+        def probing(s) -> bool:  # junk counted while the probe still waits for its answer
+            src = s.source
+            return (
+                s.state == "connecting"
+                and src.get("garbage_bytes", 0) > 0
+                and src.get("corrupt_telegrams", 0) >= 1
+            )
+
+        def seen(c) -> bool:
+            st = [schema.unpack_status(b) for _, b, _ in c.of("junk/status")]
+            named = any("bytes that form no telegram" in (s.error or "") for s in st)
+            return named and any(probing(s) for s in st)
+
+        assert col.wait_for(seen, 40)
+        p.terminate(timeout=3.0)
+    finally:
+        done.set()
+        t.join(5)
+        srv.close()
+    st = [schema.unpack_status(b) for _, b, _ in col.of("junk/status")]
+    assert not any(s.lines_out for s in st)
+    assert st[-1].source["garbage_bytes"] > 200_000 and st[-1].source["timeouts"] == 0
+
+
 def test_disconnects_are_survived_and_counted(procs, client_factory, fake_sensor):
     fs = fake_sensor(faults=["disconnect:after=30,count=1"])
     p, ep = start_serve(procs, "--sensor", f"tcp://127.0.0.1:{fs.ports[0]}", "--name", "f")
