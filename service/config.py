@@ -28,7 +28,7 @@ pipeline and key prefix, all on one zenoh session::
     publish_scans = true              # also publish <prefix>/scan
     watchdog_periods = 25             # reconnect after this many scan periods without a scan
     queue = 8                         # scans waiting for the segmenter at most (newest kept)
-    handoff = "thread"                # thread: a segmentation worker; inline: the reading thread
+    handoff = "inline"                # inline: the reading thread segments; thread: a worker
     status_poll = 10.0                # s between STlms polls while streaming (0: none)
     [sensor.ros2]                     # optional: a ROS 2 node (rmw_zenoh) with /scan, /lines
     node = "front_lidar"              # keys of service.ros2.Ros2Config
@@ -127,7 +127,7 @@ class SensorSettings:
     foxglove: Mapping[str, Any] | None = None
     watchdog_periods: float = DEFAULT_WATCHDOG_PERIODS
     queue: int = DEFAULT_QUEUE
-    handoff: str = "thread"
+    handoff: str = "inline"
     status_poll_s: float = DEFAULT_STATUS_POLL_S
 
     def __post_init__(self) -> None:

@@ -1,13 +1,14 @@
 """One sensor's pipeline: the source's scans -> segmentation -> publishers, plus a 1 Hz status
 thread.
 
-``handoff="inline"``: the acquisition thread decodes, segments and publishes each
+``handoff="inline"`` (the default): the acquisition thread decodes, segments and publishes each
 scan itself, lines first, then the scan message, then the optional outputs; no thread hand-off on
 the critical path (``bench pipeline`` measured it against the hand-off: see README,
 Performance). Scans that arrive while one is being segmented wait in the socket and are all
-processed, oldest first.
+processed, oldest first. ``bench pipeline`` measured the hand-off at p50 0.10 ms and p99 2.6 to
+2.8 ms of a scan's time (the ``handoff`` stage, two 30 s runs), inline 0.01 / 0.06 to 0.4 ms.
 
-``handoff="thread"`` (the default): the acquisition thread only reads scans and drops them into
+``handoff="thread"``: the acquisition thread only reads scans and drops them into
 a bounded latest-wins :class:`Mailbox` that a segmentation worker empties; when the worker is
 still busy and the mailbox is full (``queue``, 8 scans by default) it keeps the newest and
 counts the oldest it dropped (``drops["mailbox"]``).
@@ -209,7 +210,7 @@ class Pipeline:
         on_exit: Callable[[Pipeline], None] | None = None,
         outputs: Sequence[Any] = (),
         mailbox_depth: int = DEFAULT_QUEUE,
-        handoff: str = "thread",
+        handoff: str = "inline",
     ) -> None:
         if handoff not in HANDOFFS:
             raise ValueError(f"handoff {handoff!r}: use one of {', '.join(HANDOFFS)}")

@@ -595,6 +595,11 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     sys.setswitchinterval(0.0005)  # callbacks here get the GIL within 0.5 ms, not 5 ms
     result = measure_chain(args)
     result["daemon_cpu_pct_per_sensor"] = result["daemon_cpu_pct"] / result["sensors"]
+    seg = (result.get("daemon") or {}).get("segment_ms", {}).get("p50", math.nan)
+    # segmentation's share, estimated as its p50 times the scans segmented per second
+    result["daemon_cpu_pct_less_segment"] = (
+        result["daemon_cpu_pct"] - 100.0 * result["lines_per_s"] * seg / 1e3
+    ) / result["sensors"]
     mode = getattr(args, "floor", "none")
     if mode == "none":
         return result
@@ -611,7 +616,6 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             settle=SETTLE_S,
         ) | {"when": "after"}
     floor = result["floor"]
-    seg = (result.get("daemon") or {}).get("segment_ms", {}).get("p50", math.nan)
     chain, bare = result["latency_ms"], floor["latency_ms"]
     over = {k: chain[k] - bare[k] for k in ("p50", "p99", "max")}
     result["overhead_ms"] = over | {
@@ -655,6 +659,12 @@ def table(r: dict[str, Any]) -> str:
         + (
             f" ({r['daemon_cpu_pct'] / r['sensors']:.1f} % per sensor)"
             if r.get("sensors", 1) > 1
+            else ""
+        )
+        + (
+            f"; per sensor less segmentation (its p50 x rate) "
+            f"{r['daemon_cpu_pct_less_segment']:.1f} %"
+            if "daemon_cpu_pct_less_segment" in r
             else ""
         ),
         f"  daemon RSS           first {rss['first']:.1f} MB, last {rss['last']:.1f} MB, "

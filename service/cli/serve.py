@@ -83,8 +83,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--handoff",
         choices=config_mod.HANDOFFS,
         default=None,
-        help="thread (default): a segmentation worker behind a latest-wins queue; inline: the "
-        "thread that reads the sensor segments and publishes",
+        help="inline (default): the thread that reads the sensor segments and publishes; "
+        "thread: a segmentation worker behind a latest-wins queue (--config: queue)",
     )
     add_zenoh_arguments(parser, "serve")
     parser.add_argument(

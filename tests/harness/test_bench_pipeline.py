@@ -45,15 +45,17 @@ def test_bench_pipeline_json_over_the_fake_sensor():
     assert math.isfinite(r["stop_s"]) and r["stop_s"] < 5
     assert isinstance(r["daemon_warnings"], list)
     assert r["sensors"] == 1 and r["reordered"] == 0 and r["lines_bytes"] > 100
-    # the floor, measured in the same run with the chain's payload sizes
+    # the floor, beside the chain over its window, with the payload sizes of its first second
     fl = r["floor"]
-    assert fl["lines_bytes"] == r["lines_bytes"] and fl["scan_bytes"] == r["scan_bytes"]
+    assert fl["when"] == "beside" and abs(fl["duration_s"] - r["duration_s"]) < 0.5
+    assert fl["lines_bytes"] > 100 and fl["scan_bytes"] > 2000  # 541 float32 ranges and more
     assert fl["messages"] > 0 and fl["lost"] >= 0 and 0 <= fl["publisher_cpu_pct"] < 400
     b = fl["latency_ms"]
     assert 0 < b["p50"] <= b["p90"] <= b["p99"] <= b["max"] < 10_000
     o = r["overhead_ms"]
     assert o["p99"] == lat["p99"] - b["p99"] and o["segment_p50"] > 0
     assert o["p99_less_segment"] == o["p99"] - o["segment_p50"]
+    assert r["daemon_cpu_pct_less_segment"] < r["daemon_cpu_pct"]
     assert set(r["daemon"]["stages_ms"]) == {
         "receive",
         "decode",
