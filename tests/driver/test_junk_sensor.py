@@ -4,7 +4,6 @@ while they arrive (not only when a later frame start or the probe's end closes t
 from __future__ import annotations
 
 import random
-import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -13,46 +12,20 @@ import pytest
 
 from driver.errors import ColaTimeoutError
 from driver.lms100 import DriverConfig, Lms100
+from tests.driver.junk_server import JunkServer
 
 
 @pytest.fixture
-def junk_server() -> Iterator[tuple[int, threading.Event]]:
-    """127.0.0.1 server: every connection gets random bytes without 0x02 (never a frame
-    start), 64 KiB every 5 ms, until the test ends."""
-    srv = socket.create_server(("127.0.0.1", 0))
-    srv.settimeout(0.2)
-    done = threading.Event()
+def junk_server() -> Iterator[JunkServer]:
+    """Random bytes without 0x02, 64 KiB every 5 ms."""
     rng = random.Random(1)
-    chunk = bytes(b if b != 2 else 3 for b in rng.randbytes(65536))
-
-    def serve() -> None:
-        while not done.is_set():
-            try:
-                conn, _ = srv.accept()
-            except TimeoutError:
-                continue
-            with conn:
-                try:
-                    while not done.is_set():
-                        conn.sendall(chunk)
-                        time.sleep(0.005)
-                except OSError:
-                    pass
-
-    t = threading.Thread(target=serve, daemon=True)
-    t.start()
-    yield srv.getsockname()[1], done
-    done.set()
-    t.join(5)
-    srv.close()
+    with JunkServer(bytes(b if b != 2 else 3 for b in rng.randbytes(65536)), 0.005) as srv:
+        yield srv
 
 
 def test_junk_is_counted_while_it_comes_and_named_when_the_probe_fails(junk_server):
-    port, _ = junk_server
     sensor = Lms100(
-        DriverConfig(
-            url=f"tcp://127.0.0.1:{port}", dialect="a", request_timeout_s=1.5, reconnect=False
-        )
+        DriverConfig(url=junk_server.url, dialect="a", request_timeout_s=1.5, reconnect=False)
     )
     failure: list[BaseException] = []
 

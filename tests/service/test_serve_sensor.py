@@ -11,6 +11,7 @@ import pytest
 
 from fakesensor.server import FakeSensor
 from service import schema
+from tests.driver.junk_server import JunkServer
 from tests.service.conftest import free_port
 
 from .test_serve import start_serve, watch
@@ -94,32 +95,9 @@ def test_the_device_status_poll_shows_in_the_status_while_lines_flow(
 
 
 def test_junk_from_the_sensor_shows_in_the_status_while_it_comes(procs, client_factory):
-    import socket
-    import threading
-
-    srv = socket.create_server(("127.0.0.1", 0))
-    srv.settimeout(0.2)
-    done = threading.Event()
     junk = bytes(range(3, 256)) * 256  # no 0x02: never a frame start; 64768 bytes
-
-    def serve() -> None:
-        while not done.is_set():
-            try:
-                conn, _ = srv.accept()
-            except TimeoutError:
-                continue
-            with conn:
-                try:
-                    while not done.is_set():
-                        conn.sendall(junk)
-                        time.sleep(0.01)
-                except OSError:
-                    pass
-
-    t = threading.Thread(target=serve, daemon=True)
-    t.start()
-    try:
-        url = f"tcp://127.0.0.1:{srv.getsockname()[1]}"
+    with JunkServer(junk, 0.01) as srv:
+        url = srv.url
         p, ep = start_serve(procs, "--sensor", url, "--name", "junk", "--dialect", "a")
         _, col = watch(client_factory, ep, "scanseg/junk/*")
 
@@ -138,10 +116,6 @@ def test_junk_from_the_sensor_shows_in_the_status_while_it_comes(procs, client_f
 
         assert col.wait_for(seen, 40)
         p.terminate(timeout=3.0)
-    finally:
-        done.set()
-        t.join(5)
-        srv.close()
     st = [schema.unpack_status(b) for _, b, _ in col.of("junk/status")]
     assert not any(s.lines_out for s in st)
     assert st[-1].source["garbage_bytes"] > 200_000 and st[-1].source["timeouts"] == 0
