@@ -111,6 +111,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--warmup", type=float, default=60.0, metavar="S", help="s to wait for the first lines"
     )
     parser.add_argument(
+        "--replay",
+        metavar="FILE",
+        default=None,
+        help="the fake sensor(s) replay this capture at --frequency instead of simulating the "
+        "office walked (a simulated scan costs the fake sensor ~20-30 %% of a core at 50 Hz, "
+        "a replayed one ~5-8 %%: the machine stays quieter with several sensors)",
+    )
+    parser.add_argument(
         "--sensors",
         type=int,
         default=1,
@@ -334,10 +342,12 @@ def _stop(p: subprocess.Popen[bytes], timeout: float = 5.0) -> float:
 
 
 def _start_fakesensor(
-    frequency: float, resolution: float, dialect: str, stderr: IO[bytes]
+    frequency: float, resolution: float, dialect: str, stderr: IO[bytes], replay: str | None = None
 ) -> tuple[subprocess.Popen[bytes], int]:
-    """``scanseg fakesensor --port 0``; its port from the line it prints once it listens."""
-    argv = ["fakesensor", "--port", "0", "--walk", "--warmup", "0.2", "--spinup", "0.2"]
+    """``scanseg fakesensor --port 0`` (the office walked, or ``--replay`` a recording at the
+    configured frequency); its port from the line it prints once it listens."""
+    scans = ["--walk"] if replay is None else ["--replay", replay, "--pace", "frequency"]
+    argv = ["fakesensor", "--port", "0", *scans, "--warmup", "0.2", "--spinup", "0.2"]
     argv += ["--dialect", dialect]
     argv += ["--frequency", f"{frequency:g}", "--resolution", f"{resolution:g}"]
     proc = _scanseg(argv, subprocess.PIPE, stderr)
@@ -418,7 +428,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
             if url is None:
                 for _ in range(n_sensors):
                     fake, port = _start_fakesensor(
-                        args.frequency, args.resolution, args.dialect, fake_err
+                        args.frequency, args.resolution, args.dialect, fake_err, args.replay
                     )
                     fakes.append(fake)
                     urls.append(f"tcp://127.0.0.1:{port}")
@@ -524,7 +534,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
         "kind": "pipeline",
         "sensor": url
         if args.sensor is not None
-        else f"scanseg fakesensor (office, walked, CoLa-{args.dialect.upper()})",
+        else f"scanseg fakesensor ({_scans_of(args)}, CoLa-{args.dialect.upper()})",
         "sensors": n_sensors,
         "handoff": args.handoff or "serve's default",
         "frequency_hz": args.frequency,
@@ -575,6 +585,11 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
             },
         }
     return result
+
+
+def _scans_of(args: argparse.Namespace) -> str:
+    replay = getattr(args, "replay", None)
+    return "office, walked" if replay is None else f"replaying {os.path.basename(replay)}"
 
 
 def _reordered(lines: list[Received]) -> int:
