@@ -584,6 +584,21 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
                 k: st.source.get(k) for k in ("corrupt_telegrams", "timeouts", "garbage_bytes")
             },
         }
+    if n_sensors > 1:  # each sensor's own chain latency and daemon view (the table pools them)
+        per = []
+        for name in names:
+            w = np.array([x.recv - x.stamp for x in windows[name]]) * 1e3
+            c50, c99 = np.percentile(w, [50, 99])
+            s = collectors[name].status
+            per.append(
+                {
+                    "sensor": name,
+                    "latency_ms": {"p50": float(c50), "p99": float(c99)},
+                    "latency_ms_to_publish": {} if s is None else dict(s.latency_ms),
+                    "segment_ms": {} if s is None else dict(s.segment_ms),
+                }
+            )
+        result["per_sensor"] = per
     return result
 
 
@@ -704,6 +719,13 @@ def table(r: dict[str, Any]) -> str:
                 "  stages p50/p99 ms    "
                 + "  ".join(f"{k} {v['p50']:.3f}/{v['p99']:.3f}" for k, v in stages.items())
             )
+    for ps in r.get("per_sensor", []):
+        lp, pp = ps["latency_ms"], ps["latency_ms_to_publish"]
+        rows.append(
+            f"  sensor {ps['sensor']:<12} chain p50 {lp['p50']:.2f} p99 {lp['p99']:.2f} ms; "
+            f"telegram -> published p50 {pp.get('p50', math.nan):.2f} "
+            f"p99 {pp.get('p99', math.nan):.2f} ms"
+        )
     rows.append(f"  SIGTERM -> exit      {r['stop_s'] * 1e3:.0f} ms")
     for w in r.get("daemon_warnings", []):
         rows.append(f"  daemon said          {w}")
