@@ -260,6 +260,8 @@ class DriverStats:
     stlms_state_name: str | None = None
     stlms_temperature_ok: bool | None = None
     stlms_clock: str | None = None
+    #: the three values after the date, as sent (meaning unknown: cola-lms1xx.md open question 2)
+    stlms_extra: tuple[int, ...] = ()
     #: STlms polls sent, answered, unanswered (given up), and answers with a state other than 7
     stlms_polls: int = 0
     stlms_answers: int = 0
@@ -593,6 +595,7 @@ class Lms100:
             stlms_state_name=None if st is None else st.state_name,
             stlms_temperature_ok=None if st is None else st.temperature_ok,
             stlms_clock=None if st is None else f"{st.date} {st.time}",
+            stlms_extra=() if st is None else st.extra,
             stlms_polls=self._stlms_polls,
             stlms_answers=self._stlms_answers,
             stlms_unanswered=self._stlms_unanswered,

@@ -1,5 +1,7 @@
-"""A "sensor" on 127.0.0.1 that answers only junk: every connection gets ``chunk`` (bytes without
-0x02, so never a frame start) again and again, ``pause_s`` apart, until the server closes."""
+"""A "sensor" on 127.0.0.1 that answers only junk: every connection gets ``first`` once, then
+``chunk`` (bytes without 0x02, so never a frame start) again and again, ``pause_s`` apart, until
+the server closes. ``first=b"\x02sRA "`` and a printable ``chunk`` make a frame that never
+ends."""
 
 from __future__ import annotations
 
@@ -9,9 +11,10 @@ import time
 
 
 class JunkServer:
-    def __init__(self, chunk: bytes, pause_s: float) -> None:
+    def __init__(self, chunk: bytes, pause_s: float, first: bytes = b"") -> None:
         assert 2 not in chunk
         self.chunk = chunk
+        self.first = first
         self.pause_s = pause_s
         self._srv = socket.create_server(("127.0.0.1", 0))
         self._srv.settimeout(0.2)
@@ -30,6 +33,7 @@ class JunkServer:
                 continue
             with conn:
                 try:
+                    conn.sendall(self.first)
                     while not self._done.is_set():
                         conn.sendall(self.chunk)
                         time.sleep(self.pause_s)

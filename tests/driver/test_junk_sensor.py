@@ -3,6 +3,7 @@ while they arrive (not only when a later frame start or the probe's end closes t
 
 from __future__ import annotations
 
+import contextlib
 import random
 import threading
 import time
@@ -53,3 +54,35 @@ def test_junk_is_counted_while_it_comes_and_named_when_the_probe_fails(junk_serv
     assert "bytes that form no telegram" in str(exc)
     st = sensor.stats
     assert st.garbage_bytes >= seen.garbage_bytes and st.corrupt_telegrams >= seen.corrupt_telegrams
+
+
+def test_a_frame_that_never_ends_shows_as_unframed_then_as_garbage():
+    # an STX and then printable bytes without an ETX, 4 KiB every 10 ms: unframed until the
+    # 64 KiB bound, skipped and counted after it
+    with JunkServer(b"1" * 4096, 0.01, first=b"\x02sRA ") as srv:
+        sensor = Lms100(
+            DriverConfig(url=srv.url, dialect="a", request_timeout_s=2.5, reconnect=False)
+        )
+        t = threading.Thread(target=lambda: _connect_quietly(sensor))
+        t.start()
+        try:
+            unframed = _wait(lambda s: s.unframed_bytes >= 8192, sensor)
+            assert unframed.garbage_bytes == 0 and unframed.corrupt_telegrams == 0
+            over = _wait(lambda s: s.garbage_bytes > 0 and s.corrupt_telegrams >= 1, sensor)
+            assert over.unframed_bytes == 0  # the frame was given up at its bound...
+        finally:
+            t.join(10)
+    assert sensor.stats.garbage_bytes >= 65536  # ...and its bytes counted
+
+
+def _connect_quietly(sensor: Lms100) -> None:
+    with contextlib.suppress(ColaTimeoutError):
+        sensor.connect()
+
+
+def _wait(cond, sensor: Lms100, limit_s: float = 2.0):
+    deadline = time.monotonic() + limit_s
+    while not cond(st := sensor.stats):
+        assert time.monotonic() < deadline, st
+        time.sleep(0.01)
+    return st

@@ -14,7 +14,7 @@ from tests.driver.test_session_device import ScriptedDevice
 
 
 def stlms(state: int, temperature_flag: int = 0):
-    return answer("sRA", "STlms", state, temperature_flag, "12:34:56", "01.02.2026", 0, 0, 0)
+    return answer("sRA", "STlms", state, temperature_flag, "12:34:56", "01.02.2026", 0, 5, 0)
 
 
 @pytest.mark.parametrize("dialect", [Dialect.A, Dialect.B])
@@ -29,7 +29,7 @@ def test_the_poll_reports_state_temperature_and_a_device_that_left_state_7(diale
     assert len(polls) >= 4 and st.stlms_answers >= 4 and st.stlms_unanswered == 0
     assert st.stlms_state == 4 and st.stlms_state_name == "rotated"
     assert st.stlms_temperature_ok is False and st.stlms_clock == "01.02.2026 12:34:56"
-    assert st.stlms_not_measuring == st.stlms_answers - 2
+    assert st.stlms_not_measuring == st.stlms_answers - 2 and st.stlms_extra == (0, 5, 0)
     # the scans went on meanwhile: no gap, no timeout, no reconnect
     counters = [s.scan_counter for s in scans]
     assert counters == list(range(counters[0], counters[0] + len(counters)))
@@ -71,4 +71,4 @@ def test_no_poll_unless_asked_and_bad_periods_are_config_errors():
 def test_device_status_from_the_manual_example():
     st = DeviceStatus.from_answer(stlms(7))
     assert st.state == 7 and st.state_name == "ready for measurement" and st.temperature_ok
-    assert st.extra == (0, 0, 0)
+    assert st.extra == (0, 5, 0)
