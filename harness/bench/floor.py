@@ -181,6 +181,13 @@ class Floor:
                 self._proc.kill()
                 self._proc.wait()
 
+    def samples(self) -> list[FloorSample]:
+        """Every key's lines payloads sent in the window, in send order."""
+        t0, t1 = self._t
+        return sorted(
+            (x for v in self._got.values() for x in v if t0 <= x.sent < t1), key=lambda x: x.sent
+        )
+
     def result(self) -> dict[str, Any]:
         """``latency_ms`` (``p50`` / ``p90`` / ``p99`` / ``max`` over every key's lines
         payloads sent in the window), ``messages``, ``lost`` (sequence gaps),
@@ -232,6 +239,32 @@ def measure_floor(
     finally:
         floor.stop()
     return floor.result()
+
+
+def paired_overhead_ms(
+    chain: list[tuple[float, float]], floor: list[FloorSample], within_s: float = 0.005
+) -> dict[str, float | int]:
+    """Each chain message's latency (``(stamp, recv)`` host s) less that of the floor payload
+    sent nearest to its stamp (at most ``within_s`` away), ms: ``p50`` / ``p99`` / ``max`` and
+    ``n`` pairs. A host stall delays both messages of a pair, so this difference moves less
+    with the machine's load than the difference of two separate percentiles does."""
+    import numpy as np
+
+    if not chain or not floor:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan"), "n": 0}
+    sent = np.array([x.sent for x in floor])
+    f_lat = np.array([x.recv - x.sent for x in floor])
+    stamp = np.array([c[0] for c in chain])
+    c_lat = np.array([c[1] - c[0] for c in chain])
+    i = np.clip(np.searchsorted(sent, stamp), 1, len(sent) - 1)
+    left_closer = (stamp - sent[i - 1]) < (sent[i] - stamp)
+    j = np.where(left_closer, i - 1, i)
+    ok = np.abs(sent[j] - stamp) <= within_s
+    if not ok.any():
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan"), "n": 0}
+    d = (c_lat[ok] - f_lat[j[ok]]) * 1e3
+    p50, p99 = np.percentile(d, [50, 99])
+    return {"p50": float(p50), "p99": float(p99), "max": float(d.max()), "n": int(ok.sum())}
 
 
 if __name__ == "__main__":

@@ -568,7 +568,12 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
         "daemon_warnings": warnings,
     }
     if floor is not None:
+        from harness.bench.floor import paired_overhead_ms
+
         result["floor"] = floor.result() | {"when": "beside"}
+        result["paired_overhead_ms"] = paired_overhead_ms(
+            [(x.stamp, x.recv) for x in window], floor.samples(), 0.5 / args.frequency
+        )
     statuses = [c.status for c in collectors.values() if c.status is not None]
     if statuses:
         st = statuses[0]
@@ -681,6 +686,12 @@ def table(r: dict[str, Any]) -> str:
             f"max {o['max']:+.2f} ms; less segmentation p50 ({o['segment_p50']:.2f} ms): p50 "
             f"{o['p50_less_segment']:+.2f}  p99 {o['p99_less_segment']:+.2f} ms",
         ]
+        pr = r.get("paired_overhead_ms")
+        if pr is not None and pr["n"]:
+            rows.append(
+                f"  paired, each lines message less the floor payload sent nearest it ({pr['n']}"
+                f" pairs)  p50 {pr['p50']:+.2f}  p99 {pr['p99']:+.2f}  max {pr['max']:+.2f} ms"
+            )
     rows += [
         f"  scans lost           {r['lost_scans']} (scan_seq gaps {r['seq_gaps']}, "
         f"scan_counter gaps {r['scan_counter_gaps']}, counter restarts {r['counter_restarts']})"

@@ -8,6 +8,7 @@ import math
 import subprocess
 import sys
 
+from harness.bench.floor import FloorSample, paired_overhead_ms
 from harness.bench.pipeline import Received, loss, rss_growth_mb_per_h
 
 
@@ -56,6 +57,8 @@ def test_bench_pipeline_json_over_the_fake_sensor():
     assert o["p99"] == lat["p99"] - b["p99"] and o["segment_p50"] > 0
     assert o["p99_less_segment"] == o["p99"] - o["segment_p50"]
     assert r["daemon_cpu_pct_less_segment"] < r["daemon_cpu_pct"]
+    pr = r["paired_overhead_ms"]
+    assert 0 < pr["n"] <= r["lines_msgs"] and pr["p50"] <= pr["p99"] <= pr["max"]
     assert set(r["daemon"]["stages_ms"]) == {
         "receive",
         "decode",
@@ -64,6 +67,16 @@ def test_bench_pipeline_json_over_the_fake_sensor():
         "encode",
         "put",
     }
+
+
+def test_paired_overhead_pairs_each_message_with_the_nearest_floor_payload():
+    floor = [FloorSample(recv=t + 0.0005, sent=t, seq=i) for i, t in enumerate((1.0, 1.02, 1.04))]
+    # chain messages 3 ms after a floor payload (2.5 and 4.5 ms on their way, the floor's 0.5 ms);
+    # the last has no floor payload within 10 ms
+    chain = [(1.003, 1.003 + 0.0025), (1.023, 1.023 + 0.0045), (1.2, 1.21)]
+    p = paired_overhead_ms(chain, floor, 0.01)
+    assert p["n"] == 2 and abs(p["max"] - 4.0) < 1e-9 and abs(p["p50"] - 3.0) < 1e-9
+    assert paired_overhead_ms([], floor)["n"] == 0
 
 
 def rx(seq: int) -> Received:
