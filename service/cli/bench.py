@@ -10,7 +10,7 @@ import argparse
 import importlib
 
 NAME = "bench"
-HELP = "benchmarks with real numbers (segment, decode, pipeline, fuzz, soak)"
+HELP = "benchmarks with real numbers (segment, decode, pipeline, fuzz, soak, junk)"
 
 #: kind -> module that implements it
 KINDS: dict[str, str] = {
@@ -20,6 +20,7 @@ KINDS: dict[str, str] = {
     "fuzz": "harness.fuzz",
     "soak": "harness.soak",
     "driver": "harness.bench.driver",
+    "junk": "harness.bench.junk",
 }
 
 

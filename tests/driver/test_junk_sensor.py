@@ -13,7 +13,7 @@ import pytest
 
 from driver.errors import ColaTimeoutError
 from driver.lms100 import DriverConfig, Lms100
-from tests.driver.junk_server import JunkServer
+from harness.bench.junk import JunkServer
 
 
 @pytest.fixture

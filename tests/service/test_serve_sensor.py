@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from fakesensor.server import FakeSensor
+from harness.bench.junk import JunkServer
 from service import schema
-from tests.driver.junk_server import JunkServer
 from tests.service.conftest import free_port
 
 from .test_serve import start_serve, watch
