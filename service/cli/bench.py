@@ -10,7 +10,7 @@ import argparse
 import importlib
 
 NAME = "bench"
-HELP = "benchmarks with real numbers (segment, decode, read, pipeline, driver, fuzz, soak)"
+HELP = "benchmarks with real numbers (segment, decode, read, pipeline, driver, fuzz, soak, junk)"
 
 #: kind -> module that implements it
 KINDS: dict[str, str] = {
@@ -21,6 +21,7 @@ KINDS: dict[str, str] = {
     "soak": "harness.soak",
     "driver": "harness.bench.driver",
     "read": "harness.bench.read",
+    "junk": "harness.bench.junk",
 }
 
 

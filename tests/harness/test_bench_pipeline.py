@@ -8,6 +8,7 @@ import math
 import subprocess
 import sys
 
+from harness.bench.floor import FloorSample, paired_overhead_ms
 from harness.bench.pipeline import Received, loss, rss_growth_mb_per_h
 
 
@@ -44,6 +45,38 @@ def test_bench_pipeline_json_over_the_fake_sensor():
     assert r["daemon"]["scans_in"] >= r["lines_msgs"] and r["daemon"]["reconnects"] >= 0
     assert math.isfinite(r["stop_s"]) and r["stop_s"] < 5
     assert isinstance(r["daemon_warnings"], list)
+    assert r["sensors"] == 1 and r["reordered"] == 0 and r["lines_bytes"] > 100
+    # the floor, beside the chain over its window, with the payload sizes of its first second
+    fl = r["floor"]
+    assert fl["when"] == "beside" and abs(fl["duration_s"] - r["duration_s"]) < 0.5
+    assert fl["lines_bytes"] > 100 and fl["scan_bytes"] > 2000  # 541 float32 ranges and more
+    assert fl["messages"] > 0 and fl["lost"] >= 0 and 0 <= fl["publisher_cpu_pct"] < 400
+    b = fl["latency_ms"]
+    assert 0 < b["p50"] <= b["p90"] <= b["p99"] <= b["max"] < 10_000
+    o = r["overhead_ms"]
+    assert o["p99"] == lat["p99"] - b["p99"] and o["segment_p50"] > 0
+    assert o["p99_less_segment"] == o["p99"] - o["segment_p50"]
+    assert r["daemon_cpu_pct_less_segment"] < r["daemon_cpu_pct"]
+    pr = r["paired_overhead_ms"]
+    assert 0 < pr["n"] <= r["lines_msgs"] and pr["p50"] <= pr["p99"] <= pr["max"]
+    assert set(r["daemon"]["stages_ms"]) == {
+        "receive",
+        "decode",
+        "handoff",
+        "segment",
+        "encode",
+        "put",
+    }
+
+
+def test_paired_overhead_pairs_each_message_with_the_nearest_floor_payload():
+    floor = [FloorSample(recv=t + 0.0005, sent=t, seq=i) for i, t in enumerate((1.0, 1.02, 1.04))]
+    # chain messages 3 ms after a floor payload (2.5 and 4.5 ms on their way, the floor's 0.5 ms);
+    # the last has no floor payload within 10 ms
+    chain = [(1.003, 1.003 + 0.0025), (1.023, 1.023 + 0.0045), (1.2, 1.21)]
+    p = paired_overhead_ms(chain, floor, 0.01)
+    assert p["n"] == 2 and abs(p["max"] - 4.0) < 1e-9 and abs(p["p50"] - 3.0) < 1e-9
+    assert paired_overhead_ms([], floor)["n"] == 0
 
 
 def rx(seq: int) -> Received:

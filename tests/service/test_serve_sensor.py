@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 
+from harness.bench.junk import JunkServer
 from service import schema
 from tests.service.conftest import free_port
 
@@ -42,6 +43,63 @@ def test_lines_for_every_scan_over_tcp(procs, client_factory, fake_lms_factory):
     assert st.device is not None and st.device["dialect"] in ("A", "B")
     assert st.device["scan_frequency_hz"] == 50.0 and st.device["resolution_deg"] == 0.5
     assert st.config["url"] == url and st.scans_in >= 50
+    # where the time went, stage by stage, for scans from the driver (no timing asserted)
+    assert list(st.stages_ms) == ["receive", "decode", "handoff", "segment", "encode", "put"]
+    for stage in st.stages_ms.values():
+        assert 0 <= stage["p50"] <= stage["p99"] <= stage["max"] and stage["n"] >= 1
+
+
+def test_the_device_status_poll_shows_in_the_status_while_lines_flow(
+    procs, client_factory, fake_lms_factory
+):
+    fs = fake_lms_factory()
+    url = f"tcp://127.0.0.1:{fs.ports[0]}"
+    p, ep = start_serve(
+        procs, "--sensor", url, "--name", "st", "--status-poll", "0.2", "--handoff", "inline"
+    )
+    _, col = watch(client_factory, ep, "scanseg/st/*")
+
+    def polled(c) -> bool:
+        st = [schema.unpack_status(b) for _, b, _ in c.of("st/status")]
+        return any(s.source.get("stlms_answers", 0) >= 3 for s in st)
+
+    assert col.wait_for(polled, 30)
+    n = len(col.of("st/lines"))
+    assert col.wait_for(lambda c: len(c.of("st/lines")) >= n + 25, 20)
+    p.terminate(timeout=2.0)
+    st = schema.unpack_status(col.of("st/status")[-1][1])
+    src = st.source
+    assert src["stlms_state"] == 7 and src["stlms_state_name"] == "ready for measurement"
+    assert src["stlms_temperature_ok"] is True and src["stlms_unanswered"] == 0
+    assert src["stlms_not_measuring"] == 0 and st.reconnects == 0
+    assert st.config["status_poll_s"] == 0.2 and st.config["handoff"] == "inline"
+
+
+def test_junk_from_the_sensor_shows_in_the_status_while_it_comes(procs, client_factory):
+    junk = bytes(range(3, 256)) * 256  # no 0x02: never a frame start; 64768 bytes
+    with JunkServer(junk, 0.01) as srv:
+        url = srv.url
+        p, ep = start_serve(procs, "--sensor", url, "--name", "junk", "--dialect", "a")
+        _, col = watch(client_factory, ep, "scanseg/junk/*")
+
+        def probing(s) -> bool:  # junk counted while the probe still waits for its answer
+            src = s.source
+            return (
+                s.state == "connecting"
+                and src.get("garbage_bytes", 0) > 0
+                and src.get("corrupt_telegrams", 0) >= 1
+            )
+
+        def seen(c) -> bool:
+            st = [schema.unpack_status(b) for _, b, _ in c.of("junk/status")]
+            named = any("bytes that form no telegram" in (s.error or "") for s in st)
+            return named and any(probing(s) for s in st)
+
+        assert col.wait_for(seen, 40)
+        p.terminate(timeout=3.0)
+    st = [schema.unpack_status(b) for _, b, _ in col.of("junk/status")]
+    assert not any(s.lines_out for s in st)
+    assert st[-1].source["garbage_bytes"] > 200_000 and st[-1].source["timeouts"] == 0
 
 
 def test_disconnects_are_survived_and_counted(procs, client_factory, fake_lms_factory):
