@@ -134,8 +134,12 @@ class ColaChannel:
         self.wall = wall
         self.conn = ColaConnection(Role.CLIENT)
         self.stats = ChannelStats()
-        #: received events (sSN ...) with their receive time, oldest first
-        self.events: deque[tuple[Telegram, float]] = deque()
+        #: received events (sSN ...): (telegram, receive time epoch s, (read done, parse
+        #: start, parse done) perf_counter s), oldest first
+        self.events: deque[tuple[Telegram, float, tuple[float, float, float]]] = deque()
+        #: the perf_counter times (read done, parse start, parse done) of the event that
+        #: :meth:`next_event` returned last (how long the bytes waited and the codec took)
+        self.last_event_timing = (0.0, 0.0, 0.0)
         self._outstanding: Telegram | None = None
         self._answer: Telegram | None = None
         self._answer_time = 0.0
@@ -165,22 +169,25 @@ class ColaChannel:
             data = self.transport.read(READ_CHUNK, max(0.0, min(timeout, MAX_READ_SLICE)))
         except TransportClosedError as exc:
             self.conn.receive_data(b"")
-            self._dispatch(self.wall())
+            self._dispatch(self.wall(), time.perf_counter())
             self._closed_error = exc
             raise
         if not data:
             return False
         now = self.wall()
+        t_read = time.perf_counter()
         self.stats.bytes_in += len(data)
         if self.on_bytes is not None:
             self.on_bytes("rx", data, now)
         self.conn.receive_data(data)
-        self._dispatch(now)
+        self._dispatch(now, t_read)
         return True
 
-    def _dispatch(self, now: float) -> None:
+    def _dispatch(self, now: float, t_read: float) -> None:
         nxt = self.conn.next_event  # (not conn.events(): no generator per read)
+        pc = time.perf_counter
         while True:
+            t_parse = pc()
             ev = nxt()
             if ev is NEED_DATA or ev is EOF:
                 return
@@ -193,7 +200,7 @@ class ColaChannel:
                 continue
             if ev.kind == "sSN":
                 self.stats.events += 1
-                self.events.append((ev, now))
+                self.events.append((ev, now, (t_read, t_parse, pc())))
                 continue
             req = self._outstanding
             if (
@@ -276,25 +283,63 @@ class ColaChannel:
             raise SopasError(code, ans.error_name or "unknown", telegram.command)
         return ans
 
+    def start_request(self, telegram: Telegram) -> None:
+        """Send ``telegram`` without waiting: its answer is caught by later reads (while
+        scans stream on) and handed out by :meth:`take_answer`; :meth:`abandon_request` gives
+        up on it (an answer after that counts as late)."""
+        if self._outstanding is not None:
+            raise LocalProtocolError(
+                f"{telegram.command}: {self._outstanding.command} is still outstanding"
+            )
+        self._outstanding = telegram
+        self._answer = None
+        self.stats.requests += 1
+        self.send(telegram)
+
+    def take_answer(self) -> Telegram | None:
+        """The answer to the request of :meth:`start_request` once it came (``sFA`` included),
+        which ends that request; None while it has not."""
+        ans = self._answer
+        if ans is None or self._outstanding is None:
+            return None
+        self._outstanding = None
+        self._answer = None
+        if ans.kind == "sFA":
+            self.stats.sopas_errors += 1
+        return ans
+
+    def abandon_request(self) -> None:
+        """Stop waiting for the request of :meth:`start_request` (the caller counts it)."""
+        self._outstanding = None
+        self._answer = None
+
+    @property
+    def outstanding(self) -> Telegram | None:
+        """The request waiting for its answer, if any."""
+        return self._outstanding
+
     @property
     def answer_time(self) -> float:
         """Host receive time (epoch s) of the last answer returned by :meth:`request`."""
         return self._answer_time
 
     def next_event(self, timeout: float) -> tuple[Telegram, float] | None:
-        """The oldest queued event, reading up to ``timeout`` s for one; None if none came."""
-        if self.events:
-            return self.events.popleft()
-        deadline = self.clock() + timeout
-        while True:
-            if self.stop_event is not None and self.stop_event.is_set():
-                return None
-            left = deadline - self.clock()
-            self.pump(max(left, 0.0))
-            if self.events:
-                return self.events.popleft()
-            if left <= 0:
-                return None
+        """The oldest queued event and its receive time, reading up to ``timeout`` s for one;
+        None if none came. Its codec timing goes to :attr:`last_event_timing`."""
+        events = self.events
+        if not events:
+            deadline = self.clock() + timeout
+            while True:
+                if self.stop_event is not None and self.stop_event.is_set():
+                    return None
+                left = deadline - self.clock()
+                self.pump(max(left, 0.0))
+                if events:
+                    break
+                if left <= 0:
+                    return None
+        ev, now, self.last_event_timing = events.popleft()
+        return ev, now
 
 
 # --- the LMS1xx steps ------------------------------------------------------------------------
@@ -402,6 +447,52 @@ def _text(value: object) -> str:
     return str(value).strip()
 
 
+#: STlms status codes (cola-lms1xx.md 3.8); 7 is the only one a measuring device reports
+STLMS_STATES = {
+    0: "undefined",
+    1: "initialisation",
+    2: "configuration",
+    3: "idle",
+    4: "rotated",
+    5: "in preparation",
+    6: "ready",
+    7: "ready for measurement",
+}
+
+
+@dataclass(frozen=True)
+class DeviceStatus:
+    """An STlms answer: ``state`` 0..7 (7: measuring), ``temperature_ok`` (the flag is 0:
+    within the operating range), the device's clock as it sent it (``time`` "hh:mm:ss",
+    ``date`` "dd.mm.yy[yy]") and the three values of unknown meaning that follow (open
+    question 2 of cola-lms1xx.md)."""
+
+    state: int
+    temperature_ok: bool
+    time: str
+    date: str
+    extra: tuple[int, ...] = ()
+
+    @property
+    def state_name(self) -> str:
+        return STLMS_STATES.get(self.state, "unknown")
+
+    @classmethod
+    def from_answer(cls, ans: Telegram) -> DeviceStatus:
+        """From ``sRA STlms``; :class:`DeviceError` for anything else (an ``sFA`` included)."""
+        if ans.kind == "sFA":
+            raise SopasError(
+                ans.error_code if ans.error_code is not None else -1,
+                ans.error_name or "unknown",
+                "sRN STlms",
+            )
+        a = ans.args
+        if ans.name != "STlms" or len(a) < 4 or not isinstance(a[0], int):
+            raise DeviceError(f"not an STlms answer: {ans.command} {a!r}")
+        extra = tuple(int(x) for x in a[4:] if isinstance(x, int))
+        return cls(int(a[0]), int(a[1]) == 0, _text(a[2]), _text(a[3]), extra)
+
+
 class Lms100Session:
     """The LMS1xx start-up and stop steps (cola-lms1xx.md 5 and 8.3) on one :class:`ColaChannel`."""
 
@@ -421,6 +512,8 @@ class Lms100Session:
         Returns (dialect, device state). The answer's own dialect decides, so a slow answer to
         an earlier probe still tells the truth. Raises :class:`ColaTimeoutError` if none answers.
         """
+        codec = self.ch.conn
+        before = codec.stats.garbage_bytes
         for dialect in order:
             self.ch.dialect = dialect
             try:
@@ -440,7 +533,9 @@ class Lms100Session:
             log.info("sensor speaks CoLa-%s (SCdevicestate %d)", got.value, state)
             return got, state
         names = "/".join(f"CoLa-{d.value}" for d in order)
-        raise ColaTimeoutError(f"the sensor answered no SCdevicestate probe ({names})")
+        junk = codec.stats.garbage_bytes - before + codec.unframed
+        sent = f"; it sent {junk} bytes that form no telegram" if junk else ""
+        raise ColaTimeoutError(f"the sensor answered no SCdevicestate probe ({names}){sent}")
 
     def switch_dialect(self, target: Dialect, password: str) -> None:
         """Log in and write EIHstCola (0 = CoLa-A, 1 = CoLa-B); the caller reconnects after it."""
@@ -596,6 +691,10 @@ class Lms100Session:
             if stop is not None and stop.is_set():
                 raise ColaTimeoutError("stopped while waiting for the sensor to be ready")
             wait(min(poll_interval, max(0.0, timeout - waited)))
+
+    def device_status(self, timeout: float | None = None) -> DeviceStatus:
+        """``sRN STlms``: the device's state, temperature flag and clock (cola-lms1xx.md 3.8)."""
+        return DeviceStatus.from_answer(self.ch.request(request_read("STlms"), timeout))
 
     def subscribe_scans(self, on: bool = True, timeout: float | None = None) -> None:
         """``sEN LMDscandata 1|0`` and its ``sEA``."""

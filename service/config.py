@@ -28,6 +28,8 @@ pipeline and key prefix, all on one zenoh session::
     publish_scans = true              # also publish <prefix>/scan
     watchdog_periods = 25             # reconnect after this many scan periods without a scan
     queue = 8                         # scans waiting for the segmenter at most (newest kept)
+    handoff = "inline"                # inline: the reading thread segments; thread: a worker
+    status_poll = 10.0                # s between STlms polls while streaming (0: none)
     [sensor.ros2]                     # optional: a ROS 2 node (rmw_zenoh) with /scan, /lines
     node = "front_lidar"              # keys of service.ros2.Ros2Config
     [sensor.foxglove]                 # optional: a Foxglove websocket server
@@ -88,6 +90,8 @@ _SENSOR_KEYS = {
     "foxglove",
     "watchdog_periods",
     "queue",
+    "handoff",
+    "status_poll",
 }
 _FOXGLOVE_KEYS = {"host", "port", "frame_id", "scan_topic", "lines_topic", "line_width"}
 #: scan periods without a scan before serve's driver reconnects (the driver's own default is 5:
@@ -96,6 +100,10 @@ _FOXGLOVE_KEYS = {"host", "port", "frame_id", "scan_topic", "lines_topic", "line
 DEFAULT_WATCHDOG_PERIODS = 25.0
 #: scans that may wait for the segmentation worker (the oldest is dropped, counted, beyond)
 DEFAULT_QUEUE = 8
+#: inline: the reading thread segments and publishes; thread: a worker behind a mailbox
+HANDOFFS = ("inline", "thread")
+#: s between the device-status (STlms) polls while streaming; 0 turns them off
+DEFAULT_STATUS_POLL_S = 10.0
 #: the Foxglove websocket port of ``--foxglove`` without a number (the Foxglove app's default)
 FOXGLOVE_DEFAULT_PORT = 8765
 
@@ -119,6 +127,8 @@ class SensorSettings:
     foxglove: Mapping[str, Any] | None = None
     watchdog_periods: float = DEFAULT_WATCHDOG_PERIODS
     queue: int = DEFAULT_QUEUE
+    handoff: str = "inline"
+    status_poll_s: float = DEFAULT_STATUS_POLL_S
 
     def __post_init__(self) -> None:
         schema.validate_name(self.name)
@@ -128,6 +138,13 @@ class SensorSettings:
         q = self.queue
         if isinstance(q, bool) or not isinstance(q, int) or not 1 <= q <= 100:
             raise ConfigError(f"sensor {self.name}: queue {q!r}: use 1..100 scans")
+        sp = self.status_poll_s
+        if not (math.isfinite(sp) and (sp == 0 or 0.1 <= sp <= 3600)):
+            raise ConfigError(f"sensor {self.name}: status_poll {sp!r}: use 0 (off) or 0.1..3600 s")
+        if self.handoff not in HANDOFFS:
+            raise ConfigError(
+                f"sensor {self.name}: handoff {self.handoff!r}: use {' or '.join(HANDOFFS)}"
+            )
         if self.ros2 is not None:
             from service.ros2 import Ros2Config
 
@@ -165,6 +182,8 @@ class SensorSettings:
             "publish_scans": self.publish_scans,
             "watchdog_periods": self.watchdog_periods,
             "queue": self.queue,
+            "handoff": self.handoff,
+            "status_poll_s": self.status_poll_s,
             "ros2": None if self.ros2 is None else dict(self.ros2),
             "foxglove": None if self.foxglove is None else dict(self.foxglove),
         }
@@ -209,6 +228,16 @@ def add_frequency_argument(parser: Any, *, default: float | None, help: str) -> 
 def add_resolution_argument(parser: Any, *, default: float | None, help: str) -> None:
     """``--resolution {0.25,0.5}``: the angular resolution (deg), one of :data:`RESOLUTIONS_DEG`."""
     _add_choice_argument(parser, "--resolution", RESOLUTIONS_DEG, default, help)
+
+
+def add_duration_argument(parser: Any, *, default: float | None, help: str) -> None:
+    """``--duration S``: how long a command runs (s)."""
+    parser.add_argument("--duration", type=float, default=default, metavar="S", help=help)
+
+
+def add_format_argument(parser: Any, *, help: str | None = None) -> None:
+    """``--format {text,jsonl}``: lines for people (the default) or one JSON object a line."""
+    parser.add_argument("--format", choices=("text", "jsonl"), default="text", help=help)
 
 
 def _add_choice_argument(
@@ -336,6 +365,8 @@ def sensor_from_table(table: Mapping[str, Any], where: str) -> SensorSettings:
         "publish_scans": ("publish_scans", bool),
         "watchdog_periods": ("watchdog_periods", number),
         "queue": ("queue", int),
+        "handoff": ("handoff", str),
+        "status_poll": ("status_poll_s", number),
     }
     for key, (attr, kinds) in names.items():
         if key in table:
@@ -413,6 +444,8 @@ def resolve(args: Any) -> ServeSettings:
         "resolution_deg": getattr(args, "resolution", None),
         "step_deg": getattr(args, "step", None),
         "method": getattr(args, "method", None),
+        "handoff": getattr(args, "handoff", None),
+        "status_poll_s": getattr(args, "status_poll", None),
     }
     overrides = {k: v for k, v in device_flags.items() if v is not None}
     if "dialect" in overrides:

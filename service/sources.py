@@ -239,8 +239,11 @@ def open_source(
     step_deg: float = 1.0,
     password: str | None = None,
     watchdog_periods: float | None = None,
+    status_poll_s: float | None = None,
 ) -> Source:
-    """The source for a ``--sensor`` URL (I/O happens here: call it in the acquisition thread)."""
+    """The source for a ``--sensor`` URL (call it in the acquisition thread). A driver source is
+    returned before it connects: its first connection happens in ``scans()``, so the status
+    shows the driver's counters while it connects (junk from a device that is not one, say)."""
     if url.startswith("synthetic:"):
         kw = parse_synthetic_url(url)
         if frequency_hz is not None:
@@ -253,6 +256,8 @@ def open_source(
     extra: dict[str, Any] = {} if password is None else {"password": password}
     if watchdog_periods is not None:
         extra["watchdog_periods"] = float(watchdog_periods)
+    if status_poll_s:  # None or 0: no STlms poll
+        extra["status_poll_s"] = float(status_poll_s)
     cfg = DriverConfig(
         url=url,
         dialect=dialect,
@@ -261,4 +266,4 @@ def open_source(
         step_deg=step_deg,
         **extra,
     )
-    return Lms100.open(cfg)
+    return Lms100(cfg)

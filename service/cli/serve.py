@@ -71,6 +71,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--dialect", choices=config_mod.DIALECTS, default=None, help="CoLa dialect (default auto)"
     )
     parser.add_argument("--method", default=None, help="segmentation method (default hybrid)")
+    parser.add_argument(
+        "--status-poll",
+        type=float,
+        default=None,
+        metavar="S",
+        help="s between device-status (STlms) polls while streaming, shown in the status "
+        f"(default {config_mod.DEFAULT_STATUS_POLL_S:g}; 0: none)",
+    )
+    parser.add_argument(
+        "--handoff",
+        choices=config_mod.HANDOFFS,
+        default=None,
+        help="inline (default): the thread that reads the sensor segments and publishes; "
+        "thread: a segmentation worker behind a latest-wins queue (--config: queue)",
+    )
     add_zenoh_arguments(parser, "serve")
     parser.add_argument(
         "--allow-config-writes",
@@ -192,6 +207,7 @@ def build_pipeline(
             step_deg=sensor.step_deg,
             password=sensor.password,
             watchdog_periods=sensor.watchdog_periods,
+            status_poll_s=sensor.status_poll_s,
         )
 
     try:
@@ -209,6 +225,7 @@ def build_pipeline(
         on_exit=on_exit,
         outputs=outputs,
         mailbox_depth=sensor.queue,
+        handoff=sensor.handoff,
     )
 
     def apply(changes: dict[str, Any]) -> None:
