@@ -34,6 +34,15 @@ def dump() -> str:
             seg = segmenter.make_segmenter(method, rng=3)
             scans = scene_scans(n, 3, spurious=0.05)
             out[f"{method}/{n}"] = [[ln.to_dict() for ln in seg(r, a)] for r, a in scans]
+    # descending angles, float32 ranges, and shuffled angles (no gap tables: sines per scan)
+    r, a = scene_scans(541, 1, spurious=0.05)[0]
+    shuffled = np.random.default_rng(0).permutation(a.shape[0])
+    for name, (rr, aa) in {
+        "down": (r[::-1], a[::-1]),
+        "float32": (r.astype(np.float32), a),
+        "shuffled": (r[shuffled], a[shuffled]),
+    }.items():
+        out[name] = [ln.to_dict() for ln in segmenter.make_segmenter(rng=3)(rr, aa)]
     return json.dumps(out)
 
 
@@ -50,7 +59,8 @@ def test_compiled_kernel_gives_the_lines_of_its_plain_python_source() -> None:
     assert got.keys() == want.keys()
     for key in got:
         assert got[key] == want[key], key
-    assert sum(len(lines) for k, v in got.items() if k != "draws" for lines in v) > 100
+    assert sum(len(lines) for k in got if "/" in k for lines in got[k]) > 100
+    assert got["down"] and got["float32"]
 
 
 def test_draws_are_splitmix64() -> None:
