@@ -60,8 +60,10 @@ P_CURVE_T = 28
 P_TOL = 29  # the consolidation's Tolerances.array() (its eps the scan's own at run time)
 N_PARAMS = P_TOL + N_TOLERANCES
 
-#: Columns of a line row: start (x, y), end (x, y) m, rho m, alpha rad, rms m, inliers, beams.
-ROW_FIELDS = ("sx", "sy", "ex", "ey", "rho", "alpha", "rms", "n", "first_beam", "last_beam")
+#: Columns of a line's float row: start (x, y), end (x, y) m, rho m, alpha rad, rms m ...
+ROW_FIELDS = ("sx", "sy", "ex", "ey", "rho", "alpha", "rms")
+#: ... and of its int row: inliers, first and last beam.
+INT_FIELDS = ("n", "first_beam", "last_beam")
 
 
 #: The parameter-array slots that hold a :class:`~segmenter.params.Params` field as it is.
@@ -110,8 +112,9 @@ def param_array(p: Params, n_min: int, merge_gap_beams: int, trials: int) -> np.
 
 
 @kernel
-def _no_lines() -> tuple[np.ndarray, np.ndarray]:
-    return np.empty((0, len(ROW_FIELDS))), np.empty((0, 2, 2))
+def _no_lines() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    ints = np.empty((0, len(INT_FIELDS)), dtype=np.int64)
+    return np.empty((0, len(ROW_FIELDS))), ints, np.empty((0, 2, 2))
 
 
 @kernel
@@ -303,11 +306,12 @@ def line_rows(
     theta: np.ndarray,
     beam: np.ndarray,
     prm: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The output lines of moments ``(L, 6)`` with first / last inlier ``(L,)`` (indices into
     the valid points ``x``, ``y``, ``r``, ``theta``, ``beam`` ``(A,)``).
 
-    Returns rows ``(K, len(ROW_FIELDS))`` and the ``(K, 2, 2)`` covariances of ``(rho,
+    Returns the rows ``(K, len(ROW_FIELDS))`` float, ``(K, len(INT_FIELDS))`` int and the
+    ``(K, 2, 2)`` covariances of ``(rho,
     alpha)``. Dropped: lines of fewer than ``n_min`` inliers or no finite fit; lines whose
     inliers are sparse among the valid beams they span (fewer than ``min_density`` of them: a
     line drawn through scattered points, spurious returns, clutter); worse than ``max_rms``
@@ -318,6 +322,7 @@ def line_rows(
     """
     n_lines = m.shape[0]
     rows = np.empty((n_lines, len(ROW_FIELDS)))
+    ints = np.empty((n_lines, len(INT_FIELDS)), dtype=np.int64)
     cov = np.empty((n_lines, 2, 2))
     n_min = prm[P_N_MIN]
     max_rms = prm[P_MAX_RMS]
@@ -360,15 +365,15 @@ def line_rows(
         row[4] = rho
         row[5] = alpha
         row[6] = rms
-        row[7] = n
-        row[8] = beam[f]
-        row[9] = beam[e]
+        ints[k, 0] = int(n)
+        ints[k, 1] = beam[f]
+        ints[k, 2] = beam[e]
         cov[k, 0, 0] = c00
         cov[k, 0, 1] = c01
         cov[k, 1, 0] = c01
         cov[k, 1, 1] = c11
         k += 1
-    return rows[:k], cov[:k]
+    return rows[:k], ints[:k], cov[:k]
 
 
 @kernel
@@ -382,7 +387,7 @@ def hybrid_scan(
     last_gap: int,
     prm: np.ndarray,
     seed: int,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The hybrid on one scan: ``ranges`` ``(N,)`` m with the geometry's ``theta``, ``cos``,
     ``sin`` ``(N,)`` and gap tables (:meth:`~segmenter.points.GeometryCache.tables`), the
     parameters ``prm`` and the base seed of the RANSAC draws (the scan's stream is
@@ -492,7 +497,7 @@ def split_scan(
     last_gap: int,
     prm: np.ndarray,
     merge: bool,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The split baseline (``merge``: split-merge, lone outliers dropped first and neighbouring
     collinear lines merged) on one scan, arguments as :func:`hybrid_scan`: every split subset is
     fitted as one line."""

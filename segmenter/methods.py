@@ -161,12 +161,15 @@ class _Base:
         )
 
 
-def _lines(rows: np.ndarray, cov: np.ndarray) -> list[Line]:
-    """Line objects of the kernel's rows ``(K, len(ROW_FIELDS))`` and covariances
-    ``(K, 2, 2)`` (each line's covariance a view into ``cov``)."""
+def _lines(rows: np.ndarray, ints: np.ndarray, cov: np.ndarray) -> list[Line]:
+    """Line objects of the kernel's rows (:func:`~segmenter.kernel.line_rows`: floats ``(K,
+    len(ROW_FIELDS))``, ints ``(K, len(INT_FIELDS))``, covariances ``(K, 2, 2)``, each line's a
+    view into ``cov``)."""
     return [
-        make_line((sx, sy), (ex, ey), rho, alpha, cov[i], int(n), rms, int(fb), int(lb))
-        for i, (sx, sy, ex, ey, rho, alpha, rms, n, fb, lb) in enumerate(rows.tolist())
+        make_line((sx, sy), (ex, ey), rho, alpha, c, n, rms, fb, lb)
+        for (sx, sy, ex, ey, rho, alpha, rms), (n, fb, lb), c in zip(
+            rows.tolist(), ints.tolist(), cov, strict=True
+        )
     ]
 
 
@@ -229,7 +232,7 @@ class RansacSegmenter(_Base):
         m, first, last = lines_of_inliers(
             pts.x, pts.y, pts.r, pts.theta, inliers, line_of, eps, 0.0, False
         )
-        rows, cov = line_rows(
+        rows, ints, cov = line_rows(
             m,
             pts.pos[first],
             pts.pos[last],
@@ -240,7 +243,7 @@ class RansacSegmenter(_Base):
             pts.all_beam,
             prm,
         )
-        return _lines(rows, cov)
+        return _lines(rows, ints, cov)
 
 
 _CLASSES: dict[str, type[_Base]] = {
