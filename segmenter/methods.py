@@ -179,7 +179,8 @@ class HybridSegmenter(_Base):
     method = "hybrid"
 
     def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
-        return _lines(*hybrid_scan(*self._kernel_args(ranges, angles), self.seed))
+        # the stream takes the base seed modulo 2**32 (draws.scan_state); any int >= 0 is fine
+        return _lines(*hybrid_scan(*self._kernel_args(ranges, angles), self.seed & 0xFFFFFFFF))
 
 
 class SplitSegmenter(_Base):

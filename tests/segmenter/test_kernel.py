@@ -163,3 +163,11 @@ def test_the_kernels_release_the_gil() -> None:
     for fn in (segmenter.kernel.hybrid_scan, segmenter.kernel.split_scan):
         assert fn.targetoptions["nogil"] is True
         assert (type(fn._cache).__name__ == "FunctionCache") is jit.CACHE
+
+
+def test_a_base_seed_beyond_64_bits_is_taken_modulo_2_to_the_32() -> None:
+    from harness.bench.segment import scene_scans
+
+    r, a = scene_scans(541, 1, spurious=0.05)[0]
+    big = [ln.to_dict() for ln in segmenter.make_segmenter(seed=2**70 + 5)(r, a)]
+    assert big == [ln.to_dict() for ln in segmenter.make_segmenter(seed=5)(r, a)]
