@@ -45,6 +45,7 @@ from driver.cola.scandata import (
     decode_scan_b,
     encode_scan_a,
     encode_scan_b,
+    example_scan,
     scan_equal,
 )
 from driver.cola.telegram import (
@@ -94,6 +95,7 @@ __all__ = [
     "encode_scan_a",
     "encode_scan_b",
     "encode_telegram",
+    "example_scan",
     "frame_a",
     "frame_b",
     "layout_for",

@@ -168,6 +168,36 @@ def scan_equal(a: ScanData, b: ScanData) -> bool:
     return True
 
 
+def example_scan(values: np.ndarray, device_status: tuple[int, int] = (1, 0)) -> ScanData:
+    """The header of the first LMS111-2021 scan (cola-lms1xx.md 4.1) with ``values`` as DIST1.
+
+    ``values``: shape (541,) ranges (mm) from -45 deg in 0.5 deg steps; 50 Hz, time block.
+    """
+    return ScanData(
+        version=1,
+        device_number=1,
+        serial_number=18090362,
+        device_status=device_status,
+        telegram_counter=63336,
+        scan_counter=4,
+        time_since_startup_us=1948810585,
+        time_of_transmission_us=1948813715,
+        inputs=(0, 0),
+        outputs=(1, 0),
+        reserved=0,
+        scan_frequency=5000,
+        measurement_frequency=360,
+        encoders=(),
+        channels16=(Channel("DIST1", 1.0, 0.0, -450000, 5000, values, 16),),
+        channels8=(),
+        position=None,
+        device_name=None,
+        comment=None,
+        timestamp=DeviceTime(1970, 1, 1, 2, 55, 34, 889000),
+        event=None,
+    )
+
+
 # --- CoLa-B ---------------------------------------------------------------------------------------
 
 _HEAD = cstruct("HHIBBHHIIBBBBHIIH")  # version .. number of encoders (38 bytes)

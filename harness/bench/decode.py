@@ -25,15 +25,14 @@ from typing import Any
 import numpy as np
 
 from driver.cola import (
-    Channel,
     ColaConnection,
-    DeviceTime,
     Dialect,
     Role,
     ScanData,
     Telegram,
     answer,
     encode_telegram,
+    example_scan,
     scan_equal,
 )
 from driver.errors import CaptureError
@@ -66,29 +65,7 @@ def synthetic_scan(beams: int = 541, seed: int = 1) -> ScanData:
     dist = np.clip(ranges, 50, 20000).astype(np.uint16)
     dist[rng.random(beams) < 0.02] = 0
     dist.setflags(write=False)
-    return ScanData(
-        version=1,
-        device_number=1,
-        serial_number=18090362,
-        device_status=(0, 0),
-        telegram_counter=63336,
-        scan_counter=4,
-        time_since_startup_us=1948810585,
-        time_of_transmission_us=1948813715,
-        inputs=(0, 0),
-        outputs=(1, 0),
-        reserved=0,
-        scan_frequency=5000,
-        measurement_frequency=360,
-        encoders=(),
-        channels16=(Channel("DIST1", 1.0, 0.0, -450000, 5000, dist, 16),),
-        channels8=(),
-        position=None,
-        device_name=None,
-        comment=None,
-        timestamp=DeviceTime(1970, 1, 1, 2, 55, 34, 889000),
-        event=None,
-    )
+    return example_scan(dist, device_status=(0, 0))
 
 
 def _scan_telegrams(path: str) -> list[tuple[Telegram, bytes]]:

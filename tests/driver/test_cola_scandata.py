@@ -25,6 +25,7 @@ from driver.cola import (
     encode_scan_a,
     encode_scan_b,
     encode_telegram,
+    example_scan,
     scan_equal,
 )
 from driver.errors import DecodeError, LocalProtocolError
@@ -60,29 +61,7 @@ def lms111_scan(values=None, **changes) -> ScanData:
         values = np.full(541, 100, np.uint16)
         values[:5] = [93, 80, 86, 89, 82]
         values[-4:] = [91, 90, 80, 77]
-    s = ScanData(
-        version=1,
-        device_number=1,
-        serial_number=18090362,
-        device_status=(1, 0),
-        telegram_counter=63336,
-        scan_counter=4,
-        time_since_startup_us=1948810585,
-        time_of_transmission_us=1948813715,
-        inputs=(0, 0),
-        outputs=(1, 0),
-        reserved=0,
-        scan_frequency=5000,
-        measurement_frequency=360,
-        encoders=(),
-        channels16=(Channel("DIST1", 1.0, 0.0, -450000, 5000, ro(values), 16),),
-        channels8=(),
-        position=None,
-        device_name=None,
-        comment=None,
-        timestamp=DeviceTime(1970, 1, 1, 2, 55, 34, 889000),
-        event=None,
-    )
+    s = example_scan(ro(values))
     return s.replace(**changes) if changes else s
 
 
