@@ -219,8 +219,8 @@ class DeviceIdentity:
 
 
 @dataclass(frozen=True)
-class DriverStats:
-    """A snapshot of the driver's counters (cumulative over reconnects)."""
+class SourceStats:
+    """The counters every scan source reports (the contract; cumulative over reconnects)."""
 
     state: str
     scans: int = 0
@@ -229,6 +229,12 @@ class DriverStats:
     lost_scans: int = 0
     timeouts: int = 0
     last_error: str | None = None
+
+
+@dataclass(frozen=True)
+class DriverStats(SourceStats):
+    """A snapshot of the driver's counters (cumulative over reconnects)."""
+
     # additions to the contract
     sopas_errors: int = 0
     late_answers: int = 0

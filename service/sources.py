@@ -21,6 +21,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from driver.lms100 import SourceStats
 from driver.scan import LMS100_RANGE_MAX_M, Scan
 from scanseg.errors import ConfigError
 
@@ -64,19 +65,6 @@ def _plain(v: Any) -> Any:
     if v is None or isinstance(v, bool | int | float | str):
         return v
     return str(v)
-
-
-@dataclass(frozen=True)
-class SourceStats:
-    """Counters of a source, the same names as the driver's ``DriverStats``."""
-
-    state: str
-    scans: int = 0
-    reconnects: int = 0
-    corrupt_telegrams: int = 0
-    lost_scans: int = 0
-    timeouts: int = 0
-    last_error: str | None = None
 
 
 @dataclass(frozen=True)
