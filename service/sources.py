@@ -16,12 +16,12 @@ import threading
 import time
 import urllib.parse
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, is_dataclass
+from dataclasses import asdict, is_dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from driver.lms100 import SourceStats
+from driver.lms100 import DeviceIdentity, SourceStats
 from driver.scan import LMS100_RANGE_MAX_M, Scan
 from scanseg.errors import ConfigError
 
@@ -65,20 +65,6 @@ def _plain(v: Any) -> Any:
     if v is None or isinstance(v, bool | int | float | str):
         return v
     return str(v)
-
-
-@dataclass(frozen=True)
-class SyntheticIdentity:
-    """The device identity of a simulated LMS100 (field names as the driver's)."""
-
-    device_name: str
-    device_version: str
-    firmware: str
-    serial_number: int
-    scan_frequency_hz: float
-    resolution_deg: float
-    output_range_deg: tuple[float, float]
-    dialect: str
 
 
 class SyntheticSource:
@@ -127,7 +113,7 @@ class SyntheticSource:
         self._stop = threading.Event()
         self._scans = 0
         self._state = "streaming"
-        self._identity = SyntheticIdentity(
+        self._identity = DeviceIdentity(
             device_name="LMS100 (synthetic)",
             device_version="synthetic",
             firmware="scanseg",
@@ -143,7 +129,7 @@ class SyntheticSource:
         return SourceStats(state=self._state, scans=self._scans)
 
     @property
-    def identity(self) -> SyntheticIdentity:
+    def identity(self) -> DeviceIdentity:
         return self._identity
 
     def stop(self) -> None:
