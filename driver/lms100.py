@@ -32,7 +32,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import MISSING, dataclass, field, fields, replace
 from types import TracebackType
-from typing import Any, Self
+from typing import Any, Self, TypeVar
 
 import numpy as np
 
@@ -68,6 +68,7 @@ from driver.transport import (
 )
 
 log = logging.getLogger(__name__)
+_T = TypeVar("_T")
 
 #: LMS1xx scan configurations: frequency (Hz) -> allowed resolutions (deg)
 VALID_FREQUENCIES = (25.0, 50.0)
@@ -663,8 +664,19 @@ class Lms100:
                 return None
             self._attempt()
             return None
+        return self._guarded(self._read_scan)
+
+    def _attempt(self) -> None:
+        """One connection + start-up attempt; failures go to :meth:`_fail` (fatal ones raise)."""
+        if self._connects > 0:
+            self._reconnects += 1
+        self._connects += 1
+        self._guarded(self._connect)
+
+    def _guarded(self, step: Callable[[], _T]) -> _T | None:
+        """``step()``; a fatal error stops the driver and raises, others go to :meth:`_fail`."""
         try:
-            return self._read_scan()
+            return step()
         except FATAL_ERRORS as exc:
             self._last_error = f"{type(exc).__name__}: {exc}"
             self._teardown(clean=False)
@@ -674,22 +686,6 @@ class Lms100:
         except (ScansegError, OSError) as exc:
             self._fail(exc)
             return None
-
-    def _attempt(self) -> None:
-        """One connection + start-up attempt; failures go to :meth:`_fail` (fatal ones raise)."""
-        if self._connects > 0:
-            self._reconnects += 1
-        self._connects += 1
-        try:
-            self._connect()
-        except FATAL_ERRORS as exc:
-            self._last_error = f"{type(exc).__name__}: {exc}"
-            self._teardown(clean=False)
-            self._state = "stopped"
-            self._stop.set()
-            raise
-        except (ScansegError, OSError) as exc:
-            self._fail(exc)
 
     def _fail(self, exc: BaseException) -> None:
         stopping = self._stop.is_set()
