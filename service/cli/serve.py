@@ -48,21 +48,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--config", metavar="FILE", default=None, help="scanseg TOML settings")
     parser.add_argument("--name", default=None, help="sensor name; keys under scanseg/NAME")
-    parser.add_argument(
-        "--frequency",
-        type=float,
-        choices=config_mod.FREQUENCIES_HZ,
-        default=None,
-        metavar="{25,50}",
-        help="scan frequency, Hz (written to the device only if it differs)",
+    config_mod.add_frequency_argument(
+        parser, default=None, help="scan frequency, Hz (written to the device only if it differs)"
     )
-    parser.add_argument(
-        "--resolution",
-        type=float,
-        choices=config_mod.RESOLUTIONS_DEG,
-        default=None,
-        metavar="{0.25,0.5}",
-        help="angular resolution, deg (written only if it differs)",
+    config_mod.add_resolution_argument(
+        parser, default=None, help="angular resolution, deg (written only if it differs)"
     )
     parser.add_argument(
         "--step", type=float, default=None, metavar="DEG", help="output beam step (default 1)"
