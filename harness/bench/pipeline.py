@@ -55,6 +55,7 @@ import numpy as np
 from scanseg.errors import ConfigError, ScansegError
 from service import schema
 from service.cli.demo import free_port
+from service.config import add_duration_argument, add_frequency_argument, add_resolution_argument
 from service.cpu_latency import current_limit_us
 
 #: the daemon's sensor name (keys under scanseg/bench)
@@ -66,24 +67,11 @@ DRAIN_DELAY_S = 0.006
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--duration",
-        type=float,
-        default=30.0,
-        metavar="S",
-        help="measured seconds (default 30; issue 4's figure: 600)",
+    add_duration_argument(
+        parser, default=30.0, help="measured seconds (default 30; issue 4's figure: 600)"
     )
-    parser.add_argument(
-        "--frequency", type=float, choices=(25.0, 50.0), default=50.0, metavar="{25,50}", help="Hz"
-    )
-    parser.add_argument(
-        "--resolution",
-        type=float,
-        choices=(0.25, 0.5),
-        default=0.5,
-        metavar="{0.25,0.5}",
-        help="deg",
-    )
+    add_frequency_argument(parser, default=50.0, help="Hz")
+    add_resolution_argument(parser, default=0.5, help="deg")
     parser.add_argument(
         "--step", type=float, default=0.5, help="output step, deg (default 0.5: 541 beams)"
     )
