@@ -39,8 +39,6 @@ import itertools
 import json
 import math
 import os
-import re
-import signal
 import subprocess
 import sys
 import tempfile
@@ -52,6 +50,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from harness.procs import fakesensor_port, spawn_scanseg, stop_process
 from scanseg.errors import ConfigError, ScansegError
 from service import schema
 from service.cli.demo import free_port
@@ -286,17 +285,6 @@ def rss_growth_mb_per_h(samples: list[int], period_s: float = 1.0) -> float | No
 # --- processes --------------------------------------------------------------------------------
 
 
-def _scanseg(argv: list[str], stdout: Any, stderr: IO[bytes]) -> subprocess.Popen[bytes]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("SCANSEG_")}
-    return subprocess.Popen(
-        [sys.executable, "-m", "service.cli.main", *argv],
-        stdin=subprocess.DEVNULL,
-        stdout=stdout,
-        stderr=stderr,
-        env=env,
-    )
-
-
 def _tail(f: IO[bytes], n: int = 6) -> str:
     f.flush()
     f.seek(0)
@@ -316,19 +304,6 @@ def _warnings(f: IO[bytes], n: int = 8) -> list[str]:
     return list(seen)[-n:]
 
 
-def _stop(p: subprocess.Popen[bytes], timeout: float = 5.0) -> float:
-    """SIGTERM, wait (kill after ``timeout``); seconds until it exited."""
-    t0 = time.monotonic()
-    if p.poll() is None:
-        p.send_signal(signal.SIGTERM)
-        try:
-            p.wait(timeout)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-    return time.monotonic() - t0
-
-
 def _start_fakesensor(
     frequency: float, resolution: float, dialect: str, stderr: IO[bytes], replay: str | None = None
 ) -> tuple[subprocess.Popen[bytes], int]:
@@ -338,14 +313,14 @@ def _start_fakesensor(
     argv = ["fakesensor", "--port", "0", *scans, "--warmup", "0.2", "--spinup", "0.2"]
     argv += ["--dialect", dialect]
     argv += ["--frequency", f"{frequency:g}", "--resolution", f"{resolution:g}"]
-    proc = _scanseg(argv, subprocess.PIPE, stderr)
+    proc = spawn_scanseg(argv, stderr=stderr)
     assert proc.stdout is not None
-    line = proc.stdout.readline().decode(errors="replace")  # "... port(s) N, CoLa-A"
-    m = re.search(r"port\(s\) (\d+)", line)
-    if m is None:
-        _stop(proc)
+    line = proc.stdout.readline().decode(errors="replace")
+    port = fakesensor_port(line)
+    if port is None:
+        stop_process(proc)
         raise ScansegError(f"scanseg fakesensor did not start: {line.strip() or _tail(stderr)}")
-    return proc, int(m.group(1))
+    return proc, port
 
 
 # --- the run ----------------------------------------------------------------------------------
@@ -437,7 +412,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
                 argv = ["serve", "--config", conf.name, "--listen", ep]
             if args.cpu_latency_us is not None:
                 argv += ["--cpu-latency-us", str(args.cpu_latency_us)]
-            serve = _scanseg(argv, subprocess.DEVNULL, serve_err)
+            serve = spawn_scanseg(argv, stdout=subprocess.DEVNULL, stderr=serve_err)
             session = open_session(ZenohSettings(connect=(ep,)), "echo")
             cb = zenoh.handlers.Callback
             for name, c in collectors.items():
@@ -490,7 +465,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
             if floor is not None:
                 floor.close_window()
             time.sleep(1.2)  # the window's last scans are on their way; a status after the window
-            stop_s = _stop(serve)
+            stop_s = stop_process(serve)
             for sub in subs:
                 sub.undeclare()
         finally:
@@ -502,9 +477,9 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
             if session is not None:
                 session.close()
             if serve is not None and serve.poll() is None:
-                stop_s = _stop(serve)
+                stop_s = stop_process(serve)
             for fake in fakes:
-                _stop(fake)
+                stop_process(fake)
             warnings = _warnings(serve_err)
     duration = wall1 - wall0
     windows = {n: [x for x in c.lines if t_start <= x.stamp < t_end] for n, c in collectors.items()}
