@@ -45,8 +45,9 @@ import tempfile
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import IO, Any
+from typing import IO, Any, TypeVar
 
 import numpy as np
 
@@ -63,6 +64,8 @@ NAME = "bench"
 SETTLE_S = 1.0
 #: s after a lines message before the subscriber decodes what came (scans are 20 ms apart)
 DRAIN_DELAY_S = 0.006
+
+_M = TypeVar("_M")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -202,28 +205,28 @@ class Collector:
         while self._lines_in and n < limit:
             recv, payload = self._lines_in.popleft()
             n += 1
-            try:
-                m = schema.unpack_lines(payload)
-            except schema.SchemaError:
-                self.errors += 1
-                continue
-            self.lines.append(Received(recv, m.stamp, m.scan_seq, len(m.lines)))
+            m = self._unpack(schema.unpack_lines, payload)
+            if m is not None:
+                self.lines.append(Received(recv, m.stamp, m.scan_seq, len(m.lines)))
         k = 0
         while self._scans_in and k < limit:
-            payload = self._scans_in.popleft()
             k += 1
-            try:
-                s = schema.unpack_scan(payload)
-            except schema.SchemaError:
-                self.errors += 1
-                continue
-            self.counters[s.seq] = s.scan_counter
+            s = self._unpack(schema.unpack_scan, self._scans_in.popleft())
+            if s is not None:
+                self.counters[s.seq] = s.scan_counter
         while self._status_in:
-            try:
-                self.status = schema.unpack_status(self._status_in.popleft())
-            except schema.SchemaError:
-                self.errors += 1
+            st = self._unpack(schema.unpack_status, self._status_in.popleft())
+            if st is not None:
+                self.status = st
         return n + k
+
+    def _unpack(self, unpack: Callable[[bytes], _M], payload: bytes) -> _M | None:
+        """``unpack(payload)``, or ``None`` (counted in ``errors``) when it is no message."""
+        try:
+            return unpack(payload)
+        except schema.SchemaError:
+            self.errors += 1
+            return None
 
     @property
     def pending(self) -> bool:
