@@ -84,18 +84,24 @@ def test_stage_meter_keeps_the_last_window_per_stage():
     assert p["put"]["max"] == 10.0
 
 
-def _pipeline(session, source, prefix="scanseg/front", name="front", **kw):
+def _pipeline(session, source, prefix="scanseg/front", name="front", segment=None, **kw):
     store = ConfigStore({"name": name, "step_deg": source.step_deg})
     pub = SensorPublisher(session, prefix, store)
-    return Pipeline(name, lambda: source, pub, make_segmenter("hybrid"), **kw), pub
+    segment = make_segmenter("hybrid") if segment is None else segment
+    return Pipeline(name, lambda: source, pub, segment, **kw), pub
+
+
+def _collect(client_factory, ep, key: str) -> Collector:
+    """A subscriber on ``key`` in a session of its own."""
+    col = Collector()
+    client_factory(ep).declare_subscriber(key, zenoh.handlers.Callback(col.on_sample))
+    return col
 
 
 @pytest.mark.parametrize("handoff", ["thread", "inline"])
 def test_lines_arrive_for_every_scan_with_fields_and_units(daemon_session, client_factory, handoff):
     session, ep = daemon_session
-    client = client_factory(ep)
-    col = Collector()
-    client.declare_subscriber("scanseg/front/*", zenoh.handlers.Callback(col.on_sample))
+    col = _collect(client_factory, ep, "scanseg/front/*")
     n = 40
     source = SyntheticSource("office", rate_hz=50, step_deg=1.0, count=n, cache=8)
     pipeline, pub = _pipeline(session, source, status_period=0.2, handoff=handoff)
@@ -148,9 +154,7 @@ def test_lines_arrive_for_every_scan_with_fields_and_units(daemon_session, clien
 
 def test_two_pipelines_share_one_session(daemon_session, client_factory):
     session, ep = daemon_session
-    client = client_factory(ep)
-    col = Collector()
-    client.declare_subscriber("scanseg/**", zenoh.handlers.Callback(col.on_sample))
+    col = _collect(client_factory, ep, "scanseg/**")
     made = []
     for name in ("front", "rear"):
         src = SyntheticSource("corridor", rate_hz=50, step_deg=1.0, count=10, cache=4)
@@ -203,13 +207,6 @@ def test_a_failing_source_is_reported_in_status(daemon_session):
     assert pipeline.join()
 
 
-def _collect(client_factory, ep, key: str) -> Collector:
-    """A subscriber on ``key`` in a session of its own."""
-    col = Collector()
-    client_factory(ep).declare_subscriber(key, zenoh.handlers.Callback(col.on_sample))
-    return col
-
-
 def _endless_lab(session):
     """An endless pipeline of the lab scene, started once its lines have a subscriber."""
     pipeline, pub = _pipeline(session, SyntheticSource("lab", rate_hz=50, step_deg=1.0, cache=4))
@@ -251,9 +248,7 @@ def test_a_bug_on_one_scan_does_not_stop_the_worker(daemon_session, client_facto
     """An unexpected exception (not a ScansegError) on some scans is logged and counted; the
     scans after it still get their lines."""
     session, ep = daemon_session
-    client = client_factory(ep)
-    col = Collector()
-    client.declare_subscriber("scanseg/front/lines", zenoh.handlers.Callback(col.on_sample))
+    col = _collect(client_factory, ep, "scanseg/front/lines")
     n = 30
     source = SyntheticSource("office", rate_hz=50, step_deg=1.0, count=n, cache=8)
     segment = make_segmenter("hybrid")
@@ -265,9 +260,7 @@ def test_a_bug_on_one_scan_does_not_stop_the_worker(daemon_session, client_facto
             raise IndexError("a bug in the segmenter")
         return segment(ranges, angles)
 
-    store = ConfigStore({"name": "front", "step_deg": 1.0})
-    pub = SensorPublisher(session, "scanseg/front", store)
-    pipeline = Pipeline("front", lambda: source, pub, flaky, status_period=0.2)
+    pipeline, pub = _pipeline(session, source, segment=flaky, status_period=0.2)
     wait_matching(pub._lines)
     pipeline.start()
     try:
@@ -305,10 +298,7 @@ class _SilentSource:
 
 def test_status_keeps_coming_without_scans_and_stop_is_prompt(daemon_session, client_factory):
     session, ep = daemon_session
-    col = Collector()
-    client_factory(ep).declare_subscriber(
-        "scanseg/front/status", zenoh.handlers.Callback(col.on_sample)
-    )
+    col = _collect(client_factory, ep, "scanseg/front/status")
     store = ConfigStore({"name": "front"})
     pub = SensorPublisher(session, "scanseg/front", store)
     wait_matching(pub._status)
