@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import logging
 import signal
 import sys
@@ -138,18 +139,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def build_source(args: argparse.Namespace) -> Any:
     from fakesensor.options import build_source as make
 
-    return make(
-        scene=args.scene,
-        replay=args.replay,
-        pace=args.pace,
-        pose=args.pose,
-        walk=args.walk,
-        path=args.path,
-        speed=args.speed,
-        loop=args.loop,
-        frequency=args.frequency,
-        seed=args.seed,
-    )
+    # every keyword of build_source has a flag of the same name
+    return make(**{k: getattr(args, k) for k in inspect.signature(make).parameters})
 
 
 def run(args: argparse.Namespace) -> int:
