@@ -230,8 +230,13 @@ def add_resolution_argument(parser: Any, *, default: float | None, help: str) ->
     _add_choice_argument(parser, "--resolution", RESOLUTIONS_DEG, default, help)
 
 
-def add_duration_argument(parser: Any, *, default: float | None, help: str) -> None:
-    """``--duration S``: how long a command runs (s)."""
+def add_duration_argument(
+    parser: Any,
+    *,
+    default: float | None = None,
+    help: str = "stop after S seconds (default: run until Ctrl-C)",
+) -> None:
+    """``--duration S``: how long a command runs (s; default: until it is stopped)."""
     parser.add_argument("--duration", type=float, default=default, metavar="S", help=help)
 
 

@@ -46,9 +46,7 @@ PLAIN_PERIOD_S = 1.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    config_mod.add_duration_argument(
-        parser, default=None, help="stop after S seconds (default: run until Ctrl-C)"
-    )
+    config_mod.add_duration_argument(parser)
     parser.add_argument(
         "--scene",
         default="office",

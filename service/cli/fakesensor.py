@@ -128,12 +128,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="run the scan clock thread with real-time priority (SCHED_FIFO, if permitted)",
     )
-    parser.add_argument(
-        "--duration",
-        type=float,
-        default=None,
-        help="stop after S seconds (default: run until Ctrl-C)",
-    )
+    config_mod.add_duration_argument(parser)
 
 
 def build_source(args: argparse.Namespace) -> Any:
