@@ -27,6 +27,19 @@ _FAULT_HELP = (
 )
 
 
+#: the emulated device's timings: flag, default (s), help
+_TIMINGS: tuple[tuple[str, float, str], ...] = (
+    (
+        "--warmup",
+        0.0,
+        "simulate a power-on: s from start to measuring (default 0: a device that has been "
+        "on, measuring as soon as it listens; the real one takes up to 30 s)",
+    ),
+    ("--spinup", 0.0, "s from LMCstartmeas after LMCstopmeas to measuring (default 0)"),
+    ("--respin", 3.0, "s of re-spin after a new frequency/resolution (real: ~30)"),
+)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = "fault grammar:\n" + (faults_mod.__doc__ or "").split("Grammar::", 1)[-1]
@@ -97,27 +110,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         parser, default=0.5, help="angular resolution at power-up (deg, default 0.5)"
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of scene noise and faults")
-    parser.add_argument(
-        "--warmup",
-        type=float,
-        default=0.0,
-        metavar="SECONDS",
-        help="simulate a power-on: s from start to measuring (default 0: a device that has been "
-        "on, measuring as soon as it listens; the real one takes up to 30 s)",
-    )
-    parser.add_argument(
-        "--spinup",
-        type=float,
-        default=0.0,
-        metavar="SECONDS",
-        help="s from LMCstartmeas after LMCstopmeas to measuring (default 0)",
-    )
-    parser.add_argument(
-        "--respin",
-        type=float,
-        default=3.0,
-        help="s of re-spin after a new frequency/resolution (real: ~30)",
-    )
+    for flag, default, text in _TIMINGS:
+        parser.add_argument(flag, type=float, default=default, metavar="SECONDS", help=text)
     parser.add_argument(
         "--latency",
         action="store_true",
