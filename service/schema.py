@@ -90,6 +90,11 @@ def _get(m: Mapping[str, Any], name: str, kinds: type | tuple[type, ...]) -> Any
     return value
 
 
+def _typed(m: Mapping[str, Any], **kinds: type | tuple[type, ...]) -> dict[str, Any]:
+    """``{name: value}`` of the fields ``name=kind`` of ``m``, each checked by :func:`_get`."""
+    return {name: _get(m, name, k) for name, k in kinds.items()}
+
+
 def _header(m: object, kind: str) -> Mapping[str, Any]:
     if not isinstance(m, Mapping):
         raise SchemaError(f"{kind}: payload is not a msgpack map")
@@ -211,17 +216,20 @@ class ScanMsg:
                 f"intensities: {intensities.shape[0]} values for {ranges.shape[0]} ranges"
             )
         return cls(
-            sensor=_get(m, "sensor", str),
-            seq=_get(m, "seq", int),
-            stamp=_get(m, "stamp", float),
-            scan_time=_get(m, "scan_time", float),
-            time_increment=_get(m, "time_increment", float),
-            scan_period=_get(m, "scan_period", float),
-            device_time_us=_get(m, "device_time_us", int),
-            scan_counter=_get(m, "scan_counter", int),
-            angle_min=_get(m, "angle_min", float),
-            angle_increment=_get(m, "angle_increment", float),
-            range_max=_get(m, "range_max", float),
+            **_typed(
+                m,
+                sensor=str,
+                seq=int,
+                stamp=float,
+                scan_time=float,
+                time_increment=float,
+                scan_period=float,
+                device_time_us=int,
+                scan_counter=int,
+                angle_min=float,
+                angle_increment=float,
+                range_max=float,
+            ),
             ranges=ranges,
             intensities=intensities,
             device_status=_status_bytes(m.get("device_status", (0, 0))),
@@ -399,11 +407,7 @@ class LinesMsg:
     def from_dict(cls, m: Mapping[str, Any]) -> LinesMsg:
         m = _header(m, "lines")
         return cls(
-            sensor=_get(m, "sensor", str),
-            seq=_get(m, "seq", int),
-            stamp=_get(m, "stamp", float),
-            scan_seq=_get(m, "scan_seq", int),
-            scan_time=_get(m, "scan_time", float),
+            **_typed(m, sensor=str, seq=int, stamp=float, scan_seq=int, scan_time=float),
             lines=tuple(LineMsg.from_dict(x) for x in _get(m, "lines", (list, tuple))),
         )
 
