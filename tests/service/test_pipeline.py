@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -207,39 +208,37 @@ def test_a_failing_source_is_reported_in_status(daemon_session):
     assert pipeline.join()
 
 
-def _endless_lab(session):
-    """An endless pipeline of the lab scene, started once its lines have a subscriber."""
+@contextlib.contextmanager
+def _lab_streaming(session, client_factory, ep):
+    """An endless pipeline of the lab scene, started once its lines have a subscriber; yields
+    ``(pipeline, publisher, that subscriber)`` once 10 lines reached it; stops it on exit."""
+    early = _collect(client_factory, ep, "scanseg/front/lines")
     pipeline, pub = _pipeline(session, SyntheticSource("lab", rate_hz=50, step_deg=1.0, cache=4))
     wait_matching(pub._lines)
-    return pipeline.start(), pub
+    pipeline.start()
+    try:
+        assert early.wait_for(lambda c: len(c.of("/lines")) >= 10)
+        yield pipeline, pub, early
+    finally:
+        assert pipeline.stop()
 
 
 def test_a_late_subscriber_gets_the_next_scan(daemon_session, client_factory):
     session, ep = daemon_session
-    early = _collect(client_factory, ep, "scanseg/front/lines")
-    pipeline, _pub = _endless_lab(session)
-    try:
-        assert early.wait_for(lambda c: len(c.of("/lines")) >= 10)
+    with _lab_streaming(session, client_factory, ep) as (_, _, early):
         joined_after = schema.unpack_lines(early.of("/lines")[-1][1]).scan_seq
         late = _collect(client_factory, ep, "scanseg/front/lines")
         assert late.wait_for(lambda c: len(c.of("/lines")) >= 3)
-    finally:
-        assert pipeline.stop()
     first = schema.unpack_lines(late.of("/lines")[0][1])
     assert first.scan_seq > joined_after  # no stale history, the stream goes on for it
 
 
 def test_scans_are_packed_only_while_someone_subscribes_to_them(daemon_session, client_factory):
     session, ep = daemon_session
-    lines_only = _collect(client_factory, ep, "scanseg/front/lines")
-    pipeline, pub = _endless_lab(session)
-    try:
-        assert lines_only.wait_for(lambda c: len(c.of("/lines")) >= 10)
+    with _lab_streaming(session, client_factory, ep) as (pipeline, pub, _lines):
         assert pipeline._scans_out == 0 and not pub.scan_wanted()  # lines, but no scan packed
         scans = _collect(client_factory, ep, "scanseg/front/scan")
         assert scans.wait_for(lambda c: len(c.of("/scan")) >= 5)
-    finally:
-        assert pipeline.stop()
     assert pipeline._scans_out >= 5
     assert all(isinstance(schema.unpack(k, b), schema.ScanMsg) for k, b, _ in scans.of("/scan"))
 
