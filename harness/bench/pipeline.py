@@ -39,22 +39,23 @@ import itertools
 import json
 import math
 import os
-import re
-import signal
 import subprocess
 import sys
 import tempfile
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import IO, Any
+from typing import IO, Any, TypeVar
 
 import numpy as np
 
+from harness.procs import fakesensor_port, spawn_scanseg, stop_process
 from scanseg.errors import ConfigError, ScansegError
 from service import schema
 from service.cli.demo import free_port
+from service.config import add_duration_argument, add_frequency_argument, add_resolution_argument
 from service.cpu_latency import current_limit_us
 
 #: the daemon's sensor name (keys under scanseg/bench)
@@ -64,26 +65,15 @@ SETTLE_S = 1.0
 #: s after a lines message before the subscriber decodes what came (scans are 20 ms apart)
 DRAIN_DELAY_S = 0.006
 
+_M = TypeVar("_M")
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--duration",
-        type=float,
-        default=30.0,
-        metavar="S",
-        help="measured seconds (default 30; issue 4's figure: 600)",
+    add_duration_argument(
+        parser, default=30.0, help="measured seconds (default 30; issue 4's figure: 600)"
     )
-    parser.add_argument(
-        "--frequency", type=float, choices=(25.0, 50.0), default=50.0, metavar="{25,50}", help="Hz"
-    )
-    parser.add_argument(
-        "--resolution",
-        type=float,
-        choices=(0.25, 0.5),
-        default=0.5,
-        metavar="{0.25,0.5}",
-        help="deg",
-    )
+    add_frequency_argument(parser, default=50.0, help="Hz")
+    add_resolution_argument(parser, default=0.5, help="deg")
     parser.add_argument(
         "--step", type=float, default=0.5, help="output step, deg (default 0.5: 541 beams)"
     )
@@ -215,28 +205,28 @@ class Collector:
         while self._lines_in and n < limit:
             recv, payload = self._lines_in.popleft()
             n += 1
-            try:
-                m = schema.unpack_lines(payload)
-            except schema.SchemaError:
-                self.errors += 1
-                continue
-            self.lines.append(Received(recv, m.stamp, m.scan_seq, len(m.lines)))
+            m = self._unpack(schema.unpack_lines, payload)
+            if m is not None:
+                self.lines.append(Received(recv, m.stamp, m.scan_seq, len(m.lines)))
         k = 0
         while self._scans_in and k < limit:
-            payload = self._scans_in.popleft()
             k += 1
-            try:
-                s = schema.unpack_scan(payload)
-            except schema.SchemaError:
-                self.errors += 1
-                continue
-            self.counters[s.seq] = s.scan_counter
+            s = self._unpack(schema.unpack_scan, self._scans_in.popleft())
+            if s is not None:
+                self.counters[s.seq] = s.scan_counter
         while self._status_in:
-            try:
-                self.status = schema.unpack_status(self._status_in.popleft())
-            except schema.SchemaError:
-                self.errors += 1
+            st = self._unpack(schema.unpack_status, self._status_in.popleft())
+            if st is not None:
+                self.status = st
         return n + k
+
+    def _unpack(self, unpack: Callable[[bytes], _M], payload: bytes) -> _M | None:
+        """``unpack(payload)``, or ``None`` (counted in ``errors``) when it is no message."""
+        try:
+            return unpack(payload)
+        except schema.SchemaError:
+            self.errors += 1
+            return None
 
     @property
     def pending(self) -> bool:
@@ -298,17 +288,6 @@ def rss_growth_mb_per_h(samples: list[int], period_s: float = 1.0) -> float | No
 # --- processes --------------------------------------------------------------------------------
 
 
-def _scanseg(argv: list[str], stdout: Any, stderr: IO[bytes]) -> subprocess.Popen[bytes]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("SCANSEG_")}
-    return subprocess.Popen(
-        [sys.executable, "-m", "service.cli.main", *argv],
-        stdin=subprocess.DEVNULL,
-        stdout=stdout,
-        stderr=stderr,
-        env=env,
-    )
-
-
 def _tail(f: IO[bytes], n: int = 6) -> str:
     f.flush()
     f.seek(0)
@@ -328,19 +307,6 @@ def _warnings(f: IO[bytes], n: int = 8) -> list[str]:
     return list(seen)[-n:]
 
 
-def _stop(p: subprocess.Popen[bytes], timeout: float = 5.0) -> float:
-    """SIGTERM, wait (kill after ``timeout``); seconds until it exited."""
-    t0 = time.monotonic()
-    if p.poll() is None:
-        p.send_signal(signal.SIGTERM)
-        try:
-            p.wait(timeout)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-    return time.monotonic() - t0
-
-
 def _start_fakesensor(
     frequency: float, resolution: float, dialect: str, stderr: IO[bytes], replay: str | None = None
 ) -> tuple[subprocess.Popen[bytes], int]:
@@ -350,14 +316,14 @@ def _start_fakesensor(
     argv = ["fakesensor", "--port", "0", *scans, "--warmup", "0.2", "--spinup", "0.2"]
     argv += ["--dialect", dialect]
     argv += ["--frequency", f"{frequency:g}", "--resolution", f"{resolution:g}"]
-    proc = _scanseg(argv, subprocess.PIPE, stderr)
+    proc = spawn_scanseg(argv, stderr=stderr)
     assert proc.stdout is not None
-    line = proc.stdout.readline().decode(errors="replace")  # "... port(s) N, CoLa-A"
-    m = re.search(r"port\(s\) (\d+)", line)
-    if m is None:
-        _stop(proc)
+    line = proc.stdout.readline().decode(errors="replace")
+    port = fakesensor_port(line)
+    if port is None:
+        stop_process(proc)
         raise ScansegError(f"scanseg fakesensor did not start: {line.strip() or _tail(stderr)}")
-    return proc, int(m.group(1))
+    return proc, port
 
 
 # --- the run ----------------------------------------------------------------------------------
@@ -449,7 +415,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
                 argv = ["serve", "--config", conf.name, "--listen", ep]
             if args.cpu_latency_us is not None:
                 argv += ["--cpu-latency-us", str(args.cpu_latency_us)]
-            serve = _scanseg(argv, subprocess.DEVNULL, serve_err)
+            serve = spawn_scanseg(argv, stdout=subprocess.DEVNULL, stderr=serve_err)
             session = open_session(ZenohSettings(connect=(ep,)), "echo")
             cb = zenoh.handlers.Callback
             for name, c in collectors.items():
@@ -502,7 +468,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
             if floor is not None:
                 floor.close_window()
             time.sleep(1.2)  # the window's last scans are on their way; a status after the window
-            stop_s = _stop(serve)
+            stop_s = stop_process(serve)
             for sub in subs:
                 sub.undeclare()
         finally:
@@ -514,9 +480,9 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
             if session is not None:
                 session.close()
             if serve is not None and serve.poll() is None:
-                stop_s = _stop(serve)
+                stop_s = stop_process(serve)
             for fake in fakes:
-                _stop(fake)
+                stop_process(fake)
             warnings = _warnings(serve_err)
     duration = wall1 - wall0
     windows = {n: [x for x in c.lines if t_start <= x.stamp < t_end] for n, c in collectors.items()}

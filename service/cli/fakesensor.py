@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import logging
 import signal
 import sys
@@ -23,6 +24,19 @@ _FAULT_HELP = (
     "dialect:after=N,to=a|b, status:code=C[,after=N][,scans=K], "
     "late-first-scan:seconds=S[,after=N]; after/every/count count "
     "scans (see fakesensor/faults.py)"
+)
+
+
+#: the emulated device's timings: flag, default (s), help
+_TIMINGS: tuple[tuple[str, float, str], ...] = (
+    (
+        "--warmup",
+        0.0,
+        "simulate a power-on: s from start to measuring (default 0: a device that has been "
+        "on, measuring as soon as it listens; the real one takes up to 30 s)",
+    ),
+    ("--spinup", 0.0, "s from LMCstartmeas after LMCstopmeas to measuring (default 0)"),
+    ("--respin", 3.0, "s of re-spin after a new frequency/resolution (real: ~30)"),
 )
 
 
@@ -96,27 +110,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         parser, default=0.5, help="angular resolution at power-up (deg, default 0.5)"
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of scene noise and faults")
-    parser.add_argument(
-        "--warmup",
-        type=float,
-        default=0.0,
-        metavar="SECONDS",
-        help="simulate a power-on: s from start to measuring (default 0: a device that has been "
-        "on, measuring as soon as it listens; the real one takes up to 30 s)",
-    )
-    parser.add_argument(
-        "--spinup",
-        type=float,
-        default=0.0,
-        metavar="SECONDS",
-        help="s from LMCstartmeas after LMCstopmeas to measuring (default 0)",
-    )
-    parser.add_argument(
-        "--respin",
-        type=float,
-        default=3.0,
-        help="s of re-spin after a new frequency/resolution (real: ~30)",
-    )
+    for flag, default, text in _TIMINGS:
+        parser.add_argument(flag, type=float, default=default, metavar="SECONDS", help=text)
     parser.add_argument(
         "--latency",
         action="store_true",
@@ -127,29 +122,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="run the scan clock thread with real-time priority (SCHED_FIFO, if permitted)",
     )
-    parser.add_argument(
-        "--duration",
-        type=float,
-        default=None,
-        help="stop after S seconds (default: run until Ctrl-C)",
-    )
+    config_mod.add_duration_argument(parser)
 
 
 def build_source(args: argparse.Namespace) -> Any:
     from fakesensor.options import build_source as make
 
-    return make(
-        scene=args.scene,
-        replay=args.replay,
-        pace=args.pace,
-        pose=args.pose,
-        walk=args.walk,
-        path=args.path,
-        speed=args.speed,
-        loop=args.loop,
-        frequency=args.frequency,
-        seed=args.seed,
-    )
+    # every keyword of build_source has a flag of the same name
+    return make(**{k: getattr(args, k) for k in inspect.signature(make).parameters})
 
 
 def run(args: argparse.Namespace) -> int:
