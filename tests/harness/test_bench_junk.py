@@ -8,8 +8,8 @@ import subprocess
 import sys
 
 
-def _run(*extra: str) -> list[dict]:
-    argv = [sys.executable, "-m", "service.cli.main", "bench", "junk", "--duration", "3"]
+def _run(*extra: str, duration: float = 3.0) -> list[dict]:
+    argv = [sys.executable, "-m", "service.cli.main", "bench", "junk", "--duration", str(duration)]
     proc = subprocess.run(
         [*argv, "--json", *extra],
         stdin=subprocess.DEVNULL,
@@ -22,7 +22,8 @@ def _run(*extra: str) -> list[dict]:
 
 
 def test_junk_is_counted_in_the_status_as_it_comes():
-    rows = _run("--megabytes", "4", "--rate", "2")
+    # the probes of both dialects time out after ~3.9 s (measured): the error shows after that
+    rows = _run("--megabytes", "12", "--rate", "2", duration=7.0)
     assert len(rows) >= 2
     garbage = [r["garbage_bytes"] for r in rows]
     assert garbage == sorted(garbage) and garbage[0] > 0  # growing while it comes
