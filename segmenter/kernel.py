@@ -23,7 +23,7 @@ from .fit import add_point, fit_cov, fit_lines, hypot
 from .jit import kernel
 from .merge import merge_adjacent
 from .params import Params
-from .points import scan_points, trim_run_ends
+from .points import Geometry, scan_points, trim_run_ends
 from .ransac import ransac_groups
 from .split import split
 
@@ -377,38 +377,33 @@ def line_rows(
 
 
 @kernel
+def _points(
+    ranges: np.ndarray, geo: Geometry, prm: np.ndarray, isolated: int
+) -> tuple[
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]:
+    """:func:`~segmenter.points.scan_points` of ``ranges`` ``(N,)`` m on ``geo`` with the
+    range limits (m) and breakpoint rule of ``prm``, runs of at most ``isolated`` points
+    dropped (0: none)."""
+    return scan_points(
+        ranges, geo, prm[P_RANGE_MIN], prm[P_RANGE_MAX], prm[P_LAM], prm[P_GAP_SIGMA], isolated
+    )
+
+
+@kernel
 def hybrid_scan(
     ranges: np.ndarray,
-    theta: np.ndarray,
-    cos: np.ndarray,
-    sin: np.ndarray,
-    num: np.ndarray,
-    den: np.ndarray,
-    last_gap: int,
+    geo: Geometry,
     prm: np.ndarray,
     seed: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The hybrid on one scan: ``ranges`` ``(N,)`` m with the geometry's ``theta``, ``cos``,
-    ``sin`` ``(N,)`` and gap tables (:meth:`~segmenter.points.GeometryCache.tables`), the
-    parameters ``prm`` and the base seed of the RANSAC draws (the scan's stream is
-    :func:`~segmenter.draws.scan_state` of it and the scan's hash). Returns
-    :func:`line_rows`."""
+    """The hybrid on one scan: ``ranges`` ``(N,)`` m of the beams of the geometry ``geo``
+    (:meth:`~segmenter.points.GeometryCache.geometry`), the parameters ``prm`` and the base
+    seed of the RANSAC draws (the scan's stream is :func:`~segmenter.draws.scan_state` of it
+    and the scan's hash). Returns :func:`line_rows`."""
     n_min = int(prm[P_N_MIN])
     state = scan_state(seed, scan_hash(ranges))
-    ab, ax, ay, ar, at, pos, rs, re = scan_points(
-        ranges,
-        theta,
-        cos,
-        sin,
-        num,
-        den,
-        last_gap,
-        prm[P_RANGE_MIN],
-        prm[P_RANGE_MAX],
-        prm[P_LAM],
-        prm[P_GAP_SIGMA],
-        int(prm[P_ISOLATED]),
-    )
+    ab, ax, ay, ar, at, pos, rs, re = _points(ranges, geo, prm, int(prm[P_ISOLATED]))
     if pos.shape[0] == 0:
         return _no_lines()
     x, y, r, th, beam = ax[pos], ay[pos], ar[pos], at[pos], ab[pos]
@@ -449,7 +444,7 @@ def hybrid_scan(
         tol = prm[P_TOL:].copy()
         tol[T_EPS] = eps0
         m, first, last, _ = consolidate_lines(
-            m, first, last, ab, ax, ay, ranges, theta, cos, sin, tol
+            m, first, last, ab, ax, ay, ranges, geo[0], geo[1], geo[2], tol
         )
     return line_rows(m, first, last, ax, ay, ar, at, ab, prm)
 
@@ -489,12 +484,7 @@ def _merge(
 @kernel
 def split_scan(
     ranges: np.ndarray,
-    theta: np.ndarray,
-    cos: np.ndarray,
-    sin: np.ndarray,
-    num: np.ndarray,
-    den: np.ndarray,
-    last_gap: int,
+    geo: Geometry,
     prm: np.ndarray,
     merge: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -502,19 +492,8 @@ def split_scan(
     collinear lines merged) on one scan, arguments as :func:`hybrid_scan`: every split subset is
     fitted as one line."""
     n_min = int(prm[P_N_MIN])
-    ab, ax, ay, ar, at, pos, rs, re = scan_points(
-        ranges,
-        theta,
-        cos,
-        sin,
-        num,
-        den,
-        last_gap,
-        prm[P_RANGE_MIN],
-        prm[P_RANGE_MAX],
-        prm[P_LAM],
-        prm[P_GAP_SIGMA],
-        int(prm[P_ISOLATED]) if merge else 0,
+    ab, ax, ay, ar, at, pos, rs, re = _points(
+        ranges, geo, prm, int(prm[P_ISOLATED]) if merge else 0
     )
     if pos.shape[0] == 0:
         return _no_lines()

@@ -50,15 +50,13 @@ from .kernel import (
 )
 from .line import Line, make_line
 from .params import Params, ransac_trials, scaled_count
-from .points import GeometryCache, Points, breaks, check_input, prepare
+from .points import Geometry, GeometryCache, Points, breaks, check_input, prepare
 from .ransac import sequential_ransac
 
 METHODS: tuple[str, ...] = ("hybrid", "split", "split-merge", "ransac")
 
-#: What a kernel call takes: ``(ranges, theta, cos, sin, num, den, last_gap, prm)``.
-KernelArgs = tuple[
-    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray
-]
+#: What a kernel call takes: ``(ranges, geometry, prm)``.
+KernelArgs = tuple[np.ndarray, Geometry, np.ndarray]
 
 
 class Segmenter(Protocol):
@@ -133,19 +131,9 @@ class _Base:
 
     def _kernel_args(self, ranges: np.ndarray, angles: np.ndarray) -> KernelArgs:
         """The scan (checked) with its geometry's constants, as the kernels take them."""
-        cache = self._cache
-        theta = cache.update(angles)
-        num, den, last_gap = cache.tables(self._lam)
-        return (
-            np.ascontiguousarray(ranges, dtype=np.float64),
-            theta,
-            cache.cos,
-            cache.sin,
-            num,
-            den,
-            last_gap,
-            self._param_array(cache.step),
-        )
+        geo = self._cache.geometry(angles, self._lam)
+        prm = self._param_array(self._cache.step)
+        return np.ascontiguousarray(ranges, dtype=np.float64), geo, prm
 
     def _points(self, ranges: np.ndarray, angles: np.ndarray, isolated: int) -> Points:
         p = self.params

@@ -19,6 +19,10 @@ from .jit import kernel
 _MAX_TABLE = 1 << 20  # entries of one gap-sine table; beyond it the sines are computed per scan
 _NO_TABLE = np.empty(0)
 
+#: A geometry as the kernels take it: ``(theta, cos, sin, num, den, last_gap)``, the float64
+#: angles ``(N,)`` rad, their cos / sin and the gap tables (:meth:`GeometryCache.geometry`).
+Geometry = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]
+
 
 class GapTables:
     """The sines of the breakpoint rule per beam pair, for one geometry and one ``lam`` (rad).
@@ -105,6 +109,13 @@ class GeometryCache:
         if t is None:
             return _NO_TABLE, _NO_TABLE, 0
         return t.num, t.den, t.last_gap
+
+    def geometry(self, angles: np.ndarray, lam: float) -> Geometry:
+        """The :data:`Geometry` of ``angles`` ``(N,)`` rad (:meth:`update`) with the gap tables
+        for ``lam`` rad (:meth:`tables`)."""
+        theta = self.update(angles)
+        num, den, last_gap = self.tables(lam)
+        return theta, self.cos, self.sin, num, den, last_gap
 
     def gaps(self, lam: float) -> GapTables | None:
         """The gap tables for ``lam`` rad (None when the angles are not monotonic, or the tables
@@ -236,12 +247,7 @@ def _runs(brk: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
 @kernel
 def scan_points(
     ranges: np.ndarray,
-    theta: np.ndarray,
-    cos: np.ndarray,
-    sin: np.ndarray,
-    num: np.ndarray,
-    den: np.ndarray,
-    last_gap: int,
+    geo: Geometry,
     range_min: float,
     range_max: float,
     lam: float,
@@ -252,15 +258,15 @@ def scan_points(
 ]:
     """Valid beams of a scan as points with their runs.
 
-    ``ranges``, ``theta``, ``cos``, ``sin`` ``(N,)`` (m, rad); the gap tables as
-    :meth:`GeometryCache.tables`. Returns ``(beam, x, y, r, theta, pos, run_start, run_end)``:
-    every valid beam (``range_min <= r < range_max``) as ``(A,)`` arrays, ``pos`` ``(P,)`` the
-    points kept among them and the runs ``[run_start, run_end)`` of the kept points. Runs of at
-    most ``isolated_max`` points (a spurious return, a mixed pixel between two depth levels:
-    points far from both neighbours) are dropped and the runs recomputed, so a wall is not cut
-    by them. Longer runs in front of a wall (a post, a chair leg seen by two beams) stay: they
-    are real occluders.
+    ``ranges`` ``(N,)`` m of the beams of the :data:`Geometry` ``geo``. Returns ``(beam, x, y,
+    r, theta, pos, run_start, run_end)``: every valid beam (``range_min <= r < range_max``) as
+    ``(A,)`` arrays, ``pos`` ``(P,)`` the points kept among them and the runs ``[run_start,
+    run_end)`` of the kept points. Runs of at most ``isolated_max`` points (a spurious return,
+    a mixed pixel between two depth levels: points far from both neighbours) are dropped and
+    the runs recomputed, so a wall is not cut by them. Longer runs in front of a wall (a post,
+    a chair leg seen by two beams) stay: they are real occluders.
     """
+    theta, cos, sin, num, den, last_gap = geo
     n_beams = ranges.shape[0]
     n = 0
     for i in range(n_beams):
@@ -324,17 +330,10 @@ def prepare(
 ) -> Points:
     """The :class:`Points` of a scan (:func:`scan_points`), for the numpy baseline and tests."""
     r_in, a_in = check_input(ranges, angles)
-    theta = cache.update(a_in)
     lam = math.radians(gap_lambda_deg)
-    num, den, last_gap = cache.tables(lam)
     ab, ax, ay, ar, at, pos, start, end = scan_points(
         r_in.astype(np.float64, copy=False),
-        theta,
-        cache.cos,
-        cache.sin,
-        num,
-        den,
-        last_gap,
+        cache.geometry(a_in, lam),
         range_min,
         range_max,
         lam,
