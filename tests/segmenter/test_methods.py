@@ -30,6 +30,13 @@ def _main(lines: list[Line]) -> Line:
     return max(lines, key=lambda ln: ln.length)
 
 
+def _assert_whole_wall(lines: list[Line], n_beams: int, rho: float) -> None:
+    """``lines`` are one line over all ``n_beams`` beams, ``rho`` m (1 cm) from the sensor."""
+    assert len(lines) == 1
+    assert lines[0].first_beam == 0 and lines[0].last_beam == n_beams - 1
+    assert lines[0].rho == pytest.approx(rho, abs=0.01)
+
+
 @pytest.mark.parametrize("method", METHODS)
 def test_straight_wall_is_one_line(method: str) -> None:
     a = ANG[np.abs(ANG) < math.pi / 4]
@@ -69,10 +76,7 @@ def test_single_beam_outliers_do_not_cut_a_wall(step: float) -> None:
     k = a.shape[0] // 2
     r[k] = 1.2  # a spurious short return
     r[k // 2] = r[k // 2] - 0.3  # an outlier close to the wall
-    lines = make_segmenter("hybrid", rng=0)(r, a)
-    assert len(lines) == 1
-    assert lines[0].first_beam == 0 and lines[0].last_beam == a.shape[0] - 1
-    assert lines[0].rho == pytest.approx(2.5, abs=0.01)
+    _assert_whole_wall(make_segmenter("hybrid", rng=0)(r, a), a.shape[0], 2.5)
 
 
 def test_literal_split_is_cut_by_an_outlier_the_hybrid_is_not() -> None:
@@ -90,10 +94,7 @@ def test_collinear_pieces_across_a_small_gap_merge() -> None:
     k = a.shape[0] // 2
     r[k : k + 3] = np.nan  # three beams without echo
     r[k + 3] = 1.0  # and a spurious return next to them
-    lines = make_segmenter("hybrid", rng=0)(r, a)
-    assert len(lines) == 1
-    assert lines[0].first_beam == 0 and lines[0].last_beam == a.shape[0] - 1
-    assert lines[0].rho == pytest.approx(3.0, abs=0.01)
+    _assert_whole_wall(make_segmenter("hybrid", rng=0)(r, a), a.shape[0], 3.0)
 
 
 def test_a_post_in_front_of_a_wall_is_an_occluder_not_a_gap() -> None:
