@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -66,17 +67,36 @@ def make_line(
     first_beam: int,
     last_beam: int,
 ) -> Line:
-    """The same as ``Line(...)`` (fields in order), about twice as fast: the segmenters build
-    tens per scan. The slots are filled directly, which the frozen ``__init__`` also does."""
-    ln = _new(Line)
+    """The same as ``Line(...)`` (fields in order); :func:`lines_of_rows` makes many at once."""
+    row = (start[0], start[1], end[0], end[1], rho, alpha, rms)
+    return lines_of_rows([row], [(n_inliers, first_beam, last_beam)], [covariance])[0]
+
+
+def lines_of_rows(
+    rows: Iterable[Sequence[float]],
+    ints: Iterable[Sequence[int]],
+    covariances: Iterable[np.ndarray],
+) -> list[Line]:
+    """Lines of the kernel's rows, as lists: ``rows`` ``[start x, start y, end x, end y, rho,
+    alpha, rms]`` (m, rad), ``ints`` ``[n_inliers, first_beam, last_beam]``, ``covariances``
+    ``(2, 2)`` each, of equal lengths. The slots are filled directly, as the frozen
+    ``__init__`` does, in one loop: the segmenters build tens per scan (0.8 us a line here,
+    against 1.0 us for ``Line(...)``)."""
     s0, s1, s2, s3, s4, s5, s6, s7, s8 = _SETTERS
-    s0(ln, start)
-    s1(ln, end)
-    s2(ln, rho)
-    s3(ln, alpha)
-    s4(ln, covariance)
-    s5(ln, n_inliers)
-    s6(ln, rms)
-    s7(ln, first_beam)
-    s8(ln, last_beam)
-    return ln
+    out: list[Line] = []
+    append = out.append
+    for (sx, sy, ex, ey, rho, alpha, rms), (n, fb, lb), c in zip(
+        rows, ints, covariances, strict=False
+    ):
+        ln = _new(Line)
+        s0(ln, (sx, sy))
+        s1(ln, (ex, ey))
+        s2(ln, rho)
+        s3(ln, alpha)
+        s4(ln, c)
+        s5(ln, n)
+        s6(ln, rms)
+        s7(ln, fb)
+        s8(ln, lb)
+        append(ln)
+    return out

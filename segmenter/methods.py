@@ -48,7 +48,7 @@ from .kernel import (
     param_array,
     split_scan,
 )
-from .line import Line, make_line
+from .line import Line, lines_of_rows, make_line
 from .params import Params, ransac_trials, scaled_count
 from .points import Geometry, GeometryCache, Points, breaks, check_input, prepare
 from .ransac import sequential_ransac
@@ -153,12 +153,7 @@ def _lines(rows: np.ndarray, ints: np.ndarray, cov: np.ndarray) -> list[Line]:
     """Line objects of the kernel's rows (:func:`~segmenter.kernel.line_rows`: floats ``(K,
     len(ROW_FIELDS))``, ints ``(K, len(INT_FIELDS))``, covariances ``(K, 2, 2)``, each line's a
     view into ``cov``)."""
-    return [
-        make_line((sx, sy), (ex, ey), rho, alpha, c, n, rms, fb, lb)
-        for (sx, sy, ex, ey, rho, alpha, rms), (n, fb, lb), c in zip(
-            rows.tolist(), ints.tolist(), cov, strict=True
-        )
-    ]
+    return lines_of_rows(rows.tolist(), ints.tolist(), cov)
 
 
 class HybridSegmenter(_Base):
