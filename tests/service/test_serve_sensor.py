@@ -157,6 +157,5 @@ def test_a_dirty_front_screen_shows_in_scans_status_and_log(
     assert (2, 0) in {s.device_status for s in scans}
     assert "the device reports contamination_warning (status 02 00)" in err
     # logged when it appears, not per scan (a run that starts inside it shows 03 00 first: the
-    # start-up bit with it); once per connection: a reconnect on a loaded machine logs it again
-    logged = err.count("contamination_warning (status 02 00)")
-    assert 1 <= logged <= 1 + max(s.reconnects for s in statuses)
+    # start-up bit with it)
+    assert err.count("contamination_warning (status 02 00)") == 1
