@@ -38,6 +38,7 @@ from driver.cola import (
     request_read,
     request_write,
 )
+from driver.cola.telegram import ANSWER_KIND
 from driver.errors import (
     AccessDeniedError,
     ColaTimeoutError,
@@ -53,8 +54,6 @@ log = logging.getLogger(__name__)
 
 #: answer kinds that can complete a request (matched on the name)
 ANSWER_KINDS = frozenset({"sRA", "sWA", "sAN", "sEA"})
-#: the usual pairing; a different answer kind with the right name is accepted and logged
-EXPECTED_ANSWER = {"sRN": "sRA", "sWN": "sWA", "sMN": "sAN", "sEN": "sEA", "sRI": "sRA"}
 #: mLMPsetscancfg status codes (cola-lms1xx.md 3.2)
 SCANCFG_STATUS = {
     0: "OK",
@@ -208,7 +207,7 @@ class ColaChannel:
                 and self._answer is None
                 and (ev.kind == "sFA" or (ev.kind in ANSWER_KINDS and ev.name == req.name))
             ):
-                if ev.kind != "sFA" and ev.kind != EXPECTED_ANSWER.get(req.kind):
+                if ev.kind != "sFA" and ev.kind != ANSWER_KIND.get(req.kind):
                     log.info("%s answered with %s (accepted: same name)", req.command, ev.kind)
                 self._answer = ev
                 self._answer_time = now
@@ -407,24 +406,6 @@ class ScanDataConfig:
             self.output_interval,
         )
 
-    @classmethod
-    def from_args(cls, args: tuple) -> ScanDataConfig:
-        a = [int(x) for x in args]
-        if len(a) != 12:
-            raise DeviceError(f"LMDscandatacfg: expected 12 values, got {len(a)}")
-        return cls(
-            output_channel=a[0] | (a[1] << 8),
-            remission=bool(a[2]),
-            remission_16bit=bool(a[3]),
-            unit=a[4],
-            encoder=a[5] | (a[6] << 8),
-            position=bool(a[7]),
-            device_name=bool(a[8]),
-            comment=bool(a[9]),
-            time=bool(a[10]),
-            output_interval=a[11],
-        )
-
 
 def _scan_config(args: tuple, what: str) -> ScanConfig:
     # (frequency, sectors, [resolution, start, stop] * sectors)
@@ -584,9 +565,6 @@ class Lms100Session:
 
     def read_output_range(self) -> OutputRange:
         return _output_range(self.ch.request(request_read("LMPoutputRange")).args)
-
-    def read_scan_data_config(self) -> ScanDataConfig:
-        return ScanDataConfig.from_args(self.ch.request(request_read("LMDscandatacfg")).args)
 
     # configuration ------------------------------------------------------------------------
 

@@ -79,7 +79,8 @@ def test_full_startup_order_never_polls_state_while_logged_in(dev, session):
     assert session.read_scan_config().frequency == 5000
     assert session.read_output_range().degrees == (-45.0, 225.0)
     session.set_scan_data_config(ScanDataConfig(remission=True, time=True))
-    assert session.read_scan_data_config() == ScanDataConfig(remission=True, time=True)
+    got = session.ch.request(request_read("LMDscandatacfg")).args
+    assert got == ScanDataConfig(remission=True, time=True).args()
     session.start_measurement()
     session.logout()
     assert session.wait_ready(2.0, poll_interval=0.01) >= 0
