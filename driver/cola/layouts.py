@@ -2,7 +2,7 @@
 
 A layout is a sequence of fields. Decoding yields a flat tuple of typed values, in order:
 
-* integers (:class:`Int`), floats (:class:`Float32`), strings (:class:`Str`, :class:`Fixed`);
+* integers (:class:`Int`), floats (:class:`Float32`), strings (:class:`Str`);
 * :class:`Repeat` (a count, then count x items) is *flattened*: the count is one value, then the
   items' values follow (``LMPoutputRange`` -> ``(1, 5000, -450000, 2250000)``);
 * :class:`Opt` (a uint16 flag, then a block when the flag is 1) is *one* value: ``None`` when the
@@ -277,36 +277,6 @@ class Str(Field):
         out.append(f"{len(raw):X}")
         if raw:
             out.append(v)
-
-
-class Fixed(Field):
-    """A fixed-width ASCII string (``n`` bytes in CoLa-B; one token in CoLa-A)."""
-
-    def __init__(self, name: str, n: int) -> None:
-        self.name = name
-        self.n = n
-
-    def dec_b(self, buf: bytes, pos: int, end: int, out: list[Any]) -> int:
-        if pos + self.n > end:
-            raise DecodeError(f"{self.name}: telegram ends inside a {self.n}-byte string")
-        out.append(buf[pos : pos + self.n].decode("latin-1"))
-        return pos + self.n
-
-    def enc_b(self, it: Iterator[Any], out: list[bytes]) -> None:
-        raw = _check_text(self.name, _next(it, self.name), Dialect.B)
-        if len(raw) != self.n:
-            raise LocalProtocolError(f"{self.name}: needs exactly {self.n} characters")
-        out.append(raw)
-
-    def dec_a(self, cur: ACursor, out: list[Any]) -> None:
-        out.append(cur.token().decode("latin-1"))
-
-    def enc_a(self, it: Iterator[Any], out: list[str]) -> None:
-        v = _next(it, self.name)
-        raw = _check_text(self.name, v, Dialect.A)
-        if len(raw) != self.n or b" " in raw:
-            raise LocalProtocolError(f"{self.name}: needs exactly {self.n} non-space characters")
-        out.append(v)
 
 
 def _dec_b_seq(fields: tuple[Field, ...], buf: bytes, pos: int, end: int, out: list[Any]) -> int:
@@ -901,11 +871,7 @@ def decode_payload(payload: bytes, dialect: Dialect) -> Telegram:
                 if fast is not None
                 else lay.decode_a(payload, argpos, n)
             )
-    except DecodeError as exc:
-        if strict:
-            raise DecodeError(f"{kind} {name}: {exc}") from None
-        return _raw(kind, name, payload, argpos, dialect)
-    except (struct.error, ValueError, IndexError) as exc:
+    except (struct.error, ValueError, IndexError) as exc:  # DecodeError is a ValueError
         if strict:
             raise DecodeError(f"{kind} {name}: {exc}") from None
         return _raw(kind, name, payload, argpos, dialect)

@@ -35,7 +35,8 @@ REQUEST_KINDS: frozenset[str] = frozenset({"sRN", "sWN", "sMN", "sEN", "sRI"})
 DEVICE_KINDS: frozenset[str] = frozenset({"sRA", "sWA", "sAN", "sEA", "sSN", "sFA"})
 ALL_KINDS: frozenset[str] = REQUEST_KINDS | DEVICE_KINDS
 
-#: request kind -> the answer kind that normally pairs with it (sFA is always possible too)
+#: request kind -> the answer kind that normally pairs with it (sFA is always possible too; a
+#: different answer kind with the right name is accepted and logged)
 ANSWER_KIND: dict[str, str] = {"sRN": "sRA", "sWN": "sWA", "sMN": "sAN", "sEN": "sEA", "sRI": "sRA"}
 
 
@@ -101,10 +102,6 @@ class Telegram:
     def command(self) -> str:
         """``"sSN LMDscandata"``; ``"sFA"`` for an error."""
         return self.kind if self.kind == "sFA" else f"{self.kind} {self.name}"
-
-    @property
-    def is_request(self) -> bool:
-        return self.kind in REQUEST_KINDS
 
     @property
     def error_code(self) -> int | None:

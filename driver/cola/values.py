@@ -130,8 +130,3 @@ def format_a_float(value: float) -> str:
         return f"{_U32.unpack(_F32.pack(value))[0]:08X}"
     except (struct.error, TypeError) as exc:
         raise LocalProtocolError(f"{value!r} is not a float32: {exc}") from exc
-
-
-def parse_a_decimal_or_hex(token: bytes) -> int:
-    """Parse any CoLa-A integer token without a width check (hex, or signed decimal)."""
-    return _parse_number(token)[0]

@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 
 from driver.cola import (
     LAYOUTS,
+    REQUEST_KINDS,
     ColaConnection,
     DeviceTime,
     Dialect,
@@ -19,7 +20,6 @@ from driver.cola.layouts import (
     FIELD_CONFIG,
     Choice,
     Field,
-    Fixed,
     Float32,
     Int,
     Layout,
@@ -49,9 +49,6 @@ def flat(field: Field) -> st.SearchStrategy[list]:
         return st.floats(width=32, allow_nan=False).map(lambda v: [v])
     if isinstance(field, Str):
         return TEXT.map(lambda v: [v])
-    if isinstance(field, Fixed):
-        chars = st.characters(min_codepoint=0x21, max_codepoint=0x7E)
-        return st.text(chars, min_size=field.n, max_size=field.n).map(lambda v: [v])
     if isinstance(field, Time):
         u8 = st.integers(0, 255)
         return st.builds(DeviceTime, st.integers(0, 65535), u8, u8, u8, u8, u8,
@@ -90,7 +87,7 @@ CASES.append((("sRA", "field007"), FIELD_CONFIG))
 
 def roundtrip(tel: Telegram, dialect: Dialect) -> Telegram:
     frame = encode_telegram(tel, dialect)
-    role = Role.DEVICE if tel.is_request else Role.CLIENT
+    role = Role.DEVICE if tel.kind in REQUEST_KINDS else Role.CLIENT
     conn = ColaConnection(role)
     conn.receive_data(frame)
     (got,) = list(conn.events())
