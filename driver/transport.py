@@ -270,9 +270,7 @@ class TcpTransport(Transport):
         self._settimeout(sock, timeout)
         try:
             data = sock.recv(max_bytes)
-        except TimeoutError:
-            return b""
-        except BlockingIOError:
+        except (TimeoutError, BlockingIOError):
             return b""
         except (ConnectionResetError, ConnectionAbortedError, BrokenPipeError) as exc:
             raise self._closed(f"connection lost: {exc}") from exc

@@ -36,11 +36,11 @@ from driver.captures.base import (
     LaserScan,
     ScanReadStats,
     clean_ranges,
-    linear_angles,
     spanned_angles,
 )
 from driver.captures.carmen import open_text
 from driver.errors import CaptureError
+from driver.scan import beam_angles
 
 NO_ANGLES = (
     "no beam angles: give bearings or angles, angle_min with angle_increment or angle_max, "
@@ -70,7 +70,7 @@ def _angles_of(doc: Mapping[str, Any], n: int, default: tuple[float, float] | No
                 raise ValueError(f"{a.shape[0] if a.ndim == 1 else a.shape} {key} for {n} ranges")
             return a
     if "angle_min" in doc and "angle_increment" in doc:
-        return linear_angles(float(doc["angle_min"]), float(doc["angle_increment"]), n)
+        return beam_angles(float(doc["angle_min"]), float(doc["angle_increment"]), n)
     if "angle_min" in doc and "angle_max" in doc:
         return spanned_angles(float(doc["angle_min"]), float(doc["angle_max"]), n)
     if default is not None:
@@ -199,7 +199,7 @@ def read_array_scans(
         if k in ("bearings", "angles", "angle_min", "angle_max", "angle_increment")
     }
     try:
-        beam_angles = _angles_of(doc, rows.shape[1], angles)
+        scan_angles = _angles_of(doc, rows.shape[1], angles)
     except ValueError as exc:
         raise CaptureError(f"{path}: read as {stats.format}: {exc}") from exc
     stamps = arrays.get("stamps", arrays.get("stamp"))
@@ -211,7 +211,7 @@ def read_array_scans(
     for k, row in enumerate(rows):
         yield LaserScan(
             clean_ranges(row),
-            beam_angles,
+            scan_angles,
             None if stamps is None else float(stamps[k]),
             None if inten is None else inten[k].astype(np.float32),
             "ranges",

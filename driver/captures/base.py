@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from driver.scan import beam_angles
+
 #: reasons kept per read (the count goes on beyond them)
 MAX_REASONS = 5
 
@@ -64,16 +66,11 @@ class ScanReadStats:
             self.reasons.append(reason)
 
 
-def linear_angles(angle_min: float, increment: float, n: int) -> np.ndarray:
-    """``(n,)`` float64 rad: ``angle_min + i * increment``."""
-    return angle_min + increment * np.arange(n, dtype=np.float64)
-
-
 def spanned_angles(angle_min: float, angle_max: float, n: int) -> np.ndarray:
     """``(n,)`` float64 rad from ``angle_min`` to ``angle_max`` inclusive (one beam: the min)."""
     if n < 2:
         return np.full(n, angle_min, dtype=np.float64)
-    return linear_angles(angle_min, (angle_max - angle_min) / (n - 1), n)
+    return beam_angles(angle_min, (angle_max - angle_min) / (n - 1), n)
 
 
 def clean_ranges(

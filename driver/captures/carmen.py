@@ -29,8 +29,9 @@ from typing import IO
 
 import numpy as np
 
-from driver.captures.base import LaserScan, ScanReadStats, clean_ranges, linear_angles
+from driver.captures.base import LaserScan, ScanReadStats, clean_ranges
 from driver.errors import CaptureError
+from driver.scan import beam_angles
 
 OLD_LASERS: frozenset[str] = frozenset({"FLASER", "RLASER", "LASER3", "LASER4"})
 NEW_LASERS: frozenset[str] = frozenset(
@@ -84,7 +85,7 @@ class _Parser:
         key = (start, inc, n)
         a = self._angles.get(key)
         if a is None:
-            a = linear_angles(start, inc, n)
+            a = beam_angles(start, inc, n)
             a.flags.writeable = False
             self._angles[key] = a
         return a

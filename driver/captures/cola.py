@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from driver.captures.base import LaserScan, ScanReadStats, linear_angles
+from driver.captures.base import LaserScan, ScanReadStats
 from driver.cola import (
     EOF,
     NEED_DATA,
@@ -50,6 +50,7 @@ from driver.cola import (
 )
 from driver.errors import CaptureError, FramingError
 from driver.recording import is_recording, read_recording
+from driver.scan import beam_angles
 
 #: TCP ports a CoLa sensor listens on (cola-lms1xx.md 1.3)
 COLA_PORTS: frozenset[int] = frozenset({2111, 2112})
@@ -733,7 +734,7 @@ def laser_scan_of(data: ScanData, stamp: float | None) -> LaserScan | None:
         else None
     )
     return LaserScan(
-        ranges, linear_angles(start, step, raw.shape[0]), stamp, intensities, "LMDscandata"
+        ranges, beam_angles(start, step, raw.shape[0]), stamp, intensities, "LMDscandata"
     )
 
 

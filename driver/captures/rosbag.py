@@ -23,8 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from driver.captures.base import LaserScan, ScanReadStats, clean_ranges, linear_angles
+from driver.captures.base import LaserScan, ScanReadStats, clean_ranges
 from driver.errors import CaptureError
+from driver.scan import beam_angles
 
 #: the message type names of a LaserScan in ROS 1 and ROS 2
 LASERSCAN_TYPES: frozenset[str] = frozenset({"sensor_msgs/msg/LaserScan", "sensor_msgs/LaserScan"})
@@ -61,7 +62,7 @@ def laser_scan_of_message(msg: Any, source: str) -> LaserScan | None:
     intensities = np.asarray(msg.intensities, dtype=np.float32)
     return LaserScan(
         ranges,
-        linear_angles(float(msg.angle_min), float(msg.angle_increment), ranges.shape[0]),
+        beam_angles(float(msg.angle_min), float(msg.angle_increment), ranges.shape[0]),
         stamp.sec + stamp.nanosec * 1e-9,
         intensities if intensities.shape == ranges.shape else None,
         source,
