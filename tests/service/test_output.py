@@ -1,5 +1,6 @@
-"""open_outputs: the optional outputs from serve's config values, opened and closed together; their
-extras' libraries are imported only when an output is built, and a missing one names its extra."""
+"""serve's make_outputs: the optional outputs from the config values, opened and closed together;
+their extras' libraries are imported only when an output is built, and a missing one names its
+extra."""
 
 from __future__ import annotations
 
@@ -14,8 +15,10 @@ import zenoh
 
 from driver.scan import Scan
 from scanseg.errors import ConfigError
+from service.cli.serve import make_outputs
+from service.config import SensorSettings
 from service.foxglove import FoxgloveOutput
-from service.output import Output, open_outputs
+from service.output import Output
 from service.ros2 import Ros2Encoder, Ros2Output
 from tests.service.helpers import make_test_scan
 
@@ -37,7 +40,8 @@ def _token_count(sub: zenoh.Session, want: int) -> int:
 
 def test_both_outputs_from_config_values(sessions: tuple[zenoh.Session, ...]) -> None:
     pub, sub = sessions
-    outputs = open_outputs(pub, ros2={"frame_id": "front_laser", "domain": 2}, foxglove=0)
+    sensor = SensorSettings(ros2={"frame_id": "front_laser", "domain": 2}, foxglove={"port": 0})
+    outputs = make_outputs(pub, sensor)
     try:
         ros2, fox = outputs
         assert isinstance(ros2, Ros2Output) and isinstance(fox, FoxgloveOutput)
@@ -55,18 +59,15 @@ def test_both_outputs_from_config_values(sessions: tuple[zenoh.Session, ...]) ->
 
 
 def test_nothing_asked_nothing_opened(sessions: tuple[zenoh.Session, ...]) -> None:
-    assert open_outputs(sessions[0]) == []
-    assert open_outputs(sessions[0], ros2=False, foxglove=False) == []
+    assert make_outputs(sessions[0], SensorSettings()) == []
 
 
 @pytest.mark.parametrize(
     ("ros2", "foxglove", "match"),
     [
         ({"colour": 1}, None, "unknown"),
-        ("yes", None, "ros2 must be"),
-        (True, "8765", "foxglove must be"),
-        (True, {"prot": 1}, "unknown"),
-        (True, -1, "port"),
+        ({}, {"prot": 1}, "unknown"),
+        ({}, {"port": -1}, "port"),
     ],
 )
 def test_bad_values_leave_nothing_open(
@@ -74,7 +75,7 @@ def test_bad_values_leave_nothing_open(
 ) -> None:
     pub, sub = sessions
     with pytest.raises(ConfigError, match=match):
-        open_outputs(pub, ros2=ros2, foxglove=foxglove)  # type: ignore[arg-type]
+        make_outputs(pub, SensorSettings(ros2=ros2, foxglove=foxglove))  # type: ignore[arg-type]
     assert _token_count(sub, 0) == 0
 
 
