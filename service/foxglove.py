@@ -17,8 +17,8 @@ pace it was recorded.
   ``host:port`` (port 0 = any free port; :attr:`FoxgloveOutput.port` tells which). The Foxglove
   app (desktop or app.foxglove.dev) connects to ``ws://HOST:PORT`` ("Open connection" ->
   "Foxglove WebSocket"); subprotocol ``foxglove.sdk.v1``.
-- :class:`McapRecorder` / :func:`record_mcap` (``scanseg record --mcap FILE``): an MCAP file the
-  Foxglove app opens; zstd-compressed chunks by default.
+- :class:`McapRecorder` (``scanseg record --mcap FILE``): an MCAP file the Foxglove app opens;
+  zstd-compressed chunks by default.
 
 Both follow :class:`service.output.Output`: ``publish(scan, lines, seq)`` per scan, ``close()``.
 """
@@ -26,7 +26,7 @@ Both follow :class:`service.output.Output`: ``publish(scan, lines, seq)`` per sc
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
@@ -267,19 +267,3 @@ class McapRecorder(_Sink):
         """Finish the file (summary, footer) and close it."""
         self._writer.close()
         self._channels.close()
-
-
-def record_mcap(
-    scans_and_lines: Iterable[tuple[Scan, Sequence[Line]]],
-    path: str | os.PathLike[str],
-    **options: Any,
-) -> int:
-    """Write every ``(scan, lines)`` pair to the MCAP file ``path``; returns the scan count.
-
-    ``options`` are those of :class:`McapRecorder` (``frame_id``, ``overwrite``, ...). The file is
-    finished even when the iterable raises (KeyboardInterrupt included).
-    """
-    with McapRecorder(path, **options) as rec:
-        for scan, lines in scans_and_lines:
-            rec.publish(scan, lines)
-        return rec.count

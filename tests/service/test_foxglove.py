@@ -22,7 +22,7 @@ from driver.captures.mcap import protobuf_fields
 from driver.scan import Scan
 from scanseg.errors import ConfigError
 from segmenter.line import Line
-from service.foxglove import SUBPROTOCOL, FoxgloveOutput, McapRecorder, record_mcap
+from service.foxglove import SUBPROTOCOL, FoxgloveOutput, McapRecorder
 from service.output import Output
 from tests.service.helpers import make_test_line, make_test_scan
 
@@ -229,8 +229,10 @@ def read_mcap(path: Path) -> dict[str, Any]:
 
 def test_mcap_record_has_channels_and_messages(tmp_path: Path) -> None:
     path = tmp_path / "scans.mcap"
-    n = record_mcap(((make_scan(i), LINES) for i in range(5)), path)  # default: zstd chunks
-    assert n == 5
+    with McapRecorder(path) as rec:  # default: zstd chunks
+        for i in range(5):
+            rec.publish(make_scan(i), LINES)
+    assert rec.count == 5
     mcap = read_mcap(path)
     assert sorted(mcap["channels"].values()) == [
         ("/lines", "foxglove.SceneUpdate"),

@@ -46,12 +46,14 @@ def scan(k: int) -> Scan:
 def test_our_recorder_files_read_back(tmp_path, compression):
     pytest.importorskip("foxglove")
     from segmenter import make_segmenter
-    from service.foxglove import record_mcap
+    from service.foxglove import McapRecorder
 
     seg = make_segmenter("hybrid")
     scans = [scan(k) for k in range(5)]
     path = tmp_path / "rec.mcap"
-    record_mcap(((s, seg(s.ranges, s.angles)) for s in scans), path, compression=compression)
+    with McapRecorder(path, compression=compression) as rec:
+        for s in scans:
+            rec.publish(s, seg(s.ranges, s.angles))
     assert detect_scan_format(path) == "mcap"
     stats = ScanReadStats()
     back = list(read_laser_scans(path, stats=stats))
