@@ -194,59 +194,14 @@ def load_recorded_scans(path: str) -> tuple[list[Any], list[float]]:
 
 
 def capture_telegrams(path: str) -> Iterator[tuple[float | None, Any]]:
-    """``(time s or None, Telegram)`` for every telegram of a capture, both directions.
+    """``(time s or None, Telegram)`` for every telegram of a capture, both directions, as
+    :func:`driver.captures.read_capture` reads it (raw streams, pcap/pcapng, sick_scan_xd
+    pcapng.json, scanseg recordings); skipped stretches are left out."""
+    from driver.captures import read_capture
 
-    Reads with :func:`driver.captures.read_capture` (raw streams, pcap/pcapng, sick_scan_xd
-    pcapng.json, scanseg recordings); skipped stretches are left out. Without that module (an
-    install that lacks it) pcapng.json files and raw CoLa streams are still read here.
-    """
-    try:
-        from driver.captures import read_capture
-    except ImportError:
-        read_capture = None
-    if read_capture is not None:
-        for item in read_capture(path):
-            if not item.is_issue:
-                yield item.time, item.telegram
-        return
-    try:
-        with open(path, "rb") as f:
-            data = f.read()
-    except OSError as exc:
-        raise CaptureError(f"cannot read {path!r}: {exc.strerror}") from exc
-    if data.lstrip()[:1] == b"[":
-        yield from _json_telegrams(path, data)
-    elif data[:1] == b"\x02":
-        yield from ((None, tel) for tel in _stream_telegrams(data))
-    else:
-        raise CaptureError(
-            f"{path}: neither a sick_scan_xd pcapng.json nor a raw CoLa stream "
-            "(pcap files need driver.captures)"
-        )
-
-
-def _stream_telegrams(data: bytes) -> list[Any]:
-    from driver.cola import ColaConnection, Role, Telegram
-
-    conn = ColaConnection(Role.MONITOR)
-    conn.receive_data(data)
-    conn.receive_data(b"")
-    return [ev for ev in conn.events() if isinstance(ev, Telegram)]
-
-
-def _json_telegrams(path: str, data: bytes) -> Iterator[tuple[float | None, Any]]:
-    import json
-
-    try:
-        doc = json.loads(data)
-        for entry in doc:
-            tcp = entry["_source"]["layers"]["tcp"]
-            payload = bytes.fromhex(tcp["tcp.payload"].replace(":", ""))
-            t = float(tcp["Timestamps"]["tcp.time_relative"])
-            for tel in _stream_telegrams(payload):
-                yield t, tel
-    except (ValueError, KeyError, TypeError) as exc:
-        raise CaptureError(f"{path}: not a sick_scan_xd pcapng.json file: {exc}") from exc
+    for item in read_capture(path):
+        if not item.is_issue:
+            yield item.time, item.telegram
 
 
 def _scan_key(scan: Any) -> tuple:

@@ -17,13 +17,6 @@ from tests.fakesensor.conftest import RawClient
 DATA = Path(__file__).resolve().parents[1] / "data"
 LMS511 = DATA / "sick_scan_xd__20210302_lms511.pcapng.json"
 
-try:
-    import driver.captures  # noqa: F401 - pcap/pcapng need the shared capture reader
-
-    _NEEDS_PCAP = pytest.mark.skipif(False, reason="")
-except ImportError:  # pragma: no cover - an install without it
-    _NEEDS_PCAP = pytest.mark.skip(reason="driver.captures (the pcap reader) is not installed")
-
 _REGENERATED = (
     "telegram_counter",
     "scan_counter",
@@ -50,7 +43,7 @@ def _index_of(scan, recorded) -> int:
         "sick_scan_xd__20210302_lms511.pcapng.json",
         "sick_scan_xd__20210125-tim781s-scandata.pcapng.json",
         "sick_scan_xd__mrs1xxx_test01_tcp_data.json",
-        pytest.param("sick_scan_xd__example.pcapng", marks=_NEEDS_PCAP),
+        "sick_scan_xd__example.pcapng",
     ],
 )
 def test_replay_reemits_the_recorded_scans_with_fresh_counters(fake_lms_factory, name):
@@ -103,7 +96,6 @@ def test_replay_of_garbage_is_a_capture_error(tmp_path):
         ReplaySource(empty)
 
 
-@_NEEDS_PCAP
 def test_replay_paced_by_recorded_time(fake_lms_factory):
     src = ReplaySource(DATA / "sick_scan_xd__example.pcapng", pace="recorded")
     fs = fake_lms_factory(dialect="b", source=src)
