@@ -223,10 +223,8 @@ def open_source(
         if frequency_hz is not None:
             kw.setdefault("rate_hz", float(frequency_hz))
         return SyntheticSource(step_deg=step_deg, **kw)
-    try:
-        from driver.lms100 import DriverConfig, Lms100
-    except ModuleNotFoundError as exc:  # pragma: no cover - only before the driver exists
-        raise ConfigError(f"{url}: the LMS100 driver (driver.lms100) is not installed") from exc
+    from driver.lms100 import DriverConfig, Lms100
+
     extra: dict[str, Any] = {} if password is None else {"password": password}
     if watchdog_periods is not None:
         extra["watchdog_periods"] = float(watchdog_periods)

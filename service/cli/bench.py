@@ -28,12 +28,7 @@ KINDS: dict[str, str] = {
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="kind", metavar="KIND", required=True)
     for kind, module_name in KINDS.items():
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name == module_name:
-                continue
-            raise
+        module = importlib.import_module(module_name)
         summary = module.__doc__.strip().splitlines()[0] if module.__doc__ else kind
         p = sub.add_parser(kind, help=summary)
         module.add_arguments(p)

@@ -74,12 +74,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     modules: dict[str, object] = {}
     for name in COMMANDS:
-        try:
-            module = importlib.import_module(f"service.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"service.cli.{name}":
-                continue  # subcommand not built into this install
-            raise
+        module = importlib.import_module(f"service.cli.{name}")
         p = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
         p.add_argument("--debug", action="store_true", help=argparse.SUPPRESS)
         module.add_arguments(p)
