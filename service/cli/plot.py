@@ -128,30 +128,19 @@ def parse_slice(text: str) -> slice:
 def pick_scan(args: argparse.Namespace, index: int) -> LaserScan:
     """Scan ``index`` of the file (negative: from the end), numbered as ``scanseg segment``
     numbers them."""
-    from service.cli.segment import file_scans
-
-    path = args.file
-    if not os.path.exists(path):
-        raise ConfigError(f"{path}: no such file")
-    stats = ScanReadStats()
-    if index >= 0:
-        for n, scan in enumerate(file_scans(args, stats)):
-            if n == index:
-                return scan
-        raise ConfigError(f"--scan {index}: {path} has {stats.scans} scans (0..{stats.scans - 1})")
-    scans = list(file_scans(args, stats))
-    if -index > len(scans):
-        raise ConfigError(f"--scan {index}: {path} has {len(scans)} scans")
-    return scans[index]
+    return pick_scans(args, slice(index, index + 1 or None), 1, f"--scan {index}")[0][1]
 
 
-def pick_scans(args: argparse.Namespace, which: slice, limit: int) -> list[tuple[int, LaserScan]]:
+def pick_scans(
+    args: argparse.Namespace, which: slice, limit: int, flag: str = "--scans"
+) -> list[tuple[int, LaserScan]]:
     """``(number, scan)`` of the scans ``which`` selects (at most ``limit``; more is an error)."""
     from service.cli.segment import file_scans
 
     if not os.path.exists(args.file):
         raise ConfigError(f"{args.file}: no such file")
-    stream = file_scans(args, ScanReadStats())
+    stats = ScanReadStats()
+    stream = file_scans(args, stats)
     if (which.start or 0) >= 0 and (which.stop is not None and which.stop >= 0):
         picked = []
         for n, scan in enumerate(stream):
@@ -163,7 +152,7 @@ def pick_scans(args: argparse.Namespace, which: slice, limit: int) -> list[tuple
         numbered = list(enumerate(stream))
         picked = numbered[which]
     if not picked:
-        raise ConfigError(f"--scans: no scans of {args.file} in that range")
+        raise ConfigError(f"{flag}: no scans of {args.file} in that range ({stats.scans} read)")
     if len(picked) > limit:
         raise ConfigError(
             f"--scans selects {len(picked)} scans; at most {limit} here (give a step, A:B:S)"
