@@ -80,7 +80,6 @@ RIHS01_DISTROS = ("jazzy", "kilted", "rolling")
 NO_HASH_DISTROS = ("humble",)
 NO_TYPE_HASH = "TypeHashNotSupported"
 
-ATTACHMENT_SIZE = 33
 GID_SIZE = 16
 
 _NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")

@@ -43,12 +43,6 @@ class Pose:
         """``(2,)`` float64 position (m), world frame."""
         return np.array([self.x, self.y], dtype=np.float64)
 
-    def to_sensor(self, points: np.ndarray) -> np.ndarray:
-        """World points ``(..., 2)`` m -> sensor-frame points ``(..., 2)`` m."""
-        p = np.asarray(points, dtype=np.float64) - self.position
-        c, s = math.cos(self.theta), math.sin(self.theta)
-        return np.stack([c * p[..., 0] + s * p[..., 1], -s * p[..., 0] + c * p[..., 1]], axis=-1)
-
     def to_world(self, points: np.ndarray) -> np.ndarray:
         """Sensor-frame points ``(..., 2)`` m -> world points ``(..., 2)`` m."""
         p = np.asarray(points, dtype=np.float64)

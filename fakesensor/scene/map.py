@@ -65,10 +65,6 @@ class SceneMap:
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
 
-    def wall_lengths(self) -> np.ndarray:
-        """``(M,)`` float64 wall lengths (m)."""
-        return np.hypot(*(self.walls[:, 1] - self.walls[:, 0]).T)
-
     def with_walls(self, extra: np.ndarray, *, name: str | None = None) -> SceneMap:
         """A copy with the ``(K, 2, 2)`` segments ``extra`` appended (indices of old walls kept)."""
         extra = np.asarray(extra, dtype=np.float64).reshape(-1, 2, 2)

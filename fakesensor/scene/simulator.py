@@ -113,11 +113,6 @@ class SyntheticScan:
     def n_beams(self) -> int:
         return int(self.ranges.shape[0])
 
-    def ranges_mm(self) -> np.ndarray:
-        """``(N,)`` uint16 ranges in mm as the LMS100 sends them (0 = no echo)."""
-        r = np.nan_to_num(self.ranges.astype(np.float64) * 1000.0, nan=0.0)
-        return np.clip(np.rint(r), 0, 65535).astype(np.uint16)
-
     def points(self) -> np.ndarray:
         """``(N, 2)`` float64 measured points (m), sensor frame (NaN where no echo)."""
         r = self.ranges.astype(np.float64)

@@ -138,7 +138,7 @@ def test_building_map_is_a_scene(building):
     assert scene.kind == "occupancy-grid" and scene.name == "building"
     x0, y0, x1, _ = scene.bounds()
     assert (x0, y0) == pytest.approx((-5.0, -3.0)) and x1 == pytest.approx(31.0)  # east: unknown
-    lengths = scene.wall_lengths()
+    lengths = np.hypot(*(scene.walls[:, 1] - scene.walls[:, 0]).T)
     assert lengths.max() == pytest.approx(36.0)  # the outer wall's inside face is one wall
     assert scene.n_walls > 300  # the slanted wall and the pillars are staircases of faces
     (pose,) = scene.poses  # in free space, deep in a room or the corridor

@@ -19,6 +19,7 @@ from fakesensor.scene import (
     cast_rays,
     scan_sequence,
 )
+from fakesensor.sources import ranges_to_mm
 
 QUIET = MeasurementModel(mixed_pixels=False)
 
@@ -287,7 +288,7 @@ def test_ranges_mm_and_points():
     s = SceneSimulator(
         _wall_scene(2.0, half=1.0), BeamGeometry.lms100(1.0), QUIET, pose=Pose(0, 0, 0)
     ).scan(0)
-    mm = s.ranges_mm()
+    mm = ranges_to_mm(s.ranges)  # what the device sends of it
     assert mm.dtype == np.uint16
     assert np.all(mm[np.isnan(s.ranges)] == 0)
     hit = np.isfinite(s.ranges)
