@@ -49,6 +49,7 @@ from driver.errors import (
     SopasError,
 )
 from driver.health import DeviceHealth, HealthSnapshot
+from driver.prewarm import Prewarm, warm_frame
 from driver.scan import Scan, beam_angles
 from driver.session import (
     BytesHook,
@@ -93,6 +94,10 @@ FATAL_ERRORS: tuple[type[BaseException], ...] = (
     ConfigurationRejectedError,
     DialectMismatchError,
 )
+
+
+#: the granularity of a socket wait (s): CPython waits in poll(2), in whole ms rounded up
+_WAIT_TICK_S = 0.001
 
 
 @dataclass(frozen=True)
@@ -140,6 +145,9 @@ class DriverConfig:
     #: unanswered within ``request_timeout_s`` is counted, and after
     #: :data:`STATUS_POLL_GIVE_UP` in a row the connection polls no more
     status_poll_s: float | None = None
+    #: stream mode: decode a copy of the last telegram this many s before the next scan is due,
+    #: so that the real one finds the codec in the CPU caches (:mod:`driver.prewarm`); 0: never
+    prewarm_s: float = 0.0005
 
     def __post_init__(self) -> None:
         parse_sensor_url(self.url)  # raises ConfigError
@@ -190,6 +198,8 @@ class DriverConfig:
         p = self.status_poll_s
         if p is not None and not (math.isfinite(p) and p >= 0.1):
             raise ConfigError("status_poll_s must be at least 0.1 s (or None: no poll)")
+        if not (math.isfinite(self.prewarm_s) and 0 <= self.prewarm_s <= 0.01):
+            raise ConfigError("prewarm_s must be 0 (off) to 0.01 s")
 
     @property
     def preferred_dialects(self) -> tuple[Dialect, ...]:
@@ -274,6 +284,10 @@ class DriverStats(SourceStats):
     stlms_answers: int = 0
     stlms_unanswered: int = 0
     stlms_not_measuring: int = 0
+    #: warm-ups of the codec run before a scan was due, and scans that came first (see
+    #: ``DriverConfig.prewarm_s``)
+    prewarm_runs: int = 0
+    prewarm_missed: int = 0
 
 
 def _health_fields(h: HealthSnapshot) -> dict[str, Any]:
@@ -494,6 +508,8 @@ class Lms100:
         self._conn_scans = 0  # scans accepted on this connection
         self._next_poll = 0.0
         self._period_s = 0.02
+        warm = config.prewarm_s and config.mode == "stream"  # see DriverConfig.prewarm_s
+        self._prewarm = Prewarm(config.prewarm_s, 0.04) if warm else None
         self._health = DeviceHealth()
         #: perf_counter times (read done, parse start, converted) of the scan returned last:
         #: ``parse start - read done`` is how long its bytes waited in the process, ``converted
@@ -580,7 +596,7 @@ class Lms100:
     def stats(self) -> DriverStats:
         ch = self._channel
         live = ch.stats if ch is not None else None
-        st = self._stlms
+        st, warm = self._stlms, self._prewarm
         return DriverStats(
             state=self._state,
             scans=self._scans,
@@ -607,6 +623,8 @@ class Lms100:
             stlms_answers=self._stlms_answers,
             stlms_unanswered=self._stlms_unanswered,
             stlms_not_measuring=self._stlms_not_measuring,
+            prewarm_runs=warm.runs if warm is not None else 0,
+            prewarm_missed=warm.missed if warm is not None else 0,
         )
 
     def clock_jitter(self) -> JitterStats:
@@ -843,6 +861,8 @@ class Lms100:
         self._last_counter = None
         self._got_scan = False
         self._conn_scans = 0
+        if self._prewarm is not None:
+            self._prewarm.restart(self._period_s)
         self._last_scan_mono = time.monotonic()
         self._next_poll = 0.0
         self._stlms_next = time.monotonic() + float(cfg.status_poll_s or 0.0)
@@ -902,7 +922,18 @@ class Lms100:
             self._poll_status(ch)
         limit = self._watchdog_limit()
         left = self._last_scan_mono + limit - time.monotonic()
-        ev = ch.next_event(min(max(left, 0.0), 0.1))
+        timeout = min(max(left, 0.0), 0.1)
+        warm = self._prewarm
+        due = warm.due() if warm is not None else None
+        if due is not None:
+            # a socket wait ends on a whole ms (CPython's poll(2) rounds up): wake up to
+            # _WAIT_TICK_S early and warm up then, so the lead is prewarm_s to prewarm_s + 1 ms
+            wait = due - time.perf_counter()
+            if wait > _WAIT_TICK_S:
+                timeout = min(timeout, wait - _WAIT_TICK_S)
+            else:
+                self._warm_up(warm)  # type: ignore[arg-type]
+        ev = ch.next_event(timeout)
         if ev is None:
             # only what is not in the socket counts as silence: after the thread was held off
             # the CPU past the limit, the scans sent meanwhile are read first
@@ -918,7 +949,18 @@ class Lms100:
         if scan is not None:
             t_read, t_parse, _ = ch.last_event_timing
             self.last_scan_timing = (t_read, t_parse, time.perf_counter())
+            if warm is not None:
+                warm.arrived(t_read, b"" if warm.has_frame else warm_frame(tel, ch.dialect))
         return scan
+
+    def _warm_up(self, warm: Prewarm) -> None:
+        """Run the scan path once on the kept telegram (see :mod:`driver.prewarm`)."""
+        conv = self._converter
+        try:
+            warm.run(lambda d: conv.convert(d, stamp=0.0, scan_time=0.0, clock_scale=1.0, seq=0))
+        except Exception as exc:  # never let a warm-up cost a scan: stop warming this connection
+            log.warning("prewarm failed, off for this connection: %s", exc)
+            warm.off = True
 
     def _poll_status(self, ch: ColaChannel) -> None:
         """Start, collect or give up the STlms poll; never waits (the scans stream on)."""

@@ -30,6 +30,7 @@ pipeline and key prefix, all on one zenoh session::
     queue = 8                         # scans waiting for the segmenter at most (newest kept)
     handoff = "inline"                # inline: the reading thread segments; thread: a worker
     status_poll = 10.0                # s between STlms polls while streaming (0: none)
+    prewarm_ms = 0.5                  # warm the codec this long before a scan is due (0: off)
     [sensor.ros2]                     # optional: a ROS 2 node (rmw_zenoh) with /scan, /lines
     node = "front_lidar"              # keys of service.ros2.Ros2Config
     [sensor.foxglove]                 # optional: a Foxglove websocket server
@@ -92,6 +93,7 @@ _SENSOR_KEYS = {
     "queue",
     "handoff",
     "status_poll",
+    "prewarm_ms",
 }
 _FOXGLOVE_KEYS = {"host", "port", "frame_id", "scan_topic", "lines_topic", "line_width"}
 #: scan periods without a scan before serve's driver reconnects (the driver's own default is 5:
@@ -104,6 +106,8 @@ DEFAULT_QUEUE = 8
 HANDOFFS = ("inline", "thread")
 #: s between the device-status (STlms) polls while streaming; 0 turns them off
 DEFAULT_STATUS_POLL_S = 10.0
+#: ms before a scan is due to decode a copy of the last one (driver.prewarm); 0 turns it off
+DEFAULT_PREWARM_MS = 0.5
 #: the Foxglove websocket port of ``--foxglove`` without a number (the Foxglove app's default)
 FOXGLOVE_DEFAULT_PORT = 8765
 
@@ -129,6 +133,7 @@ class SensorSettings:
     queue: int = DEFAULT_QUEUE
     handoff: str = "inline"
     status_poll_s: float = DEFAULT_STATUS_POLL_S
+    prewarm_ms: float = DEFAULT_PREWARM_MS
 
     def __post_init__(self) -> None:
         schema.validate_name(self.name)
@@ -141,6 +146,9 @@ class SensorSettings:
         sp = self.status_poll_s
         if not (math.isfinite(sp) and (sp == 0 or 0.1 <= sp <= 3600)):
             raise ConfigError(f"sensor {self.name}: status_poll {sp!r}: use 0 (off) or 0.1..3600 s")
+        pw = self.prewarm_ms
+        if not (math.isfinite(pw) and 0 <= pw <= 10):
+            raise ConfigError(f"sensor {self.name}: prewarm_ms {pw!r}: use 0 (off) to 10 ms")
         if self.handoff not in HANDOFFS:
             raise ConfigError(
                 f"sensor {self.name}: handoff {self.handoff!r}: use {' or '.join(HANDOFFS)}"
@@ -184,6 +192,7 @@ class SensorSettings:
             "queue": self.queue,
             "handoff": self.handoff,
             "status_poll_s": self.status_poll_s,
+            "prewarm_ms": self.prewarm_ms,
             "ros2": None if self.ros2 is None else dict(self.ros2),
             "foxglove": None if self.foxglove is None else dict(self.foxglove),
         }
@@ -372,6 +381,7 @@ def sensor_from_table(table: Mapping[str, Any], where: str) -> SensorSettings:
         "queue": ("queue", int),
         "handoff": ("handoff", str),
         "status_poll": ("status_poll_s", number),
+        "prewarm_ms": ("prewarm_ms", number),
     }
     for key, (attr, kinds) in names.items():
         if key in table:
@@ -451,6 +461,7 @@ def resolve(args: Any) -> ServeSettings:
         "method": getattr(args, "method", None),
         "handoff": getattr(args, "handoff", None),
         "status_poll_s": getattr(args, "status_poll", None),
+        "prewarm_ms": getattr(args, "prewarm_ms", None),
     }
     overrides = {k: v for k, v in device_flags.items() if v is not None}
     if "dialect" in overrides:

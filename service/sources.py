@@ -214,6 +214,7 @@ def open_source(
     password: str | None = None,
     watchdog_periods: float | None = None,
     status_poll_s: float | None = None,
+    prewarm_ms: float | None = None,
 ) -> Source:
     """The source for a ``--sensor`` URL (call it in the acquisition thread). A driver source is
     returned before it connects: its first connection happens in ``scans()``, so the status
@@ -230,6 +231,8 @@ def open_source(
         extra["watchdog_periods"] = float(watchdog_periods)
     if status_poll_s:  # None or 0: no STlms poll
         extra["status_poll_s"] = float(status_poll_s)
+    if prewarm_ms is not None:  # None: the driver's default
+        extra["prewarm_s"] = float(prewarm_ms) / 1000.0
     cfg = DriverConfig(
         url=url,
         dialect=dialect,

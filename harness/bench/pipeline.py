@@ -122,6 +122,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="serve --handoff (default: serve's)",
     )
     parser.add_argument(
+        "--prewarm-ms",
+        type=float,
+        default=None,
+        metavar="MS",
+        help="serve --prewarm-ms (default: serve's; 0: no warm-up before each scan)",
+    )
+    parser.add_argument(
         "--floor",
         choices=("beside", "after", "none"),
         default="beside",
@@ -344,6 +351,8 @@ def _serve_config(urls: list[str], args: argparse.Namespace) -> str:
         ]
         if args.handoff is not None:
             rows.append(f'handoff = "{args.handoff}"')
+        if args.prewarm_ms is not None:
+            rows.append(f"prewarm_ms = {args.prewarm_ms!r}")
         rows.append("")
     return "\n".join(rows)
 
@@ -406,6 +415,8 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
                 argv += ["--method", args.method, "--name", NAME]
                 if args.handoff is not None:
                     argv += ["--handoff", args.handoff]
+                if args.prewarm_ms is not None:
+                    argv += ["--prewarm-ms", f"{args.prewarm_ms:g}"]
                 if not urls[0].startswith("synthetic:"):
                     argv += ["--frequency", f"{args.frequency:g}"]
                     argv += ["--resolution", f"{args.resolution:g}"]
@@ -503,6 +514,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
         else f"scanseg fakesensor ({_scans_of(args)}, CoLa-{args.dialect.upper()})",
         "sensors": n_sensors,
         "handoff": args.handoff or "serve's default",
+        "prewarm_ms": args.prewarm_ms,
         "frequency_hz": args.frequency,
         "step_deg": args.step,
         "beams": beams,
@@ -710,10 +722,13 @@ def table(r: dict[str, Any]) -> str:
 
 
 def _latency_setting(r: dict[str, Any]) -> str:
+    text = ""
+    if r.get("prewarm_ms") is not None:
+        text += f", serve --prewarm-ms {r['prewarm_ms']:g}"
     us = r.get("cpu_latency_us")
-    if us is None:
-        return ""
-    return f", serve --cpu-latency-us {us} (limit in force {r.get('cpu_latency_limit_us')} us)"
+    if us is not None:
+        text += f", serve --cpu-latency-us {us} (limit in force {r.get('cpu_latency_limit_us')} us)"
+    return text
 
 
 def _growth(x: float | None) -> str:

@@ -70,6 +70,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f"(default {config_mod.DEFAULT_STATUS_POLL_S:g}; 0: none)",
     )
     parser.add_argument(
+        "--prewarm-ms",
+        type=float,
+        default=None,
+        metavar="MS",
+        help="decode a copy of the last telegram MS before the next scan is due, so that the "
+        f"real one finds the codec in the CPU caches (default {config_mod.DEFAULT_PREWARM_MS:g}; "
+        "0: off)",
+    )
+    parser.add_argument(
         "--handoff",
         choices=config_mod.HANDOFFS,
         default=None,
@@ -198,6 +207,7 @@ def build_pipeline(
             password=sensor.password,
             watchdog_periods=sensor.watchdog_periods,
             status_poll_s=sensor.status_poll_s,
+            prewarm_ms=sensor.prewarm_ms,
         )
 
     try:
