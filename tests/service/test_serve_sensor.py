@@ -47,6 +47,8 @@ def test_lines_for_every_scan_over_tcp(procs, client_factory, fake_lms_factory):
     assert list(st.stages_ms) == ["receive", "decode", "handoff", "segment", "encode", "put"]
     for stage in st.stages_ms.values():
         assert 0 <= stage["p50"] <= stage["p99"] <= stage["max"] and stage["n"] >= 1
+    # the codec warmed up before scans (by default), and the status says how often
+    assert st.config["prewarm_ms"] == 0.5 and st.source["prewarm_runs"] >= 1
 
 
 def test_the_device_status_poll_shows_in_the_status_while_lines_flow(
