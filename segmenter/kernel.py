@@ -57,7 +57,8 @@ P_CONSOLIDATE = 25
 P_MIN_DENSITY = 26
 P_CURVE_LENGTH = 27
 P_CURVE_T = 28
-P_TOL = 29  # the consolidation's Tolerances.array() (its eps the scan's own at run time)
+P_TRIM_REACH = 29  # scaled to the scan's step
+P_TOL = 30  # the consolidation's Tolerances.array() (its eps the scan's own at run time)
 N_PARAMS = P_TOL + N_TOLERANCES
 
 #: Columns of a line's float row: start (x, y), end (x, y) m, rho m, alpha rad, rms m ...
@@ -96,9 +97,12 @@ _AS_IS: tuple[tuple[int, str], ...] = (
 )
 
 
-def param_array(p: Params, n_min: int, merge_gap_beams: int, trials: int) -> np.ndarray:
+def param_array(
+    p: Params, n_min: int, merge_gap_beams: int, trials: int, trim_reach: int | None = None
+) -> np.ndarray:
     """The kernel's ``(N_PARAMS,)`` parameter array of ``p``, with the counts already scaled to
-    the scan's step and the RANSAC trials per round."""
+    the scan's step (``trim_reach`` default ``p.trim_reach`` as it is) and the RANSAC trials
+    per round."""
     a = np.empty(N_PARAMS)
     for i, name in _AS_IS:
         a[i] = getattr(p, name)
@@ -106,6 +110,7 @@ def param_array(p: Params, n_min: int, merge_gap_beams: int, trials: int) -> np.
     a[P_N_MIN] = n_min
     a[P_TRIALS] = trials
     a[P_MERGE_GAP_BEAMS] = merge_gap_beams
+    a[P_TRIM_REACH] = p.trim_reach if trim_reach is None else trim_reach
     a[P_TOL:] = Tolerances.of(p).array()
     a.flags.writeable = False
     return a
@@ -418,7 +423,7 @@ def hybrid_scan(
     # steps 2-4: run ends trimmed, robust split, RANSAC in each subset
     thr = d_max0 + prm[P_D_MAX_PER_M] * r
     if prm[P_TRIM] != 0.0:
-        ts, te = trim_run_ends(x, y, rs, re, thr)
+        ts, te = trim_run_ends(x, y, rs, re, thr, int(prm[P_TRIM_REACH]))
     else:
         ts, te = rs, re
     s, e = split(x, y, thr, ts, te, True, n_min)

@@ -125,6 +125,7 @@ class _Base:
                 scaled_count(p.n_min, step, p.n_min_floor),
                 scaled_count(p.merge_gap_beams, step, 1),
                 ransac_trials(p.s, p.e),
+                scaled_count(p.trim_reach, step, 4),
             )
             self._prm[step] = got
         return got

@@ -26,7 +26,8 @@ class Params:
     gap_lambda_deg: float = 6.0  # deg, smallest incidence to the wall still kept in one run
     gap_sigma: float = 0.03  # m, added to the gap threshold (3 sigma of range noise)
     isolated_max: int = 1  # runs of at most this many points are dropped (spurious, mixed)
-    trim_ends: int = 1  # 1: drop a run's end point when it is off the run's line (hybrid)
+    trim_ends: int = 1  # 1: drop a run's end point when it is off the run's line (hybrid) ...
+    trim_reach: int = 8  # ... fitted to this many points next to it at 0.5 deg (scaled, >= 4)
     # --- split -------------------------------------------------------------------------------
     d_max: float = 0.05  # m, split threshold at range 0 ...
     d_max_per_m: float = 0.002  # ... growing by this much per metre of range
@@ -98,6 +99,8 @@ class Params:
             raise SegmenterError("need 0 < s < 1 and 0 <= e, e_scan < 1")
         if self.extend_skip < 0:
             raise SegmenterError("need extend_skip >= 0")
+        if self.trim_reach < 2:
+            raise SegmenterError("need trim_reach >= 2")
         if self.n_min < 2 or self.n_min_floor < 2 or self.max_rounds < 1 or self.isolated_max < 0:
             raise SegmenterError("need n_min, n_min_floor >= 2, max_rounds >= 1, isolated_max >= 0")
         if self.merge_chi2 <= 0 or self.sigma_min <= 0 or self.merge_gap_beams < 0:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import SegmenterError
-from .fit import hypot
+from .fit import add_point, fit_row
 from .jit import kernel
 
 _MAX_TABLE = 1 << 20  # entries of one gap-sine table; beyond it the sines are computed per scan
@@ -352,31 +352,36 @@ def trim_run_ends(
     run_start: np.ndarray,
     run_end: np.ndarray,
     tol: np.ndarray,
-    reach: int = 4,
+    reach: int = 8,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Runs without an outlier at either end (a spurious return or mixed pixel at a run's end).
 
-    The end point ``c`` of a run of more than ``reach + 1`` points is dropped when it lies
-    farther than ``tol`` ``(P,)`` m from the line through the points ``b`` 1 and ``a`` ``reach``
-    places inside. Returns the new ``(run_start, run_end)`` (the dropped points stay outside
-    every run).
+    The end point ``c`` of a run of more than 5 points is dropped when it lies farther than
+    ``tol`` ``(P,)`` m from the total-least-squares line of the ``reach`` points next to it
+    (fewer in a shorter run: all but ``c`` and the run's other end, at least 4). A fit, not the
+    line through two of those points: with range noise a few cm the line through two points a
+    few beams apart tilts by tens of degrees from one scan to the next, and an end point far
+    off the wall then passes or not by chance. Returns the new ``(run_start, run_end)`` (the
+    dropped points stay outside every run).
     """
     s = run_start.copy()
     e = run_end.copy()
+    m = np.empty(6)
     for k in range(s.shape[0]):
-        if e[k] - s[k] <= reach + 1:
+        n = e[k] - s[k]
+        if n <= 5:
             continue
+        w = min(max(reach, 4), n - 2)
         for at_start in (False, True):
             if at_start:
-                c, b, a = run_start[k], run_start[k] + 1, run_start[k] + reach
+                c, lo = run_start[k], run_start[k] + 1
             else:
-                c, b, a = run_end[k] - 1, run_end[k] - 2, run_end[k] - 1 - reach
-            # |(b - a) x (c - a)| > tol |b - a|
-            dxc = x[c] - x[a]
-            dyc = y[c] - y[a]
-            dxb = x[b] - x[a]
-            dyb = y[b] - y[a]
-            if abs(dxb * dyc - dxc * dyb) > tol[c] * hypot(dxb, dyb):
+                c, lo = run_end[k] - 1, run_end[k] - 1 - w
+            m[:] = 0.0
+            for i in range(lo, lo + w):
+                add_point(m, x[i], y[i], 1.0)
+            nc, ns, rho, _, _, _, _, _ = fit_row(m)
+            if abs(x[c] * nc + y[c] * ns - rho) > tol[c]:
                 if at_start:
                     s[k] += 1
                 else:

@@ -158,3 +158,22 @@ def test_split_matches_a_recursive_reference(robust: bool, seed: int) -> None:
     s8, e8 = split(pts.x, pts.y, thr, rs, re, robust, 8)
     want = [(u, w) for u, w in ref if w - u >= 8]
     assert list(zip(s8.tolist(), e8.tolist(), strict=True)) == want
+
+
+def test_run_end_trim_judges_the_end_by_a_fit_not_by_one_noisy_neighbour() -> None:
+    # a wall's last return is a mixed pixel 11 cm behind it and the one before it is 3.5 cm
+    # off (3 sigma of the noise): the line through that neighbour and a point 4 beams inside
+    # tilts toward the mixed pixel and let it stay (then the split cut the wall in the middle,
+    # in some scans of a static capture and not in others); the wall's fit drops it
+    t = np.linspace(-0.46, -0.04, 75)
+    off = 0.012 * np.sin(np.arange(75) * 2.1)  # +-12 mm, deterministic
+    off[-2] = 0.035
+    off[-1] = 0.11
+    x, y = t, -0.92 - off
+    thr = np.full(75, 0.052)
+    reach = 12  # trim_reach 8 at 0.5 deg scaled to a TiM's 1/3 deg
+    rs, re = trim_run_ends(x, y, np.array([0]), np.array([75]), thr, reach)
+    assert (rs[0], re[0]) == (0, 74)
+    # an end 3.5 cm off stays (within the tolerance)
+    rs, re = trim_run_ends(x[:74], y[:74], np.array([0]), np.array([74]), thr, reach)
+    assert (rs[0], re[0]) == (0, 74)
