@@ -7,7 +7,8 @@ overlapping duplicates. Two lines merge when
 - their fitted lines agree: the Mahalanobis distance^2 of their ``(rho, alpha)`` is at most
   ``chi2``, with each line's covariance widened by a model-error floor (``sigma_rho`` m,
   ``sigma_alpha`` rad: walls are not perfectly straight, and a fit's covariance from hundreds of
-  points is far smaller than that), and their directions differ by at most ``max_angle``;
+  points is far smaller than that), and their directions differ by at most ``max_angle`` or,
+  when larger, three sigma of the difference (the widened variances: short noisy pieces);
 - their points fit one line: the rms of the merged total-least-squares fit is at most ``rms_ratio``
   times the pooled rms of the two fits (with ``sigma_min`` as the floor);
 - they are near along the line: the gap between their extents, projected on the merged line, is
@@ -174,7 +175,12 @@ def consolidate_lines(
                 if math.pi - da < da:
                     da = math.pi - da  # normals of one line near the origin may flip
                 fj = (fits[j, 0], fits[j, 1], fits[j, 2], fits[j, 3], fits[j, 4])
-                if da > tol[T_MAX_ANGLE] or chi2_fits(fi, fj) > tol[T_CHI2]:
+                # the cap on the angle is the directions' 3 sigma when that is wider (short
+                # noisy pieces: a fixed cap cuts them apart in one scan and not the next)
+                max_da = 3.0 * math.sqrt(fi[4] + fits[j, 4])
+                if max_da < tol[T_MAX_ANGLE]:
+                    max_da = tol[T_MAX_ANGLE]
+                if da > max_da or chi2_fits(fi, fj) > tol[T_CHI2]:
                     continue
                 ends = (fl[i], ll[i], fl[j], ll[j])
                 score = _pair_score(

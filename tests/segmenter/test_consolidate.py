@@ -133,3 +133,37 @@ def test_a_depth_jump_is_not_joined():
         # a joined line would run from the near piece (x < 6) to the far wall (x > 6, y > 1.1)
         joined = xs[0] < 5.5 and xs[1] > 6.5 and max(ys) > 1.1 and min(ys) < 0.95
         assert not joined, ln
+
+
+def _direction_gap_deg(m: np.ndarray) -> float:
+    from segmenter.fit import fit_row
+
+    a = [np.arctan2(*fit_row(m[i])[1::-1]) for i in range(2)]
+    d = abs(a[0] - a[1]) % np.pi
+    return float(np.degrees(min(d, np.pi - d)))
+
+
+def test_short_noisy_pieces_of_one_wall_merge_though_their_directions_differ_by_3_deg():
+    # a 0.6 m wall 1 m away as two 0.3 m pieces at 12 mm noise: each direction is known to
+    # ~1.5 deg, so in some scans they differ by more than consolidate_angle_deg (3 deg) by noise
+    # alone; the cap follows their 3 sigma (here ~6 deg), and they merge in every such scan
+    tested = 0
+    for seed in range(120):
+        r = cast([((1.0, 0.1), (1.0, 0.7))], ANG, sigma=0.012, seed=seed)
+        n = int(np.isfinite(r).sum())
+        pts, m, first, last = pieces(r, (n // 2, n // 2))
+        if not Params().consolidate_angle_deg < _direction_gap_deg(m) <= 5.0:
+            continue
+        tested += 1
+        assert run(pts, m, first, last, r)[3], seed
+    assert tested >= 5
+
+
+def test_long_pieces_meeting_at_3_5_deg_stay_apart():
+    # directions known to a tenth of a degree: the fixed cap holds (a bend, two walls)
+    bend = 4.0 * np.tan(np.radians(3.5))
+    r = cast([((3.0, -4.0), (3.0, 0.0)), ((3.0, 0.0), (3.0 + bend, 4.0))], ANG, sigma=0.002, seed=0)
+    n = int(np.isfinite(r).sum())
+    pts, m, first, last = pieces(r, (n // 2, n // 2))
+    assert _direction_gap_deg(m) > 3.0
+    assert not run(pts, m, first, last, r)[3]
