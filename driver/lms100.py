@@ -146,8 +146,9 @@ class DriverConfig:
     #: :data:`STATUS_POLL_GIVE_UP` in a row the connection polls no more
     status_poll_s: float | None = None
     #: stream mode: decode a copy of the last telegram this many s before the next scan is due,
-    #: so that the real one finds the codec in the CPU caches (:mod:`driver.prewarm`); 0: never
-    prewarm_s: float = 0.0005
+    #: so that the real one finds the codec in the CPU caches (:mod:`driver.prewarm`; 0.0005 is
+    #: the measured choice for one sensor a process); 0: never
+    prewarm_s: float = 0.0
 
     def __post_init__(self) -> None:
         parse_sensor_url(self.url)  # raises ConfigError

@@ -30,7 +30,7 @@ pipeline and key prefix, all on one zenoh session::
     queue = 8                         # scans waiting for the segmenter at most (newest kept)
     handoff = "inline"                # inline: the reading thread segments; thread: a worker
     status_poll = 10.0                # s between STlms polls while streaming (0: none)
-    prewarm_ms = 0.5                  # warm the codec this long before a scan is due (0: off)
+    prewarm_ms = 0.0                  # warm the codec this long before a scan is due (0: off)
     [sensor.ros2]                     # optional: a ROS 2 node (rmw_zenoh) with /scan, /lines
     node = "front_lidar"              # keys of service.ros2.Ros2Config
     [sensor.foxglove]                 # optional: a Foxglove websocket server
@@ -106,8 +106,10 @@ DEFAULT_QUEUE = 8
 HANDOFFS = ("inline", "thread")
 #: s between the device-status (STlms) polls while streaming; 0 turns them off
 DEFAULT_STATUS_POLL_S = 10.0
-#: ms before a scan is due to decode a copy of the last one (driver.prewarm); 0 turns it off
-DEFAULT_PREWARM_MS = 0.5
+#: ms before a scan is due to decode a copy of the last one (driver.prewarm); 0 turns it off.
+#: Off by default: with one sensor 0.5 ms cut the over-the-floor p50 by ~0.2 ms for ~1 % of a
+#: core more, with three in one process it made p50, p99 and CPU worse (README, Performance)
+DEFAULT_PREWARM_MS = 0.0
 #: the Foxglove websocket port of ``--foxglove`` without a number (the Foxglove app's default)
 FOXGLOVE_DEFAULT_PORT = 8765
 

@@ -47,8 +47,7 @@ def test_lines_for_every_scan_over_tcp(procs, client_factory, fake_lms_factory):
     assert list(st.stages_ms) == ["receive", "decode", "handoff", "segment", "encode", "put"]
     for stage in st.stages_ms.values():
         assert 0 <= stage["p50"] <= stage["p99"] <= stage["max"] and stage["n"] >= 1
-    # the codec warmed up before scans (by default), and the status says how often
-    assert st.config["prewarm_ms"] == 0.5 and st.source["prewarm_runs"] >= 1
+    assert st.config["prewarm_ms"] == 0 and st.source["prewarm_runs"] == 0  # off by default
 
 
 def test_the_device_status_poll_shows_in_the_status_while_lines_flow(
@@ -57,7 +56,17 @@ def test_the_device_status_poll_shows_in_the_status_while_lines_flow(
     fs = fake_lms_factory()
     url = f"tcp://127.0.0.1:{fs.ports[0]}"
     p, ep = start_serve(
-        procs, "--sensor", url, "--name", "st", "--status-poll", "0.2", "--handoff", "inline"
+        procs,
+        "--sensor",
+        url,
+        "--name",
+        "st",
+        "--status-poll",
+        "0.2",
+        "--handoff",
+        "inline",
+        "--prewarm-ms",
+        "0.5",
     )
     _, col = watch(client_factory, ep, "scanseg/st/*")
 
@@ -75,6 +84,8 @@ def test_the_device_status_poll_shows_in_the_status_while_lines_flow(
     assert src["stlms_temperature_ok"] is True and src["stlms_unanswered"] == 0
     assert src["stlms_not_measuring"] == 0 and st.reconnects == 0
     assert st.config["status_poll_s"] == 0.2 and st.config["handoff"] == "inline"
+    # the codec warmed up before scans, between the polls, and the status says how often
+    assert st.config["prewarm_ms"] == 0.5 and src["prewarm_runs"] >= 1
 
 
 def test_junk_from_the_sensor_shows_in_the_status_while_it_comes(procs, client_factory):
