@@ -8,7 +8,8 @@ the lines messages. Over ``duration`` seconds after the first lines:
 - ``startup_s``: from starting the pipeline to the first lines (connect, login, configure,
   start; faults at start-up such as ``refuse`` and ``sfa`` show here);
 - ``produced``: scans the device measured (fake sensor counter), ``delivered``: lines messages the
-  subscriber got, ``lost = produced - delivered``;
+  subscriber got for them (those still in flight at the window's end included: a slow link or a
+  stall leaves a backlog), ``lost = produced - delivered``;
 - ``outage_scans``: scans due during the gaps between deliveries longer than 3 scan periods,
   i.e. what an outage of that length costs; ``lost - outage_scans`` is what was lost outside the
   outages (about 0 when only the outage is lost; +-2 for the window edges);
@@ -63,6 +64,8 @@ FAULTS: dict[str, tuple[str | None, str]] = {
 
 FAST = {"warmup": 0.05, "spinup": 0.05, "respin": 0.05, "first_scan_delay": 0.02}
 RATE_HZ = 50.0
+#: s to wait after a row's window for the scans still in flight (see ``_drained``)
+DRAIN_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -172,6 +175,37 @@ def counter_loss(scans: list[tuple[float, int]]) -> tuple[int, int]:
     return lost, restarts
 
 
+def _drained(
+    counters: list[tuple[float, int]],
+    lock: threading.Lock,
+    c0: int | None,
+    produced: int,
+    t1: float,
+) -> float:
+    """When the last scan produced in the window arrived: the first scan message whose device
+    counter is ``produced`` past ``c0`` (the last counter before the window), waited for up to
+    :data:`DRAIN_S`. A slow link or a stall leaves scans in flight at the window's end; their
+    lines count as delivered, the scans produced after the window do not. ``t1`` when the
+    counters restarted or no such scan came in time (the window's end, as measured)."""
+    if c0 is None or produced <= 0:
+        return t1
+    deadline = time.monotonic() + DRAIN_S
+    seen = 0
+    while True:
+        with lock:
+            new = counters[seen:]
+            seen = len(counters)
+        for t, c in new:
+            d = (c - c0) % 65536
+            if d >= 32768:
+                return t1  # the counter went back: the device restarted
+            if d >= produced:
+                return max(t, t1)  # before t1: nothing was in flight
+        if time.monotonic() > deadline:
+            return t1
+        time.sleep(0.01)
+
+
 def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) -> FaultResult:
     """One row of the matrix (see the module docstring)."""
     from fakesensor.server import FakeSensor
@@ -214,6 +248,7 @@ def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) ->
         with lock:
             start_index = len(arrivals)
             window_start = arrivals[0]
+            c0 = counters[-1][1] if counters else None
         t0 = time.monotonic()
         st0 = fs.stats()
         time.sleep(duration)
@@ -222,6 +257,7 @@ def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) ->
         sensor_dropped = st1.scans_dropped - st0.scans_dropped
         t1 = time.monotonic()
         status = pipeline.status()
+        t_end = _drained(counters, lock, c0, produced, t1)
     finally:
         sampler.__exit__()
         pipeline.stop(timeout=2.0)
@@ -230,7 +266,7 @@ def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) ->
         fired = sum(fs.faults.snapshot().values())
         fs.close()
     with lock:
-        window = [t for t in arrivals[start_index:] if t <= t1]
+        window = [t for t in arrivals[start_index:] if t <= t_end]
         scans = [(t, c) for t, c in counters if t0 <= t <= t1]
     counter_lost, restarts = counter_loss(scans)
     times = [t0, *window, t1]
