@@ -26,6 +26,7 @@ from .params import Params
 from .points import Geometry, scan_points, trim_run_ends
 from .ransac import ransac_groups
 from .split import split
+from .steps import split_steps
 
 # indices into the parameter array
 P_RANGE_MIN = 0
@@ -58,7 +59,8 @@ P_MIN_DENSITY = 26
 P_CURVE_LENGTH = 27
 P_CURVE_T = 28
 P_TRIM_REACH = 29  # scaled to the scan's step
-P_TOL = 30  # the consolidation's Tolerances.array() (its eps the scan's own at run time)
+P_STEP_ALPHA = 30
+P_TOL = 31  # the consolidation's Tolerances.array() (its eps the scan's own at run time)
 N_PARAMS = P_TOL + N_TOLERANCES
 
 #: Columns of a line's float row: start (x, y), end (x, y) m, rho m, alpha rad, rms m ...
@@ -94,6 +96,7 @@ _AS_IS: tuple[tuple[int, str], ...] = (
     (P_MIN_DENSITY, "min_density"),
     (P_CURVE_LENGTH, "curve_max_length"),
     (P_CURVE_T, "curve_t"),
+    (P_STEP_ALPHA, "step_alpha"),
 )
 
 
@@ -451,6 +454,12 @@ def hybrid_scan(
         m, first, last, _ = consolidate_lines(
             m, first, last, ab, ax, ay, ranges, geo[0], geo[1], geo[2], tol
         )
+    # step 9: a line across a step (two parallel surfaces) is two
+    if prm[P_STEP_ALPHA] > 0.0:
+        m, first, last, _ = split_steps(
+            m, first, last, ax, ay, ar, eps0, prm[P_EPS_PER_M], sigma, prm[P_TOL:],
+            prm[P_STEP_ALPHA], prm[P_N_MIN], prm[P_MIN_LENGTH],
+        )  # fmt: skip
     return line_rows(m, first, last, ax, ay, ar, at, ab, prm)
 
 

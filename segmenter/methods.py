@@ -25,8 +25,10 @@ parameters in :class:`~segmenter.params.Params`):
 7. lines grown over isolated points that continue them (far ends of grazing walls), past up to
    ``extend_skip`` returns in front of them;
 8. consolidation (:mod:`~segmenter.consolidate`): lines that are one surface merged;
-9. total least squares fit, endpoints the projections of the extreme inliers; lines dropped
-   when sparse among the beams they span, shorter than ``min_length`` or bowed like an arc.
+9. steps (:mod:`~segmenter.steps`): a line across two parallel surfaces a step apart (a door
+   recess seen obliquely) split in two, when one of the pieces can be a line;
+10. total least squares fit, endpoints the projections of the extreme inliers; lines dropped
+    when sparse among the beams they span, shorter than ``min_length`` or bowed like an arc.
 """
 
 from __future__ import annotations

@@ -58,6 +58,8 @@ class Params:
     consolidate_rms_ratio: float = 1.5  # merged rms within this times the pooled rms
     consolidate_angle_deg: float = 3.0  # deg, directions at most this far apart
     consolidate_gap: float = 2.0  # m, gap along the line at most this (if the scan shows it shut)
+    # --- steps (segmenter.steps) -----------------------------------------------------------
+    step_alpha: float = 0.001  # a line across a step is split when its chance as one is under
     # --- output ------------------------------------------------------------------------------
     min_length: float = 0.4  # m, shorter lines are dropped (chair legs, bins, corner cuts)
     max_rms: float = 0.0  # m, lines fitting worse than this are dropped (0: keep all)
@@ -99,6 +101,8 @@ class Params:
             raise SegmenterError("need 0 < s < 1 and 0 <= e, e_scan < 1")
         if self.extend_skip < 0:
             raise SegmenterError("need extend_skip >= 0")
+        if not 0.0 <= self.step_alpha < 1.0:
+            raise SegmenterError("need 0 <= step_alpha < 1 (0: no step test)")
         if self.trim_reach < 2:
             raise SegmenterError("need trim_reach >= 2")
         if self.n_min < 2 or self.n_min_floor < 2 or self.max_rounds < 1 or self.isolated_max < 0:

@@ -1,0 +1,204 @@
+"""Steps: a final line drawn across two parallel surfaces a few centimetres apart is split in two.
+
+A wall with a recess (a door set back 10-15 cm, a niche, a pilaster) seen at an oblique angle
+gives two short runs of points on parallel lines with a small range jump between them, too small
+for the runs' breakpoint and, on few beams, too small for the split: one line comes out across
+both, a few degrees off each surface and fitting neither. Each final line is tested for such a
+step: its points within ``eps`` of it, in beam order, are cut at the place where two lines fit
+them best (each piece at least :data:`MIN_PIECE` points), and the line becomes the two pieces
+when
+
+- the two lines explain the points significantly better than one: the drop of the residual sum
+  of squares over the scan's range noise projected on the line's normal (``sigma |cos(theta -
+  alpha)|`` rms over the points, ``sigma_min`` at least) is a chi-square with 2 degrees of freedom
+  for a straight surface, so its tail is ``exp(-drop / 2)``; times the number of places tried
+  (Bonferroni) it must be under ``alpha``;
+- the one line's rms is over ``rms_ratio`` times the pooled rms of the two (``sigma_min`` at
+  least): the consolidation's test before it merges two lines fails, so it would not have joined
+  the pieces either (a long wall with a slight bow stays one line); and over ``rms_ratio`` times
+  that projected noise (with ``n - 2`` degrees of freedom): a line that fits as well as the noise
+  allows is no step;
+- the two pieces are parallel by the consolidation's direction test (at most ``max_angle``
+  apart or, when wider, three sigma of the difference, the alpha variances widened by the
+  ``sigma_alpha`` floor): a step, not a bend. A line over a bent or rounded object stays as it
+  is; the curve and length tests judge it;
+- and at least one piece can be an output line (``n_min`` points, ``min_length`` m long): the
+  test chooses between one line and two, never between a line and none. When both pieces are
+  too small (a 0.7 m stepped cabinet front seen as two 0.3 m faces) the one line is what the
+  scan resolves; the other piece, when too small, is dropped later with every short line.
+
+Tried on the tuning set (issue 19): this test takes long_corridor at 271 beams / 5 % spurious
+from FalsePos 0.082 to 0.054; without the last condition it reaches 0.03, but it then drops a
+persistent line of the LMS511 capture (lines per scan 4.99 -> 4.27 with no parallel test, 4.95
+with it). Pieces of 3 points each side instead of :data:`MIN_PIECE` gave the same tuning
+figures and trimmed a ragged 4-point end off a short line of the TiM example in 4 scans
+(persistence 0.917 -> 0.916). (Compiled kernel piece.)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .consolidate import T_MAX_ANGLE, T_RMS_RATIO, T_SIGMA_ALPHA, T_SIGMA_MIN
+from .fit import add_point, centred, fit_row, spread
+from .jit import kernel
+from .merge import fit5, wrap
+
+#: points on each side of a step at least: a direction with 3 residual degrees of freedom; fewer
+#: cut ragged ends off lines (see the module docstring)
+MIN_PIECE = 5
+
+
+@kernel
+def _rss(m: np.ndarray) -> float:
+    """Residual sum of squares (m^2) of the TLS fit of moments ``m`` ``(6,)``."""
+    _, _, cxx, cxy, cyy = centred(m[0], m[1], m[2], m[3], m[4], m[5])
+    half, rad = spread(cxx, cxy, cyy)
+    return max(half - rad, 0.0) * m[0]
+
+
+@kernel
+def _parallel(
+    a: float, va: float, b: float, vb: float, floor_alpha: float, max_angle: float
+) -> bool:
+    """Whether directions ``a``, ``b`` (rad, variances ``va``, ``vb`` rad^2 before the floor
+    ``floor_alpha`` is added to each) pass the consolidation's test: at most ``max_angle`` apart
+    or, when wider, three sigma of the difference."""
+    da = abs(wrap(a - b))
+    if math.pi - da < da:
+        da = math.pi - da  # normals of one line near the origin may flip
+    cap = 3.0 * math.sqrt(va + vb + 2.0 * floor_alpha)
+    return da <= (cap if cap > max_angle else max_angle)
+
+
+@kernel
+def _stands(
+    m: np.ndarray, x: np.ndarray, y: np.ndarray, f: int, e: int, n_min: float, min_length: float
+) -> bool:
+    """Whether a piece of moments ``m`` from point ``f`` to ``e`` has ``n_min`` points and is
+    ``min_length`` m long (its end points projected on its fit, as the output lines are)."""
+    if m[0] < n_min:
+        return False
+    c, s, _, _, _, _, _, _ = fit_row(m)
+    # along the line (-s, c): the projections' distance
+    return abs((y[e] - y[f]) * c - (x[e] - x[f]) * s) >= min_length
+
+
+@kernel
+def split_steps(
+    m: np.ndarray,
+    first: np.ndarray,
+    last: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    r: np.ndarray,
+    eps: float,
+    eps_per_m: float,
+    sigma: float,
+    tol: np.ndarray,
+    alpha: float,
+    n_min: float,
+    min_length: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """Lines of moments ``m`` ``(L, 6)`` with first / last inlier ``(L,)`` (indices into the
+    valid points ``x``, ``y``, ``r`` ``(A,)``), each split in two at a step (module
+    docstring): a point belongs to a line when it lies within ``eps + eps_per_m * r`` m of it;
+    ``sigma`` m is the scan's range noise (NaN: unknown, ``sigma_min`` is used); ``tol`` the
+    consolidation's :class:`~segmenter.consolidate.Tolerances` array; ``alpha`` the test's
+    level (0: no test); ``n_min`` points and ``min_length`` m: what an output line needs.
+    Returns the lines in the same order, a split line's two pieces in its place, and whether
+    any was split."""
+    n_lines = m.shape[0]
+    sigma_min = tol[T_SIGMA_MIN]
+    rms_ratio = tol[T_RMS_RATIO]
+    floor_alpha = tol[T_SIGMA_ALPHA] ** 2
+    out_m = np.empty((2 * n_lines, 6))
+    out_f = np.empty(2 * n_lines, dtype=first.dtype)
+    out_l = np.empty(2 * n_lines, dtype=last.dtype)
+    sig = sigma if sigma > 0.0 else 0.0  # NaN -> 0: the floor decides
+    idx = np.empty(x.shape[0], dtype=np.intp)
+    pre = np.empty(x.shape[0] + 1)
+    acc = np.zeros(6)
+    other = np.zeros(6)
+    k_out = 0
+    changed = False
+    for i in range(n_lines):
+        cut = -1
+        n = 0
+        if alpha > 0.0 and m[i, 0] >= 2 * MIN_PIECE:
+            c, s, rho, _, _, _, _, _ = fit_row(m[i])
+            acc[:] = 0.0
+            var = 0.0
+            for p in range(first[i], last[i] + 1):
+                along_normal = x[p] * c + y[p] * s  # = r cos(theta - alpha)
+                if abs(along_normal - rho) <= eps + eps_per_m * r[p]:
+                    idx[n] = p
+                    n += 1
+                    add_point(acc, x[p], y[p], 1.0)
+                    cn = along_normal / r[p]  # the beam's direction on the normal
+                    var += cn * cn
+            if n >= 2 * MIN_PIECE:
+                var = sig * sig * var / n
+                if var < sigma_min * sigma_min:
+                    var = sigma_min * sigma_min
+                rss1 = _rss(acc)
+                tries = n - 2 * MIN_PIECE + 1
+                need = 2.0 * var * math.log(tries / alpha)  # the drop a step must make
+                # the one line's rms over rms_ratio times the noise's: a line that fits as well
+                # as the noise allows is no step (and the search below is spared)
+                if rss1 > need and rss1 > rms_ratio * rms_ratio * var * (n - 2):
+                    # rss of the first j points, then of the rest from the back
+                    acc[:] = 0.0
+                    pre[0] = 0.0
+                    for j in range(n):
+                        add_point(acc, x[idx[j]], y[idx[j]], 1.0)
+                        pre[j + 1] = _rss(acc)
+                    acc[:] = 0.0
+                    best = math.inf
+                    for j in range(n - 1, MIN_PIECE - 1, -1):
+                        add_point(acc, x[idx[j]], y[idx[j]], 1.0)
+                        if j <= n - MIN_PIECE:
+                            rss2 = pre[j] + _rss(acc)
+                            if rss2 < best:
+                                best = rss2
+                                cut = j
+                    floor = sigma_min * sigma_min * n
+                    pooled = best if best > floor else floor
+                    if not (rss1 - best > need and rss1 > rms_ratio * rms_ratio * pooled):
+                        cut = -1
+                    else:  # a step: parallel pieces, one of them a line
+                        acc[:] = 0.0
+                        other[:] = 0.0
+                        for j in range(cut):
+                            add_point(acc, x[idx[j]], y[idx[j]], 1.0)
+                        for j in range(cut, n):
+                            add_point(other, x[idx[j]], y[idx[j]], 1.0)
+                        _, aa, _, _, va = fit5(acc, sigma_min)
+                        _, ab, _, _, vb = fit5(other, sigma_min)
+                        keep = 0  # pieces that can be output lines
+                        if _stands(acc, x, y, idx[0], idx[cut - 1], n_min, min_length):
+                            keep += 1
+                        if _stands(other, x, y, idx[cut], idx[n - 1], n_min, min_length):
+                            keep += 1
+                        if keep == 0 or not _parallel(
+                            aa, va, ab, vb, floor_alpha, tol[T_MAX_ANGLE]
+                        ):
+                            cut = -1
+        if cut < 0:
+            out_m[k_out] = m[i]
+            out_f[k_out] = first[i]
+            out_l[k_out] = last[i]
+            k_out += 1
+            continue
+        changed = True
+        for lo, hi in ((0, cut), (cut, n)):
+            acc[:] = 0.0
+            for j in range(lo, hi):
+                add_point(acc, x[idx[j]], y[idx[j]], 1.0)
+            out_m[k_out] = acc
+            out_f[k_out] = idx[lo]
+            out_l[k_out] = idx[hi - 1]
+            k_out += 1
+    return out_m[:k_out], out_f[:k_out], out_l[:k_out], changed
