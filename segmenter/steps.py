@@ -87,6 +87,50 @@ def _stands(
 
 
 @kernel
+def _near(
+    line: np.ndarray,
+    f: int,
+    e: int,
+    x: np.ndarray,
+    y: np.ndarray,
+    r: np.ndarray,
+    eps: float,
+    eps_per_m: float,
+    idx: np.ndarray,
+    acc: np.ndarray,
+) -> tuple[int, float]:
+    """The points ``f..e`` within ``eps + eps_per_m * r`` m of the fit of moments ``line``:
+    their indices into ``idx``, their moments into ``acc`` ``(6,)``; returns their count and
+    the sum over them of the squared cosine between beam and line normal."""
+    c, s, rho, _, _, _, _, _ = fit_row(line)
+    acc[:] = 0.0
+    n = 0
+    cos2 = 0.0
+    for p in range(f, e + 1):
+        along_normal = x[p] * c + y[p] * s  # = r cos(theta - alpha)
+        if abs(along_normal - rho) <= eps + eps_per_m * r[p]:
+            idx[n] = p
+            n += 1
+            add_point(acc, x[p], y[p], 1.0)
+            cn = along_normal / r[p]  # the beam's direction on the normal
+            cos2 += cn * cn
+    return n, cos2
+
+
+@kernel
+def _pieces(
+    idx: np.ndarray, n: int, cut: int, x: np.ndarray, y: np.ndarray, a: np.ndarray, b: np.ndarray
+) -> None:
+    """Moments of the points ``idx[:cut]`` into ``a`` and of ``idx[cut:n]`` into ``b``."""
+    a[:] = 0.0
+    b[:] = 0.0
+    for j in range(cut):
+        add_point(a, x[idx[j]], y[idx[j]], 1.0)
+    for j in range(cut, n):
+        add_point(b, x[idx[j]], y[idx[j]], 1.0)
+
+
+@kernel
 def split_steps(
     m: np.ndarray,
     first: np.ndarray,
@@ -114,91 +158,96 @@ def split_steps(
     sigma_min = tol[T_SIGMA_MIN]
     rms_ratio = tol[T_RMS_RATIO]
     floor_alpha = tol[T_SIGMA_ALPHA] ** 2
-    out_m = np.empty((2 * n_lines, 6))
-    out_f = np.empty(2 * n_lines, dtype=first.dtype)
-    out_l = np.empty(2 * n_lines, dtype=last.dtype)
     sig = sigma if sigma > 0.0 else 0.0  # NaN -> 0: the floor decides
-    idx = np.empty(x.shape[0], dtype=np.intp)
-    pre = np.empty(x.shape[0] + 1)
+    # pass 1: the point (index into x) each line is cut at, or -1; the work arrays are made only
+    # for a line that may be a step, the output only when one is
+    cut_at = np.full(n_lines, -1, dtype=np.intp)
+    idx = np.empty(0, dtype=np.intp)
+    pre = np.empty(0)
     acc = np.zeros(6)
     other = np.zeros(6)
-    k_out = 0
-    changed = False
+    n_cut = 0
     for i in range(n_lines):
+        # a line whose own inliers fit within rms_ratio of the noise floor is no step (the
+        # test's second condition, on the inliers rather than the points within eps)
+        if not (
+            alpha > 0.0
+            and m[i, 0] >= 2 * MIN_PIECE
+            and _rss(m[i]) > rms_ratio * rms_ratio * sigma_min * sigma_min * (m[i, 0] - 2.0)
+        ):
+            continue
+        if idx.shape[0] == 0:
+            idx = np.empty(x.shape[0], dtype=np.intp)
+            pre = np.empty(x.shape[0] + 1)
+        n, var = _near(m[i], first[i], last[i], x, y, r, eps, eps_per_m, idx, acc)
+        if n < 2 * MIN_PIECE:
+            continue
+        var = sig * sig * var / n
+        if var < sigma_min * sigma_min:
+            var = sigma_min * sigma_min
+        rss1 = _rss(acc)
+        tries = n - 2 * MIN_PIECE + 1
+        need = 2.0 * var * math.log(tries / alpha)  # the drop a step must make
+        # the one line's rms over rms_ratio times the noise's: a line that fits as well as the
+        # noise allows is no step (and the search below is spared)
+        if not (rss1 > need and rss1 > rms_ratio * rms_ratio * var * (n - 2)):
+            continue
+        # rss of the first j points, then of the rest from the back
+        acc[:] = 0.0
+        pre[0] = 0.0
+        for j in range(n):
+            add_point(acc, x[idx[j]], y[idx[j]], 1.0)
+            pre[j + 1] = _rss(acc)
+        acc[:] = 0.0
+        best = math.inf
         cut = -1
-        n = 0
-        if alpha > 0.0 and m[i, 0] >= 2 * MIN_PIECE:
-            c, s, rho, _, _, _, _, _ = fit_row(m[i])
-            acc[:] = 0.0
-            var = 0.0
-            for p in range(first[i], last[i] + 1):
-                along_normal = x[p] * c + y[p] * s  # = r cos(theta - alpha)
-                if abs(along_normal - rho) <= eps + eps_per_m * r[p]:
-                    idx[n] = p
-                    n += 1
-                    add_point(acc, x[p], y[p], 1.0)
-                    cn = along_normal / r[p]  # the beam's direction on the normal
-                    var += cn * cn
-            if n >= 2 * MIN_PIECE:
-                var = sig * sig * var / n
-                if var < sigma_min * sigma_min:
-                    var = sigma_min * sigma_min
-                rss1 = _rss(acc)
-                tries = n - 2 * MIN_PIECE + 1
-                need = 2.0 * var * math.log(tries / alpha)  # the drop a step must make
-                # the one line's rms over rms_ratio times the noise's: a line that fits as well
-                # as the noise allows is no step (and the search below is spared)
-                if rss1 > need and rss1 > rms_ratio * rms_ratio * var * (n - 2):
-                    # rss of the first j points, then of the rest from the back
-                    acc[:] = 0.0
-                    pre[0] = 0.0
-                    for j in range(n):
-                        add_point(acc, x[idx[j]], y[idx[j]], 1.0)
-                        pre[j + 1] = _rss(acc)
-                    acc[:] = 0.0
-                    best = math.inf
-                    for j in range(n - 1, MIN_PIECE - 1, -1):
-                        add_point(acc, x[idx[j]], y[idx[j]], 1.0)
-                        if j <= n - MIN_PIECE:
-                            rss2 = pre[j] + _rss(acc)
-                            if rss2 < best:
-                                best = rss2
-                                cut = j
-                    floor = sigma_min * sigma_min * n
-                    pooled = best if best > floor else floor
-                    if not (rss1 - best > need and rss1 > rms_ratio * rms_ratio * pooled):
-                        cut = -1
-                    else:  # a step: parallel pieces, one of them a line
-                        acc[:] = 0.0
-                        other[:] = 0.0
-                        for j in range(cut):
-                            add_point(acc, x[idx[j]], y[idx[j]], 1.0)
-                        for j in range(cut, n):
-                            add_point(other, x[idx[j]], y[idx[j]], 1.0)
-                        _, aa, _, _, va = fit5(acc, sigma_min)
-                        _, ab, _, _, vb = fit5(other, sigma_min)
-                        keep = 0  # pieces that can be output lines
-                        if _stands(acc, x, y, idx[0], idx[cut - 1], n_min, min_length):
-                            keep += 1
-                        if _stands(other, x, y, idx[cut], idx[n - 1], n_min, min_length):
-                            keep += 1
-                        if keep == 0 or not _parallel(
-                            aa, va, ab, vb, floor_alpha, tol[T_MAX_ANGLE]
-                        ):
-                            cut = -1
-        if cut < 0:
+        for j in range(n - 1, MIN_PIECE - 1, -1):
+            add_point(acc, x[idx[j]], y[idx[j]], 1.0)
+            if j <= n - MIN_PIECE:
+                rss2 = pre[j] + _rss(acc)
+                if rss2 < best:
+                    best = rss2
+                    cut = j
+        floor = sigma_min * sigma_min * n
+        pooled = best if best > floor else floor
+        if not (rss1 - best > need and rss1 > rms_ratio * rms_ratio * pooled):
+            continue
+        # a step: parallel pieces, one of them a line
+        _pieces(idx, n, cut, x, y, acc, other)
+        _, aa, _, _, va = fit5(acc, sigma_min)
+        _, ab, _, _, vb = fit5(other, sigma_min)
+        keep = 0  # pieces that can be output lines
+        if _stands(acc, x, y, idx[0], idx[cut - 1], n_min, min_length):
+            keep += 1
+        if _stands(other, x, y, idx[cut], idx[n - 1], n_min, min_length):
+            keep += 1
+        if keep > 0 and _parallel(aa, va, ab, vb, floor_alpha, tol[T_MAX_ANGLE]):
+            cut_at[i] = idx[cut]
+            n_cut += 1
+    if n_cut == 0:
+        return m, first, last, False
+    # pass 2: the lines in order, a cut line's two pieces in its place
+    out_m = np.empty((n_lines + n_cut, 6))
+    out_f = np.empty(n_lines + n_cut, dtype=first.dtype)
+    out_l = np.empty(n_lines + n_cut, dtype=last.dtype)
+    k_out = 0
+    for i in range(n_lines):
+        if cut_at[i] < 0:
             out_m[k_out] = m[i]
             out_f[k_out] = first[i]
             out_l[k_out] = last[i]
             k_out += 1
             continue
-        changed = True
-        for lo, hi in ((0, cut), (cut, n)):
-            acc[:] = 0.0
-            for j in range(lo, hi):
-                add_point(acc, x[idx[j]], y[idx[j]], 1.0)
-            out_m[k_out] = acc
-            out_f[k_out] = idx[lo]
-            out_l[k_out] = idx[hi - 1]
-            k_out += 1
-    return out_m[:k_out], out_f[:k_out], out_l[:k_out], changed
+        n, _ = _near(m[i], first[i], last[i], x, y, r, eps, eps_per_m, idx, acc)
+        cut = 0
+        while idx[cut] != cut_at[i]:
+            cut += 1
+        _pieces(idx, n, cut, x, y, acc, other)
+        out_m[k_out] = acc
+        out_f[k_out] = idx[0]
+        out_l[k_out] = idx[cut - 1]
+        out_m[k_out + 1] = other
+        out_f[k_out + 1] = idx[cut]
+        out_l[k_out + 1] = idx[n - 1]
+        k_out += 2
+    return out_m, out_f, out_l, True
