@@ -926,14 +926,14 @@ class Lms100:
         timeout = min(max(left, 0.0), 0.1)
         warm = self._prewarm
         due = warm.due() if warm is not None else None
-        if due is not None:
+        if warm is not None and due is not None:
             # a socket wait ends on a whole ms (CPython's poll(2) rounds up): wake up to
             # _WAIT_TICK_S early and warm up then, so the lead is prewarm_s to prewarm_s + 1 ms
             wait = due - time.perf_counter()
             if wait > _WAIT_TICK_S:
                 timeout = min(timeout, wait - _WAIT_TICK_S)
             else:
-                self._warm_up(warm)  # type: ignore[arg-type]
+                self._warm_up(warm)
         ev = ch.next_event(timeout)
         if ev is None:
             # only what is not in the socket counts as silence: after the thread was held off
@@ -951,8 +951,16 @@ class Lms100:
             t_read, t_parse, _ = ch.last_event_timing
             self.last_scan_timing = (t_read, t_parse, time.perf_counter())
             if warm is not None:
-                warm.arrived(t_read, b"" if warm.has_frame else warm_frame(tel, ch.dialect))
+                self._warm_keep(warm, tel, t_read, ch.dialect)
         return scan
+
+    def _warm_keep(self, warm: Prewarm, tel: Telegram, t_read: float, dialect: Dialect) -> None:
+        """Tell the warm-up a scan arrived; its copy is made from the connection's first scan."""
+        try:
+            warm.arrived(t_read, b"" if warm.has_frame else warm_frame(tel, dialect))
+        except Exception as exc:  # never let a warm-up cost a scan: stop warming this connection
+            log.warning("prewarm failed, off for this connection: %s", exc)
+            warm.off = True
 
     def _warm_up(self, warm: Prewarm) -> None:
         """Run the scan path once on the kept telegram (see :mod:`driver.prewarm`)."""
