@@ -60,13 +60,14 @@ def _points(segments: list[tuple[float, float, float, float, int]], sigma: float
     return x, y, np.hypot(x, y), np.arctan2(y, x)
 
 
-def _split(x, y, r, th, sigma: float, min_length: float = 0.4):
+def _split(x, y, r, th, sigma: float, min_length: float = 0.4, alpha: float | None = None):
     p = Params()
     m = moments_of(x, y, np.arange(x.shape[0]))[None, :]
     first, last = np.array([0]), np.array([x.shape[0] - 1])
     tol = Tolerances.of(p, eps=0.05).array()
     return split_steps(
-        m, first, last, x, y, r, 0.05, p.eps_per_m, sigma, tol, p.step_alpha, 6.0,
+        m, first, last, x, y, r, 0.05, p.eps_per_m, sigma, tol,
+        p.step_alpha if alpha is None else alpha, 6.0,
         min_length,
     )  # fmt: skip
 
@@ -88,6 +89,5 @@ def test_a_straight_wall_a_bend_and_a_step_of_two_short_pieces_stay_one_line() -
     # a step, but neither piece would be an output line: the one line is what the scan resolves
     step = _points([(1.4, -1.27, 2.0, -1.27, 12), (2.1, -1.39, 2.9, -1.39, 12)], 0.005, 1)
     assert not _split(*step, 0.005, min_length=1.0)[3]
-    # no test at level 0
-    p = Params(step_alpha=0.0)
-    assert p.step_alpha == 0.0
+    # no test at level 0: the step that is split above stays one line
+    assert _split(*step, 0.005)[3] and not _split(*step, 0.005, alpha=0.0)[3]
