@@ -104,3 +104,19 @@ def test_the_driver_warms_up_between_scans_and_gives_the_same_scans(fake_lms_fac
     counters = [s.scan_counter for s in on]
     assert counters == list(range(counters[0], counters[0] + 60))
     assert all(s.ranges.shape == (541,) for s in on + off)
+
+
+def test_a_failing_warm_up_turns_itself_off_and_costs_nothing(frame, caplog):
+    sensor = Lms100(DriverConfig(prewarm_s=LEAD))
+    warm = sensor._prewarm
+    assert warm is not None
+    warm.arrived(10.0, frame)
+
+    class Broken:
+        def convert(self, *args, **kwargs):
+            raise RuntimeError("boom")
+
+    sensor._converter = Broken()  # the conversion fails on the warm-up's copy
+    sensor._warm_up(warm)  # raises nothing
+    assert warm.off and warm.due() is None and "prewarm failed" in caplog.text
+    sensor.close()
