@@ -117,6 +117,18 @@ def consolidate(
 
 
 @kernel
+def parallel(a: float, va: float, b: float, vb: float, max_angle: float) -> bool:
+    """Whether directions ``a``, ``b`` (rad, widened variances ``va``, ``vb`` rad^2) are one
+    line's: at most ``max_angle`` apart or, when wider, three sigma of the difference (short
+    noisy pieces: a fixed cap cuts them apart in one scan and not the next)."""
+    da = abs(wrap(a - b))
+    if math.pi - da < da:
+        da = math.pi - da  # normals of one line near the origin may flip
+    cap = 3.0 * math.sqrt(va + vb)
+    return da <= (cap if cap > max_angle else max_angle)
+
+
+@kernel
 def _widened(
     m: np.ndarray, sigma_min: float, floor_rho: float, floor_alpha: float, out: np.ndarray
 ) -> None:
@@ -171,16 +183,10 @@ def consolidate_lines(
         for i in range(n):
             fi = (fits[i, 0], fits[i, 1], fits[i, 2], fits[i, 3], fits[i, 4])
             for j in range(i + 1, n):
-                da = abs(wrap(fi[1] - fits[j, 1]))
-                if math.pi - da < da:
-                    da = math.pi - da  # normals of one line near the origin may flip
                 fj = (fits[j, 0], fits[j, 1], fits[j, 2], fits[j, 3], fits[j, 4])
-                # the cap on the angle is the directions' 3 sigma when that is wider (short
-                # noisy pieces: a fixed cap cuts them apart in one scan and not the next)
-                max_da = 3.0 * math.sqrt(fi[4] + fits[j, 4])
-                if max_da < tol[T_MAX_ANGLE]:
-                    max_da = tol[T_MAX_ANGLE]
-                if da > max_da or chi2_fits(fi, fj) > tol[T_CHI2]:
+                if not parallel(fi[1], fi[4], fj[1], fj[4], tol[T_MAX_ANGLE]):
+                    continue
+                if chi2_fits(fi, fj) > tol[T_CHI2]:
                     continue
                 ends = (fl[i], ll[i], fl[j], ll[j])
                 score = _pair_score(

@@ -67,6 +67,14 @@ def spread(cxx: float, cxy: float, cyy: float) -> tuple[float, float]:
 
 
 @kernel
+def rss_of(m: np.ndarray) -> float:
+    """Residual sum of squares (m^2) of the TLS fit of moments ``m`` ``(6,)``."""
+    _, _, cxx, cxy, cyy = centred(m[0], m[1], m[2], m[3], m[4], m[5])
+    half, rad = spread(cxx, cxy, cyy)
+    return max(half - rad, 0.0) * m[0]
+
+
+@kernel
 def rms_of(m: np.ndarray) -> float:
     """rms orthogonal residual (m) of the TLS fit of moments ``m`` ``(6,)``."""
     _, _, cxx, cxy, cyy = centred(m[0], m[1], m[2], m[3], m[4], m[5])

@@ -101,10 +101,10 @@ _AS_IS: tuple[tuple[int, str], ...] = (
 
 
 def param_array(
-    p: Params, n_min: int, merge_gap_beams: int, trials: int, trim_reach: int | None = None
+    p: Params, n_min: int, merge_gap_beams: int, trials: int, trim_reach: int
 ) -> np.ndarray:
-    """The kernel's ``(N_PARAMS,)`` parameter array of ``p``, with the counts already scaled to
-    the scan's step (``trim_reach`` default ``p.trim_reach`` as it is) and the RANSAC trials
+    """The kernel's ``(N_PARAMS,)`` parameter array of ``p``, with the counts (``n_min``,
+    ``merge_gap_beams``, ``trim_reach``) already scaled to the scan's step and the RANSAC trials
     per round."""
     a = np.empty(N_PARAMS)
     for i, name in _AS_IS:
@@ -113,7 +113,7 @@ def param_array(
     a[P_N_MIN] = n_min
     a[P_TRIALS] = trials
     a[P_MERGE_GAP_BEAMS] = merge_gap_beams
-    a[P_TRIM_REACH] = p.trim_reach if trim_reach is None else trim_reach
+    a[P_TRIM_REACH] = trim_reach
     a[P_TOL:] = Tolerances.of(p).array()
     a.flags.writeable = False
     return a

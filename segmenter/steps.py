@@ -41,36 +41,14 @@ import math
 
 import numpy as np
 
-from .consolidate import T_MAX_ANGLE, T_RMS_RATIO, T_SIGMA_ALPHA, T_SIGMA_MIN
-from .fit import add_point, centred, fit_row, spread
+from .consolidate import T_MAX_ANGLE, T_RMS_RATIO, T_SIGMA_ALPHA, T_SIGMA_MIN, parallel
+from .fit import add_point, fit_row, rss_of
 from .jit import kernel
-from .merge import fit5, wrap
+from .merge import fit5
 
 #: points on each side of a step at least: a direction with 3 residual degrees of freedom; fewer
 #: cut ragged ends off lines (see the module docstring)
 MIN_PIECE = 5
-
-
-@kernel
-def _rss(m: np.ndarray) -> float:
-    """Residual sum of squares (m^2) of the TLS fit of moments ``m`` ``(6,)``."""
-    _, _, cxx, cxy, cyy = centred(m[0], m[1], m[2], m[3], m[4], m[5])
-    half, rad = spread(cxx, cxy, cyy)
-    return max(half - rad, 0.0) * m[0]
-
-
-@kernel
-def _parallel(
-    a: float, va: float, b: float, vb: float, floor_alpha: float, max_angle: float
-) -> bool:
-    """Whether directions ``a``, ``b`` (rad, variances ``va``, ``vb`` rad^2 before the floor
-    ``floor_alpha`` is added to each) pass the consolidation's test: at most ``max_angle`` apart
-    or, when wider, three sigma of the difference."""
-    da = abs(wrap(a - b))
-    if math.pi - da < da:
-        da = math.pi - da  # normals of one line near the origin may flip
-    cap = 3.0 * math.sqrt(va + vb + 2.0 * floor_alpha)
-    return da <= (cap if cap > max_angle else max_angle)
 
 
 @kernel
@@ -173,7 +151,7 @@ def split_steps(
         if not (
             alpha > 0.0
             and m[i, 0] >= 2 * MIN_PIECE
-            and _rss(m[i]) > rms_ratio * rms_ratio * sigma_min * sigma_min * (m[i, 0] - 2.0)
+            and rss_of(m[i]) > rms_ratio * rms_ratio * sigma_min * sigma_min * (m[i, 0] - 2.0)
         ):
             continue
         if idx.shape[0] == 0:
@@ -185,7 +163,7 @@ def split_steps(
         var = sig * sig * var / n
         if var < sigma_min * sigma_min:
             var = sigma_min * sigma_min
-        rss1 = _rss(acc)
+        rss1 = rss_of(acc)
         tries = n - 2 * MIN_PIECE + 1
         need = 2.0 * var * math.log(tries / alpha)  # the drop a step must make
         # the one line's rms over rms_ratio times the noise's: a line that fits as well as the
@@ -197,14 +175,14 @@ def split_steps(
         pre[0] = 0.0
         for j in range(n):
             add_point(acc, x[idx[j]], y[idx[j]], 1.0)
-            pre[j + 1] = _rss(acc)
+            pre[j + 1] = rss_of(acc)
         acc[:] = 0.0
         best = math.inf
         cut = -1
         for j in range(n - 1, MIN_PIECE - 1, -1):
             add_point(acc, x[idx[j]], y[idx[j]], 1.0)
             if j <= n - MIN_PIECE:
-                rss2 = pre[j] + _rss(acc)
+                rss2 = pre[j] + rss_of(acc)
                 if rss2 < best:
                     best = rss2
                     cut = j
@@ -221,7 +199,8 @@ def split_steps(
             keep += 1
         if _stands(other, x, y, idx[cut], idx[n - 1], n_min, min_length):
             keep += 1
-        if keep > 0 and _parallel(aa, va, ab, vb, floor_alpha, tol[T_MAX_ANGLE]):
+        # the pieces' alpha variances widened by the floor, as consolidation's are
+        if keep > 0 and parallel(aa, va + floor_alpha, ab, vb + floor_alpha, tol[T_MAX_ANGLE]):
             cut_at[i] = idx[cut]
             n_cut += 1
     if n_cut == 0:
