@@ -49,7 +49,7 @@ from driver.errors import (
     SopasError,
 )
 from driver.health import DeviceHealth, HealthSnapshot
-from driver.prewarm import Prewarm, warm_frame
+from driver.prewarm import Prewarm
 from driver.scan import Scan, beam_angles
 from driver.session import (
     BytesHook,
@@ -145,7 +145,7 @@ class DriverConfig:
     #: unanswered within ``request_timeout_s`` is counted, and after
     #: :data:`STATUS_POLL_GIVE_UP` in a row the connection polls no more
     status_poll_s: float | None = None
-    #: stream mode: decode a copy of the last telegram this many s before the next scan is due,
+    #: stream mode: decode a copy of a scan telegram this many s before the next scan is due,
     #: so that the real one finds the codec in the CPU caches (:mod:`driver.prewarm`; 0.0005 is
     #: the measured choice for one sensor a process); 0: never
     prewarm_s: float = 0.0
@@ -951,25 +951,25 @@ class Lms100:
             t_read, t_parse, _ = ch.last_event_timing
             self.last_scan_timing = (t_read, t_parse, time.perf_counter())
             if warm is not None:
-                self._warm_keep(warm, tel, t_read, ch.dialect)
+                self._warm_step(warm.arrived, t_read, tel, ch.dialect)
         return scan
-
-    def _warm_keep(self, warm: Prewarm, tel: Telegram, t_read: float, dialect: Dialect) -> None:
-        """Tell the warm-up a scan arrived; its copy is made from the connection's first scan."""
-        try:
-            warm.arrived(t_read, b"" if warm.has_frame else warm_frame(tel, dialect))
-        except Exception as exc:  # never let a warm-up cost a scan: stop warming this connection
-            log.warning("prewarm failed, off for this connection: %s", exc)
-            warm.off = True
 
     def _warm_up(self, warm: Prewarm) -> None:
         """Run the scan path once on the kept telegram (see :mod:`driver.prewarm`)."""
         conv = self._converter
+        self._warm_step(
+            warm.run, lambda d: conv.convert(d, stamp=0.0, scan_time=0.0, clock_scale=1.0, seq=0)
+        )
+
+    def _warm_step(self, step: Callable[..., None], *args: Any) -> None:
+        """``step(*args)`` of the warm-up; a failure never costs a scan: it is logged and the
+        warm-up is off for this connection."""
         try:
-            warm.run(lambda d: conv.convert(d, stamp=0.0, scan_time=0.0, clock_scale=1.0, seq=0))
-        except Exception as exc:  # never let a warm-up cost a scan: stop warming this connection
+            step(*args)
+        except Exception as exc:
             log.warning("prewarm failed, off for this connection: %s", exc)
-            warm.off = True
+            if self._prewarm is not None:
+                self._prewarm.off = True
 
     def _poll_status(self, ch: ColaChannel) -> None:
         """Start, collect or give up the STlms poll; never waits (the scans stream on)."""

@@ -5,12 +5,12 @@ costs the codec's code and data their place in the caches, so decoding the next 
 two to three times as long as back to back. On the README's 2-vCPU VM a 1081-beam CoLa-A
 telegram decodes in 0.09 ms back to back and 0.32 ms after a 40 ms sleep.
 
-:class:`Prewarm` runs the same path on a copy of the last telegram a little ahead of the next
-one, so the real telegram finds the caches warm. The copy goes through its own
-:class:`~driver.cola.ColaConnection` and its own conversion; nothing it makes is kept. The copy
-is cut to :data:`WARM_BEAMS` beams (:func:`warm_frame`): what the sleep costs is the code and
-its fixed data, not the beams, and a short copy warms as well as a whole one for less (1081
-beams on that VM, 1 ms ahead: the real decode 0.20 ms after a whole copy, 0.19 after a
+:class:`Prewarm` runs the same path on a copy of a scan telegram a little ahead of the next
+one, so the real telegram finds the caches warm. The copy, made from a connection's first scan,
+goes through a :class:`~driver.cola.ColaConnection` of its own and its own conversion; nothing it
+makes is kept. It is cut to :data:`WARM_BEAMS` beams (:func:`warm_frame`): what the sleep costs
+is the code and its fixed data, not the beams, and a short copy warms as well as a whole one for
+less (1081 beams on that VM, 1 ms ahead: the real decode 0.20 ms after a whole copy, 0.19 after a
 101-beam one, which itself took 0.22 ms against 0.34).
 
 Nothing here reads a socket or a clock: the caller passes the times (perf_counter s).
@@ -64,13 +64,14 @@ class Prewarm:
         self.off = not 0 < self.lead_s < period_s  #: no warm-ups (set on a failed one too)
         self._phase: float | None = None  # expected arrival time of the last scan
         self._frame = b""
+        self._conn = ColaConnection(Role.CLIENT)
         self._warmed = True  # nothing to warm before the first scan
 
-    def arrived(self, t: float, frame: bytes) -> None:
-        """A scan arrived (read done) at ``t``; ``frame`` its whole telegram (kept for the next
-        warm-up; b"" keeps the last)."""
-        if frame:
-            self._frame = frame
+    def arrived(self, t: float, tel: Telegram, dialect: Dialect) -> None:
+        """The scan telegram ``tel`` (in ``dialect``) arrived, read done at ``t``; the first of
+        a connection gives the warm-ups' copy (:func:`warm_frame`)."""
+        if not self._frame:
+            self._frame = warm_frame(tel, dialect)
         if not self._warmed and not self.off:
             self.missed += 1
         if self._phase is None:
@@ -84,10 +85,6 @@ class Prewarm:
                 self._phase = expected + _LATE_GAIN * (t - expected)
         self._warmed = False
 
-    @property
-    def has_frame(self) -> bool:
-        return bool(self._frame)
-
     def due(self) -> float | None:
         """When to warm up next (perf_counter s), or ``None`` when there is nothing to do."""
         if self._warmed or self.off or self._phase is None or not self._frame:
@@ -98,7 +95,7 @@ class Prewarm:
         """Decode the kept telegram and pass its first argument to ``convert`` (the caller's
         conversion to a scan); the results are dropped. Errors are the caller's to ignore."""
         self._warmed = True
-        conn = ColaConnection(Role.CLIENT)
+        conn = self._conn
         conn.receive_data(self._frame)
         tel = conn.next_event()
         args = getattr(tel, "args", None)

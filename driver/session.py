@@ -53,7 +53,7 @@ from driver.transport import Transport
 log = logging.getLogger(__name__)
 
 #: answer kinds that can complete a request (matched on the name)
-ANSWER_KINDS = frozenset({"sRA", "sWA", "sAN", "sEA"})
+ANSWER_KINDS = frozenset(ANSWER_KIND.values())
 #: mLMPsetscancfg status codes (cola-lms1xx.md 3.2)
 SCANCFG_STATUS = {
     0: "OK",

@@ -106,7 +106,7 @@ DEFAULT_QUEUE = 8
 HANDOFFS = ("inline", "thread")
 #: s between the device-status (STlms) polls while streaming; 0 turns them off
 DEFAULT_STATUS_POLL_S = 10.0
-#: ms before a scan is due to decode a copy of the last one (driver.prewarm); 0 turns it off.
+#: ms before a scan is due to decode a copy of a scan telegram (driver.prewarm); 0 turns it off.
 #: Off by default: with one sensor 0.5 ms cut the over-the-floor p50 by ~0.2 ms for ~1 % of a
 #: core more, with three in one process it made p50, p99 and CPU worse (README, Performance)
 DEFAULT_PREWARM_MS = 0.0

@@ -74,7 +74,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         metavar="MS",
-        help="decode a copy of the last telegram MS before the next scan is due, so that the "
+        help="decode a copy of a scan telegram MS before the next scan is due, so that the "
         f"real one finds the codec in the CPU caches (default {config_mod.DEFAULT_PREWARM_MS:g}: "
         "off; 0.5 measured best for one sensor a process)",
     )

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from driver.cola import ColaConnection, Dialect, Role, answer, encode_telegram
+from driver.cola import ColaConnection, Dialect, Role, answer
 from driver.cola.scandata import example_scan
 from driver.errors import ConfigError
 from driver.lms100 import DriverConfig, Lms100
@@ -18,40 +18,41 @@ LEAD = 0.0005
 
 
 @pytest.fixture
-def frame() -> bytes:
+def frame() -> tuple:
+    """``(telegram, dialect)`` of a scan, as the driver hands it to :meth:`Prewarm.arrived`."""
     values = np.arange(541, dtype=np.uint16) + 1000
-    return encode_telegram(answer("sSN", "LMDscandata", example_scan(values)), Dialect.A)
+    return answer("sSN", "LMDscandata", example_scan(values)), Dialect.A
 
 
 def test_nothing_is_due_before_the_first_scan(frame):
     warm = Prewarm(LEAD, P)
     assert warm.due() is None
-    warm.arrived(10.0, frame)
+    warm.arrived(10.0, *frame)
     assert warm.due() == pytest.approx(10.0 + P - LEAD)
 
 
 def test_the_phase_follows_early_scans_at_once_and_late_ones_by_a_tenth(frame):
     warm = Prewarm(LEAD, P)
-    warm.arrived(10.0, frame)
-    warm.arrived(10.0 + P - 0.001, b"")  # 1 ms early: the phase is that scan
+    warm.arrived(10.0, *frame)
+    warm.arrived(10.0 + P - 0.001, *frame)  # 1 ms early: the phase is that scan
     assert warm.due() == pytest.approx(10.0 + 2 * P - 0.001 - LEAD)
     t = 10.0 + 2 * P - 0.001  # when the next scan is expected
-    warm.arrived(t + 0.002, b"")  # 2 ms late: one tenth of it
+    warm.arrived(t + 0.002, *frame)  # 2 ms late: one tenth of it
     assert warm.due() == pytest.approx(t + 0.0002 + P - LEAD)
-    warm.arrived(t + 5 * P, b"")  # a gap of more than a period: start again from it
+    warm.arrived(t + 5 * P, *frame)  # a gap of more than a period: start again from it
     assert warm.due() == pytest.approx(t + 6 * P - LEAD)
 
 
 def test_a_warm_up_decodes_the_kept_telegram_once_per_scan(frame):
     warm = Prewarm(LEAD, P)
-    warm.arrived(10.0, frame)
+    warm.arrived(10.0, *frame)
     seen = []
     warm.run(seen.append)
     assert warm.runs == 1 and warm.due() is None  # done until the next scan
     assert len(seen) == 1 and seen[0].channel("DIST1").values[0] == 1000
-    warm.arrived(10.0 + P, b"")  # the frame is kept
+    warm.arrived(10.0 + P, *frame)  # the frame is kept
     assert warm.missed == 0 and warm.due() is not None
-    warm.arrived(10.0 + 2 * P, b"")  # this one came before its warm-up
+    warm.arrived(10.0 + 2 * P, *frame)  # this one came before its warm-up
     assert warm.missed == 1
 
 
@@ -70,11 +71,11 @@ def test_the_warm_up_copy_is_the_scan_cut_short():
 
 def test_restart_forgets_the_connection_and_a_lead_of_a_period_is_off(frame):
     warm = Prewarm(LEAD, P)
-    warm.arrived(10.0, frame)
+    warm.arrived(10.0, *frame)
     warm.restart(0.04)
     assert warm.due() is None and not warm.off
     warm.restart(LEAD)
-    warm.arrived(11.0, frame)
+    warm.arrived(11.0, *frame)
     assert warm.off and warm.due() is None
 
 
@@ -110,7 +111,7 @@ def test_a_failing_warm_up_turns_itself_off_and_costs_nothing(frame, caplog):
     sensor = Lms100(DriverConfig(prewarm_s=LEAD))
     warm = sensor._prewarm
     assert warm is not None
-    warm.arrived(10.0, frame)
+    warm.arrived(10.0, *frame)
 
     class Broken:
         def convert(self, *args, **kwargs):
