@@ -60,7 +60,8 @@ P_CURVE_LENGTH = 27
 P_CURVE_T = 28
 P_TRIM_REACH = 29  # scaled to the scan's step
 P_STEP_ALPHA = 30
-P_TOL = 31  # the consolidation's Tolerances.array() (its eps the scan's own at run time)
+P_SIN_GRAZING = 31
+P_TOL = 32  # the consolidation's Tolerances.array() (its eps the scan's own at run time)
 N_PARAMS = P_TOL + N_TOLERANCES
 
 #: Columns of a line's float row: start (x, y), end (x, y) m, rho m, alpha rad, rms m ...
@@ -114,6 +115,7 @@ def param_array(
     a[P_TRIALS] = trials
     a[P_MERGE_GAP_BEAMS] = merge_gap_beams
     a[P_TRIM_REACH] = trim_reach
+    a[P_SIN_GRAZING] = math.sin(math.radians(p.min_grazing_deg))
     a[P_TOL:] = Tolerances.of(p).array()
     a.flags.writeable = False
     return a
@@ -325,7 +327,11 @@ def line_rows(
     line drawn through scattered points, spurious returns, clutter); worse than ``max_rms``
     (when > 0); radial smears (a line crossing beams that span ``dth`` at range >= ``r`` is at
     least ~ ``r * dth`` long; a shorter one is a radial smear of noisy points, near-field
-    clutter, not a surface); shorter than ``min_length``; and arcs shorter than
+    clutter, not a surface); lines that every beam meets at less than ``min_grazing_deg``
+    (a fit along the beams through an object's points and the mixed pixels behind it: a
+    surface seen that obliquely does not keep its points in one run, see ``gap_lambda_deg``);
+    shorter than ``min_length``; and arcs
+    shorter than
     ``curve_max_length`` (:func:`curved`: a round pillar, a bin, not a flat surface).
     """
     n_lines = m.shape[0]
@@ -355,6 +361,12 @@ def line_rows(
         ey = y[e] - de * s
         length = hypot(ex - sx, ey - sy)
         if not length >= 0.5 * min(r[f], r[e]) * abs(theta[e] - theta[f]):
+            continue
+        # a beam meets the line at asin(rho / range): most steeply at the nearer end, unless
+        # the foot of the normal (along-line position 0) lies between the ends
+        if (sy * c - sx * s) * (ey * c - ex * s) > 0.0 and rho < prm[P_SIN_GRAZING] * min(
+            hypot(sx, sy), hypot(ex, ey)
+        ):
             continue
         if min_length > 0.0 and not length >= min_length:
             continue

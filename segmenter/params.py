@@ -64,6 +64,7 @@ class Params:
     min_length: float = 0.4  # m, shorter lines are dropped (chair legs, bins, corner cuts)
     max_rms: float = 0.0  # m, lines fitting worse than this are dropped (0: keep all)
     min_density: float = 0.5  # inliers / valid beams between a line's first and last inlier
+    min_grazing_deg: float = 6.0  # deg, lines that every beam meets at less than this are dropped
     curve_max_length: float = 1.0  # m, lines shorter than this are tested for a bow (pillars)
     curve_t: float = 4.0  # ... and dropped when the bow's t statistic is over this
 

@@ -17,6 +17,7 @@ DATA = Path(__file__).resolve().parents[1] / "data"
 PCAPNG = DATA / "sick_scan_xd__example.pcapng"  # TiM 811 beams at 1/3 deg
 LMS511 = DATA / "sick_scan_xd__20210302_lms511.pcapng.json"
 MRS = DATA / "sick_scan_xd__mrs1xxx_test01_tcp_data.json"  # near-field clutter at 0.4 m
+TIM781S = DATA / "sick_scan_xd__20210125-tim781s-scandata.pcapng.json"
 
 
 def test_capture_scans_are_si_sensor_frame() -> None:
@@ -68,6 +69,25 @@ def test_decimation() -> None:
         decimation(math.radians(0.5), 0.75)
     with pytest.raises(ValueError):
         decimation(math.radians(0.5), -1.0)
+
+
+def _grazing(ln) -> bool:
+    """Whether every beam meets the line at less than 6 deg (its ends' ranges, its normal
+    distance rho; the foot of the normal outside the segment)."""
+    return ln.rho < math.sin(math.radians(6.0)) * min(math.hypot(*ln.start), math.hypot(*ln.end))
+
+
+def test_a_line_along_the_beams_is_not_a_line() -> None:
+    # scan 54: a 3 cm object at 0.33 m (beams 405-420) and the mixed pixels trailing behind it
+    # to the wall at 1 m fit one 0.56 m "line" that runs along the beams
+    scans = list(capture_scans(str(TIM781S)))
+    ranges, angles, _ = scans[54]
+    unfiltered = make_segmenter("hybrid", min_grazing_deg=0.0)(ranges, angles)
+    assert [(ln.first_beam, ln.last_beam) for ln in unfiltered if _grazing(ln)] == [(405, 424)]
+    for method in ("hybrid", "split-merge"):
+        segment = make_segmenter(method)
+        for ranges, angles, _ in scans:
+            assert not [ln for ln in segment(ranges, angles) if _grazing(ln)]
 
 
 def test_near_field_radial_smear_is_not_a_line() -> None:

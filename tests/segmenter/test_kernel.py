@@ -154,7 +154,7 @@ def test_every_parameter_slot_is_filled_once() -> None:
     from segmenter.params import Params
 
     slots = [i for i, _ in k._AS_IS] + [k.P_LAM, k.P_N_MIN, k.P_TRIALS, k.P_MERGE_GAP_BEAMS]
-    slots.append(k.P_TRIM_REACH)
+    slots += [k.P_TRIM_REACH, k.P_SIN_GRAZING]
     assert sorted(slots) == list(range(k.P_TOL))
     a = k.param_array(Params(), 8, 2, 7, 8)
     assert a.shape == (k.N_PARAMS,) and np.all(np.isfinite(a)) and not a.flags.writeable
