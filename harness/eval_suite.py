@@ -240,7 +240,7 @@ def run(args: argparse.Namespace) -> int:
     if not set_names and not args.real:
         raise ConfigError("--set none measures nothing without --real FILE")
 
-    def factory(method: str, rng: np.random.Generator) -> Callable:
+    def factory(method: str, rng: np.random.Generator | int) -> Callable:
         return segmenter.make_segmenter(method, rng=rng, **params)
 
     progress = Progress(len(methods) * suite.n_scans * len(set_names), sys.stderr)
@@ -289,7 +289,7 @@ def _real_capture(path: str, method: str, factory: Callable, seed: int) -> RealR
     resolution; one segmenter for the whole capture, as ``scanseg segment`` runs it)."""
     from service.cli.segment import capture_scans
 
-    seg = factory(method, np.random.default_rng(seed))
+    seg = factory(method, seed)  # the base seed itself: the lines of `scanseg segment --seed`
     scans = ((r, a) for r, a, _step in capture_scans(path))
     return evaluate_sequence(scans, seg, file=path, method=method)
 

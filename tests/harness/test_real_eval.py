@@ -17,9 +17,16 @@ from harness.real_eval import (
     is_static,
     persisted_lines,
 )
+from segmenter import make_segmenter
 from service.cli.main import main
+from service.cli.segment import capture_scans
 from tests.segmenter.test_evaluation import line  # a real Line through two points
 
+TIM781S = (
+    Path(__file__).resolve().parents[1]
+    / "data"
+    / ("sick_scan_xd__20210125-tim781s-scandata.pcapng.json")
+)
 LMS511 = (
     Path(__file__).resolve().parent.parent / "data" / "sick_scan_xd__20210302_lms511.pcapng.json"
 )
@@ -94,6 +101,17 @@ def test_eval_real_on_the_lms511_capture(capsys):
     assert "lines/scan" in table and "173/173" in table
     assert f"{row['persistence']:.3f}" in table and str(LMS511) in table
     assert main(["eval", "--set", "none"]) == 2  # nothing to measure
+
+
+@pytest.mark.skipif(not TIM781S.exists(), reason="the TiM781S capture is not here")
+def test_eval_real_segments_with_the_base_seed_of_scanseg_segment(capsys):
+    # the same scan gives the same lines in eval --real and in segment at the same --seed (the
+    # base seed itself, not a draw from a generator seeded by it: they differ by 2 lines here)
+    argv = ["eval", "--set", "none", "--method", "hybrid", "--real", str(TIM781S), "--json"]
+    assert main([*argv, "--seed", "3"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)["real"]
+    segment = make_segmenter("hybrid", seed=3)
+    assert row["lines"] == sum(len(segment(r, a)) for r, a, _ in capture_scans(str(TIM781S)))
 
 
 _COUNTS = ("file", "method", "scans", "lines", "pairs", "static_pairs", "compared", "persisted")
