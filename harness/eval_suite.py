@@ -1,16 +1,16 @@
 """The evaluation suite of ``scanseg eval``: every segmentation method against ground truth.
 
-A suite is drawn with the fake sensor's randomised scene generator
-(:mod:`fakesensor.scene.generator`): ``per_kind`` scenes of every kind, each with its own sizes,
-furniture, clutter density, range noise (8-20 mm), mixed-pixel share and dark wall stretches, seen
-from ``poses`` poses, at 271, 541 and 1081 beams and 0, 2, 5 and 10 % spurious returns (the same
+A suite is drawn with the randomised scene generator (:mod:`harness.scenes`, on the fake
+sensor's scene model): ``per_kind`` scenes of every kind, each with its own sizes, furniture,
+clutter density, range noise (8-20 mm), mixed-pixel share and dark wall stretches, seen from
+``poses`` poses, at 271, 541 and 1081 beams and 0, 2, 5 and 10 % spurious returns (the same
 poses and noise draws for every beam count and spurious ratio, so configurations compare).
 
 Two sets with disjoint seeds: the *tuning* set (defaults are chosen on it) and the *validation*
 set (only reported). Every random draw of a set comes from a seed stream that starts with the
 set's id (:data:`SETS`), so no scene, pose or noise draw is shared. Every method of
 :data:`segmenter.METHODS` (or the ``--method`` ones) segments every scan, with ``--param``
-overrides; the matching rule and metrics are those of :mod:`segmenter.evaluation`. Deterministic
+overrides; the matching rule and metrics are those of :mod:`harness.evaluation`. Deterministic
 for ``--seed``.
 
 Output per set: a table method x beams x spurious -> TruePos, FalsePos, angle and offset errors of
@@ -35,8 +35,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from fakesensor.scene.generator import DEFAULT_VARIATION, KINDS, Variation
 from harness.real_eval import RealResult, evaluate_sequence, format_real
+from harness.scenes import DEFAULT_VARIATION, KINDS, Variation
 from scanseg.errors import ConfigError
 
 
@@ -340,7 +340,7 @@ def make_cases(suite: Suite, seed: int = 0, set_name: str = "tuning") -> Iterato
     """The suite's scans of one set: kind by kind, scene by scene, then beams, then spurious
     ratio, then pose."""
     from fakesensor.scene import BeamGeometry
-    from fakesensor.scene.generator import KINDS, generate_scene
+    from harness.scenes import KINDS, generate_scene
 
     for kind in suite.scenes:
         k = KINDS.index(kind)  # seeded by the kind's own index: the same whatever else is chosen
@@ -382,7 +382,7 @@ def run_suite(
     """Segment every scan of one set of ``suite`` with every method (``factory(method, rng)``
     makes the segmenter) and score it. One segmenter per (method, scene, beams, spurious), warmed
     up on its first scan before timing. ``params`` is only recorded (the factory applies it)."""
-    from segmenter.evaluation import Tally, evaluate_scan
+    from harness.evaluation import Tally, evaluate_scan
 
     res = Results(
         suite=suite, seed=seed, methods=tuple(methods), set_name=set_name, params=dict(params or {})
@@ -453,7 +453,7 @@ def run_suite(
 
 
 def _kind_index(name: str) -> int:
-    from fakesensor.scene.generator import KINDS
+    from harness.scenes import KINDS
 
     return KINDS.index(name)
 
@@ -516,7 +516,7 @@ def _rule_dict() -> dict[str, Any]:
     ``min_extracted_length`` that are not ``ignored`` (on wall pieces too short or sparse)."""
     from dataclasses import asdict
 
-    from segmenter.evaluation import DEFAULT_RULE
+    from harness.evaluation import DEFAULT_RULE
 
     return asdict(DEFAULT_RULE)
 

@@ -2,7 +2,7 @@
 
 A line of scan ``i`` *persists* when scan ``i + 1`` has a line within 3 deg of its direction,
 whose endpoints lie within 6 cm of its (infinite) line and which covers at least 50 % of it: the
-matching rule of :mod:`segmenter.evaluation` (:func:`~segmenter.evaluation.match_lines`, one to
+matching rule of :mod:`harness.evaluation` (:func:`~harness.evaluation.match_lines`, one to
 one, greedy by overlap) with scan ``i``'s lines in the place of the truth. Persistence is counted
 over *static* pairs of consecutive scans only: pairs whose median absolute range change (over the
 beams valid in both) is at most ``static_tol`` m, so that a moving sensor's new view is not
@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from segmenter.evaluation import json_fields, ratio
+from harness.evaluation import json_fields, ratio
 
 #: Pairs of scans whose median |range change| is at most this (m) count as static.
 STATIC_TOL = 0.03
@@ -62,7 +62,7 @@ def is_static(r0: np.ndarray, r1: np.ndarray, tol: float = STATIC_TOL) -> bool:
 
 def persisted_lines(lines: Sequence[Any], next_lines: Sequence[Any]) -> int:
     """How many of ``lines`` persist into ``next_lines`` (see the module docstring)."""
-    from segmenter.evaluation import match_lines
+    from harness.evaluation import match_lines
 
     if not lines or not next_lines:
         return 0

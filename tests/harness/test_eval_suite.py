@@ -21,7 +21,7 @@ from harness.eval_suite import (
 )
 from scanseg.errors import ConfigError
 from service.cli.main import main
-from tests.segmenter.test_evaluation import line  # a real Line through two points
+from tests.harness.test_evaluation import line  # a real Line through two points
 
 QUICK = SUITES["quick"]
 #: argv of a small run: 9 kinds x 1 scene x 1 pose x 2 beam counts x 2 spurious ratios per set

@@ -18,7 +18,7 @@ from harness.real_eval import (
     persisted_lines,
 )
 from service.cli.main import main
-from tests.segmenter.test_evaluation import line  # a real Line through two points
+from tests.harness.test_evaluation import line  # a real Line through two points
 
 LMS511 = (
     Path(__file__).resolve().parent.parent / "data" / "sick_scan_xd__20210302_lms511.pcapng.json"

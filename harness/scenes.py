@@ -1,9 +1,11 @@
 """Randomised scenes: a new room, corridor or hall for every draw, with its own sensor noise.
 
-Where the built-in scenes (:mod:`.builtin`) are fixed maps, :func:`generate_scene` draws one scene
-of a kind from a random generator: room sizes, wall lengths, door and pillar positions, furniture,
-clutter density, the range noise (sigma 8 to 20 mm), the share of depth edges that give a mixed
-pixel, and dark stretches of wall that return no echo. Kinds (:data:`KINDS`):
+Where the built-in scenes (:mod:`fakesensor.scene.builtin`) are fixed maps,
+:func:`generate_scene` draws one scene of a kind from a random generator: room sizes, wall
+lengths, door and pillar positions, furniture, clutter density, the range noise (sigma 8 to
+20 mm), the share of depth edges that give a mixed pixel, and dark stretches of wall that return
+no echo. It builds on the fake sensor's scene model (:mod:`fakesensor.scene`); only the
+evaluation suite (:mod:`harness.eval_suite`) draws from it. Kinds (:data:`KINDS`):
 
 * ``office``: a room (4-12 x 3-8 m) with desks and cabinets, a door to a corridor outside.
 * ``corridor``: 12-25 m long, 1.6-3.5 m wide, door recesses on one side, pillars on the other.
@@ -35,12 +37,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from driver.errors import ConfigError
-
-from .builtin import _chair, _door_leaf, _table_legs, _wall_with_gaps
-from .clutter import _distance_to_walls, add_clutter
-from .geometry import BeamGeometry, Pose
-from .map import SceneBuilder, SceneMap
-from .simulator import MeasurementModel, SceneSimulator
+from fakesensor.scene.builtin import _chair, _door_leaf, _table_legs, _wall_with_gaps
+from fakesensor.scene.clutter import _distance_to_walls, add_clutter
+from fakesensor.scene.geometry import BeamGeometry, Pose
+from fakesensor.scene.map import SceneBuilder, SceneMap
+from fakesensor.scene.simulator import MeasurementModel, SceneSimulator
 
 #: The kinds :func:`generate_scene` draws.
 KINDS: tuple[str, ...] = (

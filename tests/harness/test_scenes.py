@@ -11,8 +11,8 @@ import pytest
 from driver.errors import ConfigError
 from fakesensor.scene import BeamGeometry, MeasurementModel, Pose, SceneBuilder, SceneSimulator
 from fakesensor.scene.clutter import _distance_to_walls
-from fakesensor.scene.generator import KINDS, Variation, generate_scene
-from segmenter.evaluation import DEFAULT_RULE
+from harness.evaluation import DEFAULT_RULE
+from harness.scenes import KINDS, Variation, generate_scene
 
 GEOMETRY = BeamGeometry.lms100(0.5)
 

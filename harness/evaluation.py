@@ -39,7 +39,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .errors import SegmenterError
+from segmenter.errors import SegmenterError
 
 
 class SegmentLike(Protocol):

@@ -10,8 +10,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from segmenter.errors import SegmenterError
-from segmenter.evaluation import (
+from harness.evaluation import (
     MatchRule,
     Tally,
     aggregate,
@@ -19,6 +18,7 @@ from segmenter.evaluation import (
     match_lines,
     point_distances,
 )
+from segmenter.errors import SegmenterError
 from segmenter.line import Line
 
 STEP = math.radians(0.5)
