@@ -91,28 +91,21 @@ class SensorPublisher:
         self.allow_config_writes = allow_config_writes
         self.put_errors = 0
         self._session = session
-        drop = zenoh.CongestionControl.DROP
         mime = zenoh.Encoding(schema.MIME)
         self._config_encoding = mime.with_schema(schema.CONFIG_SCHEMA)
-        self._scan = session.declare_publisher(
-            f"{prefix}/scan",
-            encoding=mime.with_schema(schema.SCAN_SCHEMA),
-            congestion_control=drop,
-            priority=zenoh.Priority.DATA,
-        )
-        self._lines = session.declare_publisher(
-            f"{prefix}/lines",
-            encoding=mime.with_schema(schema.LINES_SCHEMA),
-            congestion_control=drop,
-            priority=zenoh.Priority.DATA_HIGH,
-            express=True,
-        )
-        self._status = session.declare_publisher(
-            f"{prefix}/status",
-            encoding=mime.with_schema(schema.STATUS_SCHEMA),
-            congestion_control=drop,
-            priority=zenoh.Priority.DATA,
-        )
+
+        def declare(kind: str, priority: zenoh.Priority, express: bool = False) -> zenoh.Publisher:
+            return session.declare_publisher(
+                f"{prefix}/{kind}",
+                encoding=mime.with_schema(schema.KINDS[kind].SCHEMA),
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=priority,
+                express=express,
+            )
+
+        self._scan = declare("scan", zenoh.Priority.DATA)
+        self._lines = declare("lines", zenoh.Priority.DATA_HIGH, express=True)
+        self._status = declare("status", zenoh.Priority.DATA)
         self._token = session.liveliness().declare_token(f"{prefix}/alive")
         self._queryable = session.declare_queryable(
             f"{prefix}/config", zenoh.handlers.FifoChannel(16)

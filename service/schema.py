@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Self
 
 import msgpack
 import numpy as np
@@ -122,11 +122,40 @@ def _point(raw: object, name: str) -> tuple[float, float]:
     return (x, y)
 
 
+class _Packed:
+    """The msgpack round trip the three messages share, over their own ``to_dict`` and
+    ``from_dict``; ``KIND`` is the message kind (the key's last chunk)."""
+
+    KIND: ClassVar[str]
+
+    def to_msgpack(self) -> bytes:
+        return msgpack.packb(self.to_dict(), use_bin_type=True)  # type: ignore[attr-defined]
+
+    @classmethod
+    def from_msgpack(cls, payload: bytes | bytearray | memoryview) -> Self:
+        return cls.from_dict(_loads(payload, cls.KIND))  # type: ignore[attr-defined]
+
+
 # --- scan -------------------------------------------------------------------------------------
+
+#: the scalar fields of a scan message after ``v`` and their types, in the order they are written
+_SCAN_FIELDS: dict[str, type] = {
+    "sensor": str,
+    "seq": int,
+    "stamp": float,
+    "scan_time": float,
+    "time_increment": float,
+    "scan_period": float,
+    "device_time_us": int,
+    "scan_counter": int,
+    "angle_min": float,
+    "angle_increment": float,
+    "range_max": float,
+}
 
 
 @dataclass(frozen=True, eq=False)
-class ScanMsg:
+class ScanMsg(_Packed):
     """One scan on ``<prefix>/scan``.
 
     ``ranges`` ``(N,)`` float32 m (NaN = no echo), beam ``i`` at ``angle_min + i *
@@ -155,6 +184,7 @@ class ScanMsg:
     v: int = SCHEMA_VERSION
 
     SCHEMA: ClassVar[str] = SCAN_SCHEMA
+    KIND: ClassVar[str] = "scan"
 
     @classmethod
     def from_scan(cls, scan: Scan, sensor: str, seq: int | None = None) -> ScanMsg:
@@ -162,15 +192,7 @@ class ScanMsg:
         return cls(
             sensor=sensor,
             seq=scan.seq if seq is None else seq,
-            stamp=scan.stamp,
-            scan_time=scan.scan_time,
-            time_increment=scan.time_increment,
-            scan_period=scan.scan_period,
-            device_time_us=scan.device_time_us,
-            scan_counter=scan.scan_counter,
-            angle_min=scan.angle_min,
-            angle_increment=scan.angle_increment,
-            range_max=scan.range_max,
+            **{k: getattr(scan, k) for k in _SCAN_FIELDS if k not in ("sensor", "seq")},
             ranges=scan.ranges,
             intensities=scan.intensities,
             device_status=scan.device_status,
@@ -182,28 +204,13 @@ class ScanMsg:
         return beam_angles(self.angle_min, self.angle_increment, len(self.ranges))
 
     def to_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = {
-            "v": self.v,
-            "sensor": self.sensor,
-            "seq": int(self.seq),
-            "stamp": float(self.stamp),
-            "scan_time": float(self.scan_time),
-            "time_increment": float(self.time_increment),
-            "scan_period": float(self.scan_period),
-            "device_time_us": int(self.device_time_us),
-            "scan_counter": int(self.scan_counter),
-            "angle_min": float(self.angle_min),
-            "angle_increment": float(self.angle_increment),
-            "range_max": float(self.range_max),
-            "ranges": _f32_bytes(self.ranges),
-            "device_status": [int(self.device_status[0]), int(self.device_status[1])],
-        }
+        d: dict[str, Any] = {"v": self.v}
+        d.update((k, kind(getattr(self, k))) for k, kind in _SCAN_FIELDS.items())
+        d["ranges"] = _f32_bytes(self.ranges)
+        d["device_status"] = [int(self.device_status[0]), int(self.device_status[1])]
         if self.intensities is not None:
             d["intensities"] = _f32_bytes(self.intensities)
         return d
-
-    def to_msgpack(self) -> bytes:
-        return msgpack.packb(self.to_dict(), use_bin_type=True)
 
     @classmethod
     def from_dict(cls, m: Mapping[str, Any]) -> ScanMsg:
@@ -216,28 +223,11 @@ class ScanMsg:
                 f"intensities: {intensities.shape[0]} values for {ranges.shape[0]} ranges"
             )
         return cls(
-            **_typed(
-                m,
-                sensor=str,
-                seq=int,
-                stamp=float,
-                scan_time=float,
-                time_increment=float,
-                scan_period=float,
-                device_time_us=int,
-                scan_counter=int,
-                angle_min=float,
-                angle_increment=float,
-                range_max=float,
-            ),
+            **_typed(m, **_SCAN_FIELDS),
             ranges=ranges,
             intensities=intensities,
             device_status=_status_bytes(m.get("device_status", (0, 0))),
         )
-
-    @classmethod
-    def from_msgpack(cls, payload: bytes | bytearray | memoryview) -> ScanMsg:
-        return cls.from_dict(_loads(payload, "scan"))
 
 
 def _status_bytes(raw: Any) -> tuple[int, int]:
@@ -301,13 +291,9 @@ class LineMsg:
         return cls(
             start=_point(_get(m, "start", (list, tuple)), "start"),
             end=_point(_get(m, "end", (list, tuple)), "end"),
-            rho=_get(m, "rho", float),
-            alpha=_get(m, "alpha", float),
             covariance=(r0, r1),
-            n_inliers=_get(m, "n_inliers", int),
-            rms=_get(m, "rms", float),
-            first_beam=_get(m, "first_beam", int),
-            last_beam=_get(m, "last_beam", int),
+            **_typed(m, rho=float, alpha=float, n_inliers=int, rms=float),
+            **_typed(m, first_beam=int, last_beam=int),
         )
 
 
@@ -353,7 +339,7 @@ def _lines_map(
 
 
 @dataclass(frozen=True)
-class LinesMsg:
+class LinesMsg(_Packed):
     """The lines of one scan on ``<prefix>/lines``; ``scan_seq`` is the ``seq`` of its scan
     message (the daemon sends ``seq == scan_seq``: a gap means scans it had to drop),
     ``stamp``/``scan_time`` are those of the scan (host Unix seconds)."""
@@ -367,6 +353,7 @@ class LinesMsg:
     v: int = SCHEMA_VERSION
 
     SCHEMA: ClassVar[str] = LINES_SCHEMA
+    KIND: ClassVar[str] = "lines"
 
     @classmethod
     def from_lines(
@@ -393,9 +380,6 @@ class LinesMsg:
             self.sensor, self.seq, self.stamp, self.scan_seq, self.scan_time, self.lines
         )
 
-    def to_msgpack(self) -> bytes:
-        return msgpack.packb(self.to_dict(), use_bin_type=True)
-
     @staticmethod
     def pack(lines: Iterable[Line], scan: Scan, sensor: str, seq: int, scan_seq: int) -> bytes:
         """``LinesMsg.from_lines(lines, scan, sensor, seq, scan_seq).to_msgpack()``, the same
@@ -411,16 +395,17 @@ class LinesMsg:
             lines=tuple(LineMsg.from_dict(x) for x in _get(m, "lines", (list, tuple))),
         )
 
-    @classmethod
-    def from_msgpack(cls, payload: bytes | bytearray | memoryview) -> LinesMsg:
-        return cls.from_dict(_loads(payload, "lines"))
-
 
 # --- status -----------------------------------------------------------------------------------
 
 
+def _percentiles(p: Mapping[str, Any]) -> dict[str, float]:
+    """A ``{"p50", "p99", "max", "n"}`` map as written: ``n`` an int, the rest floats."""
+    return {k: int(x) if k == "n" else float(x) for k, x in p.items()}
+
+
 @dataclass(frozen=True)
-class StatusMsg:
+class StatusMsg(_Packed):
     """Once a second on ``<prefix>/status``; ``stamp`` is the host time the status was made.
 
     ``state``: the source's state (driver: ``connecting``, ``configuring``, ``waiting_ready``,
@@ -466,6 +451,7 @@ class StatusMsg:
     v: int = SCHEMA_VERSION
 
     SCHEMA: ClassVar[str] = STATUS_SCHEMA
+    KIND: ClassVar[str] = "status"
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -482,21 +468,15 @@ class StatusMsg:
             "lines_out": int(self.lines_out),
             "drops": {k: int(n) for k, n in self.drops.items()},
             "reconnects": int(self.reconnects),
-            "latency_ms": {k: int(x) if k == "n" else float(x) for k, x in self.latency_ms.items()},
+            "latency_ms": _percentiles(self.latency_ms),
             "cpu": float(self.cpu),
             "rss_bytes": int(self.rss_bytes),
             "source": self.source,
             "error": self.error,
-            "segment_ms": {k: int(x) if k == "n" else float(x) for k, x in self.segment_ms.items()},
+            "segment_ms": _percentiles(self.segment_ms),
             "device_health": self.device_health,
-            "stages_ms": {
-                stage: {k: int(x) if k == "n" else float(x) for k, x in p.items()}
-                for stage, p in self.stages_ms.items()
-            },
+            "stages_ms": {stage: _percentiles(p) for stage, p in self.stages_ms.items()},
         }
-
-    def to_msgpack(self) -> bytes:
-        return msgpack.packb(self.to_dict(), use_bin_type=True)
 
     @classmethod
     def from_dict(cls, m: Mapping[str, Any]) -> StatusMsg:
@@ -516,32 +496,19 @@ class StatusMsg:
         health = m.get("device_health")
         if health is not None and not isinstance(health, str):
             raise SchemaError("field 'device_health': expected a string or nil")
+        maps = _typed(m, config=dict, drops=dict, latency_ms=dict)
         return cls(
-            sensor=_get(m, "sensor", str),
-            seq=_get(m, "seq", int),
-            stamp=_get(m, "stamp", float),
-            state=_get(m, "state", str),
+            **_typed(m, sensor=str, seq=int, stamp=float, state=str, scans_in_hz=float),
+            **_typed(m, lines_out_hz=float, scans_in=int, lines_out=int, reconnects=int),
+            **_typed(m, cpu=float, rss_bytes=int),
+            **{k: dict(v) for k, v in maps.items()},
             device=None if device is None else dict(device),
-            config=dict(_get(m, "config", dict)),
-            scans_in_hz=_get(m, "scans_in_hz", float),
-            lines_out_hz=_get(m, "lines_out_hz", float),
-            scans_in=_get(m, "scans_in", int),
-            lines_out=_get(m, "lines_out", int),
-            drops=dict(_get(m, "drops", dict)),
-            reconnects=_get(m, "reconnects", int),
-            latency_ms=dict(_get(m, "latency_ms", dict)),
-            cpu=_get(m, "cpu", float),
-            rss_bytes=_get(m, "rss_bytes", int),
             source=dict(m.get("source") or {}),
             error=None if error is None else str(error),
             segment_ms=dict(segment),
             device_health=health,
             stages_ms={str(k): dict(p) for k, p in stages.items()},
         )
-
-    @classmethod
-    def from_msgpack(cls, payload: bytes | bytearray | memoryview) -> StatusMsg:
-        return cls.from_dict(_loads(payload, "status"))
 
 
 Message = ScanMsg | LinesMsg | StatusMsg
@@ -556,9 +523,7 @@ KINDS: dict[str, type[ScanMsg] | type[LinesMsg] | type[StatusMsg]] = {
 
 def encoding(kind: str) -> str:
     """The zenoh encoding string of a kind (``"scan"``, ``"lines"``, ``"status"``, ``"config"``)."""
-    schema = {"scan": SCAN_SCHEMA, "lines": LINES_SCHEMA, "status": STATUS_SCHEMA}.get(
-        kind, CONFIG_SCHEMA if kind == "config" else None
-    )
+    schema = {**{k: c.SCHEMA for k, c in KINDS.items()}, "config": CONFIG_SCHEMA}.get(kind)
     if schema is None:
         raise SchemaError(f"unknown message kind {kind!r}")
     return f"{MIME};{schema}"
