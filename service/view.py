@@ -301,7 +301,6 @@ class ViewStats:
         self.scans = 0
         self._gaps = schema.SeqGaps()
         self.source_lost = 0
-        self.daemon_drops = 0
         self._first_arrival: float | None = None
         self._window: deque[tuple[float, int, float]] = deque()  # (arrival, n lines, latency s)
 
@@ -315,7 +314,6 @@ class ViewStats:
 
     def add_status(self, msg: schema.StatusMsg) -> None:
         self.source_lost = int(msg.drops.get("source_lost", 0) or 0)
-        self.daemon_drops = sum(int(v or 0) for k, v in msg.drops.items() if k != "source_lost")
 
     @property
     def gaps(self) -> int:
@@ -373,8 +371,6 @@ class LiveView:
         self.scan: schema.ScanMsg | None = None
         self.lines: schema.LinesMsg | None = None
         self.status: schema.StatusMsg | None = None
-        self.errors = 0
-        self.last_error: str | None = None
         self._inbox: deque[tuple[bytes, float]] = deque(maxlen=backlog)
         self._recent: deque[schema.LinesMsg] = deque(maxlen=8)
         self._lines_sub = session.declare_subscriber(
@@ -390,11 +386,10 @@ class LiveView:
         self._inbox.append((sample.payload.to_bytes(), time.time()))
 
     def _decode(self, kind: str, payload: bytes) -> Any:
+        """The message, or None for a payload that is not one (it is not drawn)."""
         try:
             return schema.unpack(f"{self.prefix}/{kind}", payload)
-        except schema.SchemaError as exc:
-            self.errors += 1
-            self.last_error = f"{kind}: {exc}"
+        except schema.SchemaError:
             return None
 
     def poll(self) -> int:

@@ -113,15 +113,11 @@ class Echo:
         self.inbox: deque[tuple[str, bytes, float] | tuple[str, str, float]] = deque(maxlen=4096)
         self.ready = threading.Event()
         self.count = 0
-        self.overflow = 0
         self._window: dict[str, list[float]] = {}
-        self._counts: dict[str, int] = {}
         self._alive: dict[str, bool] = {}
         self._gaps: dict[str, schema.SeqGaps] = {}
 
     def on_sample(self, sample: zenoh.Sample) -> None:
-        if len(self.inbox) == self.inbox.maxlen:
-            self.overflow += 1
         self.inbox.append((str(sample.key_expr), sample.payload.to_bytes(), time.time()))
         self.ready.set()
 
@@ -155,7 +151,6 @@ class Echo:
                 else:
                     age = t - msg.stamp
                     self._gaps.setdefault(key, schema.SeqGaps()).update(msg.seq)
-                    self._counts[key] = self._counts.get(key, 0) + 1
                     self._window.setdefault(key, []).append(age)
                     if self.fmt == "text":
                         line = describe(key, msg, age)
