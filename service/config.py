@@ -76,25 +76,26 @@ _TOP_KEYS = {
     "foxglove",
 }
 _ZENOH_KEYS = {"config", "mode", "listen", "connect", "multicast", "lease_ms"}
-_SENSOR_KEYS = {
-    "name",
-    "url",
-    "prefix",
-    "dialect",
-    "frequency",
-    "resolution",
-    "step",
-    "method",
-    "password",
-    "publish_scans",
-    "ros2",
-    "foxglove",
-    "watchdog_periods",
-    "queue",
-    "handoff",
-    "status_poll",
-    "prewarm_ms",
+_NUMBER = (int, float)
+#: ``[[sensor]]`` key -> (:class:`SensorSettings` field, the TOML types it takes)
+_SENSOR_FIELDS: dict[str, tuple[str, type | tuple[type, ...]]] = {
+    "name": ("name", str),
+    "url": ("url", str),
+    "prefix": ("prefix", str),
+    "dialect": ("dialect", str),
+    "frequency": ("frequency_hz", _NUMBER),
+    "resolution": ("resolution_deg", _NUMBER),
+    "step": ("step_deg", _NUMBER),
+    "method": ("method", str),
+    "password": ("password", str),
+    "publish_scans": ("publish_scans", bool),
+    "watchdog_periods": ("watchdog_periods", _NUMBER),
+    "queue": ("queue", int),
+    "handoff": ("handoff", str),
+    "status_poll": ("status_poll_s", _NUMBER),
+    "prewarm_ms": ("prewarm_ms", _NUMBER),
 }
+_SENSOR_KEYS = {*_SENSOR_FIELDS, "ros2", "foxglove"}
 _FOXGLOVE_KEYS = {"host", "port", "frame_id", "scan_topic", "lines_topic", "line_width"}
 #: scan periods without a scan before serve's driver reconnects (the driver's own default is 5:
 #: on a loaded host a 100 ms stall then costs a reconnect and the scans buffered in the socket;
@@ -366,29 +367,11 @@ def sensor_from_table(table: Mapping[str, Any], where: str) -> SensorSettings:
     if not isinstance(table, Mapping):
         raise ConfigError(f"{where}: a [[sensor]] entry must be a table")
     _keys(table, _SENSOR_KEYS, where)
-    number = (int, float)
     kw: dict[str, Any] = {}
-    names = {
-        "name": ("name", str),
-        "url": ("url", str),
-        "prefix": ("prefix", str),
-        "dialect": ("dialect", str),
-        "frequency": ("frequency_hz", number),
-        "resolution": ("resolution_deg", number),
-        "step": ("step_deg", number),
-        "method": ("method", str),
-        "password": ("password", str),
-        "publish_scans": ("publish_scans", bool),
-        "watchdog_periods": ("watchdog_periods", number),
-        "queue": ("queue", int),
-        "handoff": ("handoff", str),
-        "status_poll": ("status_poll_s", number),
-        "prewarm_ms": ("prewarm_ms", number),
-    }
-    for key, (attr, kinds) in names.items():
+    for key, (attr, kinds) in _SENSOR_FIELDS.items():
         if key in table:
             value = _typed(table, key, kinds, where)
-            kw[attr] = float(value) if kinds is number else value
+            kw[attr] = float(value) if kinds is _NUMBER else value
     if "dialect" in kw:
         kw["dialect"] = kw["dialect"].lower()
     for key in ("ros2", "foxglove"):

@@ -57,31 +57,34 @@ def _ns(t: float) -> int:
     return round(t * 1e9)
 
 
-class _Channels:
-    """The two channels in one context, and the messages logged to them."""
+class _Sink:
+    """What :class:`FoxgloveOutput` and :class:`McapRecorder` share: a :class:`foxglove.Context`
+    of their own with the two channels, :meth:`publish` until closed, an idempotent
+    :meth:`close` and ``with`` support. A subclass frees its server or writer in :meth:`_release`
+    (and closes the channels, :meth:`_close_channels`).
+    """
 
     def __init__(
-        self,
-        context: Any,
-        *,
-        frame_id: str,
-        scan_topic: str,
-        lines_topic: str,
-        line_width: float,
+        self, *, frame_id: str, scan_topic: str, lines_topic: str, line_width: float
     ) -> None:
         if not frame_id:
             raise ConfigError("foxglove frame_id must not be empty")
         if scan_topic == lines_topic:
             raise ConfigError(f"foxglove scan and lines topics are both {scan_topic!r}")
         fg = _foxglove()
+        self._context = fg.Context()
         self._m = fg.messages
         self.frame_id = frame_id
         self.line_width = float(line_width)
-        self.scan = fg.channels.LaserScanChannel(scan_topic, context=context)
-        self.lines = fg.channels.SceneUpdateChannel(lines_topic, context=context)
+        self._scan = fg.channels.LaserScanChannel(scan_topic, context=self._context)
+        self._lines = fg.channels.SceneUpdateChannel(lines_topic, context=self._context)
         self._color = self._m.Color(r=1.0, g=0.2, b=0.2, a=1.0)
+        self._closed = False
 
-    def log(self, scan: Scan, lines: Sequence[Line]) -> None:
+    def publish(self, scan: Scan, lines: Sequence[Line], seq: int = 0) -> None:
+        """Log one scan and its lines (``seq`` is not sent)."""
+        if self._closed:
+            raise RuntimeError(f"{type(self).__name__} is closed")
         m = self._m
         stamp = m.Timestamp.from_epoch_secs(scan.scan_time)
         log_time = _ns(scan.stamp)
@@ -89,7 +92,7 @@ class _Channels:
         intensities = (
             np.zeros(0) if scan.intensities is None else np.asarray(scan.intensities, np.float64)
         )
-        self.scan.log(
+        self._scan.log(
             m.LaserScan(
                 timestamp=stamp,
                 frame_id=self.frame_id,
@@ -120,37 +123,11 @@ class _Channels:
         entity = m.SceneEntity(
             timestamp=stamp, frame_id=self.frame_id, id="lines", lines=primitives
         )
-        self.lines.log(m.SceneUpdate(entities=[entity]), log_time=log_time)
+        self._lines.log(m.SceneUpdate(entities=[entity]), log_time=log_time)
 
-    def close(self) -> None:
-        self.scan.close()
-        self.lines.close()
-
-
-class _Sink:
-    """What :class:`FoxgloveOutput` and :class:`McapRecorder` share: a :class:`foxglove.Context`
-    of their own with the two channels, :meth:`publish` until closed, an idempotent
-    :meth:`close` and ``with`` support. A subclass frees its server or writer in :meth:`_release`.
-    """
-
-    def __init__(
-        self, *, frame_id: str, scan_topic: str, lines_topic: str, line_width: float
-    ) -> None:
-        self._context = _foxglove().Context()
-        self._channels = _Channels(
-            self._context,
-            frame_id=frame_id,
-            scan_topic=scan_topic,
-            lines_topic=lines_topic,
-            line_width=line_width,
-        )
-        self._closed = False
-
-    def publish(self, scan: Scan, lines: Sequence[Line], seq: int = 0) -> None:
-        """Log one scan and its lines (``seq`` is not sent)."""
-        if self._closed:
-            raise RuntimeError(f"{type(self).__name__} is closed")
-        self._channels.log(scan, lines)
+    def _close_channels(self) -> None:
+        self._scan.close()
+        self._lines.close()
 
     def close(self) -> None:
         """Release the server or the file (idempotent)."""
@@ -197,7 +174,7 @@ class FoxgloveOutput(_Sink):
         try:
             self._server = fg.start_server(name=name, host=host, port=port, context=self._context)
         except Exception as exc:  # the SDK raises its own error types (e.g. address in use)
-            self._channels.close()
+            self._close_channels()
             raise ConfigError(f"cannot start the Foxglove server on {host}:{port}: {exc}") from exc
 
     @property
@@ -212,7 +189,7 @@ class FoxgloveOutput(_Sink):
 
     def _release(self) -> None:
         """Stop the server."""
-        self._channels.close()
+        self._close_channels()
         self._server.stop()
 
 
@@ -255,7 +232,7 @@ class McapRecorder(_Sink):
                 writer_options=MCAPWriteOptions(compression=choices[compression]),
             )
         except Exception as exc:  # foxglove's own error types: bad directory, permissions
-            self._channels.close()
+            self._close_channels()
             raise ConfigError(f"cannot write MCAP file {self.path}: {exc}") from exc
 
     def publish(self, scan: Scan, lines: Sequence[Line], seq: int = 0) -> None:
@@ -266,4 +243,4 @@ class McapRecorder(_Sink):
     def _release(self) -> None:
         """Finish the file (summary, footer) and close it."""
         self._writer.close()
-        self._channels.close()
+        self._close_channels()

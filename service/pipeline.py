@@ -366,9 +366,13 @@ class Pipeline:
             if not len(self._mailbox):
                 self._scan_done.set()
         except Exception:  # a bug on one scan must not silence the sensor for good
-            self._segment_errors += 1
-            if self._segment_errors == 1 or self._segment_errors % 1000 == 0:
+            if self._count_segment_error():
                 log.exception("%s: scan %d failed (%d)", self.name, seq, self._segment_errors)
+
+    def _count_segment_error(self) -> bool:
+        """Count a scan that gave no lines; True when it is worth a log line (1st, every 1000th)."""
+        self._segment_errors += 1
+        return self._segment_errors == 1 or self._segment_errors % 1000 == 0
 
     def _process(self, seq: int, scan: Scan, timing: tuple[float, float, float] | None) -> None:
         name, pub = self.name, self.publisher
@@ -378,8 +382,7 @@ class Pipeline:
             lines = self._segment(scan.ranges, scan.angles)
         except ScansegError as exc:
             lines = None
-            self._segment_errors += 1
-            if self._segment_errors == 1 or self._segment_errors % 1000 == 0:
+            if self._count_segment_error():
                 log.warning("%s: segmentation failed (%d): %s", name, self._segment_errors, exc)
         t1 = pc()
         if lines is not None:  # lines first: their latency is what subscribers wait for
@@ -391,17 +394,9 @@ class Pipeline:
             if ok:
                 self._latency.append(time.time() - scan.stamp)
                 if timing is not None and timing[0] > 0.0:
-                    t_read, t_parse, t_ready = timing
-                    self._stages.add(
-                        (
-                            t_parse - t_read,
-                            t_ready - t_parse,
-                            t0 - t_ready,
-                            t1 - t0,
-                            t2 - t1,
-                            t3 - t2,
-                        )
-                    )
+                    t_read, t_parse, t_ready = timing  # the stages, in the order of STAGES
+                    spans = (t_parse - t_read, t_ready - t_parse, t0 - t_ready, t1 - t0, t2 - t1)
+                    self._stages.add((*spans, t3 - t2))
             self._lines_out += 1
         if self.publish_scans and pub.scan_wanted():
             pub.put_scan(schema.ScanMsg.from_scan(scan, name, seq))

@@ -296,18 +296,17 @@ class Ros2Encoder:
         self._MarkerArray = t[LINES_TYPE]
         self._Marker = t["visualization_msgs/msg/Marker"]
         self._Point = t["geometry_msgs/msg/Point"]
-        g = t
-        self._pose = g["geometry_msgs/msg/Pose"](
+        self._pose = t["geometry_msgs/msg/Pose"](
             position=self._Point(x=0.0, y=0.0, z=0.0),
-            orientation=g["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
         )
-        self._scale = g["geometry_msgs/msg/Vector3"](x=float(self.config.line_width), y=0.0, z=0.0)
-        self._color = g["std_msgs/msg/ColorRGBA"](r=1.0, g=0.2, b=0.2, a=1.0)
-        self._no_color = g["std_msgs/msg/ColorRGBA"](r=0.0, g=0.0, b=0.0, a=0.0)
-        self._texture = g["sensor_msgs/msg/CompressedImage"](
+        self._scale = t["geometry_msgs/msg/Vector3"](x=float(self.config.line_width), y=0.0, z=0.0)
+        self._color = t["std_msgs/msg/ColorRGBA"](r=1.0, g=0.2, b=0.2, a=1.0)
+        self._no_color = t["std_msgs/msg/ColorRGBA"](r=0.0, g=0.0, b=0.0, a=0.0)
+        self._texture = t["sensor_msgs/msg/CompressedImage"](
             header=self._header(0, 0, ""), format="", data=np.zeros(0, dtype=np.uint8)
         )
-        self._mesh_file = g["visualization_msgs/msg/MeshFile"](
+        self._mesh_file = t["visualization_msgs/msg/MeshFile"](
             filename="", data=np.zeros(0, dtype=np.uint8)
         )
         if self.config.distro in NO_HASH_DISTROS:
@@ -342,13 +341,14 @@ class Ros2Encoder:
             intensities=intensities,
         )
 
-    def _marker(self, header: Any, *, action: int, type_: int, points: list[Any]) -> Any:
+    def _marker(self, header: Any, action: int, points: list[Any]) -> Any:
+        """The one LINE_LIST marker (ns ``lines``, id 0) with ``action`` and ``points``."""
         M = self._Marker
         return M(
             header=header,
             ns="lines",
             id=0,
-            type=type_,
+            type=M.LINE_LIST,
             action=action,
             pose=self._pose,
             scale=self._scale,
@@ -371,7 +371,7 @@ class Ros2Encoder:
         sec, nsec = split_stamp(scan.scan_time)
         header = self._header(sec, nsec, self.config.frame_id)
         M = self._Marker
-        markers = [self._marker(header, action=M.DELETEALL, type_=M.LINE_LIST, points=[])]
+        markers = [self._marker(header, M.DELETEALL, [])]
         if lines:
             P = self._Point
             points = []
@@ -379,7 +379,7 @@ class Ros2Encoder:
                 (x0, y0), (x1, y1) = line.start, line.end
                 points.append(P(x=float(x0), y=float(y0), z=0.0))
                 points.append(P(x=float(x1), y=float(y1), z=0.0))
-            markers.append(self._marker(header, action=M.ADD, type_=M.LINE_LIST, points=points))
+            markers.append(self._marker(header, M.ADD, points))
         return self._MarkerArray(markers=markers)
 
     def encode_scan(self, scan: Scan) -> bytes:
