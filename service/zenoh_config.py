@@ -170,9 +170,7 @@ def add_zenoh_arguments(parser: Any, role: Role) -> None:
     )
 
 
-def settings_from_args(
-    args: Any, fallback: ZenohSettings | None = None, extra: Mapping[str, Any] | None = None
-) -> ZenohSettings:
+def settings_from_args(args: Any, fallback: ZenohSettings | None = None) -> ZenohSettings:
     """Flags (and ``SCANSEG_*`` variables, already in ``args``) over ``fallback`` (the file)."""
     fb = fallback or ZenohSettings()
     file = getattr(args, "zenoh_config", None)
@@ -190,5 +188,5 @@ def settings_from_args(
         connect=tuple(connect) if connect is not None else fb.connect,
         listen=tuple(listen) if listen is not None else fb.listen,
         multicast=fb.multicast,
-        extra={**fb.extra, **(extra or {})},
+        extra=fb.extra,
     )

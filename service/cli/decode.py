@@ -69,21 +69,28 @@ def _jsonable(v: Any) -> Any:
     return v
 
 
+def _scan_data(tel: Any) -> Any:
+    """The :class:`~driver.cola.ScanData` a telegram carries, or None for any other telegram."""
+    from driver.cola import ScanData
+
+    args = tel.args
+    return args[0] if len(args) == 1 and isinstance(args[0], ScanData) else None
+
+
 def scan_row(s: Any) -> dict[str, Any]:
     """The JSON fields of one :class:`~driver.cola.ScanData`."""
-    chans = []
-    for c in (*s.channels16, *s.channels8):
-        chans.append(
-            {
-                "name": c.name,
-                "scale": _num(c.scale),
-                "offset": _num(c.offset),
-                "start_angle_deg": c.start_angle / 10000.0,
-                "step_deg": c.step / 10000.0,
-                "bits": c.bits,
-                "values": c.values.tolist(),
-            }
-        )
+    chans = [
+        {
+            "name": c.name,
+            "scale": _num(c.scale),
+            "offset": _num(c.offset),
+            "start_angle_deg": c.start_angle / 10000.0,
+            "step_deg": c.step / 10000.0,
+            "bits": c.bits,
+            "values": c.values.tolist(),
+        }
+        for c in (*s.channels16, *s.channels8)
+    ]
     t = s.timestamp
     return {
         "version": s.version,
@@ -111,7 +118,7 @@ def scan_row(s: Any) -> dict[str, Any]:
 
 def telegram_row(item: Any) -> dict[str, Any]:
     """One JSON object for a :class:`~driver.captures.CapturedTelegram`."""
-    from driver.cola import ScanData, describe_args
+    from driver.cola import describe_args
 
     tel = item.telegram
     if item.is_issue:
@@ -134,8 +141,9 @@ def telegram_row(item: Any) -> dict[str, Any]:
         row["error_code"] = tel.error_code
         row["error_name"] = tel.error_name
         return row
-    if len(tel.args) == 1 and isinstance(tel.args[0], ScanData):
-        row.update(scan_row(tel.args[0]))
+    scan = _scan_data(tel)
+    if scan is not None:
+        row.update(scan_row(scan))
         return row
     raw = tel.raw
     if raw is not None:
@@ -172,8 +180,6 @@ def _text_args(tel: Any) -> str:
 
 def text_line(item: Any) -> str:
     """One human-readable line for a captured telegram."""
-    from driver.cola import ScanData
-
     tel = item.telegram
     when = "-" if item.time is None else f"{item.time:.6f}"
     if item.is_issue:
@@ -181,8 +187,8 @@ def text_line(item: Any) -> str:
     head = f"{when} {item.direction:6} {tel.dialect.value if tel.dialect else '?'} {tel.command}"
     if tel.kind == "sFA":
         return f"{head} {tel.error_code} ({tel.error_name})"
-    if len(tel.args) == 1 and isinstance(tel.args[0], ScanData):
-        s = tel.args[0]
+    s = _scan_data(tel)
+    if s is not None:
         chans = " ".join(
             f"{c.name}[{len(c.values)}]x{c.bits}b {c.start_angle / 1e4:g}+{c.step / 1e4:g}deg"
             for c in (*s.channels16, *s.channels8)
@@ -200,7 +206,6 @@ def text_line(item: Any) -> str:
 def decode(path: str, out: IO[str], fmt: str, **kwargs: Any) -> tuple[int, int, int]:
     """Write every telegram of ``path`` to ``out``; returns (telegrams, scans, issues)."""
     from driver.captures import read_capture
-    from driver.cola import ScanData
 
     n = scans = issues = 0
     for item in read_capture(path, **kwargs):
@@ -208,9 +213,7 @@ def decode(path: str, out: IO[str], fmt: str, **kwargs: Any) -> tuple[int, int, 
             issues += 1
         else:
             n += 1
-            args = item.telegram.args
-            if len(args) == 1 and isinstance(args[0], ScanData):
-                scans += 1
+            scans += _scan_data(item.telegram) is not None
         if fmt == "jsonl":
             out.write(json.dumps(telegram_row(item), separators=(",", ":")) + "\n")
         else:
