@@ -225,3 +225,13 @@ def test_bad_cpu_latency_is_a_config_error(monkeypatch, tmp_path, value, match):
     path = write(tmp_path, f"cpu_latency_us = {value}\n[[sensor]]\nurl = 'tcp://a'\n")
     with pytest.raises(ConfigError, match=match):
         config.resolve(parse(monkeypatch, ["--config", path]))
+
+
+def test_every_keyword_of_open_source_is_a_sensor_setting_of_the_same_name():
+    import dataclasses
+    import inspect
+
+    from service.sources import open_source
+
+    keywords = set(inspect.signature(open_source).parameters) - {"url"}
+    assert keywords <= {f.name for f in dataclasses.fields(config.SensorSettings)}  # serve's opener
