@@ -20,12 +20,12 @@ from harness.real_eval import (
 from segmenter import make_segmenter
 from service.cli.main import main
 from service.cli.segment import capture_scans
-from tests.segmenter.test_evaluation import line  # a real Line through two points
+from tests.harness.test_evaluation import line  # a real Line through two points
 
 TIM781S = (
-    Path(__file__).resolve().parents[1]
+    Path(__file__).resolve().parent.parent
     / "data"
-    / ("sick_scan_xd__20210125-tim781s-scandata.pcapng.json")
+    / "sick_scan_xd__20210125-tim781s-scandata.pcapng.json"
 )
 LMS511 = (
     Path(__file__).resolve().parent.parent / "data" / "sick_scan_xd__20210302_lms511.pcapng.json"
