@@ -134,8 +134,8 @@ class _Base:
 
     def _kernel_args(self, ranges: np.ndarray, angles: np.ndarray) -> KernelArgs:
         """The scan (checked) with its geometry's constants, as the kernels take them."""
-        geo = self._cache.geometry(angles, self._lam)
-        prm = self._param_array(self._cache.step)
+        geo, step = self._cache.geometry(angles, self._lam)
+        prm = self._param_array(step)
         return np.ascontiguousarray(ranges, dtype=np.float64), geo, prm
 
     def _points(self, ranges: np.ndarray, angles: np.ndarray, isolated: int) -> Points:

@@ -65,68 +65,75 @@ def _gap_rows(theta: np.ndarray, lam: float) -> int:
     return g + 1 if g >= n else 0
 
 
-class GeometryCache:
-    """Per-geometry constants of the last beam-angle array seen (one geometry at a time).
+@dataclass(frozen=True, eq=False)
+class AngleTables:
+    """The constants of one beam-angle array: ``angles`` ``(N,)`` float64 rad (a copy), their
+    ``cos``/``sin``, ``index`` ``(N,)`` read-only ``0..N-1``, ``step`` rad (:func:`scan_step`)
+    and the :class:`GapTables` per ``lam`` rad, made on demand (``gaps``)."""
 
-    ``cos``/``sin`` ``(N,)`` of the angles, ``step`` rad (:func:`scan_step`), ``index``
-    ``(N,)`` read-only ``0..N-1``, and the :class:`GapTables` per ``lam`` (:meth:`gaps`).
-    """
+    angles: np.ndarray
+    cos: np.ndarray
+    sin: np.ndarray
+    index: np.ndarray
+    step: float
+    gaps: dict[float, GapTables | None]
 
-    __slots__ = ("_angles", "_gaps", "_ref", "cos", "index", "sin", "step")
+    @classmethod
+    def of(cls, angles: np.ndarray) -> AngleTables:
+        a = np.array(angles, dtype=np.float64, copy=True)
+        if not np.all(np.isfinite(a)):
+            raise SegmenterError("beam angles must be finite")
+        index = np.arange(a.shape[0])
+        index.flags.writeable = False
+        return cls(a, np.cos(a), np.sin(a), index, scan_step(a), {})
 
-    def __init__(self) -> None:
-        self._ref: np.ndarray | None = None
-        self._angles: np.ndarray = np.empty(0)
-        self._gaps: dict[float, GapTables | None] = {}
-        self.cos: np.ndarray = np.empty(0)
-        self.sin: np.ndarray = np.empty(0)
-        self.index: np.ndarray = np.empty(0, dtype=np.intp)
-        self.step = 0.0
-
-    def update(self, angles: np.ndarray) -> np.ndarray:
-        """Make the constants match ``angles`` ``(N,)`` rad; return the cached float64 angles."""
-        if angles is self._ref and angles.shape == self._angles.shape:
-            return self._angles
-        # a - b == 0 exactly when a == b (finite); NaN/inf differ and are refused below
-        if angles.shape != self._angles.shape or np.count_nonzero(angles - self._angles):
-            a = np.array(angles, dtype=np.float64, copy=True)
-            if not np.all(np.isfinite(a)):
-                raise SegmenterError("beam angles must be finite")
-            self._angles = a
-            self._gaps = {}
-            self.cos = np.cos(a)
-            self.sin = np.sin(a)
-            self.index = np.arange(a.shape[0])
-            self.index.flags.writeable = False
-            self.step = scan_step(a)
-        self._ref = angles
-        return self._angles
-
-    def tables(self, lam: float) -> tuple[np.ndarray, np.ndarray, int]:
-        """``(num, den, last_gap)`` of :meth:`gaps` for the kernel; empty arrays (and 0) when
-        there are no tables."""
-        t = self.gaps(lam)
-        if t is None:
-            return _NO_TABLE, _NO_TABLE, 0
-        return t.num, t.den, t.last_gap
-
-    def geometry(self, angles: np.ndarray, lam: float) -> Geometry:
-        """The :data:`Geometry` of ``angles`` ``(N,)`` rad (:meth:`update`) with the gap tables
-        for ``lam`` rad (:meth:`tables`)."""
-        theta = self.update(angles)
-        num, den, last_gap = self.tables(lam)
-        return theta, self.cos, self.sin, num, den, last_gap
-
-    def gaps(self, lam: float) -> GapTables | None:
+    def gap_tables(self, lam: float) -> GapTables | None:
         """The gap tables for ``lam`` rad (None when the angles are not monotonic, or the tables
         would be too large: then the breakpoint rule is computed from the angles per scan)."""
         try:
-            return self._gaps[lam]
+            return self.gaps[lam]
         except KeyError:
-            rows = _gap_rows(self._angles, lam)
-            t = GapTables(self._angles, lam, rows) if rows else None
-            self._gaps[lam] = t
+            rows = _gap_rows(self.angles, lam)
+            t = GapTables(self.angles, lam, rows) if rows else None
+            self.gaps[lam] = t
             return t
+
+
+class GeometryCache:
+    """The :class:`AngleTables` of the last beam-angle array seen (one geometry at a time).
+
+    Safe to share between threads: a new geometry is built whole and then swapped in with one
+    assignment, and every call works on the tables it took at its start.
+    """
+
+    __slots__ = ("_last",)
+
+    def __init__(self) -> None:
+        #: (the angles array last passed, its tables)
+        self._last: tuple[np.ndarray | None, AngleTables] = (None, AngleTables.of(np.empty(0)))
+
+    def update(self, angles: np.ndarray) -> AngleTables:
+        """The tables of ``angles`` ``(N,)`` rad (those kept when the values are the same)."""
+        ref, t = self._last
+        if angles is ref and angles.shape == t.angles.shape:
+            return t
+        # a - b == 0 exactly when a == b (finite); NaN/inf differ and are refused by of()
+        if angles.shape != t.angles.shape or np.count_nonzero(angles - t.angles):
+            t = AngleTables.of(angles)
+        self._last = (angles, t)
+        return t
+
+    def gaps(self, lam: float) -> GapTables | None:
+        """:meth:`AngleTables.gap_tables` of the last geometry."""
+        return self._last[1].gap_tables(lam)
+
+    def geometry(self, angles: np.ndarray, lam: float) -> tuple[Geometry, float]:
+        """The :data:`Geometry` of ``angles`` ``(N,)`` rad with the gap tables for ``lam`` rad
+        (empty arrays and 0 without tables), and the angles' step (rad)."""
+        t = self.update(angles)
+        g = t.gap_tables(lam)
+        num, den, last_gap = (_NO_TABLE, _NO_TABLE, 0) if g is None else (g.num, g.den, g.last_gap)
+        return (t.angles, t.cos, t.sin, num, den, last_gap), t.step
 
 
 @dataclass(frozen=True, eq=False)
@@ -331,9 +338,10 @@ def prepare(
     """The :class:`Points` of a scan (:func:`scan_points`), for the numpy baseline and tests."""
     r_in, a_in = check_input(ranges, angles)
     lam = math.radians(gap_lambda_deg)
+    geo, step = cache.geometry(a_in, lam)
     ab, ax, ay, ar, at, pos, start, end = scan_points(
         r_in.astype(np.float64, copy=False),
-        cache.geometry(a_in, lam),
+        geo,
         range_min,
         range_max,
         lam,
@@ -341,7 +349,7 @@ def prepare(
         isolated_max,
     )
     return Points(
-        ab[pos], ax[pos], ay[pos], ar[pos], at[pos], start, end, cache.step, ab, ax, ay, ar, at, pos
+        ab[pos], ax[pos], ay[pos], ar[pos], at[pos], start, end, step, ab, ax, ay, ar, at, pos
     )
 
 

@@ -62,20 +62,25 @@ def test_float32_and_float64_copies_of_a_scan_agree():
 
 
 def test_threads_agree():
+    # one segmenter shared by threads from its very first scan: they all start at once (the
+    # geometry is built by whichever comes first while the others may already use it)
     data = scans(4)
     want = [key(make_segmenter()(*s)) for s in data]
-    seg = make_segmenter()
-    got: dict[int, list] = {}
+    for _ in range(10):
+        seg = make_segmenter()
+        got: dict[int, list] = {}
+        start = threading.Barrier(3)
 
-    def work(k: int) -> None:
-        got[k] = [key(seg(*s)) for s in data]
+        def work(k: int, seg=seg, got=got, start=start) -> None:
+            start.wait()
+            got[k] = [key(seg(*s)) for s in data]
 
-    ts = [threading.Thread(target=work, args=(k,)) for k in range(3)]
-    for t in ts:
-        t.start()
-    for t in ts:
-        t.join()
-    assert all(v == want for v in got.values())
+        ts = [threading.Thread(target=work, args=(k,)) for k in range(3)]
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join()
+        assert all(v == want for v in got.values())
 
 
 def test_base_seed_and_its_older_spelling():
