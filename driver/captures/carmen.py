@@ -6,7 +6,10 @@ One message per line, fields separated by spaces; ``#`` lines are comments. Lase
   odom_y odom_theta ipc_timestamp hostname logger_timestamp``. The line carries no angles: as
   CARMEN does, the geometry is guessed from ``n``: 180 or 360 beams at 1 or 0.5 deg, 181 or 361
   beams at 1 or 0.5 deg from -90 to 90 deg, any other ``n`` over 180 deg; beams centred on the
-  forward axis, counter-clockwise from the right;
+  forward axis, counter-clockwise from the right. Nor does it carry the maximum range: the
+  log's ``PARAM robot_front_laser_max`` / ``robot_rear_laser_max`` lines give it when they come
+  before the laser lines, and ranges at or beyond it are no echo (a SICK LMS2xx writes 81.83 m
+  for no return);
 * ``ROBOTLASER1`` / ``ROBOTLASER2`` and ``RAWLASER1`` .. ``RAWLASER4``: ``laser_type start_angle
   fov angular_resolution maximum_range accuracy remission_mode n r_1 .. r_n n_remissions
   remissions ...``, then (ROBOTLASER) laser and robot poses, velocities and safety distances, then
@@ -43,6 +46,8 @@ CARMEN_MESSAGES: frozenset[str] = LASER_MESSAGES | frozenset(
     {"ODOM", "PARAM", "TRUEPOS", "SYNC", "NMEA-GGA", "NMEA-RMC", "POSITIONLASER"}
 )
 GZIP_MAGIC = b"\x1f\x8b"
+#: the PARAM lines that give an old-format laser's maximum range (m)
+_MAX_RANGE_PARAMS = {"robot_front_laser_max": "FLASER", "robot_rear_laser_max": "RLASER"}
 
 
 def open_text(path: Path) -> IO[str]:
@@ -80,6 +85,19 @@ class _Parser:
     def __init__(self, angles: tuple[float, float] | None) -> None:
         self.span = angles  # (angle_min, angle_max) rad given by the user, else guessed
         self._angles: dict[tuple[float, float, int], np.ndarray] = {}
+        #: m, the maximum range of the old-format lasers, from the log's PARAM lines
+        self.max_range: dict[str, float] = {}
+
+    def param(self, tokens: list[str]) -> None:
+        """A ``PARAM name value ...`` line: keeps the old-format lasers' maximum ranges."""
+        laser = _MAX_RANGE_PARAMS.get(tokens[1]) if len(tokens) > 2 else None
+        if laser is not None:
+            try:
+                value = float(tokens[2])
+            except ValueError:
+                return
+            if value > 0 and math.isfinite(value):
+                self.max_range[laser] = value
 
     def _beams(self, start: float, inc: float, n: int) -> np.ndarray:
         key = (start, inc, n)
@@ -101,7 +119,10 @@ class _Parser:
             n = int(tokens[1])
             if n < 1 or len(tokens) < 2 + n:
                 raise ValueError(f"{n} beams announced, {len(tokens) - 2} values on the line")
-            ranges = clean_ranges(np.array(tokens[2 : 2 + n], dtype=np.float64))
+            ranges = clean_ranges(
+                np.array(tokens[2 : 2 + n], dtype=np.float64),
+                range_max=self.max_range.get(name, math.inf),
+            )
             rest = tokens[2 + n :]
             stamp = float(rest[6]) if len(rest) > 6 else None
             return LaserScan(ranges, self._geometry(n, *old_geometry(n)), stamp, None, name)
@@ -147,6 +168,8 @@ def read_carmen_scans(
             for lineno, line in enumerate(f, 1):
                 name = line[: line.find(" ")]
                 if name not in LASER_MESSAGES:
+                    if name == "PARAM":
+                        parser.param(line.split())
                     continue
                 if kind is None:
                     kind = name

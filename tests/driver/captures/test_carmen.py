@@ -54,6 +54,26 @@ def test_damaged_lines_are_skipped_and_counted(tmp_path):
     assert scans[-1].stamp == pytest.approx(2000.0)
 
 
+def test_the_logs_laser_max_params_make_no_return_readings_nan(tmp_path):
+    # a SICK LMS2xx in a Radish log writes 81.83 m for no return; PARAM lines give the maximum
+    ranges = room_ranges(carmen_geometry(180))
+    ranges[[3, 50]] = 81.83
+    ranges[7] = 49.0
+    lines = [
+        "PARAM robot_front_laser_max 50.0 pc 0.0",
+        "PARAM robot_rear_laser_max oops pc 0.0",  # not a number: ignored
+        flaser_line("FLASER", ranges, 1000.0),
+        flaser_line("RLASER", ranges, 1000.0),
+    ]
+    path = tmp_path / "max.log"
+    path.write_text("\n".join(lines) + "\n")
+    (front,) = read_laser_scans(path)
+    assert np.isnan(front.ranges[[3, 50]]).all() and front.ranges[7] == pytest.approx(49.0)
+    assert np.isfinite(np.delete(front.ranges, [3, 50])).all()
+    (rear,) = read_laser_scans(path, topic="RLASER")  # no maximum given for it: kept
+    assert rear.ranges[3] == pytest.approx(81.83)
+
+
 def test_robotlaser_with_its_own_geometry_max_range_and_remissions(tmp_path):
     inc = math.radians(0.25)
     angles = -math.radians(135) + inc * np.arange(1081)
