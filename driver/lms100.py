@@ -958,7 +958,9 @@ class Lms100:
         """Run the scan path once on the kept telegram (see :mod:`driver.prewarm`)."""
         conv = self._converter
         self._warm_step(
-            warm.run, lambda d: conv.convert(d, stamp=0.0, scan_time=0.0, clock_scale=1.0, seq=0)
+            warm.run,
+            time.perf_counter(),
+            lambda d: conv.convert(d, stamp=0.0, scan_time=0.0, clock_scale=1.0, seq=0),
         )
 
     def _warm_step(self, step: Callable[..., None], *args: Any) -> None:

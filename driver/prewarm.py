@@ -29,6 +29,10 @@ WARM_BEAMS = 100
 #: a late arrival moves the expected phase this far towards it (an early one resets it)
 _LATE_GAIN = 0.1
 
+#: s, no warm-up starts later than this before the expected scan: about what a cold one takes,
+#: so a thread that woke late does not hold the scan it was to warm up for
+GUARD_S = 0.0003
+
 
 def warm_frame(tel: Telegram, dialect: Dialect) -> bytes:
     """The LMDscandata telegram ``tel`` framed in ``dialect``, every channel cut to
@@ -54,7 +58,9 @@ class Prewarm:
     def __init__(self, lead_s: float, period_s: float) -> None:
         self.lead_s = lead_s
         self.runs = 0  #: warm-ups run (cumulative over :meth:`restart`)
-        self.missed = 0  #: scans that came before their warm-up was due (cumulative)
+        #: scans that came without their warm-up: before it was due, or it would have started
+        #: within :data:`GUARD_S` of the scan (cumulative)
+        self.missed = 0
         self.restart(period_s)
 
     def restart(self, period_s: float) -> None:
@@ -91,10 +97,14 @@ class Prewarm:
             return None
         return self._phase + self.period_s - self.lead_s
 
-    def run(self, convert: Callable[[object], object]) -> None:
-        """Decode the kept telegram and pass its first argument to ``convert`` (the caller's
-        conversion to a scan); the results are dropped. Errors are the caller's to ignore."""
+    def run(self, now: float, convert: Callable[[object], object]) -> None:
+        """At ``now`` (perf_counter s), decode the kept telegram and pass its first argument to
+        ``convert`` (the caller's conversion to a scan); the results are dropped. Nothing is run
+        within :data:`GUARD_S` of the expected scan. Errors are the caller's to ignore."""
         self._warmed = True
+        if self._phase is not None and now > self._phase + self.period_s - GUARD_S:
+            self.missed += 1  # too late: the scan comes without it
+            return
         conn = self._conn
         conn.receive_data(self._frame)
         tel = conn.next_event()

@@ -3,6 +3,8 @@ the fake sensor over real loopback TCP (no scan lost or changed, warm-ups counte
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -10,7 +12,7 @@ from driver.cola import ColaConnection, Dialect, Role, answer
 from driver.cola.scandata import example_scan
 from driver.errors import ConfigError
 from driver.lms100 import DriverConfig, Lms100
-from driver.prewarm import WARM_BEAMS, Prewarm, warm_frame
+from driver.prewarm import GUARD_S, WARM_BEAMS, Prewarm, warm_frame
 from tests.driver.helpers import take
 
 P = 0.02  # s, 50 Hz
@@ -47,13 +49,26 @@ def test_a_warm_up_decodes_the_kept_telegram_once_per_scan(frame):
     warm = Prewarm(LEAD, P)
     warm.arrived(10.0, *frame)
     seen = []
-    warm.run(seen.append)
+    warm.run(10.0 + P - LEAD, seen.append)
     assert warm.runs == 1 and warm.due() is None  # done until the next scan
     assert len(seen) == 1 and seen[0].channel("DIST1").values[0] == 1000
     warm.arrived(10.0 + P, *frame)  # the frame is kept
     assert warm.missed == 0 and warm.due() is not None
     warm.arrived(10.0 + 2 * P, *frame)  # this one came before its warm-up
     assert warm.missed == 1
+
+
+def test_a_warm_up_too_near_its_scan_is_not_run_and_counts_as_missed(frame):
+    # a thread that woke late would still be warming up when the scan comes, and delay it
+    warm = Prewarm(LEAD, P)
+    warm.arrived(10.0, *frame)
+    seen = []
+    warm.run(10.0 + P - GUARD_S / 2, seen.append)
+    assert seen == [] and warm.runs == 0 and warm.missed == 1 and warm.due() is None
+    warm.arrived(10.0 + P, *frame)  # the scan: not counted a second time
+    assert warm.missed == 1
+    warm.run(10.0 + 2 * P - GUARD_S * 2, seen.append)  # in time again
+    assert len(seen) == 1 and warm.runs == 1
 
 
 def test_the_warm_up_copy_is_the_scan_cut_short():
@@ -111,7 +126,7 @@ def test_a_failing_warm_up_turns_itself_off_and_costs_nothing(frame, caplog):
     sensor = Lms100(DriverConfig(prewarm_s=LEAD))
     warm = sensor._prewarm
     assert warm is not None
-    warm.arrived(10.0, *frame)
+    warm.arrived(time.perf_counter(), *frame)  # the warm-up, run now, is in time
 
     class Broken:
         def convert(self, *args, **kwargs):
