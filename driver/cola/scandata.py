@@ -286,6 +286,35 @@ def _scan_data(
     )
 
 
+def _time_values(t: DeviceTime) -> tuple[int, ...]:
+    """Year, month, day, hour, minute, second, microsecond of ``t`` (the time block's order)."""
+    return (t.year, t.month, t.day, t.hour, t.minute, t.second, t.microsecond)
+
+
+def _head_values(s: ScanData) -> tuple[int, ...]:
+    """The 17 header values of ``s`` (version .. number of encoders), the inverse of
+    :func:`_scan_data`'s ``head``."""
+    return (
+        s.version,
+        s.device_number,
+        s.serial_number,
+        s.device_status[0],
+        s.device_status[1],
+        s.telegram_counter,
+        s.scan_counter,
+        s.time_since_startup_us,
+        s.time_of_transmission_us,
+        s.inputs[0],
+        s.inputs[1],
+        s.outputs[0],
+        s.outputs[1],
+        s.reserved,
+        s.scan_frequency,
+        s.measurement_frequency,
+        len(s.encoders),
+    )
+
+
 def _flag_b(buf: bytes, pos: int, end: int, what: str) -> tuple[int, int]:
     if pos + 2 > end:
         raise DecodeError(f"LMDscandata ends before the {what} flag")
@@ -401,8 +430,7 @@ def _tail_b(buf: bytes, pos: int, end: int) -> tuple[Any, Any, Any, Any, Any]:
     if flag:
         if pos + 11 > end:
             raise DecodeError("LMDscandata ends inside the time block")
-        y, mo, d, h, mi, sec, us = _TIME.unpack_from(buf, pos)
-        timestamp = _device_time(y, mo, d, h, mi, sec, us)
+        timestamp = _device_time(*_TIME.unpack_from(buf, pos))
         pos += 11
     flag, pos = _flag_b(buf, pos, end, "event")
     event = None
@@ -424,27 +452,7 @@ def _lpe(what: str, exc: Exception) -> LocalProtocolError:
 def encode_scan_b(s: ScanData) -> bytes:
     """The CoLa-B LMDscandata arguments of ``s``."""
     try:
-        out = [
-            _HEAD.pack(
-                s.version,
-                s.device_number,
-                s.serial_number,
-                s.device_status[0],
-                s.device_status[1],
-                s.telegram_counter,
-                s.scan_counter,
-                s.time_since_startup_us,
-                s.time_of_transmission_us,
-                s.inputs[0],
-                s.inputs[1],
-                s.outputs[0],
-                s.outputs[1],
-                s.reserved,
-                s.scan_frequency,
-                s.measurement_frequency,
-                len(s.encoders),
-            )
-        ]
+        out = [_HEAD.pack(*_head_values(s))]
         out.extend(_ENC.pack(p, v) for p, v in s.encoders)
     except Exception as exc:  # struct.error, TypeError, IndexError
         raise _lpe("header", exc) from exc
@@ -469,11 +477,7 @@ def encode_scan_b(s: ScanData) -> bytes:
         if s.timestamp is None:
             out.append(b"\x00\x00")
         else:
-            t = s.timestamp
-            out.append(
-                b"\x00\x01"
-                + _TIME.pack(t.year, t.month, t.day, t.hour, t.minute, t.second, t.microsecond)
-            )
+            out.append(b"\x00\x01" + _TIME.pack(*_time_values(s.timestamp)))
         if s.event is None:
             out.append(b"\x00\x00")
         else:
@@ -813,15 +817,7 @@ def _tail_a(cur: ACursor) -> tuple[Any, Any, Any, Any, Any]:
         comment = cur.chars(parse_a_uint(tok(), 8)).decode("latin-1")
     timestamp = None
     if _flag_a(cur, "time"):
-        timestamp = DeviceTime(
-            parse_a_uint(tok(), 16),
-            parse_a_uint(tok(), 8),
-            parse_a_uint(tok(), 8),
-            parse_a_uint(tok(), 8),
-            parse_a_uint(tok(), 8),
-            parse_a_uint(tok(), 8),
-            parse_a_uint(tok(), 32),
-        )
+        timestamp = DeviceTime(*(parse_a_uint(tok(), b) for b in _TIME_BITS))
     event = None
     if _flag_a(cur, "event"):
         event = (
@@ -853,25 +849,7 @@ def encode_scan_a(s: ScanData) -> bytes:
     """The CoLa-A LMDscandata arguments of ``s`` (hex per 8.6)."""
     u = format_a_uint
     try:
-        toks = [
-            u(s.version, 16),
-            u(s.device_number, 16),
-            u(s.serial_number, 32),
-            u(s.device_status[0], 8),
-            u(s.device_status[1], 8),
-            u(s.telegram_counter, 16),
-            u(s.scan_counter, 16),
-            u(s.time_since_startup_us, 32),
-            u(s.time_of_transmission_us, 32),
-            u(s.inputs[0], 8),
-            u(s.inputs[1], 8),
-            u(s.outputs[0], 8),
-            u(s.outputs[1], 8),
-            u(s.reserved, 16),
-            u(s.scan_frequency, 32),
-            u(s.measurement_frequency, 32),
-            u(len(s.encoders), 16),
-        ]
+        toks = [u(v, b) for v, b in zip(_head_values(s), _HEAD_BITS, strict=True)]
         for p, v in s.encoders:
             toks.append(u(p, 32))
             toks.append(format_a_int(v, 16))
@@ -905,16 +883,8 @@ def encode_scan_a(s: ScanData) -> bytes:
     if t is None:
         toks.append("0")
     else:
-        toks += [
-            "1",
-            u(t.year, 16),
-            u(t.month, 8),
-            u(t.day, 8),
-            u(t.hour, 8),
-            u(t.minute, 8),
-            u(t.second, 8),
-            u(t.microsecond, 32),
-        ]
+        toks.append("1")
+        toks += [u(v, b) for v, b in zip(_time_values(t), _TIME_BITS, strict=True)]
     if s.event is None:
         toks.append("0")
     else:
