@@ -77,12 +77,16 @@ class CapturedTelegram:
     stream: int = 0
 
     @property
-    def time_s(self) -> float | None:
-        return self.time
-
-    @property
     def is_issue(self) -> bool:
         return isinstance(self.telegram, ProtocolIssue)
+
+
+def _issue(
+    t: float | None, direction: str, message: str, offset: int = -1, stream: int = 0
+) -> CapturedTelegram:
+    """A stretch of the capture that is no telegram: a :class:`FramingError` saying ``message``."""
+    issue = ProtocolIssue(offset, 0, FramingError(message), b"")
+    return CapturedTelegram(t, direction, issue, b"", None, offset, stream)
 
 
 @dataclass
@@ -142,12 +146,7 @@ class Deduplicator:
             elif tel.kind in REQUEST_KINDS:
                 dup = max(self._last_answer.get(tel.name, 0), self._last_answer.get("", 0)) < s
             else:
-                last_req = (
-                    self._last_request.get("", 0)
-                    if tel.kind == "sFA"
-                    else max(self._last_request.get(tel.name, 0), 0)
-                )
-                dup = last_req < s
+                dup = self._last_request.get("" if tel.kind == "sFA" else tel.name, 0) < s
             if dup:
                 break
         if dup:
@@ -169,11 +168,7 @@ class _Framer:
     """One direction (or an undirected raw stream) of CoLa bytes -> CapturedTelegram items."""
 
     def __init__(self, direction: str | None, stream: int = 0) -> None:
-        role = Role.MONITOR
-        if direction == "device":
-            role = Role.CLIENT
-        elif direction == "client":
-            role = Role.DEVICE
+        role = {"device": Role.CLIENT, "client": Role.DEVICE}.get(direction or "", Role.MONITOR)
         self.conn = ColaConnection(role, keep_frames=True)
         self.direction = direction
         self.stream = stream
@@ -243,8 +238,7 @@ def _read_json(path: Path, dedupe: bool, stats: CaptureStats) -> Iterator[Captur
             hexs = tcp["tcp.payload"]
             payload = bytes.fromhex(hexs.replace(":", ""))
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            err = FramingError(f"JSON entry {k}: no readable tcp.payload ({exc!r})")
-            yield CapturedTelegram(t, "device", ProtocolIssue(-1, 0, err, b""), b"", None, -1)
+            yield _issue(t, "device", f"JSON entry {k}: no readable tcp.payload ({exc!r})")
             continue
         try:
             t = float(tcp["Timestamps"]["tcp.time_relative"])
@@ -556,15 +550,11 @@ class _TcpReassembler:
         first = min(half.pending, key=lambda s: _seq_after(s, half.next_seq or 0))
         missing = _seq_after(first, half.next_seq)
         self.stats.gaps += 1
-        err = FramingError(f"{missing} bytes missing from the capture (TCP gap)")
-        off = half.framer.conn.offset
-        yield CapturedTelegram(
+        yield _issue(
             t,
             half.framer.direction or "device",
-            ProtocolIssue(off, 0, err, b""),
-            b"",
-            None,
-            off,
+            f"{missing} bytes missing from the capture (TCP gap)",
+            half.framer.conn.offset,
             half.framer.stream,
         )
         half.next_seq = first
@@ -589,10 +579,7 @@ def _read_pcap(
     t_last: float | None = None
     for pkt in packets(data, path):
         if isinstance(pkt, str):
-            err = FramingError(f"{path.name}: {pkt}")
-            segs.append(
-                CapturedTelegram(t_last, "device", ProtocolIssue(-1, 0, err, b""), b"", None, -1)
-            )
+            segs.append(_issue(t_last, "device", f"{path.name}: {pkt}"))
             continue
         stats.packets += 1
         t_last = pkt.time
@@ -600,9 +587,7 @@ def _read_pcap(
         if ip is None:
             continue
         seg = _tcp_of(ip, pkt.time)
-        if seg is None:
-            continue
-        if isinstance(seg, str):
+        if not isinstance(seg, _Segment):
             continue  # not a TCP segment we can use (fragments, truncated headers)
         if seg.src[1] in want or seg.dst[1] in want:
             any_port = True
@@ -624,10 +609,7 @@ def _read_recording(path: Path) -> Iterator[CapturedTelegram]:
         if chunk.data:
             yield from framers[chunk.direction].feed(chunk.data, t)
         if not chunk.complete:
-            err = FramingError(f"{path.name}: the recording ends inside a record")
-            yield CapturedTelegram(
-                t, chunk.direction, ProtocolIssue(-1, 0, err, b""), b"", None, -1
-            )
+            yield _issue(t, chunk.direction, f"{path.name}: the recording ends inside a record")
     for f in framers.values():
         yield from f.close(t)
 
