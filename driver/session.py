@@ -250,16 +250,9 @@ class ColaChannel:
         Raises :class:`ColaTimeoutError` if no answer came within ``timeout`` s (default: the
         channel's request timeout) and :class:`SopasError` for an ``sFA``.
         """
-        if self._outstanding is not None:
-            raise LocalProtocolError(
-                f"{telegram.command}: {self._outstanding.command} is still outstanding"
-            )
         limit = self.request_timeout_s if timeout is None else timeout
-        self._outstanding = telegram
-        self._answer = None
-        self.stats.requests += 1
+        self.start_request(telegram)
         try:
-            self.send(telegram)
             deadline = self.clock() + limit
             while self._answer is None:
                 if self.stop_event is not None and self.stop_event.is_set():
@@ -278,8 +271,7 @@ class ColaChannel:
             self._answer = None
         if ans.kind == "sFA":
             self.stats.sopas_errors += 1
-            code = ans.error_code if ans.error_code is not None else -1
-            raise SopasError(code, ans.error_name or "unknown", telegram.command)
+            raise _sopas_error(ans, telegram.command)
         return ans
 
     def start_request(self, telegram: Telegram) -> None:
@@ -293,7 +285,11 @@ class ColaChannel:
         self._outstanding = telegram
         self._answer = None
         self.stats.requests += 1
-        self.send(telegram)
+        try:
+            self.send(telegram)
+        except BaseException:
+            self._outstanding = None
+            raise
 
     def take_answer(self) -> Telegram | None:
         """The answer to the request of :meth:`start_request` once it came (``sFA`` included),
@@ -422,6 +418,12 @@ def _output_range(args: tuple) -> OutputRange:
     return OutputRange(int(args[1]), int(args[2]), int(args[3]))
 
 
+def _sopas_error(ans: Telegram, command: str) -> SopasError:
+    """The :class:`SopasError` of the ``sFA`` answer ``ans`` to ``command``."""
+    code = ans.error_code if ans.error_code is not None else -1
+    return SopasError(code, ans.error_name or "unknown", command)
+
+
 def _text(value: object) -> str:
     if isinstance(value, bytes):
         value = value.decode("latin-1")
@@ -462,11 +464,7 @@ class DeviceStatus:
     def from_answer(cls, ans: Telegram) -> DeviceStatus:
         """From ``sRA STlms``; :class:`DeviceError` for anything else (an ``sFA`` included)."""
         if ans.kind == "sFA":
-            raise SopasError(
-                ans.error_code if ans.error_code is not None else -1,
-                ans.error_name or "unknown",
-                "sRN STlms",
-            )
+            raise _sopas_error(ans, "sRN STlms")
         a = ans.args
         if ans.name != "STlms" or len(a) < 4 or not isinstance(a[0], int):
             raise DeviceError(f"not an STlms answer: {ans.command} {a!r}")
@@ -542,10 +540,15 @@ class Lms100Session:
 
     def logout(self) -> None:
         """``sMN Run``: leave the user level; new parameters take effect."""
-        ans = self.ch.request(request_method("Run"))
-        if not ans.args or int(ans.args[0]) != 1:
-            raise DeviceError(f"sMN Run failed (answer {ans.args!r})")
+        self._method("Run", success=1)
         self.logged_in = False
+
+    def _method(self, name: str, *, success: int) -> None:
+        """``sMN name``; :class:`DeviceError` unless its answer's status is ``success`` (1 for
+        Run and mEEwriteall; 0 for the LMC methods, whose answer may also carry no status)."""
+        ans = self.ch.request(request_method(name))
+        if ans.args[:1] != (success,) and (success == 1 or ans.args):
+            raise DeviceError(f"sMN {name} failed (answer {ans.args!r})")
 
     # identity -----------------------------------------------------------------------------
 
@@ -586,43 +589,34 @@ class Lms100Session:
 
     def set_output_range(self, resolution: int, start: int, stop: int) -> None:
         """``sWN LMPoutputRange 1 res start stop`` (needs login), angles 1/10000 deg."""
-        try:
-            self.ch.request(request_write("LMPoutputRange", 1, resolution, start, stop))
-        except SopasError as exc:
-            if exc.code not in VALUE_REJECTED_CODES:
-                raise
-            raise ConfigurationRejectedError(
-                f"the sensor rejected the output range {start / 1e4:g}..{stop / 1e4:g} deg: {exc}"
-            ) from exc
+        what = f"the output range {start / 1e4:g}..{stop / 1e4:g} deg"
+        self._write(what, request_write("LMPoutputRange", 1, resolution, start, stop))
 
     def set_scan_data_config(self, cfg: ScanDataConfig) -> None:
         """``sWN LMDscandatacfg`` (needs login)."""
+        self._write(f"the scan content {cfg}", request_write("LMDscandatacfg", *cfg.args()))
+
+    def _write(self, what: str, tel: Telegram) -> None:
+        """Request the write ``tel``; an ``sFA`` that refuses the value is a
+        :class:`ConfigurationRejectedError` naming ``what``."""
         try:
-            self.ch.request(request_write("LMDscandatacfg", *cfg.args()))
+            self.ch.request(tel)
         except SopasError as exc:
             if exc.code not in VALUE_REJECTED_CODES:
                 raise
-            raise ConfigurationRejectedError(
-                f"the sensor rejected the scan content {cfg}: {exc}"
-            ) from exc
+            raise ConfigurationRejectedError(f"the sensor rejected {what}: {exc}") from exc
 
     def save_parameters(self) -> None:
         """``mEEwriteall``: store the parameters in the device's EEPROM."""
-        ans = self.ch.request(request_method("mEEwriteall"))
-        if not ans.args or int(ans.args[0]) != 1:
-            raise DeviceError(f"mEEwriteall failed (answer {ans.args!r})")
+        self._method("mEEwriteall", success=1)
 
     # measuring ----------------------------------------------------------------------------
 
     def start_measurement(self) -> None:
-        ans = self.ch.request(request_method("LMCstartmeas"))
-        if ans.args and int(ans.args[0]) != 0:
-            raise DeviceError(f"LMCstartmeas failed (status {int(ans.args[0])})")
+        self._method("LMCstartmeas", success=0)
 
     def stop_measurement(self) -> None:
-        ans = self.ch.request(request_method("LMCstopmeas"))
-        if ans.args and int(ans.args[0]) != 0:
-            raise DeviceError(f"LMCstopmeas failed (status {int(ans.args[0])})")
+        self._method("LMCstopmeas", success=0)
 
     def device_state(self) -> int:
         ans = self.ch.request(request_read("SCdevicestate"))
