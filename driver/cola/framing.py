@@ -382,8 +382,13 @@ class ColaConnection:
                 if not self._try_a(i):
                     return
             else:
-                self._garbage(i, i + 1)
-                self._pos = i + 1
+                self._skip_byte(i)
+
+    def _skip_byte(self, i: int) -> bool:
+        """``buf[i]`` starts no frame: skip it as garbage (True: parsing goes on)."""
+        self._garbage(i, i + 1)
+        self._pos = i + 1
+        return True
 
     def _truncated(self, i: int, n: int) -> None:
         self.stats.truncated += 1
@@ -399,23 +404,17 @@ class ColaConnection:
         if have < 8:
             k = min(have, 4)
             if buf[i : i + k] != _B_HEADER[:k]:
-                self._garbage(i, i + 1)
-                self._pos = i + 1
-                return True
+                return self._skip_byte(i)
             if self._eof:
                 self._truncated(i, n)
                 return True
             return False
         if not buf.startswith(_B_HEADER, i):
-            self._garbage(i, i + 1)
-            self._pos = i + 1
-            return True
+            return self._skip_byte(i)
         length = _LEN.unpack_from(buf, i + 4)[0]
         if length == 0 or length > MAX_FRAME:
             self.stats.bad_lengths += 1
-            self._garbage(i, i + 1)
-            self._pos = i + 1
-            return True
+            return self._skip_byte(i)
         # plausibility of the payload start (real payloads start "sXX " or are "sFA" + u16);
         # only candidates found while resyncing after a bad checksum are rejected on it
         if resync:
@@ -426,9 +425,7 @@ class ColaConnection:
                     return True
                 return False
             if not _PLAUSIBLE_B.match(buf, i + 8, i + 8 + need):
-                self._garbage(i, i + 1)
-                self._pos = i + 1
-                return True
+                return self._skip_byte(i)
         end = i + 8 + length + 1
         if end > n:
             if self._eof:
@@ -486,10 +483,7 @@ class ColaConnection:
             payload = bytes(buf[i + 1 : k])
             if not payload.translate(None, _PRINTABLE):
                 self._a_scanned = 0
-                self._flush_garbage()
-                self.stats.frames_a += 1
-                self._pos = k + 1
-                self._emit(payload, Dialect.A, i, k + 1)
+                self._frame_a(payload, i, k)
                 return True
         m = _NOT_PRINTABLE.search(buf, start, limit)
         if m is None:
@@ -509,11 +503,7 @@ class ColaConnection:
         k = m.start()
         c = buf[k]
         if c == 0x03:
-            payload = bytes(buf[i + 1 : k])
-            self._flush_garbage()
-            self.stats.frames_a += 1
-            self._pos = k + 1
-            self._emit(payload, Dialect.A, i, k + 1)
+            self._frame_a(bytes(buf[i + 1 : k]), i, k)
         elif c == 0x02:
             self._garbage(i, k)  # a new STX restarts the telegram there
             self._pos = k
@@ -521,6 +511,13 @@ class ColaConnection:
             self._garbage(i, k + 1)
             self._pos = k + 1
         return True
+
+    def _frame_a(self, payload: bytes, i: int, k: int) -> None:
+        """The CoLa-A telegram ``payload`` from its STX at ``i`` to its ETX at ``k``."""
+        self._flush_garbage()
+        self.stats.frames_a += 1
+        self._pos = k + 1
+        self._emit(payload, Dialect.A, i, k + 1)
 
     def _emit(self, payload: bytes, dialect: Dialect, start: int, stop: int) -> None:
         try:
