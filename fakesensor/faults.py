@@ -70,37 +70,29 @@ from __future__ import annotations
 import random
 import threading
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from driver.errors import ConfigError
 
-#: kind -> (allowed keys, required keys, flags)
+#: kind -> (allowed keys, required keys, flags), each space-separated
+_KIND_KEYS = {
+    "disconnect": ("after every count", "after", "rst"),
+    "stall": ("seconds after every count", "seconds", ""),
+    "garbage": ("every bytes after count", "every", ""),
+    "corrupt-checksum": ("every after count", "every", ""),
+    "slow-write": ("bytes_per_s count", "bytes_per_s", ""),
+    "partial-writes": ("max count", "", ""),
+    "refuse": ("seconds at", "seconds", ""),
+    "sfa": ("command code after count", "command", ""),
+    "drop": ("command after count", "command", ""),
+    "restart": ("after down every count", "after", ""),
+    "dialect": ("after to", "after to", ""),
+    "status": ("code after scans", "code", ""),
+    "late-first-scan": ("seconds after count", "seconds", ""),
+}
 _KINDS: dict[str, tuple[frozenset[str], frozenset[str], frozenset[str]]] = {
-    "disconnect": (
-        frozenset({"after", "every", "count"}),
-        frozenset({"after"}),
-        frozenset({"rst"}),
-    ),
-    "stall": (
-        frozenset({"seconds", "after", "every", "count"}),
-        frozenset({"seconds"}),
-        frozenset(),
-    ),
-    "garbage": (frozenset({"every", "bytes", "after", "count"}), frozenset({"every"}), frozenset()),
-    "corrupt-checksum": (frozenset({"every", "after", "count"}), frozenset({"every"}), frozenset()),
-    "slow-write": (frozenset({"bytes_per_s", "count"}), frozenset({"bytes_per_s"}), frozenset()),
-    "partial-writes": (frozenset({"max", "count"}), frozenset(), frozenset()),
-    "refuse": (frozenset({"seconds", "at"}), frozenset({"seconds"}), frozenset()),
-    "sfa": (frozenset({"command", "code", "after", "count"}), frozenset({"command"}), frozenset()),
-    "drop": (frozenset({"command", "after", "count"}), frozenset({"command"}), frozenset()),
-    "restart": (frozenset({"after", "down", "every", "count"}), frozenset({"after"}), frozenset()),
-    "dialect": (frozenset({"after", "to"}), frozenset({"after", "to"}), frozenset()),
-    "status": (frozenset({"code", "after", "scans"}), frozenset({"code"}), frozenset()),
-    "late-first-scan": (
-        frozenset({"seconds", "after", "count"}),
-        frozenset({"seconds"}),
-        frozenset(),
-    ),
+    kind: (frozenset(a.split()), frozenset(r.split()), frozenset(f.split()))
+    for kind, (a, r, f) in _KIND_KEYS.items()
 }
 KINDS: tuple[str, ...] = tuple(_KINDS)
 _FLOAT_KEYS = frozenset({"seconds", "at", "down", "bytes_per_s"})
@@ -182,16 +174,10 @@ def parse_fault(text: str) -> FaultSpec:
     spec = FaultSpec(kind=kind, text=raw, **values)  # type: ignore[arg-type]
     _validate(spec, text)
     if kind in ("garbage", "corrupt-checksum") and "after" not in values and spec.every:
-        spec = _replace(spec, after=spec.every - 1)
+        spec = replace(spec, after=spec.every - 1)
     if kind in _DEVICE_KINDS and spec.count is None and spec.every is None:
-        spec = _replace(spec, count=1)
+        spec = replace(spec, count=1)
     return spec
-
-
-def _replace(spec: FaultSpec, **changes: object) -> FaultSpec:
-    from dataclasses import replace
-
-    return replace(spec, **changes)  # type: ignore[arg-type]
 
 
 def _validate(spec: FaultSpec, text: str) -> None:

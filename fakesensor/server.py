@@ -35,7 +35,7 @@ from typing import Any
 from driver.cola import ColaConnection, Dialect, Role, answer
 from driver.errors import ConfigError
 from fakesensor.device import Device, DeviceConfig, Outgoing, Session
-from fakesensor.faults import Close, FaultPlan, FaultSpec, Send, Sleep, parse_faults
+from fakesensor.faults import Close, FaultPlan, FaultSpec, Send, Sleep, parse_fault
 from fakesensor.sources import ScanSource, SceneSource
 
 log = logging.getLogger("fakesensor")
@@ -263,7 +263,7 @@ class FakeSensor:
         self.host = host
         self._requested_ports = tuple(int(p) for p in ports)
         self.ports: list[int] = []
-        specs = tuple(parse_faults([f])[0] if isinstance(f, str) else f for f in faults)
+        specs = tuple(parse_fault(f) if isinstance(f, str) else f for f in faults)
         self.faults = FaultPlan(specs, seed=seed)
         self.source = source if source is not None else SceneSource("office", seed=seed)
         self.config = config or DeviceConfig.from_options(
