@@ -209,17 +209,19 @@ def _realtime_priority() -> None:
 
 def _describe(tel: Any) -> str:
     raw = tel.raw
-    if raw is not None:
-        return (
-            f"{tel.command} [{tel.dialect.value if tel.dialect else '?'}] (raw {raw.data[:40]!r})"
-        )
-    args = " ".join(_short(a) for a in tel.args)
+    args = f"(raw {raw.data[:40]!r})" if raw is not None else " ".join(map(_short, tel.args))
     return f"{tel.command} [{tel.dialect.value if tel.dialect else '?'}] {args}".rstrip()
 
 
 def _short(value: Any) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _join(clients: list[_Client]) -> None:
+    """Wait for the clients' readers to end (their clean-up runs there)."""
+    for c in clients:
+        c.reader.join(timeout=5.0)
 
 
 class FakeSensor:
@@ -323,11 +325,8 @@ class FakeSensor:
         """Back to a fresh start on the same ports: every client dropped, the device as new
         (power-up configuration, nothing saved), counters and fault counts at zero."""
         with self._accept_lock:
-            dropped = self._snapshot_clients()
-            for c in dropped:
-                c.shutdown()
-        for c in dropped:
-            c.reader.join(timeout=5.0)
+            dropped = self._drop_clients()
+        _join(dropped)
         self.faults = FaultPlan(self.faults.specs, seed=self.faults.seed)
         with self.device.lock:
             self.device.faults = self.faults
@@ -376,10 +375,7 @@ class FakeSensor:
         for t in self._threads:
             t.join(timeout=5.0)
         self._close_listeners()
-        for c in self._snapshot_clients():
-            c.shutdown()
-        for c in self._snapshot_clients():
-            c.reader.join(timeout=5.0)
+        _join(self._drop_clients())
         if self._sel is not None:
             self._sel.close()
         for s in (self._wake_r, self._wake_w):
@@ -429,32 +425,28 @@ class FakeSensor:
                 self._wake_w.send(b"x")
 
     # -- accepting
-    def _refuse_window(self, now: float) -> float:
-        """The end of the refusal window ``now`` lies in (0 if none)."""
+    def _refuse_window(self, now: float) -> tuple[float, bool]:
+        """The end of the refusal window ``now`` lies in (0 if none), and whether a ``refuse``
+        fault's window is among them (not only a restart's down time)."""
         end = self._refuse_until if now < self._refuse_until else 0.0
+        in_fault = False
         for at, seconds in self.faults.refusals():
             start = self._started_at + at
             if start <= now < start + seconds:
-                end = max(end, start + seconds)
-        return end
-
-    def _in_refuse_fault(self, now: float) -> bool:
-        return any(
-            self._started_at + at <= now < self._started_at + at + seconds
-            for at, seconds in self.faults.refusals()
-        )
+                end, in_fault = max(end, start + seconds), True
+        return end, in_fault
 
     def _accept_loop(self) -> None:
         assert self._sel is not None
         refusing_noted = False
         while not self._stop.is_set():
             now = time.monotonic()
-            end = self._refuse_window(now)
+            end, in_fault = self._refuse_window(now)
             with self._accept_lock:
                 if end and self._listening:
                     log.info("refusing connections for %.2f s", end - now)
                     self._close_listeners()
-                    if not refusing_noted and self._in_refuse_fault(now):
+                    if not refusing_noted and in_fault:
                         self.faults.note_refusal()
                         refusing_noted = True
                 elif not end and not self._listening:
@@ -499,9 +491,13 @@ class FakeSensor:
         with self._lock:
             self._clients.discard(client)
 
-    def _snapshot_clients(self) -> list[_Client]:
+    def _drop_clients(self) -> list[_Client]:
+        """Shut every client down (without waiting); the clients dropped."""
         with self._lock:
-            return list(self._clients)
+            clients = list(self._clients)
+        for c in clients:
+            c.shutdown()
+        return clients
 
     # -- streaming
     def _wake_streamer(self) -> None:
@@ -561,12 +557,9 @@ class FakeSensor:
                 self._close_listeners()
             with self.device.lock:
                 self.device.reboot(self._refuse_until)
-            dropped = self._snapshot_clients()
-            for c in dropped:
-                c.shutdown()
+            dropped = self._drop_clients()
         self._poke_acceptor()
-        for c in dropped:
-            c.reader.join(timeout=5.0)
+        _join(dropped)
         self._count("restarts")
 
     # -- queries
