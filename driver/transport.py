@@ -131,7 +131,17 @@ def _parse_serial(url: str) -> SensorUrl:
             raise ConfigError(f"sensor URL {url!r}: {name} given more than once")
         return values[0]
 
-    baud_s, bytesize_s, parity_s, stop_s = (one(n) for n in sorted(_SERIAL_PARAMS))
+    def choice(name: str, allowed: tuple[str, ...], default: str) -> str:
+        """The value of ``name`` (upper case; ``default`` when not given)."""
+        given = one(name)
+        value = default if given is None else given.upper()
+        if value not in allowed:
+            raise ConfigError(
+                f"sensor URL {url!r}: {name} must be {', '.join(allowed[:-1])} or {allowed[-1]}"
+            )
+        return value
+
+    baud_s = one("baudrate")
     baudrate = DEFAULT_BAUDRATE
     if baud_s is not None:
         if not baud_s.isdigit() or int(baud_s) <= 0:
@@ -142,29 +152,15 @@ def _parse_serial(url: str) -> SensorUrl:
                 f"sensor URL {url!r}: baudrate {baudrate} is not a standard rate "
                 f"({', '.join(map(str, sorted(_BAUDRATES)))})"
             )
-    bytesize = 8
-    if bytesize_s is not None:
-        if bytesize_s not in ("5", "6", "7", "8"):
-            raise ConfigError(f"sensor URL {url!r}: bytesize must be 5, 6, 7 or 8")
-        bytesize = int(bytesize_s)
-    parity = "N"
-    if parity_s is not None:
-        parity = parity_s.upper()
-        if parity not in ("N", "E", "O", "M", "S"):
-            raise ConfigError(f"sensor URL {url!r}: parity must be N, E, O, M or S")
-    stopbits: float = 1
-    if stop_s is not None:
-        if stop_s not in ("1", "1.5", "2"):
-            raise ConfigError(f"sensor URL {url!r}: stopbits must be 1, 1.5 or 2")
-        stopbits = float(stop_s) if stop_s == "1.5" else int(stop_s)
+    stop_s = choice("stopbits", ("1", "1.5", "2"), "1")
     return SensorUrl(
         url=url,
         scheme="serial",
         device=device,
         baudrate=baudrate,
-        bytesize=bytesize,
-        parity=parity,
-        stopbits=stopbits,
+        bytesize=int(choice("bytesize", ("5", "6", "7", "8"), "8")),
+        parity=choice("parity", ("N", "E", "O", "M", "S"), "N"),
+        stopbits=float(stop_s) if stop_s == "1.5" else int(stop_s),
     )
 
 
