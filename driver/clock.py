@@ -108,9 +108,10 @@ class ClockFilter:
         self._residuals: deque[float] = deque(maxlen=stats_window)
         self._arrivals: deque[float] = deque(maxlen=stats_window)
         self._scan_times: deque[float] = deque(maxlen=stats_window)
-        self._clear()
+        self.reset()
 
-    def _clear(self) -> None:
+    def reset(self) -> None:
+        """Forget everything (a new session, a device known to have restarted)."""
         self._last_raw: int | None = None
         self._ext_base = 0  # added to the raw counter (wraps seen so far * 2**32)
         self._ref_dev_us = 0  # extended device time of the first point of this epoch
@@ -124,10 +125,6 @@ class ClockFilter:
         self._b = 1.0
         self._floor: float | None = None  # running min of host_rel - dev_s (startup model)
         self._samples_epoch = 0
-
-    def reset(self) -> None:
-        """Forget everything (a new session, a device known to have restarted)."""
-        self._clear()
 
     @property
     def drift_ppm(self) -> float:
@@ -168,7 +165,7 @@ class ClockFilter:
         if restart:
             if self._last_raw is not None:
                 self.resets += 1
-            self._clear()
+            self.reset()
             self._ref_dev_us = tx_raw
             self._ref_host = host_time
             ext_tx = tx_raw

@@ -250,12 +250,9 @@ class Device:
     def factory_reset(self, now: float) -> None:
         """As new: sessions gone, nothing saved by ``mEEwriteall``, no restarts, powered on at
         ``now`` (warm-up as configured)."""
-        for s in self.sessions:
-            s.closed = True
-        self.sessions = []
         self.saved = self._factory
+        self.reboot(now)
         self.restarts = 0
-        self._power_on(now)
 
     # --- power --------------------------------------------------------------------------------
 

@@ -29,7 +29,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from driver.captures import arrays, carmen, mcap, rosbag
-from driver.captures.base import LaserScan, ScanReadStats
+from driver.captures.base import LaserScan, ScanReadStats, read_bytes
 from driver.captures.carmen import looks_like_carmen, open_text
 from driver.captures.cola import (
     COLA_PORTS,
@@ -112,11 +112,7 @@ def detect_scan_format(path: str | Path) -> str:
         raise CaptureError(f"{p}: a directory without metadata.yaml (not a ROS 2 bag)")
     if bag_directory(p) is not None:
         return "ros2"
-    try:
-        with p.open("rb") as f:
-            head = f.read(64)
-    except OSError as exc:
-        raise CaptureError(f"{p}: cannot read: {exc.strerror or exc}") from exc
+    head = read_bytes(p, 64)
     if head.startswith(b"#ROSBAG V2.0"):
         return "ros1"
     if head.startswith(MCAP_MAGIC):

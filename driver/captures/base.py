@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
+from driver.errors import CaptureError
 from driver.scan import beam_angles
 
 #: reasons kept per read (the count goes on beyond them)
@@ -64,6 +66,16 @@ class ScanReadStats:
         self.skipped += 1
         if len(self.reasons) < MAX_REASONS:
             self.reasons.append(reason)
+
+
+def read_bytes(path: Path, n: int = -1) -> bytes:
+    """The first ``n`` bytes of the file at ``path`` (all of it for -1); a
+    :class:`~driver.errors.CaptureError` when it cannot be read."""
+    try:
+        with path.open("rb") as f:
+            return f.read(n)
+    except OSError as exc:
+        raise CaptureError(f"{path}: cannot read: {exc.strerror or exc}") from exc
 
 
 def spanned_angles(angle_min: float, angle_max: float, n: int) -> np.ndarray:

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from driver.captures.base import LaserScan, ScanReadStats
+from driver.captures.base import LaserScan, ScanReadStats, read_bytes
 from driver.cola import (
     EOF,
     NEED_DATA,
@@ -644,22 +644,12 @@ def read_capture(
     """
     p = Path(path)
     st = stats if stats is not None else CaptureStats()
-    try:
-        with p.open("rb") as f:
-            head = f.read(64)
-    except OSError as exc:
-        raise CaptureError(f"{p}: cannot read: {exc.strerror or exc}") from exc
-    if p.is_dir():
-        raise CaptureError(f"{p}: is a directory")
+    head = read_bytes(p, 64)  # a directory fails here too (IsADirectoryError)
     fmt = detect_format(head)
     st.format = fmt
     portset = frozenset(ports) if ports is not None else None
     if fmt in ("pcap", "pcapng"):
-        try:
-            data = p.read_bytes()
-        except OSError as exc:
-            raise CaptureError(f"{p}: cannot read: {exc.strerror or exc}") from exc
-        source: Iterator[CapturedTelegram] = _read_pcap(p, data, portset, st)
+        source: Iterator[CapturedTelegram] = _read_pcap(p, read_bytes(p), portset, st)
     elif fmt == "recording":
         source = _read_recording(p)
     elif fmt == "json":
