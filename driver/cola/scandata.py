@@ -763,44 +763,13 @@ def _scan_a_careful(data: bytes, pos: int, end: int) -> ScanData:
     encoders = tuple((parse_a_uint(tok(), 32), parse_a_int(tok(), 16)) for _ in range(n_enc))
     ch16 = _channels_a(cur, 16)
     ch8 = _channels_a(cur, 8)
-    fast = _tail_a_fast(data[cur.pos : end])
-    if fast is not None:
-        position = name = comment = None
-        timestamp, event = fast
-        cur.pos = end
-    else:
-        position, name, comment, timestamp, event = _tail_a(cur)
+    position, name, comment, timestamp, event = _tail_a(cur)
     if not cur.at_end():
         raise DecodeError(f"CoLa-A LMDscandata: {cur.tokens_left()} tokens left over")
     return _scan_data(head, encoders, ch16, ch8, position, name, comment, timestamp, event)
 
 
 _TIME_BITS = (16, 8, 8, 8, 8, 8, 32)
-
-
-def _tail_a_fast(tail: bytes) -> tuple[DeviceTime | None, Event | None] | None:
-    """The common tail (no position, name or comment): split once. ``None``: use the cursor."""
-    t = tail.split(b" ")
-    if len(t) < 5 or t[0] != b"0" or t[1] != b"0" or t[2] != b"0":
-        return None
-    k = 3
-    timestamp = None
-    if t[3] == b"1":
-        vals = t[4:11]
-        if len(vals) != 7 or not all(vals) or b"".join(vals).translate(None, _HEXCHARS):
-            return None
-        nums = [int(v, 16) for v in vals]
-        if any(v >> b for v, b in zip(nums, _TIME_BITS, strict=True)):
-            return None
-        timestamp = _device_time(*nums)
-        k = 11
-    elif t[3] != b"0":
-        return None
-    else:
-        k = 4
-    if len(t) == k + 1 and t[k] == b"0":
-        return timestamp, None
-    return None
 
 
 def _tail_a(cur: ACursor) -> tuple[Any, Any, Any, Any, Any]:
