@@ -149,16 +149,12 @@ def decode_foxglove_protobuf(data: bytes | memoryview) -> dict[str, Any]:
             out["stamp"] = sec + nanos * 1e-9
         elif num in (4, 5) and wire == 1:
             out["start_angle" if num == 4 else "end_angle"] = struct.unpack("<d", value)[0]
-        elif num in (6, 7):
-            if wire == 2:
-                if len(value) % 8:
-                    raise ValueError("packed doubles whose length is not a multiple of 8")
-                arr = np.frombuffer(value, dtype="<f8")
-            elif wire == 1:
-                arr = np.frombuffer(value, dtype="<f8")
-            else:
+        elif num in (6, 7):  # one double (wire 1) or packed doubles (wire 2)
+            if wire not in (1, 2):
                 raise ValueError(f"field {num} with wire type {wire}")
-            (ranges if num == 6 else intensities).append(arr)
+            if len(value) % 8:
+                raise ValueError("packed doubles whose length is not a multiple of 8")
+            (ranges if num == 6 else intensities).append(np.frombuffer(value, dtype="<f8"))
     out["ranges"] = np.concatenate(ranges) if ranges else np.zeros(0)
     out["intensities"] = np.concatenate(intensities) if intensities else np.zeros(0)
     return out
@@ -178,6 +174,9 @@ def decode_foxglove_json(data: bytes | memoryview) -> dict[str, Any]:
         "ranges": np.asarray(doc["ranges"], dtype=np.float64),
         "intensities": np.asarray(doc.get("intensities") or [], dtype=np.float64),
     }
+
+
+_FOXGLOVE_DECODERS = {"protobuf": decode_foxglove_protobuf, "json": decode_foxglove_json}
 
 
 def _foxglove_scan(fields: dict[str, Any], topic: str) -> LaserScan | None:
@@ -254,12 +253,8 @@ class _McapScans:
             self.laser_topics.add(topic)
 
     def _decoder(self, ch: Channel) -> Callable[[memoryview], LaserScan | None] | None:
-        if ch.schema_name == FOXGLOVE_LASERSCAN and ch.message_encoding in ("protobuf", "json"):
-            decode = (
-                decode_foxglove_protobuf
-                if ch.message_encoding == "protobuf"
-                else (decode_foxglove_json)
-            )
+        decode = _FOXGLOVE_DECODERS.get(ch.message_encoding)
+        if ch.schema_name == FOXGLOVE_LASERSCAN and decode is not None:
             return lambda data: _foxglove_scan(decode(data), ch.topic)
         if ch.schema_name in (ROS2_LASERSCAN, "sensor_msgs/LaserScan") and (
             ch.message_encoding == "cdr"
