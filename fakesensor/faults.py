@@ -74,26 +74,33 @@ from dataclasses import dataclass, field, replace
 
 from driver.errors import ConfigError
 
-#: kind -> (allowed keys, required keys, flags), each space-separated
-_KIND_KEYS = {
-    "disconnect": ("after every count", "after", "rst"),
-    "stall": ("seconds after every count", "seconds", ""),
-    "garbage": ("every bytes after count", "every", ""),
-    "corrupt-checksum": ("every after count", "every", ""),
-    "slow-write": ("bytes_per_s count", "bytes_per_s", ""),
-    "partial-writes": ("max count", "", ""),
-    "refuse": ("seconds at", "seconds", ""),
-    "sfa": ("command code after count", "command", ""),
-    "drop": ("command after count", "command", ""),
-    "restart": ("after down every count", "after", ""),
-    "dialect": ("after to", "after to", ""),
-    "status": ("code after scans", "code", ""),
-    "late-first-scan": ("seconds after count", "seconds", ""),
-}
-_KINDS: dict[str, tuple[frozenset[str], frozenset[str], frozenset[str]]] = {
-    kind: (frozenset(a.split()), frozenset(r.split()), frozenset(f.split()))
-    for kind, (a, r, f) in _KIND_KEYS.items()
-}
+#: each kind and its keys, one kind a line: ``*`` marks a required key, ``?`` a flag (no value)
+_KIND_KEYS = """
+disconnect        after* every count rst?
+stall             seconds* after every count
+garbage           every* bytes after count
+corrupt-checksum  every* after count
+slow-write        bytes_per_s* count
+partial-writes    max count
+refuse            seconds* at
+sfa               command* code after count
+drop              command* after count
+restart           after* down every count
+dialect           after* to*
+status            code* after scans
+late-first-scan   seconds* after count
+"""
+
+
+def _kind_keys(keys: list[str]) -> tuple[frozenset[str], frozenset[str], frozenset[str]]:
+    """(allowed keys, required keys, flags) of one line of :data:`_KIND_KEYS`."""
+    allowed = frozenset(k.rstrip("*") for k in keys if not k.endswith("?"))
+    required = frozenset(k[:-1] for k in keys if k.endswith("*"))
+    return allowed, required, frozenset(k[:-1] for k in keys if k.endswith("?"))
+
+
+#: kind -> (allowed keys, required keys, flags)
+_KINDS = {kind: _kind_keys(keys) for kind, *keys in map(str.split, _KIND_KEYS.strip().splitlines())}
 KINDS: tuple[str, ...] = tuple(_KINDS)
 _FLOAT_KEYS = frozenset({"seconds", "at", "down", "bytes_per_s"})
 _INT_KEYS = frozenset({"after", "every", "count", "bytes", "code", "max", "scans"})
