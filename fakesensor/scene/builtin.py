@@ -44,18 +44,11 @@ def _wall_with_gaps(
     b.wall(x1 + ux * t, y1 + uy * t, x2, y2)
 
 
-def _door_leaf(
-    b: SceneBuilder,
-    hx: float,
-    hy: float,
-    angle_deg: float,
-    width: float = 0.9,
-    thickness: float = 0.04,
-) -> None:
-    """An open door leaf hinged at (hx, hy), swung to ``angle_deg`` (world frame)."""
+def _door_leaf(b: SceneBuilder, hx: float, hy: float, angle_deg: float, width: float = 0.9) -> None:
+    """An open door leaf (4 cm thick) hinged at (hx, hy), swung to ``angle_deg`` (world frame)."""
     a = math.radians(angle_deg)
     cx, cy = hx + math.cos(a) * width / 2, hy + math.sin(a) * width / 2
-    b.box(cx, cy, width, thickness, angle_deg)
+    b.box(cx, cy, width, 0.04, angle_deg)
 
 
 def _legs(
@@ -78,16 +71,10 @@ def _chair(
 
 
 def _table_legs(
-    b: SceneBuilder,
-    cx: float,
-    cy: float,
-    width: float,
-    depth: float,
-    leg: float = 0.05,
-    angle_deg: float = 0.0,
+    b: SceneBuilder, cx: float, cy: float, width: float, depth: float, leg: float = 0.05
 ) -> None:
-    """A table seen at 0.3 m height: four legs at the corners."""
-    _legs(b, cx, cy, width / 2 - leg, depth / 2 - leg, leg, angle_deg)
+    """A table seen at 0.3 m height (axis-aligned): four legs at the corners."""
+    _legs(b, cx, cy, width / 2 - leg, depth / 2 - leg, leg, 0.0)
 
 
 def _office() -> SceneMap:
