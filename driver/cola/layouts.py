@@ -181,11 +181,8 @@ class Int(Field):
             raise LocalProtocolError(f"{self.name}: {v!r} does not fit {self.code}") from exc
 
     def dec_a(self, cur: ACursor, out: list[Any]) -> None:
-        tok = cur.token()
-        if self.signed:
-            out.append(parse_a_int(tok, self.bits))
-        else:
-            out.append(parse_a_uint(tok, self.bits))
+        parse = parse_a_int if self.signed else parse_a_uint
+        out.append(parse(cur.token(), self.bits))
 
     def enc_a(self, it: Iterator[Any], out: list[str]) -> None:
         v = _next(it, self.name)
@@ -228,7 +225,8 @@ class Float32(Field):
         out.append(format_a_float(_next(it, self.name)))
 
 
-def _check_text(name: str, v: Any, dialect: Dialect) -> bytes:
+def _check_text(name: str, v: Any, dialect: Dialect, lenbits: int) -> bytes:
+    """The latin-1 bytes of the string ``v`` to send in ``dialect`` with a ``lenbits`` length."""
     if not isinstance(v, str):
         raise LocalProtocolError(f"{name}: {v!r} is not a str")
     try:
@@ -237,6 +235,8 @@ def _check_text(name: str, v: Any, dialect: Dialect) -> bytes:
         raise LocalProtocolError(f"{name}: {v!r} is not latin-1") from exc
     if dialect is Dialect.A and any(c < 0x20 or c > 0x7E for c in raw):
         raise LocalProtocolError(f"{name}: {v!r} has characters CoLa-A cannot carry")
+    if len(raw) >> lenbits:
+        raise LocalProtocolError(f"{name}: string too long ({len(raw)})")
     return raw
 
 
@@ -259,9 +259,7 @@ class Str(Field):
         return pos + n
 
     def enc_b(self, it: Iterator[Any], out: list[bytes]) -> None:
-        raw = _check_text(self.name, _next(it, self.name), Dialect.B)
-        if len(raw) >> self.lenbits:
-            raise LocalProtocolError(f"{self.name}: string too long ({len(raw)})")
+        raw = _check_text(self.name, _next(it, self.name), Dialect.B, self.lenbits)
         out.append(self.lst.pack(len(raw)))
         out.append(raw)
 
@@ -271,9 +269,7 @@ class Str(Field):
 
     def enc_a(self, it: Iterator[Any], out: list[str]) -> None:
         v = _next(it, self.name)
-        raw = _check_text(self.name, v, Dialect.A)
-        if len(raw) >> self.lenbits:
-            raise LocalProtocolError(f"{self.name}: string too long ({len(raw)})")
+        raw = _check_text(self.name, v, Dialect.A, self.lenbits)
         out.append(f"{len(raw):X}")
         if raw:
             out.append(v)
@@ -361,25 +357,26 @@ class Opt(Field):
     def _wrap(self, vals: list[Any]) -> Any:
         return vals[0] if self.single else tuple(vals)
 
-    def dec_b(self, buf: bytes, pos: int, end: int, out: list[Any]) -> int:
-        flag, pos = _read_prefix(self.flag, buf, pos, end, self.name, "before its flag")
+    def _present(self, flag: int, out: list[Any]) -> bool:
+        """Whether the block follows its ``flag`` (1); for 0 the value ``None`` is out."""
         if flag == 0:
             out.append(None)
-            return pos
-        if flag != 1:
+        elif flag != 1:
             raise DecodeError(f"{self.name}: flag {flag} is neither 0 nor 1")
+        return flag == 1
+
+    def dec_b(self, buf: bytes, pos: int, end: int, out: list[Any]) -> int:
+        flag, pos = _read_prefix(self.flag, buf, pos, end, self.name, "before its flag")
+        if not self._present(flag, out):
+            return pos
         vals: list[Any] = []
         pos = _dec_b_seq(self.items, buf, pos, end, vals)
         out.append(self._wrap(vals))
         return pos
 
     def dec_a(self, cur: ACursor, out: list[Any]) -> None:
-        flag = parse_a_uint(cur.token(), self.flag.size * 8)
-        if flag == 0:
-            out.append(None)
+        if not self._present(parse_a_uint(cur.token(), self.flag.size * 8), out):
             return
-        if flag != 1:
-            raise DecodeError(f"{self.name}: flag {flag} is neither 0 nor 1")
         vals: list[Any] = []
         for f in self.items:
             f.dec_a(cur, vals)
@@ -392,27 +389,23 @@ class Opt(Field):
             raise LocalProtocolError(f"{self.name}: block {v!r} is not a tuple")
         return iter(v)
 
-    def enc_b(self, it: Iterator[Any], out: list[bytes]) -> None:
+    def _encode(self, it: Iterator[Any], out: list[Any], method: str, flags: tuple) -> None:
+        """The flag (``flags[0]`` for no block, ``flags[1]``), then the block's items, each
+        written by its ``method`` (enc_a or enc_b)."""
         v = _next(it, self.name)
+        out.append(flags[v is not None])
         if v is None:
-            out.append(self.flag.pack(0))
             return
-        out.append(self.flag.pack(1))
         inner = self._inner(v)
         for f in self.items:
-            f.enc_b(inner, out)
+            getattr(f, method)(inner, out)
         _check_done(inner, self.name)
 
+    def enc_b(self, it: Iterator[Any], out: list[bytes]) -> None:
+        self._encode(it, out, "enc_b", (self.flag.pack(0), self.flag.pack(1)))
+
     def enc_a(self, it: Iterator[Any], out: list[str]) -> None:
-        v = _next(it, self.name)
-        if v is None:
-            out.append("0")
-            return
-        out.append("1")
-        inner = self._inner(v)
-        for f in self.items:
-            f.enc_a(inner, out)
-        _check_done(inner, self.name)
+        self._encode(it, out, "enc_a", ("0", "1"))
 
     def describe(self, it: Iterator[Any], out: dict[str, Any]) -> None:
         v = _next(it, self.name)
