@@ -48,7 +48,7 @@ from driver.errors import (
     ScansegError,
     SopasError,
 )
-from driver.health import DeviceHealth, HealthSnapshot
+from driver.health import DeviceHealth
 from driver.prewarm import Prewarm
 from driver.scan import Scan, beam_angles
 from driver.session import (
@@ -289,17 +289,6 @@ class DriverStats(SourceStats):
     #: ``DriverConfig.prewarm_s``)
     prewarm_runs: int = 0
     prewarm_missed: int = 0
-
-
-def _health_fields(h: HealthSnapshot) -> dict[str, Any]:
-    return {
-        "device_status": h.status,
-        "device_flags": h.flags,
-        "device_health": h.health,
-        "device_error_scans": h.error_scans,
-        "contamination_warning_scans": h.contamination_warning_scans,
-        "contamination_error_scans": h.contamination_error_scans,
-    }
 
 
 class Backoff:
@@ -597,7 +586,7 @@ class Lms100:
     def stats(self) -> DriverStats:
         ch = self._channel
         live = ch.stats if ch is not None else None
-        st, warm = self._stlms, self._prewarm
+        st, warm, h = self._stlms, self._prewarm, self._health.snapshot()
         return DriverStats(
             state=self._state,
             scans=self._scans,
@@ -612,7 +601,12 @@ class Lms100:
             device_restarts=self._restarts,
             connects=self._connects,
             outage_scans=self._outage,
-            **_health_fields(self._health.snapshot()),
+            device_status=h.status,
+            device_flags=h.flags,
+            device_health=h.health,
+            device_error_scans=h.error_scans,
+            contamination_warning_scans=h.contamination_warning_scans,
+            contamination_error_scans=h.contamination_error_scans,
             garbage_bytes=self._garbage_done + (ch.conn.stats.garbage_bytes if ch else 0),
             unframed_bytes=ch.conn.unframed if ch is not None else 0,
             stlms_state=None if st is None else st.state,
@@ -806,13 +800,10 @@ class Lms100:
         ident = session.read_optional_text("DeviceIdent")
         firmware = session.read_optional_text("FirmwareVersion")
         scancfg = session.read_scan_config()
-        want_f = round(cfg.frequency_hz * 100) if cfg.frequency_hz is not None else None
-        want_r = round(cfg.resolution_deg * 10000) if cfg.resolution_deg is not None else None
-        if (want_f is not None and want_f != scancfg.frequency) or (
-            want_r is not None and want_r != scancfg.resolution
-        ):
-            f = want_f if want_f is not None else scancfg.frequency
-            r = want_r if want_r is not None else scancfg.resolution
+        # what is not asked for stays as the device has it
+        f = scancfg.frequency if cfg.frequency_hz is None else round(cfg.frequency_hz * 100)
+        r = scancfg.resolution if cfg.resolution_deg is None else round(cfg.resolution_deg * 1e4)
+        if (f, r) != (scancfg.frequency, scancfg.resolution):
             log.info(
                 "setting the scan configuration to %g Hz / %g deg (was %g Hz / %g deg)",
                 f / 100,
@@ -820,7 +811,7 @@ class Lms100:
                 scancfg.frequency_hz,
                 scancfg.resolution_deg,
             )
-            scancfg = session.set_scan_config(f, r)
+            session.set_scan_config(f, r)
             scancfg = session.read_scan_config()
         if cfg.output_range_deg is not None:
             start, stop = (round(v * 10000) for v in cfg.output_range_deg)
