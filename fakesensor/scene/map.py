@@ -118,31 +118,17 @@ def interpolate_path(
         pts = pts + pts[-2::-1]
     elif loop == "closed":
         pts.append(pts[0])
-    xs: list[np.ndarray] = []
-    ys: list[np.ndarray] = []
-    ths: list[np.ndarray] = []
+    legs: list[np.ndarray] = []  # (n, 3) x, y, theta per leg
     for a, b in itertools.pairwise(pts):
         dist = math.hypot(b.x - a.x, b.y - a.y)
         dth = (b.theta - a.theta + math.pi) % (2 * math.pi) - math.pi
         n = max(1, math.ceil(dist / spacing), math.ceil(abs(dth) / turn_step))
         f = np.arange(n, dtype=np.float64) / n
-        xs.append(a.x + f * (b.x - a.x))
-        ys.append(a.y + f * (b.y - a.y))
-        ths.append(a.theta + f * dth)
+        legs.append(np.stack([a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), a.theta + f * dth], 1))
     if not closed:
         last = pts[-1]
-        xs.append(np.array([last.x]))
-        ys.append(np.array([last.y]))
-        ths.append(np.array([last.theta]))
-    return tuple(
-        Pose(x, y, t)
-        for x, y, t in zip(
-            np.concatenate(xs).tolist(),
-            np.concatenate(ys).tolist(),
-            np.concatenate(ths).tolist(),
-            strict=True,
-        )
-    )
+        legs.append(np.array([[last.x, last.y, last.theta]]))
+    return tuple(Pose(x, y, t) for x, y, t in np.concatenate(legs).tolist())
 
 
 class SceneBuilder:
