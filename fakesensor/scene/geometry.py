@@ -48,7 +48,7 @@ class Pose:
         p = np.asarray(points, dtype=np.float64)
         c, s = math.cos(self.theta), math.sin(self.theta)
         return np.stack(
-            [c * p[..., 0] - s * p[..., 1] + self.x, s * p[..., 0] + c * p[..., 1] + self.y],
+            [self.x + c * p[..., 0] - s * p[..., 1], self.y + s * p[..., 0] + c * p[..., 1]],
             axis=-1,
         )
 

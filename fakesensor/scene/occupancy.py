@@ -185,13 +185,17 @@ def read_pgm(path: str | os.PathLike[str]) -> np.ndarray:
     return grey.reshape(height, width)
 
 
-def occupied_cells(grey: np.ndarray, meta: MapMetadata) -> np.ndarray:
-    """``(rows, cols)`` bool: which cells are occupied (rules in this module's docstring)."""
+def _occupancy(grey: np.ndarray, meta: MapMetadata) -> np.ndarray:
+    """``(rows, cols)`` float64: each cell's occupancy 0..1 (NaN: unknown in ``raw`` mode)."""
     v = np.asarray(grey, dtype=np.float64)
     if meta.mode == "raw":
-        return (v <= 100) & (v / 100.0 > meta.occupied_thresh)
-    p = v / 255.0 if meta.negate else (255.0 - v) / 255.0
-    return p > meta.occupied_thresh
+        return np.where(v <= 100, v / 100.0, np.nan)
+    return v / 255.0 if meta.negate else (255.0 - v) / 255.0
+
+
+def occupied_cells(grey: np.ndarray, meta: MapMetadata) -> np.ndarray:
+    """``(rows, cols)`` bool: which cells are occupied (rules in this module's docstring)."""
+    return _occupancy(grey, meta) > meta.occupied_thresh
 
 
 def grid_walls(
@@ -217,12 +221,7 @@ def grid_walls(
         line, start, stop = _runs(faces.T)
         segments.append(np.stack([line, start, line, stop], axis=1))
     cells = np.concatenate(segments).astype(np.float64).reshape(-1, 2, 2)
-    ox, oy, yaw = origin
-    local = cells * resolution
-    c, s = math.cos(yaw), math.sin(yaw)
-    x = ox + c * local[..., 0] - s * local[..., 1]
-    y = oy + s * local[..., 0] + c * local[..., 1]
-    return np.stack([x, y], axis=-1)
+    return Pose(*origin).to_world(cells * resolution)  # the grid's corner in the world
 
 
 def _runs(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -260,12 +259,8 @@ def default_pose(occupied: np.ndarray, free: np.ndarray, meta: MapMetadata) -> P
     k = int(np.argmin((rows - centre[0]) ** 2 + (cols - centre[1]) ** 2))
     r, c = int(rows[k]), int(cols[k])
     u, v = (c + 0.5) * meta.resolution, (occupied.shape[0] - r - 0.5) * meta.resolution
-    ox, oy, yaw = meta.origin
-    return Pose(
-        ox + math.cos(yaw) * u - math.sin(yaw) * v,
-        oy + math.sin(yaw) * u + math.cos(yaw) * v,
-        yaw,
-    )
+    x, y = Pose(*meta.origin).to_world(np.array([u, v])).tolist()
+    return Pose(x, y, meta.origin[2])
 
 
 def load_occupancy_scene(path: str | os.PathLike[str]) -> SceneMap:
@@ -275,11 +270,7 @@ def load_occupancy_scene(path: str | os.PathLike[str]) -> SceneMap:
     occupied = occupied_cells(grey, meta)
     if not occupied.any():
         raise ConfigError(f"{meta.image}: no occupied cell, nothing for the LIDAR to see")
-    v = grey.astype(np.float64)
-    p = v / 255.0 if meta.negate else (255.0 - v) / 255.0
-    free = (
-        (v <= 100) & (v / 100.0 < meta.free_thresh) if meta.mode == "raw" else p < meta.free_thresh
-    )
+    free = _occupancy(grey, meta) < meta.free_thresh
     walls = grid_walls(occupied, meta.resolution, meta.origin)
     name = os.path.splitext(os.path.basename(os.fspath(path)))[0]
     pose = default_pose(occupied, free, meta)
