@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -173,35 +173,23 @@ class ReplaySource:
 
 
 def load_recorded_scans(path: str) -> tuple[list[Any], list[float]]:
-    """The distinct recorded scans (``ScanData``) of a capture and their times (s; NaN when the
-    format has none). A scan whose telegram repeats one of the previous 8 (a TCP retransmission
-    the capture saw) is dropped."""
+    """The distinct recorded scans (``ScanData``) of a capture (:func:`driver.captures.read_scans`)
+    and their times (s; NaN when the format has none). A scan whose telegram repeats one of the
+    previous 8 (a TCP retransmission the capture saw) is dropped."""
+    from driver.captures import read_scans
+
     scans: list[Any] = []
     times: list[float] = []
     recent: list[bytes] = []
-    for t, tel in capture_telegrams(path):
-        if tel.name != "LMDscandata" or tel.kind not in ("sSN", "sRA") or not tel.args:
-            continue
-        scan = tel.args[0]
+    for item, scan in read_scans(path):
         key = repr(_scan_key(scan)).encode()
         if key in recent:
             continue
         recent.append(key)
         del recent[:-8]
         scans.append(scan)
-        times.append(math.nan if t is None else float(t))
+        times.append(math.nan if item.time is None else float(item.time))
     return scans, times
-
-
-def capture_telegrams(path: str) -> Iterator[tuple[float | None, Any]]:
-    """``(time s or None, Telegram)`` for every telegram of a capture, both directions, as
-    :func:`driver.captures.read_capture` reads it (raw streams, pcap/pcapng, sick_scan_xd
-    pcapng.json, scanseg recordings); skipped stretches are left out."""
-    from driver.captures import read_capture
-
-    for item in read_capture(path):
-        if not item.is_issue:
-            yield item.time, item.telegram
 
 
 def _scan_key(scan: Any) -> tuple:
