@@ -353,6 +353,10 @@ def _options(buf: bytes, order: str) -> Iterator[tuple[int, bytes]]:
         pos += 4 + ((length + 3) & ~3)
 
 
+#: Linux cooked link types (v1 113, v2 276): (offset of the protocol type, header size)
+_COOKED = {113: (14, 16), 276: (0, 20)}
+
+
 def _ip_of(linktype: int, frame: bytes) -> bytes | None:
     """The IP packet inside a link-layer frame, or ``None`` when it carries none."""
     if linktype == 1:  # Ethernet
@@ -364,16 +368,12 @@ def _ip_of(linktype: int, frame: bytes) -> bytes | None:
             etype = int.from_bytes(frame[pos + 2 : pos + 4], "big")
             pos += 4
         return frame[pos:] if etype in (0x0800, 0x86DD) else None
-    if linktype == 113:  # Linux cooked v1
-        if len(frame) < 16:
+    if linktype in _COOKED:  # Linux cooked v1 / v2
+        at, size = _COOKED[linktype]
+        if len(frame) < size:
             return None
-        etype = int.from_bytes(frame[14:16], "big")
-        return frame[16:] if etype in (0x0800, 0x86DD) else None
-    if linktype == 276:  # Linux cooked v2
-        if len(frame) < 20:
-            return None
-        etype = int.from_bytes(frame[0:2], "big")
-        return frame[20:] if etype in (0x0800, 0x86DD) else None
+        etype = int.from_bytes(frame[at : at + 2], "big")
+        return frame[size:] if etype in (0x0800, 0x86DD) else None
     if linktype in (101, 12, 14, 228, 229):  # raw IP
         return frame
     if linktype in (0, 108):  # BSD loopback / OpenBSD loop: 4-byte family
