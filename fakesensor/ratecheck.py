@@ -121,14 +121,9 @@ def _stream(port: int, seconds: float, frequency: float, pid: int) -> dict:
         "p99_abs_drift_ms": float(np.percentile(np.abs(drift), 99) * 1e3),
         "end_drift_ms": float(np.median(drift[-50:]) * 1e3 - np.median(drift[:50]) * 1e3),
         "device_period_us": sorted({int(x) for x in dev}),
-        "beams": int(_beams(scan)),
+        "beams": int(scan.channel("DIST1").values.shape[0]),
         "sensor_cpu_percent": 100.0 * cpu,
     }
-
-
-def _beams(scan: object) -> int:
-    """The DIST1 beams of a scan."""
-    return int(scan.channel("DIST1").values.shape[0])  # type: ignore[attr-defined]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -136,13 +131,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=60.0)
     p.add_argument("--frequency", type=float, choices=(25.0, 50.0), default=50.0)
     p.add_argument("--resolution", type=float, choices=(0.25, 0.5), default=0.5)
-    for flag in ("--scene", "--path", "--pose", "--speed"):
-        p.add_argument(flag, default=None, help=f"passed to scanseg fakesensor {flag}")
+    passed = ("scene", "path", "pose", "speed")
+    for flag in passed:
+        p.add_argument(f"--{flag}", default=None, help=f"passed to scanseg fakesensor --{flag}")
     p.add_argument("--realtime", action="store_true", help="server streamer under SCHED_FIFO")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     extra = []
-    for flag in ("scene", "path", "pose", "speed"):
+    for flag in passed:
         if getattr(args, flag) is not None:
             extra += [f"--{flag}", str(getattr(args, flag))]
     r = measure(
