@@ -412,12 +412,6 @@ def _scan_config(args: tuple, what: str) -> ScanConfig:
     return ScanConfig(int(args[0]), int(args[2]), int(args[3]), int(args[4]))
 
 
-def _output_range(args: tuple) -> OutputRange:
-    if len(args) < 4 or int(args[0]) < 1:
-        raise DeviceError(f"LMPoutputRange: no sector in {args!r}")
-    return OutputRange(int(args[1]), int(args[2]), int(args[3]))
-
-
 def _sopas_error(ans: Telegram, command: str) -> SopasError:
     """The :class:`SopasError` of the ``sFA`` answer ``ans`` to ``command``."""
     code = ans.error_code if ans.error_code is not None else -1
@@ -567,7 +561,10 @@ class Lms100Session:
         return _scan_config(self.ch.request(request_read("LMPscancfg")).args, "LMPscancfg")
 
     def read_output_range(self) -> OutputRange:
-        return _output_range(self.ch.request(request_read("LMPoutputRange")).args)
+        args = self.ch.request(request_read("LMPoutputRange")).args
+        if len(args) < 4 or int(args[0]) < 1:
+            raise DeviceError(f"LMPoutputRange: no sector in {args!r}")
+        return OutputRange(int(args[1]), int(args[2]), int(args[3]))
 
     # configuration ------------------------------------------------------------------------
 

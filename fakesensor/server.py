@@ -34,7 +34,7 @@ from typing import Any
 
 from driver.cola import ColaConnection, Dialect, Role, answer
 from driver.errors import ConfigError
-from fakesensor.device import Device, DeviceConfig, Outgoing, Session
+from fakesensor.device import Device, DeviceConfig, Session
 from fakesensor.faults import Close, FaultPlan, FaultSpec, Send, Sleep, parse_fault
 from fakesensor.sources import ScanSource, SceneSource
 
@@ -165,11 +165,8 @@ class _Client:
         for item in out:
             if self.server.latency and item.delay > 0:
                 time.sleep(item.delay)
-            self.send_telegram(item)
-
-    def send_telegram(self, item: Outgoing) -> None:
-        data = self.codec.send(item.telegram, item.dialect)
-        self.enqueue(data, is_scan=False, binary=item.dialect is Dialect.B)
+            data = self.codec.send(item.telegram, item.dialect)
+            self.enqueue(data, is_scan=False, binary=item.dialect is Dialect.B)
 
     # -- closing
     def shutdown(self, *, reset: bool = False) -> None:

@@ -193,11 +193,6 @@ def _occupancy(grey: np.ndarray, meta: MapMetadata) -> np.ndarray:
     return v / 255.0 if meta.negate else (255.0 - v) / 255.0
 
 
-def occupied_cells(grey: np.ndarray, meta: MapMetadata) -> np.ndarray:
-    """``(rows, cols)`` bool: which cells are occupied (rules in this module's docstring)."""
-    return _occupancy(grey, meta) > meta.occupied_thresh
-
-
 def grid_walls(
     occupied: np.ndarray, resolution: float, origin: tuple[float, float, float]
 ) -> np.ndarray:
@@ -267,7 +262,7 @@ def load_occupancy_scene(path: str | os.PathLike[str]) -> SceneMap:
     """A scene from a map_server ``.yaml`` and its image (see this module's docstring)."""
     meta = read_map_yaml(path)
     grey = read_pgm(meta.image)
-    occupied = occupied_cells(grey, meta)
+    occupied = _occupancy(grey, meta) > meta.occupied_thresh  # rules in the module docstring
     if not occupied.any():
         raise ConfigError(f"{meta.image}: no occupied cell, nothing for the LIDAR to see")
     free = _occupancy(grey, meta) < meta.free_thresh
