@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from driver.cola.layouts import decode_payload, encode_payload
-from driver.cola.telegram import DEVICE_KINDS, REQUEST_KINDS, Dialect, Role, Telegram
+from driver.cola.telegram import ALL_KINDS, DEVICE_KINDS, REQUEST_KINDS, Dialect, Role, Telegram
 from driver.errors import (
     DecodeError,
     FramingError,
@@ -163,12 +163,8 @@ class ColaConnection:
         self._g_reason = ""
         self._b_only_until = -1  # absolute offset: before it only CoLa-B headers are candidates
         self._a_scanned = 0  # absolute offset up to which a pending CoLa-A candidate is checked
-        if role is Role.CLIENT:
-            self._accept = DEVICE_KINDS
-        elif role is Role.DEVICE:
-            self._accept = REQUEST_KINDS
-        else:
-            self._accept = DEVICE_KINDS | REQUEST_KINDS
+        #: the kinds parsed: a client's peer sends device kinds, a device's requests
+        self._accept = {Role.CLIENT: DEVICE_KINDS, Role.DEVICE: REQUEST_KINDS}.get(role, ALL_KINDS)
 
     # --- input ----------------------------------------------------------------------------
 
