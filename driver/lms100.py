@@ -205,14 +205,12 @@ class DriverConfig:
     @property
     def preferred_dialects(self) -> tuple[Dialect, ...]:
         """Probe order: the configured dialect first; auto starts with B on 2112, else A."""
-        if self.dialect == "a":
-            return (Dialect.A, Dialect.B)
-        if self.dialect == "b":
-            return (Dialect.B, Dialect.A)
-        url = parse_sensor_url(self.url)
-        if url.scheme == "tcp" and url.port == 2112:
-            return (Dialect.B, Dialect.A)
-        return (Dialect.A, Dialect.B)
+        if self.dialect == "auto":
+            url = parse_sensor_url(self.url)
+            b_first = url.scheme == "tcp" and url.port == 2112
+        else:
+            b_first = self.dialect == "b"
+        return (Dialect.B, Dialect.A) if b_first else (Dialect.A, Dialect.B)
 
 
 @dataclass(frozen=True)
