@@ -814,16 +814,16 @@ class Device:
 
         tx_us = (start_us + self.config.tx_delay_us + self._rng.randint(-100, 100)) % _WRAP32
         cfg = self.scandatacfg
+        fresh = {  # what this device sets in every scan, made or replayed
+            "device_status": status,
+            "telegram_counter": tel_counter,
+            "scan_counter": scan_counter,
+            "time_since_startup_us": start_us,
+            "time_of_transmission_us": tx_us,
+        }
         if frame.recorded is not None:
             rec = frame.recorded
-            return rec.replace(
-                device_status=status,
-                telegram_counter=tel_counter,
-                scan_counter=scan_counter,
-                time_since_startup_us=start_us,
-                time_of_transmission_us=tx_us,
-                timestamp=self.calendar(t) if rec.timestamp is not None else None,
-            )
+            return rec.replace(**fresh, timestamp=self.calendar(t) if rec.timestamp else None)
         res = self.resolution
         n = n_beams_for(res)
         _, _, start, stop = self.output_range[:4]
@@ -856,11 +856,7 @@ class Device:
             version=1,
             device_number=1,
             serial_number=self.config.serial_number,
-            device_status=status,
-            telegram_counter=tel_counter,
-            scan_counter=scan_counter,
-            time_since_startup_us=start_us,
-            time_of_transmission_us=tx_us,
+            **fresh,
             inputs=(0, 0),
             outputs=(0, 0),
             reserved=0,
