@@ -388,7 +388,6 @@ class _Segment:
     dst: tuple[bytes, int]
     seq: int
     syn: bool
-    fin: bool
     rst: bool
     payload: bytes
 
@@ -434,7 +433,6 @@ def _tcp_of(ip: bytes, t: float | None) -> _Segment | str | None:
         (dst, dport),
         seq,
         bool(flags & 0x02),
-        bool(flags & 0x01),
         bool(flags & 0x04),
         tcp[doff:],
     )
