@@ -225,11 +225,8 @@ class ColaChannel:
         if now < self._issue_log_at:
             self._issues_unlogged += 1
             return
-        more = (
-            f" (+{self._issues_unlogged} more since the last report)"
-            if self._issues_unlogged
-            else ""
-        )
+        n = self._issues_unlogged
+        more = f" (+{n} more since the last report)" if n else ""
         log.warning(
             "corrupt data from the sensor at byte %d (%d bytes skipped): %s%s",
             ev.offset,
