@@ -20,6 +20,7 @@ their arguments as :class:`~driver.cola.telegram.RawArgs`.
 
 from __future__ import annotations
 
+import functools
 import re
 import struct
 from collections.abc import Callable, Iterator
@@ -625,24 +626,12 @@ class Choice(Layout):
         return self._first(lambda alt: alt.describe(args))
 
 
-def U8(n: str) -> Int:
-    return Int(n, "B")
-
-
-def U16(n: str) -> Int:
-    return Int(n, "H")
-
-
-def U32(n: str) -> Int:
-    return Int(n, "I")
-
-
-def I16(n: str) -> Int:
-    return Int(n, "h")
-
-
-def I32(n: str) -> Int:
-    return Int(n, "i")
+#: ``U8("status")`` is ``Int("status", "B")``; likewise for the other widths
+U8 = functools.partial(Int, code="B")
+U16 = functools.partial(Int, code="H")
+U32 = functools.partial(Int, code="I")
+I16 = functools.partial(Int, code="h")
+I32 = functools.partial(Int, code="i")
 
 
 EMPTY = Layout()
