@@ -37,6 +37,20 @@ def cast_rays(
     return best_t, best_i
 
 
+def ray_hits(
+    dx: np.ndarray, dy: np.ndarray, ex: np.ndarray, ey: np.ndarray, wx: np.ndarray, wy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, hit)`` of rays ``o + t d`` against segments ``p + u e`` (``w = p - o``; the arrays
+    broadcast): the distance along each ray and whether it is a hit (``t > 0``, ``0 <= u <= 1``,
+    not parallel). :func:`cast_rays` and the sweep caster both use it, so their hits are equal."""
+    denom = dx * ey - dy * ex
+    parallel = np.abs(denom) < 1e-12
+    inv = 1.0 / np.where(parallel, 1.0, denom)
+    t = (wx * ey - wy * ex) * inv
+    u = (wx * dy - wy * dx) * inv
+    return t, ~parallel & (t > 1e-9) & (u >= -1e-12) & (u <= 1.0 + 1e-12)
+
+
 def _cast_block(o: np.ndarray, d: np.ndarray, walls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     p = walls[:, 0, :]
     e = walls[:, 1, :] - p
@@ -44,13 +58,7 @@ def _cast_block(o: np.ndarray, d: np.ndarray, walls: np.ndarray) -> tuple[np.nda
     dx, dy = d[:, 0:1], d[:, 1:2]  # (N, 1)
     ex, ey = e[:, 0], e[:, 1]  # (M,)
     wx, wy = w[:, 0], w[:, 1]
-    denom = dx * ey - dy * ex  # (N, M)
-    parallel = np.abs(denom) < 1e-12
-    denom = np.where(parallel, 1.0, denom)
-    inv = 1.0 / denom
-    t = (wx * ey - wy * ex) * inv  # (N, M)
-    u = (wx * dy - wy * dx) * inv
-    hit = ~parallel & (t > 1e-9) & (u >= -1e-12) & (u <= 1.0 + 1e-12)
+    t, hit = ray_hits(dx, dy, ex, ey, wx, wy)  # (N, M)
     t = np.where(hit, t, np.inf)
     idx = np.argmin(t, axis=1)
     tmin = t[np.arange(t.shape[0]), idx]

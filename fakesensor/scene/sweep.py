@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 
+from .raycast import ray_hits
+
 #: Slack (beams) when deciding which beams a wall's angular span contains.
 _EPS_BEAMS = 1e-6
 
@@ -68,12 +70,7 @@ def cast_beams(
     dx, dy = d[beam, 0], d[beam, 1]
     ex, ey = e[seg, 0], e[seg, 1]
     wx, wy = w[seg, 0], w[seg, 1]
-    denom = dx * ey - dy * ex  # as in cast_rays, so the hits are the same to the bit
-    parallel = np.abs(denom) < 1e-12
-    inv = 1.0 / np.where(parallel, 1.0, denom)
-    t = (wx * ey - wy * ex) * inv
-    u = (wx * dy - wy * dx) * inv
-    hit = ~parallel & (t > 1e-9) & (u >= -1e-12) & (u <= 1.0 + 1e-12)
+    t, hit = ray_hits(dx, dy, ex, ey, wx, wy)  # as in cast_rays, so the hits are the same
     beam, seg, t = beam[hit], seg[hit], t[hit]
     np.minimum.at(best_t, beam, t)
     nearest = t == best_t[beam]
