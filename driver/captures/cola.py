@@ -261,6 +261,8 @@ _PCAP_MAGICS = {
     b"\xa1\xb2\x3c\x4d": (">", 1e-9),
 }
 _PCAPNG_SHB = b"\x0a\x0d\x0d\x0a"
+#: a pcapng section's byte-order magic -> struct byte order
+_PCAPNG_BYTE_ORDER = {b"\x4d\x3c\x2b\x1a": "<", b"\x1a\x2b\x3c\x4d": ">"}
 
 
 @dataclass
@@ -298,14 +300,9 @@ def _pcapng_packets(data: bytes, path: Path) -> Iterator[_Packet | str]:
     order = "<"
     ifaces: list[tuple[int, float, float]] = []  # (linktype, seconds per tick, offset s)
     while pos + 12 <= n:
-        btype_raw = data[pos : pos + 4]
-        if btype_raw == _PCAPNG_SHB:
-            bom = data[pos + 8 : pos + 12]
-            if bom == b"\x4d\x3c\x2b\x1a":
-                order = "<"
-            elif bom == b"\x1a\x2b\x3c\x4d":
-                order = ">"
-            else:
+        if data[pos : pos + 4] == _PCAPNG_SHB:
+            order = _PCAPNG_BYTE_ORDER.get(data[pos + 8 : pos + 12], "")
+            if not order:
                 yield f"pcapng section header at byte {pos} has a bad byte-order magic"
                 return
             ifaces = []
@@ -476,14 +473,13 @@ class _TcpReassembler:
 
     def segment(self, seg: _Segment, sniff: bool) -> Iterator[CapturedTelegram]:
         direction = self._direction(seg)
+        key = (seg.src, seg.dst)
         if direction is None:
             if not sniff:
                 return
-            key = (seg.src, seg.dst)
             if key not in self.halves and seg.payload[:1] != b"\x02":
                 return
             direction = "device" if seg.src[1] < seg.dst[1] else "client"
-        key = (seg.src, seg.dst)
         half = self.halves.get(key)
         if half is not None and seg.syn and half.isn == seg.seq:
             self.stats.retransmitted_segments += 1  # a repeated SYN of the same connection
