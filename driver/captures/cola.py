@@ -102,12 +102,6 @@ class CaptureStats:
     format: str = ""
 
 
-def _direction_of(ev: Telegram | ProtocolIssue, default: str) -> str:
-    if isinstance(ev, Telegram):
-        return "client" if ev.kind in REQUEST_KINDS else "device"
-    return default
-
-
 class Deduplicator:
     """Drops retransmitted duplicates of telegrams (pcapng.json captures hold them).
 
@@ -185,16 +179,16 @@ class _Framer:
 
     def _drain(self, t: float | None) -> Iterator[CapturedTelegram]:
         conn = self.conn
-        default = self.direction or "device"
         while True:
             ev = conn.next_event()
             if ev is NEED_DATA or ev is EOF:
                 return
             assert isinstance(ev, Telegram | ProtocolIssue)
             dialect = ev.dialect if isinstance(ev, Telegram) else None
+            request = isinstance(ev, Telegram) and ev.kind in REQUEST_KINDS
             yield CapturedTelegram(
                 t,
-                self.direction or _direction_of(ev, default),
+                self.direction or ("client" if request else "device"),  # undirected: by kind
                 ev,
                 conn.last_frame,
                 dialect,
