@@ -243,7 +243,6 @@ class Device:
         )
         self._factory = self.saved
         self.restarts = 0
-        self.telegram_counter = 0
         self._paced_by_frequency = source.interval(0) is None
         self._power_on(now)
 
