@@ -183,7 +183,6 @@ class Session:
     subscriptions: set[str] = field(default_factory=set)
     stream_from: float = 0.0  # monotonic time; scans that start earlier are not streamed
     stream_dialect: Dialect | None = None
-    ran: bool = False  # sent Run since the last login
     wrote_config: bool = False
     outputstate_due: float | None = None
     event_dialect: Dialect | None = None
@@ -546,14 +545,14 @@ class Device:
             level, pw = args
             ok = PASSWORD_HASHES.get(level) == pw
             if ok:
-                s.level, s.ran = level, False
+                s.level = level
             log.info(
                 "%s: SetAccessMode level %d %s", s.peer, level, "accepted" if ok else "refused"
             )
             return answer("sAN", name, 1 if ok else 0)
         if name == "Run":
             was = s.level
-            s.level, s.ran = 0, True
+            s.level = 0
             if was > 0:
                 self._apply_config(now)
             return answer("sAN", name, 1)
