@@ -117,7 +117,6 @@ class ClockFilter:
         self._ref_dev_us = 0  # extended device time of the first point of this epoch
         self._ref_host = 0.0  # host time of the first point of this epoch
         self._last_host = 0.0
-        self._last_dev_s = 0.0
         self._minima: deque[tuple[float, float]] = deque(maxlen=self.buckets)
         self._cur_min: tuple[float, float] | None = None  # (dev_s, host_rel) least delayed
         self._cur_n = 0
@@ -178,7 +177,6 @@ class ClockFilter:
         lag_s = ((tx_raw - start_raw) % U32) / 1e6
         dev_s = (ext_tx - self._ref_dev_us) / 1e6  # transmission time, s since epoch start
         host_rel = host_time - self._ref_host
-        self._last_dev_s = dev_s
 
         # the startup floor and the current bucket minimum
         d = host_rel - dev_s

@@ -468,7 +468,6 @@ class Lms100Session:
 
     def __init__(self, channel: ColaChannel) -> None:
         self.ch = channel
-        self.logged_in = False
 
     @property
     def dialect(self) -> Dialect:
@@ -527,12 +526,10 @@ class Lms100Session:
             raise AccessDeniedError(
                 f"SetAccessMode level {level} refused by the sensor (wrong password?)"
             )
-        self.logged_in = True
 
     def logout(self) -> None:
         """``sMN Run``: leave the user level; new parameters take effect."""
         self._method("Run", success=1)
-        self.logged_in = False
 
     def _method(self, name: str, *, success: int) -> None:
         """``sMN name``; :class:`DeviceError` unless its answer's status is ``success`` (1 for

@@ -62,11 +62,10 @@ class ServerStats:
 
 
 class _Client:
-    def __init__(self, server: FakeSensor, sock: socket.socket, peer: str, local_port: int) -> None:
+    def __init__(self, server: FakeSensor, sock: socket.socket, peer: str) -> None:
         self.server = server
         self.sock = sock
         self.peer = peer
-        self.local_port = local_port
         self.codec = ColaConnection(Role.DEVICE)
         self.session: Session = server.device.open_session(peer, time.monotonic())
         self.session.transport = self
@@ -477,7 +476,7 @@ class FakeSensor:
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         peer = f"{addr[0]}:{addr[1]}->{local_port}"
         with self.device.lock:
-            client = _Client(self, sock, peer, local_port)
+            client = _Client(self, sock, peer)
         with self._lock:
             self._clients.add(client)
             self._counters["connections"] += 1

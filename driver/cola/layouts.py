@@ -347,10 +347,9 @@ class Opt(Field):
     The block value is the single item's value when there is one item, else a tuple.
     """
 
-    def __init__(self, name: str, *items: Field, flag_code: str = "H") -> None:
+    def __init__(self, name: str, *items: Field) -> None:
         self.name = name
-        self.flag = cstruct(flag_code)
-        self.flag_code = flag_code
+        self.flag = cstruct("H")
         self.items = items
         # one item that yields one value -> the value itself; otherwise a tuple
         self.single = len(items) == 1 and not isinstance(items[0], Repeat)
