@@ -459,7 +459,7 @@ def encode_scan_b(s: ScanData) -> bytes:
     for chans, bits in ((s.channels16, 16), (s.channels8, 8)):
         out.append(_H.pack(len(chans)))
         for c in chans:
-            out.append(_chan_head_b(c, bits))
+            out.append(_chan_head_b(c))
             out.append(_values(c, bits).astype(_BE16 if bits == 16 else np.uint8).tobytes())
     try:
         if s.position is None:
@@ -512,7 +512,7 @@ def _values(c: Channel, bits: int) -> np.ndarray:
     return v
 
 
-def _chan_head_b(c: Channel, bits: int) -> bytes:
+def _chan_head_b(c: Channel) -> bytes:
     raw = c.name.encode("latin-1")
     if len(raw) != 5:
         raise LocalProtocolError(f"channel name {c.name!r} must be 5 characters")
@@ -828,7 +828,7 @@ def encode_scan_a(s: ScanData) -> bytes:
     for chans, bits in ((s.channels16, 16), (s.channels8, 8)):
         toks.append(u(len(chans), 16))
         for c in chans:
-            _chan_head_b(c, bits)  # validates name and widths
+            _chan_head_b(c)  # validates name and widths
             values = _values(c, bits)
             toks += [
                 c.name,
