@@ -75,7 +75,6 @@ _T = TypeVar("_T")
 VALID_FREQUENCIES = (25.0, 50.0)
 VALID_RESOLUTIONS = (0.25, 0.5)
 VALID_STEPS = (0.25, 0.5, 1.0)
-STATES = ("connecting", "configuring", "waiting_ready", "streaming", "backoff", "stopped")
 #: device angles (deg) the LMS1xx covers
 DEVICE_ANGLE_MIN = -45.0
 DEVICE_ANGLE_MAX = 225.0
@@ -232,7 +231,7 @@ class DeviceIdentity:
 class SourceStats:
     """The counters every scan source reports (the contract; cumulative over reconnects)."""
 
-    state: str
+    state: str  #: connecting, configuring, waiting_ready, streaming, backoff or stopped
     scans: int = 0
     reconnects: int = 0
     corrupt_telegrams: int = 0
