@@ -108,15 +108,15 @@ class ClockFilter:
         self._residuals: deque[float] = deque(maxlen=stats_window)
         self._arrivals: deque[float] = deque(maxlen=stats_window)
         self._scan_times: deque[float] = deque(maxlen=stats_window)
-        self._clear()
+        self.reset()
 
-    def _clear(self) -> None:
+    def reset(self) -> None:
+        """Forget everything (a new session, a device known to have restarted)."""
         self._last_raw: int | None = None
         self._ext_base = 0  # added to the raw counter (wraps seen so far * 2**32)
         self._ref_dev_us = 0  # extended device time of the first point of this epoch
         self._ref_host = 0.0  # host time of the first point of this epoch
         self._last_host = 0.0
-        self._last_dev_s = 0.0
         self._minima: deque[tuple[float, float]] = deque(maxlen=self.buckets)
         self._cur_min: tuple[float, float] | None = None  # (dev_s, host_rel) least delayed
         self._cur_n = 0
@@ -124,10 +124,6 @@ class ClockFilter:
         self._b = 1.0
         self._floor: float | None = None  # running min of host_rel - dev_s (startup model)
         self._samples_epoch = 0
-
-    def reset(self) -> None:
-        """Forget everything (a new session, a device known to have restarted)."""
-        self._clear()
 
     @property
     def drift_ppm(self) -> float:
@@ -168,7 +164,7 @@ class ClockFilter:
         if restart:
             if self._last_raw is not None:
                 self.resets += 1
-            self._clear()
+            self.reset()
             self._ref_dev_us = tx_raw
             self._ref_host = host_time
             ext_tx = tx_raw
@@ -181,7 +177,6 @@ class ClockFilter:
         lag_s = ((tx_raw - start_raw) % U32) / 1e6
         dev_s = (ext_tx - self._ref_dev_us) / 1e6  # transmission time, s since epoch start
         host_rel = host_time - self._ref_host
-        self._last_dev_s = dev_s
 
         # the startup floor and the current bucket minimum
         d = host_rel - dev_s

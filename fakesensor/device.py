@@ -183,7 +183,6 @@ class Session:
     subscriptions: set[str] = field(default_factory=set)
     stream_from: float = 0.0  # monotonic time; scans that start earlier are not streamed
     stream_dialect: Dialect | None = None
-    ran: bool = False  # sent Run since the last login
     wrote_config: bool = False
     outputstate_due: float | None = None
     event_dialect: Dialect | None = None
@@ -243,19 +242,15 @@ class Device:
         )
         self._factory = self.saved
         self.restarts = 0
-        self.telegram_counter = 0
         self._paced_by_frequency = source.interval(0) is None
         self._power_on(now)
 
     def factory_reset(self, now: float) -> None:
         """As new: sessions gone, nothing saved by ``mEEwriteall``, no restarts, powered on at
         ``now`` (warm-up as configured)."""
-        for s in self.sessions:
-            s.closed = True
-        self.sessions = []
         self.saved = self._factory
+        self.reboot(now)
         self.restarts = 0
-        self._power_on(now)
 
     # --- power --------------------------------------------------------------------------------
 
@@ -550,14 +545,14 @@ class Device:
             level, pw = args
             ok = PASSWORD_HASHES.get(level) == pw
             if ok:
-                s.level, s.ran = level, False
+                s.level = level
             log.info(
                 "%s: SetAccessMode level %d %s", s.peer, level, "accepted" if ok else "refused"
             )
             return answer("sAN", name, 1 if ok else 0)
         if name == "Run":
             was = s.level
-            s.level, s.ran = 0, True
+            s.level = 0
             if was > 0:
                 self._apply_config(now)
             return answer("sAN", name, 1)
@@ -817,16 +812,16 @@ class Device:
 
         tx_us = (start_us + self.config.tx_delay_us + self._rng.randint(-100, 100)) % _WRAP32
         cfg = self.scandatacfg
+        fresh = {  # what this device sets in every scan, made or replayed
+            "device_status": status,
+            "telegram_counter": tel_counter,
+            "scan_counter": scan_counter,
+            "time_since_startup_us": start_us,
+            "time_of_transmission_us": tx_us,
+        }
         if frame.recorded is not None:
             rec = frame.recorded
-            return rec.replace(
-                device_status=status,
-                telegram_counter=tel_counter,
-                scan_counter=scan_counter,
-                time_since_startup_us=start_us,
-                time_of_transmission_us=tx_us,
-                timestamp=self.calendar(t) if rec.timestamp is not None else None,
-            )
+            return rec.replace(**fresh, timestamp=self.calendar(t) if rec.timestamp else None)
         res = self.resolution
         n = n_beams_for(res)
         _, _, start, stop = self.output_range[:4]
@@ -859,11 +854,7 @@ class Device:
             version=1,
             device_number=1,
             serial_number=self.config.serial_number,
-            device_status=status,
-            telegram_counter=tel_counter,
-            scan_counter=scan_counter,
-            time_since_startup_us=start_us,
-            time_of_transmission_us=tx_us,
+            **fresh,
             inputs=(0, 0),
             outputs=(0, 0),
             reserved=0,

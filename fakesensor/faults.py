@@ -70,38 +70,37 @@ from __future__ import annotations
 import random
 import threading
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from driver.errors import ConfigError
 
+#: each kind and its keys, one kind a line: ``*`` marks a required key, ``?`` a flag (no value)
+_KIND_KEYS = """
+disconnect        after* every count rst?
+stall             seconds* after every count
+garbage           every* bytes after count
+corrupt-checksum  every* after count
+slow-write        bytes_per_s* count
+partial-writes    max count
+refuse            seconds* at
+sfa               command* code after count
+drop              command* after count
+restart           after* down every count
+dialect           after* to*
+status            code* after scans
+late-first-scan   seconds* after count
+"""
+
+
+def _kind_keys(keys: list[str]) -> tuple[frozenset[str], frozenset[str], frozenset[str]]:
+    """(allowed keys, required keys, flags) of one line of :data:`_KIND_KEYS`."""
+    allowed = frozenset(k.rstrip("*") for k in keys if not k.endswith("?"))
+    required = frozenset(k[:-1] for k in keys if k.endswith("*"))
+    return allowed, required, frozenset(k[:-1] for k in keys if k.endswith("?"))
+
+
 #: kind -> (allowed keys, required keys, flags)
-_KINDS: dict[str, tuple[frozenset[str], frozenset[str], frozenset[str]]] = {
-    "disconnect": (
-        frozenset({"after", "every", "count"}),
-        frozenset({"after"}),
-        frozenset({"rst"}),
-    ),
-    "stall": (
-        frozenset({"seconds", "after", "every", "count"}),
-        frozenset({"seconds"}),
-        frozenset(),
-    ),
-    "garbage": (frozenset({"every", "bytes", "after", "count"}), frozenset({"every"}), frozenset()),
-    "corrupt-checksum": (frozenset({"every", "after", "count"}), frozenset({"every"}), frozenset()),
-    "slow-write": (frozenset({"bytes_per_s", "count"}), frozenset({"bytes_per_s"}), frozenset()),
-    "partial-writes": (frozenset({"max", "count"}), frozenset(), frozenset()),
-    "refuse": (frozenset({"seconds", "at"}), frozenset({"seconds"}), frozenset()),
-    "sfa": (frozenset({"command", "code", "after", "count"}), frozenset({"command"}), frozenset()),
-    "drop": (frozenset({"command", "after", "count"}), frozenset({"command"}), frozenset()),
-    "restart": (frozenset({"after", "down", "every", "count"}), frozenset({"after"}), frozenset()),
-    "dialect": (frozenset({"after", "to"}), frozenset({"after", "to"}), frozenset()),
-    "status": (frozenset({"code", "after", "scans"}), frozenset({"code"}), frozenset()),
-    "late-first-scan": (
-        frozenset({"seconds", "after", "count"}),
-        frozenset({"seconds"}),
-        frozenset(),
-    ),
-}
+_KINDS = {kind: _kind_keys(keys) for kind, *keys in map(str.split, _KIND_KEYS.strip().splitlines())}
 KINDS: tuple[str, ...] = tuple(_KINDS)
 _FLOAT_KEYS = frozenset({"seconds", "at", "down", "bytes_per_s"})
 _INT_KEYS = frozenset({"after", "every", "count", "bytes", "code", "max", "scans"})
@@ -182,16 +181,10 @@ def parse_fault(text: str) -> FaultSpec:
     spec = FaultSpec(kind=kind, text=raw, **values)  # type: ignore[arg-type]
     _validate(spec, text)
     if kind in ("garbage", "corrupt-checksum") and "after" not in values and spec.every:
-        spec = _replace(spec, after=spec.every - 1)
+        spec = replace(spec, after=spec.every - 1)
     if kind in _DEVICE_KINDS and spec.count is None and spec.every is None:
-        spec = _replace(spec, count=1)
+        spec = replace(spec, count=1)
     return spec
-
-
-def _replace(spec: FaultSpec, **changes: object) -> FaultSpec:
-    from dataclasses import replace
-
-    return replace(spec, **changes)  # type: ignore[arg-type]
 
 
 def _validate(spec: FaultSpec, text: str) -> None:

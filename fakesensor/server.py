@@ -34,8 +34,8 @@ from typing import Any
 
 from driver.cola import ColaConnection, Dialect, Role, answer
 from driver.errors import ConfigError
-from fakesensor.device import Device, DeviceConfig, Outgoing, Session
-from fakesensor.faults import Close, FaultPlan, FaultSpec, Send, Sleep, parse_faults
+from fakesensor.device import Device, DeviceConfig, Session
+from fakesensor.faults import Close, FaultPlan, FaultSpec, Send, Sleep, parse_fault
 from fakesensor.sources import ScanSource, SceneSource
 
 log = logging.getLogger("fakesensor")
@@ -62,11 +62,10 @@ class ServerStats:
 
 
 class _Client:
-    def __init__(self, server: FakeSensor, sock: socket.socket, peer: str, local_port: int) -> None:
+    def __init__(self, server: FakeSensor, sock: socket.socket, peer: str) -> None:
         self.server = server
         self.sock = sock
         self.peer = peer
-        self.local_port = local_port
         self.codec = ColaConnection(Role.DEVICE)
         self.session: Session = server.device.open_session(peer, time.monotonic())
         self.session.transport = self
@@ -165,11 +164,8 @@ class _Client:
         for item in out:
             if self.server.latency and item.delay > 0:
                 time.sleep(item.delay)
-            self.send_telegram(item)
-
-    def send_telegram(self, item: Outgoing) -> None:
-        data = self.codec.send(item.telegram, item.dialect)
-        self.enqueue(data, is_scan=False, binary=item.dialect is Dialect.B)
+            data = self.codec.send(item.telegram, item.dialect)
+            self.enqueue(data, is_scan=False, binary=item.dialect is Dialect.B)
 
     # -- closing
     def shutdown(self, *, reset: bool = False) -> None:
@@ -209,17 +205,19 @@ def _realtime_priority() -> None:
 
 def _describe(tel: Any) -> str:
     raw = tel.raw
-    if raw is not None:
-        return (
-            f"{tel.command} [{tel.dialect.value if tel.dialect else '?'}] (raw {raw.data[:40]!r})"
-        )
-    args = " ".join(_short(a) for a in tel.args)
+    args = f"(raw {raw.data[:40]!r})" if raw is not None else " ".join(map(_short, tel.args))
     return f"{tel.command} [{tel.dialect.value if tel.dialect else '?'}] {args}".rstrip()
 
 
 def _short(value: Any) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _join(clients: list[_Client]) -> None:
+    """Wait for the clients' readers to end (their clean-up runs there)."""
+    for c in clients:
+        c.reader.join(timeout=5.0)
 
 
 class FakeSensor:
@@ -263,7 +261,7 @@ class FakeSensor:
         self.host = host
         self._requested_ports = tuple(int(p) for p in ports)
         self.ports: list[int] = []
-        specs = tuple(parse_faults([f])[0] if isinstance(f, str) else f for f in faults)
+        specs = tuple(parse_fault(f) if isinstance(f, str) else f for f in faults)
         self.faults = FaultPlan(specs, seed=seed)
         self.source = source if source is not None else SceneSource("office", seed=seed)
         self.config = config or DeviceConfig.from_options(
@@ -323,11 +321,8 @@ class FakeSensor:
         """Back to a fresh start on the same ports: every client dropped, the device as new
         (power-up configuration, nothing saved), counters and fault counts at zero."""
         with self._accept_lock:
-            dropped = self._snapshot_clients()
-            for c in dropped:
-                c.shutdown()
-        for c in dropped:
-            c.reader.join(timeout=5.0)
+            dropped = self._drop_clients()
+        _join(dropped)
         self.faults = FaultPlan(self.faults.specs, seed=self.faults.seed)
         with self.device.lock:
             self.device.faults = self.faults
@@ -376,10 +371,7 @@ class FakeSensor:
         for t in self._threads:
             t.join(timeout=5.0)
         self._close_listeners()
-        for c in self._snapshot_clients():
-            c.shutdown()
-        for c in self._snapshot_clients():
-            c.reader.join(timeout=5.0)
+        _join(self._drop_clients())
         if self._sel is not None:
             self._sel.close()
         for s in (self._wake_r, self._wake_w):
@@ -429,32 +421,28 @@ class FakeSensor:
                 self._wake_w.send(b"x")
 
     # -- accepting
-    def _refuse_window(self, now: float) -> float:
-        """The end of the refusal window ``now`` lies in (0 if none)."""
+    def _refuse_window(self, now: float) -> tuple[float, bool]:
+        """The end of the refusal window ``now`` lies in (0 if none), and whether a ``refuse``
+        fault's window is among them (not only a restart's down time)."""
         end = self._refuse_until if now < self._refuse_until else 0.0
+        in_fault = False
         for at, seconds in self.faults.refusals():
             start = self._started_at + at
             if start <= now < start + seconds:
-                end = max(end, start + seconds)
-        return end
-
-    def _in_refuse_fault(self, now: float) -> bool:
-        return any(
-            self._started_at + at <= now < self._started_at + at + seconds
-            for at, seconds in self.faults.refusals()
-        )
+                end, in_fault = max(end, start + seconds), True
+        return end, in_fault
 
     def _accept_loop(self) -> None:
         assert self._sel is not None
         refusing_noted = False
         while not self._stop.is_set():
             now = time.monotonic()
-            end = self._refuse_window(now)
+            end, in_fault = self._refuse_window(now)
             with self._accept_lock:
                 if end and self._listening:
                     log.info("refusing connections for %.2f s", end - now)
                     self._close_listeners()
-                    if not refusing_noted and self._in_refuse_fault(now):
+                    if not refusing_noted and in_fault:
                         self.faults.note_refusal()
                         refusing_noted = True
                 elif not end and not self._listening:
@@ -488,7 +476,7 @@ class FakeSensor:
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         peer = f"{addr[0]}:{addr[1]}->{local_port}"
         with self.device.lock:
-            client = _Client(self, sock, peer, local_port)
+            client = _Client(self, sock, peer)
         with self._lock:
             self._clients.add(client)
             self._counters["connections"] += 1
@@ -499,9 +487,13 @@ class FakeSensor:
         with self._lock:
             self._clients.discard(client)
 
-    def _snapshot_clients(self) -> list[_Client]:
+    def _drop_clients(self) -> list[_Client]:
+        """Shut every client down (without waiting); the clients dropped."""
         with self._lock:
-            return list(self._clients)
+            clients = list(self._clients)
+        for c in clients:
+            c.shutdown()
+        return clients
 
     # -- streaming
     def _wake_streamer(self) -> None:
@@ -561,12 +553,9 @@ class FakeSensor:
                 self._close_listeners()
             with self.device.lock:
                 self.device.reboot(self._refuse_until)
-            dropped = self._snapshot_clients()
-            for c in dropped:
-                c.shutdown()
+            dropped = self._drop_clients()
         self._poke_acceptor()
-        for c in dropped:
-            c.reader.join(timeout=5.0)
+        _join(dropped)
         self._count("restarts")
 
     # -- queries

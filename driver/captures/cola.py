@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from driver.captures.base import LaserScan, ScanReadStats
+from driver.captures.base import LaserScan, ScanReadStats, read_bytes
 from driver.cola import (
     EOF,
     NEED_DATA,
@@ -77,12 +77,16 @@ class CapturedTelegram:
     stream: int = 0
 
     @property
-    def time_s(self) -> float | None:
-        return self.time
-
-    @property
     def is_issue(self) -> bool:
         return isinstance(self.telegram, ProtocolIssue)
+
+
+def _issue(
+    t: float | None, direction: str, message: str, offset: int = -1, stream: int = 0
+) -> CapturedTelegram:
+    """A stretch of the capture that is no telegram: a :class:`FramingError` saying ``message``."""
+    issue = ProtocolIssue(offset, 0, FramingError(message), b"")
+    return CapturedTelegram(t, direction, issue, b"", None, offset, stream)
 
 
 @dataclass
@@ -96,12 +100,6 @@ class CaptureStats:
     gaps: int = 0
     packets: int = 0
     format: str = ""
-
-
-def _direction_of(ev: Telegram | ProtocolIssue, default: str) -> str:
-    if isinstance(ev, Telegram):
-        return "client" if ev.kind in REQUEST_KINDS else "device"
-    return default
 
 
 class Deduplicator:
@@ -142,12 +140,7 @@ class Deduplicator:
             elif tel.kind in REQUEST_KINDS:
                 dup = max(self._last_answer.get(tel.name, 0), self._last_answer.get("", 0)) < s
             else:
-                last_req = (
-                    self._last_request.get("", 0)
-                    if tel.kind == "sFA"
-                    else max(self._last_request.get(tel.name, 0), 0)
-                )
-                dup = last_req < s
+                dup = self._last_request.get("" if tel.kind == "sFA" else tel.name, 0) < s
             if dup:
                 break
         if dup:
@@ -169,11 +162,7 @@ class _Framer:
     """One direction (or an undirected raw stream) of CoLa bytes -> CapturedTelegram items."""
 
     def __init__(self, direction: str | None, stream: int = 0) -> None:
-        role = Role.MONITOR
-        if direction == "device":
-            role = Role.CLIENT
-        elif direction == "client":
-            role = Role.DEVICE
+        role = {"device": Role.CLIENT, "client": Role.DEVICE}.get(direction or "", Role.MONITOR)
         self.conn = ColaConnection(role, keep_frames=True)
         self.direction = direction
         self.stream = stream
@@ -190,16 +179,16 @@ class _Framer:
 
     def _drain(self, t: float | None) -> Iterator[CapturedTelegram]:
         conn = self.conn
-        default = self.direction or "device"
         while True:
             ev = conn.next_event()
             if ev is NEED_DATA or ev is EOF:
                 return
             assert isinstance(ev, Telegram | ProtocolIssue)
             dialect = ev.dialect if isinstance(ev, Telegram) else None
+            request = isinstance(ev, Telegram) and ev.kind in REQUEST_KINDS
             yield CapturedTelegram(
                 t,
-                self.direction or _direction_of(ev, default),
+                self.direction or ("client" if request else "device"),  # undirected: by kind
                 ev,
                 conn.last_frame,
                 dialect,
@@ -243,8 +232,7 @@ def _read_json(path: Path, dedupe: bool, stats: CaptureStats) -> Iterator[Captur
             hexs = tcp["tcp.payload"]
             payload = bytes.fromhex(hexs.replace(":", ""))
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            err = FramingError(f"JSON entry {k}: no readable tcp.payload ({exc!r})")
-            yield CapturedTelegram(t, "device", ProtocolIssue(-1, 0, err, b""), b"", None, -1)
+            yield _issue(t, "device", f"JSON entry {k}: no readable tcp.payload ({exc!r})")
             continue
         try:
             t = float(tcp["Timestamps"]["tcp.time_relative"])
@@ -267,6 +255,8 @@ _PCAP_MAGICS = {
     b"\xa1\xb2\x3c\x4d": (">", 1e-9),
 }
 _PCAPNG_SHB = b"\x0a\x0d\x0d\x0a"
+#: a pcapng section's byte-order magic -> struct byte order
+_PCAPNG_BYTE_ORDER = {b"\x4d\x3c\x2b\x1a": "<", b"\x1a\x2b\x3c\x4d": ">"}
 
 
 @dataclass
@@ -304,14 +294,9 @@ def _pcapng_packets(data: bytes, path: Path) -> Iterator[_Packet | str]:
     order = "<"
     ifaces: list[tuple[int, float, float]] = []  # (linktype, seconds per tick, offset s)
     while pos + 12 <= n:
-        btype_raw = data[pos : pos + 4]
-        if btype_raw == _PCAPNG_SHB:
-            bom = data[pos + 8 : pos + 12]
-            if bom == b"\x4d\x3c\x2b\x1a":
-                order = "<"
-            elif bom == b"\x1a\x2b\x3c\x4d":
-                order = ">"
-            else:
+        if data[pos : pos + 4] == _PCAPNG_SHB:
+            order = _PCAPNG_BYTE_ORDER.get(data[pos + 8 : pos + 12], "")
+            if not order:
                 yield f"pcapng section header at byte {pos} has a bad byte-order magic"
                 return
             ifaces = []
@@ -359,6 +344,10 @@ def _options(buf: bytes, order: str) -> Iterator[tuple[int, bytes]]:
         pos += 4 + ((length + 3) & ~3)
 
 
+#: Linux cooked link types (v1 113, v2 276): (offset of the protocol type, header size)
+_COOKED = {113: (14, 16), 276: (0, 20)}
+
+
 def _ip_of(linktype: int, frame: bytes) -> bytes | None:
     """The IP packet inside a link-layer frame, or ``None`` when it carries none."""
     if linktype == 1:  # Ethernet
@@ -370,16 +359,12 @@ def _ip_of(linktype: int, frame: bytes) -> bytes | None:
             etype = int.from_bytes(frame[pos + 2 : pos + 4], "big")
             pos += 4
         return frame[pos:] if etype in (0x0800, 0x86DD) else None
-    if linktype == 113:  # Linux cooked v1
-        if len(frame) < 16:
+    if linktype in _COOKED:  # Linux cooked v1 / v2
+        at, size = _COOKED[linktype]
+        if len(frame) < size:
             return None
-        etype = int.from_bytes(frame[14:16], "big")
-        return frame[16:] if etype in (0x0800, 0x86DD) else None
-    if linktype == 276:  # Linux cooked v2
-        if len(frame) < 20:
-            return None
-        etype = int.from_bytes(frame[0:2], "big")
-        return frame[20:] if etype in (0x0800, 0x86DD) else None
+        etype = int.from_bytes(frame[at : at + 2], "big")
+        return frame[size:] if etype in (0x0800, 0x86DD) else None
     if linktype in (101, 12, 14, 228, 229):  # raw IP
         return frame
     if linktype in (0, 108):  # BSD loopback / OpenBSD loop: 4-byte family
@@ -394,7 +379,6 @@ class _Segment:
     dst: tuple[bytes, int]
     seq: int
     syn: bool
-    fin: bool
     rst: bool
     payload: bytes
 
@@ -440,7 +424,6 @@ def _tcp_of(ip: bytes, t: float | None) -> _Segment | str | None:
         (dst, dport),
         seq,
         bool(flags & 0x02),
-        bool(flags & 0x01),
         bool(flags & 0x04),
         tcp[doff:],
     )
@@ -484,14 +467,13 @@ class _TcpReassembler:
 
     def segment(self, seg: _Segment, sniff: bool) -> Iterator[CapturedTelegram]:
         direction = self._direction(seg)
+        key = (seg.src, seg.dst)
         if direction is None:
             if not sniff:
                 return
-            key = (seg.src, seg.dst)
             if key not in self.halves and seg.payload[:1] != b"\x02":
                 return
             direction = "device" if seg.src[1] < seg.dst[1] else "client"
-        key = (seg.src, seg.dst)
         half = self.halves.get(key)
         if half is not None and seg.syn and half.isn == seg.seq:
             self.stats.retransmitted_segments += 1  # a repeated SYN of the same connection
@@ -556,15 +538,11 @@ class _TcpReassembler:
         first = min(half.pending, key=lambda s: _seq_after(s, half.next_seq or 0))
         missing = _seq_after(first, half.next_seq)
         self.stats.gaps += 1
-        err = FramingError(f"{missing} bytes missing from the capture (TCP gap)")
-        off = half.framer.conn.offset
-        yield CapturedTelegram(
+        yield _issue(
             t,
             half.framer.direction or "device",
-            ProtocolIssue(off, 0, err, b""),
-            b"",
-            None,
-            off,
+            f"{missing} bytes missing from the capture (TCP gap)",
+            half.framer.conn.offset,
             half.framer.stream,
         )
         half.next_seq = first
@@ -589,10 +567,7 @@ def _read_pcap(
     t_last: float | None = None
     for pkt in packets(data, path):
         if isinstance(pkt, str):
-            err = FramingError(f"{path.name}: {pkt}")
-            segs.append(
-                CapturedTelegram(t_last, "device", ProtocolIssue(-1, 0, err, b""), b"", None, -1)
-            )
+            segs.append(_issue(t_last, "device", f"{path.name}: {pkt}"))
             continue
         stats.packets += 1
         t_last = pkt.time
@@ -600,9 +575,7 @@ def _read_pcap(
         if ip is None:
             continue
         seg = _tcp_of(ip, pkt.time)
-        if seg is None:
-            continue
-        if isinstance(seg, str):
+        if not isinstance(seg, _Segment):
             continue  # not a TCP segment we can use (fragments, truncated headers)
         if seg.src[1] in want or seg.dst[1] in want:
             any_port = True
@@ -624,10 +597,7 @@ def _read_recording(path: Path) -> Iterator[CapturedTelegram]:
         if chunk.data:
             yield from framers[chunk.direction].feed(chunk.data, t)
         if not chunk.complete:
-            err = FramingError(f"{path.name}: the recording ends inside a record")
-            yield CapturedTelegram(
-                t, chunk.direction, ProtocolIssue(-1, 0, err, b""), b"", None, -1
-            )
+            yield _issue(t, chunk.direction, f"{path.name}: the recording ends inside a record")
     for f in framers.values():
         yield from f.close(t)
 
@@ -662,22 +632,12 @@ def read_capture(
     """
     p = Path(path)
     st = stats if stats is not None else CaptureStats()
-    try:
-        with p.open("rb") as f:
-            head = f.read(64)
-    except OSError as exc:
-        raise CaptureError(f"{p}: cannot read: {exc.strerror or exc}") from exc
-    if p.is_dir():
-        raise CaptureError(f"{p}: is a directory")
+    head = read_bytes(p, 64)  # a directory fails here too (IsADirectoryError)
     fmt = detect_format(head)
     st.format = fmt
     portset = frozenset(ports) if ports is not None else None
     if fmt in ("pcap", "pcapng"):
-        try:
-            data = p.read_bytes()
-        except OSError as exc:
-            raise CaptureError(f"{p}: cannot read: {exc.strerror or exc}") from exc
-        source: Iterator[CapturedTelegram] = _read_pcap(p, data, portset, st)
+        source: Iterator[CapturedTelegram] = _read_pcap(p, read_bytes(p), portset, st)
     elif fmt == "recording":
         source = _read_recording(p)
     elif fmt == "json":

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from driver.cola.layouts import decode_payload, encode_payload
-from driver.cola.telegram import DEVICE_KINDS, REQUEST_KINDS, Dialect, Role, Telegram
+from driver.cola.telegram import ALL_KINDS, DEVICE_KINDS, REQUEST_KINDS, Dialect, Role, Telegram
 from driver.errors import (
     DecodeError,
     FramingError,
@@ -163,12 +163,8 @@ class ColaConnection:
         self._g_reason = ""
         self._b_only_until = -1  # absolute offset: before it only CoLa-B headers are candidates
         self._a_scanned = 0  # absolute offset up to which a pending CoLa-A candidate is checked
-        if role is Role.CLIENT:
-            self._accept = DEVICE_KINDS
-        elif role is Role.DEVICE:
-            self._accept = REQUEST_KINDS
-        else:
-            self._accept = DEVICE_KINDS | REQUEST_KINDS
+        #: the kinds parsed: a client's peer sends device kinds, a device's requests
+        self._accept = {Role.CLIENT: DEVICE_KINDS, Role.DEVICE: REQUEST_KINDS}.get(role, ALL_KINDS)
 
     # --- input ----------------------------------------------------------------------------
 
@@ -382,8 +378,13 @@ class ColaConnection:
                 if not self._try_a(i):
                     return
             else:
-                self._garbage(i, i + 1)
-                self._pos = i + 1
+                self._skip_byte(i)
+
+    def _skip_byte(self, i: int) -> bool:
+        """``buf[i]`` starts no frame: skip it as garbage (True: parsing goes on)."""
+        self._garbage(i, i + 1)
+        self._pos = i + 1
+        return True
 
     def _truncated(self, i: int, n: int) -> None:
         self.stats.truncated += 1
@@ -399,23 +400,17 @@ class ColaConnection:
         if have < 8:
             k = min(have, 4)
             if buf[i : i + k] != _B_HEADER[:k]:
-                self._garbage(i, i + 1)
-                self._pos = i + 1
-                return True
+                return self._skip_byte(i)
             if self._eof:
                 self._truncated(i, n)
                 return True
             return False
         if not buf.startswith(_B_HEADER, i):
-            self._garbage(i, i + 1)
-            self._pos = i + 1
-            return True
+            return self._skip_byte(i)
         length = _LEN.unpack_from(buf, i + 4)[0]
         if length == 0 or length > MAX_FRAME:
             self.stats.bad_lengths += 1
-            self._garbage(i, i + 1)
-            self._pos = i + 1
-            return True
+            return self._skip_byte(i)
         # plausibility of the payload start (real payloads start "sXX " or are "sFA" + u16);
         # only candidates found while resyncing after a bad checksum are rejected on it
         if resync:
@@ -426,9 +421,7 @@ class ColaConnection:
                     return True
                 return False
             if not _PLAUSIBLE_B.match(buf, i + 8, i + 8 + need):
-                self._garbage(i, i + 1)
-                self._pos = i + 1
-                return True
+                return self._skip_byte(i)
         end = i + 8 + length + 1
         if end > n:
             if self._eof:
@@ -486,10 +479,7 @@ class ColaConnection:
             payload = bytes(buf[i + 1 : k])
             if not payload.translate(None, _PRINTABLE):
                 self._a_scanned = 0
-                self._flush_garbage()
-                self.stats.frames_a += 1
-                self._pos = k + 1
-                self._emit(payload, Dialect.A, i, k + 1)
+                self._frame_a(payload, i, k)
                 return True
         m = _NOT_PRINTABLE.search(buf, start, limit)
         if m is None:
@@ -509,11 +499,7 @@ class ColaConnection:
         k = m.start()
         c = buf[k]
         if c == 0x03:
-            payload = bytes(buf[i + 1 : k])
-            self._flush_garbage()
-            self.stats.frames_a += 1
-            self._pos = k + 1
-            self._emit(payload, Dialect.A, i, k + 1)
+            self._frame_a(bytes(buf[i + 1 : k]), i, k)
         elif c == 0x02:
             self._garbage(i, k)  # a new STX restarts the telegram there
             self._pos = k
@@ -521,6 +507,13 @@ class ColaConnection:
             self._garbage(i, k + 1)
             self._pos = k + 1
         return True
+
+    def _frame_a(self, payload: bytes, i: int, k: int) -> None:
+        """The CoLa-A telegram ``payload`` from its STX at ``i`` to its ETX at ``k``."""
+        self._flush_garbage()
+        self.stats.frames_a += 1
+        self._pos = k + 1
+        self._emit(payload, Dialect.A, i, k + 1)
 
     def _emit(self, payload: bytes, dialect: Dialect, start: int, stop: int) -> None:
         try:
