@@ -259,18 +259,7 @@ class LineMsg:
 
     @classmethod
     def from_line(cls, line: Line) -> LineMsg:
-        c = np.asarray(line.covariance, dtype=np.float64).reshape(2, 2)
-        return cls(
-            start=(float(line.start[0]), float(line.start[1])),
-            end=(float(line.end[0]), float(line.end[1])),
-            rho=float(line.rho),
-            alpha=float(line.alpha),
-            covariance=((float(c[0, 0]), float(c[0, 1])), (float(c[1, 0]), float(c[1, 1]))),
-            n_inliers=int(line.n_inliers),
-            rms=float(line.rms),
-            first_beam=int(line.first_beam),
-            last_beam=int(line.last_beam),
-        )
+        return cls.from_dict(_line_dict(line))
 
     @property
     def length(self) -> float:
