@@ -61,11 +61,17 @@ class _Sink:
     """What :class:`FoxgloveOutput` and :class:`McapRecorder` share: a :class:`foxglove.Context`
     of their own with the two channels, :meth:`publish` until closed, an idempotent
     :meth:`close` and ``with`` support. A subclass frees its server or writer in :meth:`_release`
-    (and closes the channels, :meth:`_close_channels`).
+    (and closes the channels, :meth:`_close_channels`). The keywords here (``line_width`` in m)
+    are the subclasses' ``**channels``.
     """
 
     def __init__(
-        self, *, frame_id: str, scan_topic: str, lines_topic: str, line_width: float
+        self,
+        *,
+        frame_id: str = "laser",
+        scan_topic: str = "/scan",
+        lines_topic: str = "/lines",
+        line_width: float = 0.03,
     ) -> None:
         if not frame_id:
             raise ConfigError("foxglove frame_id must not be empty")
@@ -158,18 +164,13 @@ class FoxgloveOutput(_Sink):
         host: str = "127.0.0.1",
         port: int = 0,
         *,
-        frame_id: str = "laser",
-        scan_topic: str = "/scan",
-        lines_topic: str = "/lines",
-        line_width: float = 0.03,
         name: str = "scanseg",
+        **channels: Any,
     ) -> None:
         if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
             raise ConfigError(f"foxglove port {port!r} must be an integer in 0..65535")
         fg = _foxglove()
-        super().__init__(
-            frame_id=frame_id, scan_topic=scan_topic, lines_topic=lines_topic, line_width=line_width
-        )
+        super().__init__(**channels)
         self.host = host
         try:
             self._server = fg.start_server(name=name, host=host, port=port, context=self._context)
@@ -204,12 +205,9 @@ class McapRecorder(_Sink):
         self,
         path: str | os.PathLike[str],
         *,
-        frame_id: str = "laser",
-        scan_topic: str = "/scan",
-        lines_topic: str = "/lines",
-        line_width: float = 0.03,
         overwrite: bool = False,
         compression: str | None = "zstd",
+        **channels: Any,
     ) -> None:
         fg = _foxglove()
         from foxglove.mcap import MCAPCompression, MCAPWriteOptions
@@ -220,9 +218,7 @@ class McapRecorder(_Sink):
         self.path = os.fspath(path)
         if os.path.exists(self.path) and not overwrite:
             raise ConfigError(f"{self.path} exists; remove it or pass overwrite")
-        super().__init__(
-            frame_id=frame_id, scan_topic=scan_topic, lines_topic=lines_topic, line_width=line_width
-        )
+        super().__init__(**channels)
         self.count = 0
         try:
             self._writer = fg.open_mcap(
