@@ -125,12 +125,6 @@ def parse_slice(text: str) -> slice:
     return slice(*values)
 
 
-def pick_scan(args: argparse.Namespace, index: int) -> LaserScan:
-    """Scan ``index`` of the file (negative: from the end), numbered as ``scanseg segment``
-    numbers them."""
-    return pick_scans(args, slice(index, index + 1 or None), 1, f"--scan {index}")[0][1]
-
-
 def pick_scans(
     args: argparse.Namespace, which: slice, limit: int, flag: str = "--scans"
 ) -> list[tuple[int, LaserScan]]:
@@ -255,10 +249,8 @@ Panel = tuple[str, np.ndarray, np.ndarray, Sequence[Any]]
 
 
 def _shared_limits(panels: Sequence[Panel], range_m: float | None) -> tuple[float, ...]:
-    xys = [_xy(r, a) for _t, r, a, _l in panels]
-    return _limits(
-        np.concatenate([x for x, _ in xys]), np.concatenate([y for _, y in xys]), range_m
-    )
+    x, y = zip(*(_xy(r, a) for _t, r, a, _l in panels), strict=True)
+    return _limits(np.concatenate(x), np.concatenate(y), range_m)
 
 
 def draw_strip(
@@ -346,8 +338,9 @@ def run(args: argparse.Namespace) -> int:
 
     which = parse_slice(args.scans) if args.scans is not None else slice(None)
     if args.out is not None and args.scans is None:
-        scan = pick_scan(args, args.scan)
-        title, r, a, lines = panel(args.scan, scan, True)
+        n = args.scan  # negative: from the end
+        ((_n, scan),) = pick_scans(args, slice(n, n + 1 or None), 1, f"--scan {n}")
+        title, r, a, lines = panel(n, scan, True)
         draw(r, a, lines, args.out, title=args.title or title, range_m=args.range_m, dpi=args.dpi)
         print(f"wrote {args.out}: scan {args.scan}, {r.size} beams, {len(lines)} lines")
     elif args.out is not None:
