@@ -29,7 +29,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, TextIO
 
@@ -37,6 +37,7 @@ import numpy as np
 
 from driver.scan import beam_angles
 from service import schema
+from service.pipeline import percentiles_ms
 
 # --- rendering --------------------------------------------------------------------------------
 
@@ -235,12 +236,6 @@ def render_frame(
 # --- statistics --------------------------------------------------------------------------------
 
 
-def _percentile_ms(values: Sequence[float], q: float) -> float:
-    if not values:
-        return math.nan
-    return float(np.percentile(np.asarray(values, dtype=np.float64), q) * 1e3)
-
-
 def _or_dash(x: float, unit: str = "") -> str:
     """``x`` with one decimal and ``unit``, or ``-`` when it is NaN (nothing measured yet)."""
     return "-" if math.isnan(x) else f"{x:.1f}{unit}"
@@ -333,21 +328,16 @@ class ViewStats:
         w = self._window
         first = self._first_arrival
         span = self.window_s if first is None else min(self.window_s, max(1e-3, now - first))
-        lat = [x[2] for x in w]
+        lat = percentiles_ms([x[2] for x in w])
         return ViewSnapshot(
             t=mono - self.start,
             scans=self.scans,
             rate_hz=len(w) / span,
             lines_per_scan=(sum(x[1] for x in w) / len(w)) if w else math.nan,
-            p50_ms=_percentile_ms(lat, 50),
-            p99_ms=_percentile_ms(lat, 99),
+            p50_ms=lat["p50"],
+            p99_ms=lat["p99"],
             drops=self.drops,
         )
-
-
-def status_text(snap: ViewSnapshot) -> str:
-    """The status row of the terminal view."""
-    return snap.render(_STATUS_ROW, " ms")
 
 
 # --- the zenoh subscriber ----------------------------------------------------------------------
@@ -446,7 +436,7 @@ class LiveView:
             cols=cols,
             rows=rows,
             title=title,
-            status=status_text(self.stats.snapshot()),
+            status=self.stats.snapshot().render(_STATUS_ROW, " ms"),
             note=note,
             extent_m=self.extent(),
             color=color,
