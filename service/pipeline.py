@@ -295,8 +295,7 @@ class Pipeline:
         return ended
 
     def stop(self, timeout: float = 1.5) -> bool:
-        self.request_stop()
-        return self.join(timeout)
+        return self.join(timeout)  # which asks the source to stop first
 
     @property
     def running(self) -> bool:

@@ -127,10 +127,8 @@ class LogTap(logging.Handler):
 
     def recent(self, seconds: float = 5.0) -> str:
         """The last message if it came within ``seconds``, else ``""``."""
-        if not self.records:
-            return ""
-        r = self.records[-1]
-        if time.time() - r.created > seconds:
+        r = self.records[-1] if self.records else None
+        if r is None or time.time() - r.created > seconds:
             return ""
         return f"{r.levelname.lower()}: {r.getMessage()}"
 
@@ -282,9 +280,7 @@ def _loop_tty(
             cols, rows = screen.size()
             title = demo.title(cols - 1)
             screen.draw(demo.view.frame(cols, rows, title=title, note=demo.note(tap), color=color))
-            if any(c in "qQ" for c in screen.key_pressed()):
-                break
-            if demo.pipeline.failed:
+            if any(c in "qQ" for c in screen.key_pressed()) or demo.pipeline.failed:
                 break
             next_frame += FRAME_PERIOD_S
             now = time.monotonic()

@@ -177,8 +177,7 @@ class Echo:
         for key in sorted(self._window):
             ages = self._window[key]
             p = percentiles_ms(ages)
-            gaps = self._gaps.get(key)
-            missed = gaps.missed if gaps is not None else 0
+            missed = self._gaps[key].missed  # every key of the window has its gaps
             parts.append(
                 f"{key} {len(ages) / dt:.1f}/s age p50={_ms(p['p50'])} p99={_ms(p['p99'])}"
                 + (f" missed={missed}" if missed else "")

@@ -98,21 +98,18 @@ def run(args: argparse.Namespace) -> int:
             def on_scan(scan: Scan, seq: int) -> None:
                 mcap.publish(scan, segment(scan.ranges, scan.angles), seq)
 
-        return _record(args, _driver_config(args), on_scan)
+        from driver.lms100 import DriverConfig
 
-
-def _driver_config(args: argparse.Namespace) -> DriverConfig:
-    from driver.lms100 import DriverConfig
-
-    return DriverConfig(
-        url=args.sensor,
-        dialect=args.dialect,
-        password=args.password,
-        frequency_hz=args.frequency,
-        resolution_deg=args.resolution,
-        rssi=args.rssi,
-        mode=args.mode,
-    )
+        cfg = DriverConfig(
+            url=args.sensor,
+            dialect=args.dialect,
+            password=args.password,
+            frequency_hz=args.frequency,
+            resolution_deg=args.resolution,
+            rssi=args.rssi,
+            mode=args.mode,
+        )
+        return _record(args, cfg, on_scan)
 
 
 def _record(
