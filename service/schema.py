@@ -90,6 +90,11 @@ def _get(m: Mapping[str, Any], name: str, kinds: type | tuple[type, ...]) -> Any
     return value
 
 
+def _optional(m: Mapping[str, Any], name: str, kinds: type | tuple[type, ...], default: Any) -> Any:
+    """``m[name]`` checked by :func:`_get`, or ``default`` when the field is missing."""
+    return _get(m, name, kinds) if name in m else default
+
+
 def _typed(m: Mapping[str, Any], **kinds: type | tuple[type, ...]) -> dict[str, Any]:
     """``{name: value}`` of the fields ``name=kind`` of ``m``, each checked by :func:`_get`."""
     return {name: _get(m, name, k) for name, k in kinds.items()}
@@ -470,21 +475,13 @@ class StatusMsg(_Packed):
     @classmethod
     def from_dict(cls, m: Mapping[str, Any]) -> StatusMsg:
         m = _header(m, "status")
-        device = m.get("device")
-        if device is not None and not isinstance(device, Mapping):
-            raise SchemaError("field 'device': expected a map or nil")
+        device = _optional(m, "device", (Mapping, type(None)), None)
         error = m.get("error")
-        segment = m.get("segment_ms", {})
-        if not isinstance(segment, Mapping):
-            raise SchemaError("field 'segment_ms': expected a map")
-        stages = m.get("stages_ms", {})
-        if not isinstance(stages, Mapping) or not all(
-            isinstance(p, Mapping) for p in stages.values()
-        ):
+        segment = _optional(m, "segment_ms", Mapping, {})
+        stages = _optional(m, "stages_ms", Mapping, {})
+        if not all(isinstance(p, Mapping) for p in stages.values()):
             raise SchemaError("field 'stages_ms': expected a map of maps")
-        health = m.get("device_health")
-        if health is not None and not isinstance(health, str):
-            raise SchemaError("field 'device_health': expected a string or nil")
+        health = _optional(m, "device_health", (str, type(None)), None)
         maps = _typed(m, config=dict, drops=dict, latency_ms=dict)
         return cls(
             **_typed(m, sensor=str, seq=int, stamp=float, state=str, scans_in_hz=float),
@@ -504,9 +501,7 @@ Message = ScanMsg | LinesMsg | StatusMsg
 
 #: last key chunk -> message class
 KINDS: dict[str, type[ScanMsg] | type[LinesMsg] | type[StatusMsg]] = {
-    "scan": ScanMsg,
-    "lines": LinesMsg,
-    "status": StatusMsg,
+    c.KIND: c for c in (ScanMsg, LinesMsg, StatusMsg)
 }
 
 
@@ -536,16 +531,9 @@ def unpack(key: object, payload: bytes | bytearray | memoryview) -> Message:
     return KINDS[kind_of(key)].from_msgpack(payload)
 
 
-def unpack_scan(payload: bytes | bytearray | memoryview) -> ScanMsg:
-    return ScanMsg.from_msgpack(payload)
-
-
-def unpack_lines(payload: bytes | bytearray | memoryview) -> LinesMsg:
-    return LinesMsg.from_msgpack(payload)
-
-
-def unpack_status(payload: bytes | bytearray | memoryview) -> StatusMsg:
-    return StatusMsg.from_msgpack(payload)
+unpack_scan = ScanMsg.from_msgpack
+unpack_lines = LinesMsg.from_msgpack
+unpack_status = StatusMsg.from_msgpack
 
 
 class SeqGaps:
