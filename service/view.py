@@ -271,10 +271,7 @@ class ViewSnapshot:
         """``template`` filled in (``str.format`` fields ``t``, ``scans``, ``rate_hz``, ``drops``,
         and ``lps``, ``p50``, ``p99`` with one decimal, ``-`` for NaN, latencies + ``ms_unit``)."""
         return template.format(
-            t=self.t,
-            scans=self.scans,
-            rate_hz=self.rate_hz,
-            drops=self.drops,
+            **vars(self),
             lps=_or_dash(self.lines_per_scan),
             p50=_or_dash(self.p50_ms, ms_unit),
             p99=_or_dash(self.p99_ms, ms_unit),
