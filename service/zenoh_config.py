@@ -149,22 +149,19 @@ def add_zenoh_arguments(parser: Any, role: Role) -> None:
     parser.add_argument(
         "--zenoh-config",
         metavar="FILE",
-        default=None,
         help="zenoh JSON5 config file, used as is (routers, TLS, access control)",
     )
-    parser.add_argument("--mode", choices=MODES, default=None, help="zenoh mode (default peer)")
+    parser.add_argument("--mode", choices=MODES, help="zenoh mode (default peer)")
     parser.add_argument(
         "--connect",
         metavar="EP",
         action="append",
-        default=None,
         help="zenoh endpoint to connect to, e.g. tcp/10.0.0.2:7447 (repeatable)",
     )
     parser.add_argument(
         "--listen",
         metavar="EP",
         action="append",
-        default=None,
         help=f"zenoh endpoint to listen on (repeatable; by default {role} {default} "
         f"{DEFAULT_ENDPOINT})",
     )

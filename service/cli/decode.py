@@ -37,7 +37,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--port",
         type=int,
         action="append",
-        default=None,
         help="sensor TCP port in pcap/pcapng files (repeatable; default 2111 and 2112)",
     )
     parser.add_argument(

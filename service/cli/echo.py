@@ -44,9 +44,7 @@ HELP = "subscribe and print scans / lines / status, with rates and latency"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--key", default="scanseg/**", help="key expression (default scanseg/**)")
     add_zenoh_arguments(parser, "echo")
-    parser.add_argument(
-        "--count", type=int, default=None, metavar="N", help="exit after N messages"
-    )
+    parser.add_argument("--count", type=int, metavar="N", help="exit after N messages")
     add_duration_argument(parser, default=None, help="exit after S seconds")
     parser.add_argument(
         "--interval", type=float, default=1.0, metavar="S", help="rates every S s (0: never)"

@@ -48,7 +48,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--port",
         type=int,
         action="append",
-        default=None,
         help="port to listen on (repeatable; default 2111 and 2112; 0 = any free port)",
     )
     parser.add_argument(
@@ -60,14 +59,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group()
     src.add_argument(
         "--scene",
-        default=None,
         metavar="NAME",
         help="built-in scene (office, corridor, hall, lab; default office), a JSON map file or a "
         "ROS map_server occupancy grid (.yaml next to its .pgm)",
     )
     src.add_argument(
         "--replay",
-        default=None,
         metavar="FILE",
         help="replay a capture's scans (raw CoLa, pcap/pcapng, sick_scan_xd json, recordings)",
     )
@@ -77,22 +74,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="recorded",
         help="replay pacing: the recorded gaps or the configured frequency",
     )
-    parser.add_argument(
-        "--pose", default=None, metavar="X,Y,DEG", help="sensor pose in the scene (m, m, deg)"
-    )
+    parser.add_argument("--pose", metavar="X,Y,DEG", help="sensor pose in the scene (m, m, deg)")
     parser.add_argument(
         "--walk", action="store_true", help="walk the scene's own poses, one pose per scan"
     )
     parser.add_argument(
         "--path",
-        default=None,
         metavar="FILE",
         help="walk these waypoints (a text file, one 'x y [heading_deg]' a line, world frame, m)",
     )
     parser.add_argument(
         "--speed",
         type=float,
-        default=None,
         metavar="M_PER_S",
         help="walking speed along --path / --walk (m/s; default 1)",
     )

@@ -66,23 +66,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     which.add_argument(
         "--scans",
-        default=None,
         metavar="A:B[:S]",
         help="a strip of these scans (slice of scan numbers, e.g. 0:40:10), or the video's",
     )
     parser.add_argument("--method", default="hybrid", choices=METHODS, help="default hybrid")
-    parser.add_argument("--step", type=float, default=None, metavar="DEG", help="decimate to DEG")
+    parser.add_argument("--step", type=float, metavar="DEG", help="decimate to DEG")
     parser.add_argument("--seed", type=int, default=0, help="RANSAC seed (default 0)")
-    parser.add_argument("--out", default=None, metavar="PNG", help="the PNG file to write")
-    parser.add_argument(
-        "--video", default=None, metavar="FILE", help="an animation of the scans (.gif, .mp4)"
-    )
+    parser.add_argument("--out", metavar="PNG", help="the PNG file to write")
+    parser.add_argument("--video", metavar="FILE", help="an animation of the scans (.gif, .mp4)")
     parser.add_argument("--fps", type=float, default=10.0, help="video frames per second")
-    parser.add_argument("--title", default=None, help="figure title (default: file and scan)")
+    parser.add_argument("--title", help="figure title (default: file and scan)")
     parser.add_argument(
         "--range",
         type=float,
-        default=None,
         metavar="M",
         dest="range_m",
         help="show +-M metres around the sensor (default: fit the points)",

@@ -33,18 +33,16 @@ HELP = "record the sensor's telegrams with receive timestamps"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sensor", required=True, help="tcp://HOST[:PORT] or serial://DEVICE...")
-    parser.add_argument("--out", default=None, help="recording file to write")
-    parser.add_argument(
-        "--mcap", default=None, help="also write scans and lines to this MCAP file (Foxglove)"
-    )
+    parser.add_argument("--out", help="recording file to write")
+    parser.add_argument("--mcap", help="also write scans and lines to this MCAP file (Foxglove)")
     parser.add_argument("--method", default="hybrid", help="segmentation method for --mcap")
     stop = parser.add_mutually_exclusive_group()
-    stop.add_argument("--count", type=int, default=None, help="stop after N scans")
-    stop.add_argument("--duration", type=float, default=None, help="stop after S seconds")
+    stop.add_argument("--count", type=int, help="stop after N scans")
+    stop.add_argument("--duration", type=float, help="stop after S seconds")
     parser.add_argument("--dialect", choices=("auto", "a", "b"), default="auto")
     parser.add_argument("--password", default="client", help="SetAccessMode level-3 password")
-    parser.add_argument("--frequency", type=float, choices=(25.0, 50.0), default=None)
-    parser.add_argument("--resolution", type=float, choices=(0.25, 0.5), default=None)
+    parser.add_argument("--frequency", type=float, choices=(25.0, 50.0))
+    parser.add_argument("--resolution", type=float, choices=(0.25, 0.5))
     parser.add_argument("--rssi", action="store_true", help="ask for remission values too")
     parser.add_argument("--mode", choices=("stream", "poll"), default="stream")
     parser.add_argument("--force", action="store_true", help="overwrite an existing file")

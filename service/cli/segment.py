@@ -66,21 +66,16 @@ def add_reader_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", help=FILE_HELP)
     parser.add_argument(
         "--topic",
-        default=None,
         help="ROS / MCAP LaserScan topic, or CARMEN message (FLASER, RLASER, ROBOTLASER1, ...)",
     )
-    parser.add_argument(
-        "--angle-min", type=float, default=None, metavar="DEG", help="first beam's angle (deg)"
-    )
-    parser.add_argument(
-        "--angle-max", type=float, default=None, metavar="DEG", help="last beam's angle (deg)"
-    )
+    parser.add_argument("--angle-min", type=float, metavar="DEG", help="first beam's angle (deg)")
+    parser.add_argument("--angle-max", type=float, metavar="DEG", help="last beam's angle (deg)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_reader_arguments(parser)
     parser.add_argument("--method", default="hybrid", choices=METHODS, help="default hybrid")
-    parser.add_argument("--step", type=float, default=None, help="output step in deg (decimate)")
+    parser.add_argument("--step", type=float, help="output step in deg (decimate)")
     parser.add_argument(
         "--format", default="text", choices=("text", "jsonl", "csv"), help="output (default text)"
     )

@@ -43,29 +43,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--sensor",
         metavar="URL",
-        default=None,
         help="tcp://HOST[:PORT], serial://DEVICE?baudrate=N, a pyserial URL, or "
         "synthetic://SCENE?rate=HZ (a simulated sensor)",
     )
-    parser.add_argument("--config", metavar="FILE", default=None, help="scanseg TOML settings")
-    parser.add_argument("--name", default=None, help="sensor name; keys under scanseg/NAME")
+    parser.add_argument("--config", metavar="FILE", help="scanseg TOML settings")
+    parser.add_argument("--name", help="sensor name; keys under scanseg/NAME")
     config_mod.add_frequency_argument(
         parser, default=None, help="scan frequency, Hz (written to the device only if it differs)"
     )
     config_mod.add_resolution_argument(
         parser, default=None, help="angular resolution, deg (written only if it differs)"
     )
+    parser.add_argument("--step", type=float, metavar="DEG", help="output beam step (default 1)")
     parser.add_argument(
-        "--step", type=float, default=None, metavar="DEG", help="output beam step (default 1)"
+        "--dialect", choices=config_mod.DIALECTS, help="CoLa dialect (default auto)"
     )
-    parser.add_argument(
-        "--dialect", choices=config_mod.DIALECTS, default=None, help="CoLa dialect (default auto)"
-    )
-    parser.add_argument("--method", default=None, help="segmentation method (default hybrid)")
+    parser.add_argument("--method", help="segmentation method (default hybrid)")
     parser.add_argument(
         "--status-poll",
         type=float,
-        default=None,
         metavar="S",
         help="s between device-status (STlms) polls while streaming, shown in the status "
         f"(default {config_mod.DEFAULT_STATUS_POLL_S:g}; 0: none)",
@@ -73,7 +69,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--prewarm-ms",
         type=float,
-        default=None,
         metavar="MS",
         help="decode a copy of a scan telegram MS before the next scan is due, so that the "
         f"real one finds the codec in the CPU caches (default {config_mod.DEFAULT_PREWARM_MS:g}: "
@@ -82,7 +77,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--handoff",
         choices=config_mod.HANDOFFS,
-        default=None,
         help="inline (default): the thread that reads the sensor segments and publishes; "
         "thread: a segmentation worker behind a latest-wins queue (--config: queue)",
     )
@@ -94,12 +88,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="accept writes on <prefix>/config (read-only by default)",
     )
     parser.add_argument(
-        "--log-format", choices=config_mod.LOG_FORMATS, default=None, help="text (default) or json"
+        "--log-format", choices=config_mod.LOG_FORMATS, help="text (default) or json"
     )
     parser.add_argument(
         "--cpu-latency-us",
         type=int,
-        default=None,
         metavar="US",
         help="while running, keep every CPU out of idle states slower to leave than US "
         "microseconds (Linux /dev/cpu_dma_latency; 0: CPUs poll, never sleep): lower, steadier "
