@@ -297,15 +297,6 @@ def _typed(table: Mapping[str, Any], key: str, kinds: type | tuple[type, ...], w
     return value
 
 
-def _str_list(table: Mapping[str, Any], key: str, where: str) -> tuple[str, ...]:
-    value = table[key]
-    if isinstance(value, str):
-        value = [value]
-    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-        raise ConfigError(f"{where}: {key} must be a list of endpoint strings")
-    return tuple(value)
-
-
 def load_file(path: str) -> dict[str, Any]:
     """The TOML document of ``--config``; :class:`ConfigError` when unreadable or invalid."""
     try:
@@ -340,7 +331,10 @@ def zenoh_from_table(
         kw["mode"] = mode
     for key in ("listen", "connect"):
         if key in table:
-            kw[key] = _str_list(table, key, where)
+            value = [table[key]] if isinstance(table[key], str) else table[key]
+            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+                raise ConfigError(f"{where}: {key} must be a list of endpoint strings")
+            kw[key] = tuple(value)
     if "multicast" in table:
         kw["multicast"] = _typed(table, "multicast", bool, where)
     if "lease_ms" in table:

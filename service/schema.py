@@ -109,14 +109,6 @@ def _header(m: object, kind: str) -> Mapping[str, Any]:
     return m
 
 
-def _loads(payload: bytes | bytearray | memoryview, kind: str) -> Mapping[str, Any]:
-    try:
-        m = msgpack.unpackb(payload, raw=False, strict_map_key=True)
-    except (msgpack.UnpackException, ValueError, TypeError) as exc:
-        raise SchemaError(f"{kind}: not valid msgpack ({exc})") from exc
-    return _header(m, kind)
-
-
 def _point(raw: object, name: str) -> tuple[float, float]:
     if not isinstance(raw, list | tuple) or len(raw) != 2:
         raise SchemaError(f"{name}: expected [x, y]")
@@ -138,7 +130,11 @@ class _Packed:
 
     @classmethod
     def from_msgpack(cls, payload: bytes | bytearray | memoryview) -> Self:
-        return cls.from_dict(_loads(payload, cls.KIND))  # type: ignore[attr-defined]
+        try:
+            m = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+        except (msgpack.UnpackException, ValueError, TypeError) as exc:
+            raise SchemaError(f"{cls.KIND}: not valid msgpack ({exc})") from exc
+        return cls.from_dict(m)  # type: ignore[attr-defined]  # checks the header
 
 
 # --- scan -------------------------------------------------------------------------------------
@@ -227,19 +223,16 @@ class ScanMsg(_Packed):
             raise SchemaError(
                 f"intensities: {intensities.shape[0]} values for {ranges.shape[0]} ranges"
             )
+        status = m.get("device_status", (0, 0))
+        ok = isinstance(status, list | tuple) and len(status) == 2
+        if not ok or not all(type(b) is int and 0 <= b <= 255 for b in status):
+            raise SchemaError(f"field 'device_status': expected two bytes, got {status!r}")
         return cls(
             **_typed(m, **_SCAN_FIELDS),
             ranges=ranges,
             intensities=intensities,
-            device_status=_status_bytes(m.get("device_status", (0, 0))),
+            device_status=(status[0], status[1]),
         )
-
-
-def _status_bytes(raw: Any) -> tuple[int, int]:
-    ok = isinstance(raw, list | tuple) and len(raw) == 2
-    if not ok or not all(type(b) is int and 0 <= b <= 255 for b in raw):
-        raise SchemaError(f"field 'device_status': expected two bytes, got {raw!r}")
-    return (raw[0], raw[1])
 
 
 # --- lines ------------------------------------------------------------------------------------

@@ -73,13 +73,6 @@ class ZenohSettings:
         return tuple(listen), tuple(connect)
 
 
-def _check_endpoint(ep: str) -> str:
-    proto, sep, rest = ep.partition("/")
-    if not sep or not proto or not rest:
-        raise ConfigError(f"zenoh endpoint {ep!r}: expected PROTO/ADDRESS, e.g. {DEFAULT_ENDPOINT}")
-    return ep
-
-
 def build_config(settings: ZenohSettings, role: Role) -> zenoh.Config:
     """The ``zenoh.Config`` for ``settings``; raises :class:`ConfigError` on bad input."""
     if settings.file is not None:
@@ -99,7 +92,11 @@ def build_config(settings: ZenohSettings, role: Role) -> zenoh.Config:
         raise ConfigError(f"zenoh mode {mode!r}: use one of {', '.join(MODES)}")
     listen, connect = settings.endpoints(role)
     for ep in (*listen, *connect):
-        _check_endpoint(ep)
+        proto, sep, rest = ep.partition("/")
+        if not sep or not proto or not rest:
+            raise ConfigError(
+                f"zenoh endpoint {ep!r}: expected PROTO/ADDRESS, e.g. {DEFAULT_ENDPOINT}"
+            )
     if mode == "client" and not connect:
         raise ConfigError("zenoh mode client needs --connect ENDPOINT (a router or a peer)")
     conf = zenoh.Config()
