@@ -3,10 +3,9 @@ thread.
 
 ``handoff="inline"`` (the default): the acquisition thread decodes, segments and publishes each
 scan itself, lines first, then the scan message, then the optional outputs; no thread hand-off on
-the critical path (``bench pipeline`` measured it against the hand-off: see README,
-Performance). Scans that arrive while one is being segmented wait in the socket and are all
-processed, oldest first. ``bench pipeline`` measured the hand-off at p50 0.10 ms and p99 2.6 to
-2.8 ms of a scan's time (the ``handoff`` stage, two 30 s runs), inline 0.01 / 0.06 to 0.4 ms.
+the critical path (``bench pipeline``, two 30 s runs: the ``handoff`` stage took p50 0.10 ms and
+p99 2.6 to 2.8 ms of a scan's time, inline 0.01 / 0.06 to 0.4 ms; README, Performance). Scans
+that arrive while one is being segmented wait in the socket and are all processed, oldest first.
 
 ``handoff="thread"``: the acquisition thread only reads scans and drops them into
 a bounded latest-wins :class:`Mailbox` that a segmentation worker empties; when the worker is

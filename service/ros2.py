@@ -38,10 +38,8 @@ QoS announced: ``/scan`` SensorDataQoS (best effort, volatile, keep last 5: ``2:
 ``/lines`` reliable, volatile, keep last 10 (``::,10:,:,:,,``). In zenoh every publisher matches
 every subscriber whatever the QoS, so RViz's defaults work for both.
 
-Integration seam (the :class:`service.output.Output` protocol): the pipeline calls
-``publish(scan, lines, seq)`` once per scan from its publishing thread and ``close()`` once at
-exit; ``close()`` undeclares the publishers and tokens but leaves the session open (the caller
-owns it). Config: ``[ros2]`` table in ``scanseg serve --config`` -> :meth:`Ros2Config.from_mapping`.
+:class:`Ros2Output` is a :class:`service.output.Output`; its ``close()`` leaves the session open
+(the caller owns it). Config: ``[ros2]`` in ``scanseg serve --config`` -> :class:`Ros2Config`.
 """
 
 from __future__ import annotations

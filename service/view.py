@@ -1,23 +1,19 @@
 """The live terminal view of ``scanseg demo``: a zenoh subscriber that draws each scan's points and
 lines and the rates.
 
-Three pieces, each usable alone:
+Three pieces, each usable alone (and :class:`TerminalScreen` for the terminal itself):
 
 - :class:`BrailleCanvas` and :func:`render_frame`: pure rendering. A top-down plot in character
   cells, each cell a braille character of 2 x 4 dots (a terminal cell is about twice as tall as
   wide, so the dots are about square). The sensor sits in the middle, x (forward) points up, y
   (left) points left; scan points are grey dots, lines are coloured. ANSI colours only (no curses);
   ``color=False`` gives plain braille.
-- :class:`ViewStats`: rates and latency of the lines stream as the viewer sees it (latency =
-  receive time - message ``stamp``, same host clock), drops (gaps in ``scan_seq`` plus the
-  daemon's ``source_lost``), over a sliding window.
+- :class:`ViewStats`: rates, latency and drops of the lines stream as the viewer sees it
+  (:class:`ViewSnapshot` says what each is).
 - :class:`LiveView`: the zenoh side. ``<prefix>/lines`` through a callback that only hands the
   bytes and the receive time to a bounded deque (every lines message counts for the rates);
   ``<prefix>/scan`` and ``<prefix>/status`` through ``RingChannel(1)`` (only the newest is drawn).
   :meth:`LiveView.poll` decodes in the caller's thread.
-
-:class:`TerminalScreen` switches a tty to the alternate screen with the cursor hidden and echo off,
-and restores all of it on exit (also after an exception).
 """
 
 from __future__ import annotations
