@@ -417,8 +417,7 @@ def resolve(args: Any) -> ServeSettings:
     if fox_flag is not None:
         if not sensors:
             sensors = [SensorSettings()]
-        table = dict(sensors[0].foxglove or {})
-        table["port"] = int(fox_flag)
+        table = {**(sensors[0].foxglove or {}), "port": int(fox_flag)}
         sensors = [replace(sensors[0], foxglove=table)]
     # the device flags (every [[sensor]] key serve has a flag of the same name for, but the
     # sensor's own name, url and prefix) apply to every sensor

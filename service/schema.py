@@ -28,7 +28,7 @@ Use::
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Self
 
@@ -562,8 +562,7 @@ def validate_name(name: str) -> str:
 
 def validate_prefix(prefix: str) -> str:
     """A key prefix: chunks separated by ``/``, no wildcards, no empty chunk."""
-    chunks: Sequence[str] = prefix.split("/")
-    if not prefix or any(not c or any(x in c for x in "*$?# ") for c in chunks):
+    if not prefix or any(not c or any(x in c for x in "*$?# ") for c in prefix.split("/")):
         raise ConfigError(f"key prefix {prefix!r}: use chunks like scanseg/front, no wildcards")
     return prefix
 

@@ -176,14 +176,11 @@ def draw_scene(
     """Scan points (grey), lines (palette colours, by index) and the sensor (``^``, facing up)."""
     proj = Projection.fit(canvas, extent_m)
     if scan is not None:
-        x, y = scan_points(scan)
-        u, v = proj(x, y)
-        canvas.dots(u, v, _POINT, priority=1)
+        canvas.dots(*proj(*scan_points(scan)), _POINT, priority=1)
     if lines is not None:
         for i, line in enumerate(lines.lines):
-            (u0, u1), (v0, v1) = proj(
-                np.array([line.start[0], line.end[0]]), np.array([line.start[1], line.end[1]])
-            )
+            u0, v0 = proj(*line.start)
+            u1, v1 = proj(*line.end)
             canvas.segment(
                 float(u0), float(v0), float(u1), float(v1), 3 + i % _N_LINE_COLOURS, priority=2
             )
@@ -225,8 +222,7 @@ def render_frame(
     out += canvas.lines(color)
     out.append(_fit_text(status, width))
     out.append(dim + _fit_text(f"{scale} | {note}" if note else scale, width) + reset)
-    erase = "\x1b[K"
-    return "\r\n".join(line + erase for line in out[:rows])
+    return "\r\n".join(line + "\x1b[K" for line in out[:rows])  # erase to the end of the line
 
 
 # --- statistics --------------------------------------------------------------------------------

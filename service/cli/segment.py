@@ -170,8 +170,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     for i, scan in enumerate(file_scans(args, stats)):
         n = decimation(scan.step, args.step)
-        ranges = scan.ranges[::n]
-        angles = scan.angles[::n]
+        ranges, angles = scan.ranges[::n], scan.angles[::n]
         lines = seg(ranges, angles)
         if writer is not None:
             writer.writerows(_csv_rows(i, scan.stamp, lines))
