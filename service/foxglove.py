@@ -109,11 +109,8 @@ class _Sink:
             ),
             log_time=log_time,
         )
-        points = []
-        for line in lines:
-            (x0, y0), (x1, y1) = line.start, line.end
-            points.append(m.Point3(x=float(x0), y=float(y0), z=0.0))
-            points.append(m.Point3(x=float(x1), y=float(y1), z=0.0))
+        ends = [end for line in lines for end in (line.start, line.end)]
+        points = [m.Point3(x=float(x), y=float(y), z=0.0) for x, y in ends]
         primitives = (
             [
                 m.LinePrimitive(

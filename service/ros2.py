@@ -371,12 +371,8 @@ class Ros2Encoder:
         M = self._Marker
         markers = [self._marker(header, M.DELETEALL, [])]
         if lines:
-            P = self._Point
-            points = []
-            for line in lines:
-                (x0, y0), (x1, y1) = line.start, line.end
-                points.append(P(x=float(x0), y=float(y0), z=0.0))
-                points.append(P(x=float(x1), y=float(y1), z=0.0))
+            ends = [end for line in lines for end in (line.start, line.end)]
+            points = [self._Point(x=float(x), y=float(y), z=0.0) for x, y in ends]
             markers.append(self._marker(header, M.ADD, points))
         return self._MarkerArray(markers=markers)
 
