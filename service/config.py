@@ -208,12 +208,10 @@ class ServeSettings:
             if not s.url:
                 raise ConfigError(f"sensor {s.name}: no url (give --sensor URL or url = ...)")
         for what in ("name", "prefix"):
-            seen: set[str] = set()
-            for s in self.sensors:
-                value = getattr(s, what)
-                if value in seen:
+            values = [getattr(s, what) for s in self.sensors]
+            for i, value in enumerate(values):
+                if value in values[:i]:
                     raise ConfigError(f"two sensors have the {what} {value!r}")
-                seen.add(value)
         if self.log_format not in LOG_FORMATS:
             raise ConfigError(f"log format {self.log_format!r}: use text or json")
         if self.cpu_latency_us is not None:
