@@ -142,10 +142,7 @@ def fit_extent(x: np.ndarray, y: np.ndarray, quantile: float = 0.97) -> float:
     if not ok.any():
         return NICE_EXTENTS_M[-1]
     need = float(np.quantile(np.maximum(np.abs(x[ok]), np.abs(y[ok])), quantile)) * 1.05
-    for e in NICE_EXTENTS_M:
-        if e >= need:
-            return e
-    return NICE_EXTENTS_M[-1]
+    return next((e for e in NICE_EXTENTS_M if e >= need), NICE_EXTENTS_M[-1])
 
 
 @dataclass(frozen=True)

@@ -65,11 +65,9 @@ class ZenohSettings:
             connect = self.connect or ()
         else:
             listen = self.listen or ()
-            if self.connect is not None:
-                connect = self.connect
-            else:
-                # a subscriber next to a daemon that listens on the default endpoint
-                connect = () if (self.listen or self.mode == "router") else (DEFAULT_ENDPOINT,)
+            # a subscriber next to a daemon that listens on the default endpoint
+            default = () if (self.listen or self.mode == "router") else (DEFAULT_ENDPOINT,)
+            connect = self.connect if self.connect is not None else default
         return tuple(listen), tuple(connect)
 
 
