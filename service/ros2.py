@@ -325,9 +325,8 @@ class Ros2Encoder:
             intensities = np.zeros(0, dtype=np.float32)
         else:
             intensities = np.ascontiguousarray(scan.intensities, dtype=np.float32)
-        sec, nsec = split_stamp(scan.scan_time)
         return self._LaserScan(
-            header=self._header(sec, nsec, self.config.frame_id),
+            header=self._header(*split_stamp(scan.scan_time), self.config.frame_id),
             angle_min=float(scan.angle_min),
             angle_max=float(scan.angle_max),
             angle_increment=float(scan.angle_increment),
@@ -366,8 +365,7 @@ class Ros2Encoder:
 
     def marker_array(self, scan: Scan, lines: Sequence[Line]) -> Any:
         """DELETEALL, then one LINE_LIST marker with 2 points per line (m, sensor frame)."""
-        sec, nsec = split_stamp(scan.scan_time)
-        header = self._header(sec, nsec, self.config.frame_id)
+        header = self._header(*split_stamp(scan.scan_time), self.config.frame_id)
         M = self._Marker
         markers = [self._marker(header, M.DELETEALL, [])]
         if lines:

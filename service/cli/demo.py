@@ -26,7 +26,7 @@ import socket
 import sys
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Iterator
 from typing import Any, TextIO
 
@@ -119,10 +119,7 @@ class LogTap(logging.Handler):
 
     def summary(self, limit: int = 20) -> list[tuple[str, int]]:
         """The distinct messages kept (oldest first) and how often each came; at most ``limit``."""
-        counts: dict[str, int] = {}
-        for r in self.records:
-            text = f"{r.levelname.lower()}: {r.getMessage()}"
-            counts[text] = counts.get(text, 0) + 1
+        counts = Counter(f"{r.levelname.lower()}: {r.getMessage()}" for r in self.records)
         return list(counts.items())[-limit:]
 
     def recent(self, seconds: float = 5.0) -> str:
