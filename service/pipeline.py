@@ -191,9 +191,8 @@ class Pipeline:
     the source ends or fails (``pipeline.error`` says why). ``outputs`` (see
     :mod:`service.output`) get ``publish(scan, lines, seq)`` after the zenoh puts, in the worker
     thread; one that raises is logged, closed and dropped. They are closed in :meth:`join`.
-    ``mailbox_depth`` scans wait for the worker at most (see :class:`Mailbox`), with ``handoff``
-    ``"thread"``; ``"inline"`` segments and publishes in the acquisition thread (see the module
-    docstring).
+    ``handoff`` and ``mailbox_depth`` (scans waiting at most, ``"thread"`` only): see the module
+    docstring and :class:`Mailbox`.
     """
 
     def __init__(
