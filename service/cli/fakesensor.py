@@ -154,7 +154,6 @@ def run(args: argparse.Namespace) -> int:
         stop.set()
 
     old = signal.signal(signal.SIGTERM, _stop)
-    log = logging.getLogger("fakesensor")
     with sensor:
         print(
             f"fakesensor: LMS100 on {args.host} port(s) {', '.join(map(str, sensor.ports))}, "
@@ -168,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
         finally:
             signal.signal(signal.SIGTERM, old)
         st = sensor.stats()
-        log.info(
+        logging.getLogger("fakesensor").info(
             "stopping: %d connections, %d commands, %d scans produced, %d sent",
             st.connections,
             st.commands,

@@ -201,9 +201,8 @@ def _panel(
     )
     if not small:
         ax.annotate("sensor", (0.0, 0.0), xytext=(8, -14), textcoords="offset points", fontsize=8)
-    x0, x1, y0, y1 = limits
-    ax.set_xlim(x0, x1)
-    ax.set_ylim(y0, y1)
+    ax.set_xlim(*limits[:2])
+    ax.set_ylim(*limits[2:])
     ax.set_aspect("equal", adjustable="box")
     ax.grid(True, color="0.9", linewidth=0.6)
     ax.set_axisbelow(True)
