@@ -50,7 +50,7 @@ import math
 import os
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from scanseg.errors import ConfigError
@@ -120,23 +120,24 @@ class SensorSettings:
     """One sensor and its pipeline. ``frequency_hz`` / ``resolution_deg`` of ``None`` keep the
     device's configuration; ``password`` (the device login) never appears in logs or status."""
 
+    # in the order :meth:`public` serves them
     name: str = DEFAULT_NAME
-    url: str | None = None
     prefix: str = ""
+    url: str | None = None
     dialect: str = "auto"
     frequency_hz: float | None = None
     resolution_deg: float | None = None
     step_deg: float = 1.0
     method: str = DEFAULT_METHOD
     publish_scans: bool = True
-    password: str | None = field(default=None, repr=False)
-    ros2: Mapping[str, Any] | None = None
-    foxglove: Mapping[str, Any] | None = None
     watchdog_periods: float = DEFAULT_WATCHDOG_PERIODS
     queue: int = DEFAULT_QUEUE
     handoff: str = "inline"
     status_poll_s: float = DEFAULT_STATUS_POLL_S
     prewarm_ms: float = DEFAULT_PREWARM_MS
+    ros2: Mapping[str, Any] | None = None
+    foxglove: Mapping[str, Any] | None = None
+    password: str | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         schema.validate_name(self.name)
@@ -181,24 +182,11 @@ class SensorSettings:
 
     def public(self) -> dict[str, Any]:
         """The settings as served on ``<prefix>/config`` and in the status (no password)."""
-        return {
-            "name": self.name,
-            "prefix": self.prefix,
-            "url": redact_url(self.url or ""),
-            "dialect": self.dialect,
-            "frequency_hz": self.frequency_hz,
-            "resolution_deg": self.resolution_deg,
-            "step_deg": self.step_deg,
-            "method": self.method,
-            "publish_scans": self.publish_scans,
-            "watchdog_periods": self.watchdog_periods,
-            "queue": self.queue,
-            "handoff": self.handoff,
-            "status_poll_s": self.status_poll_s,
-            "prewarm_ms": self.prewarm_ms,
-            "ros2": None if self.ros2 is None else dict(self.ros2),
-            "foxglove": None if self.foxglove is None else dict(self.foxglove),
-        }
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "password"}
+        d["url"] = redact_url(self.url or "")
+        for key in ("ros2", "foxglove"):
+            d[key] = None if d[key] is None else dict(d[key])
+        return d
 
 
 @dataclass(frozen=True)
@@ -220,12 +208,10 @@ class ServeSettings:
             if not s.url:
                 raise ConfigError(f"sensor {s.name}: no url (give --sensor URL or url = ...)")
         for what in ("name", "prefix"):
-            seen: set[str] = set()
-            for s in self.sensors:
-                value = getattr(s, what)
-                if value in seen:
+            values = [getattr(s, what) for s in self.sensors]
+            for i, value in enumerate(values):
+                if value in values[:i]:
                     raise ConfigError(f"two sensors have the {what} {value!r}")
-                seen.add(value)
         if self.log_format not in LOG_FORMATS:
             raise ConfigError(f"log format {self.log_format!r}: use text or json")
         if self.cpu_latency_us is not None:
@@ -309,15 +295,6 @@ def _typed(table: Mapping[str, Any], key: str, kinds: type | tuple[type, ...], w
     return value
 
 
-def _str_list(table: Mapping[str, Any], key: str, where: str) -> tuple[str, ...]:
-    value = table[key]
-    if isinstance(value, str):
-        value = [value]
-    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-        raise ConfigError(f"{where}: {key} must be a list of endpoint strings")
-    return tuple(value)
-
-
 def load_file(path: str) -> dict[str, Any]:
     """The TOML document of ``--config``; :class:`ConfigError` when unreadable or invalid."""
     try:
@@ -352,7 +329,10 @@ def zenoh_from_table(
         kw["mode"] = mode
     for key in ("listen", "connect"):
         if key in table:
-            kw[key] = _str_list(table, key, where)
+            value = [table[key]] if isinstance(table[key], str) else table[key]
+            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+                raise ConfigError(f"{where}: {key} must be a list of endpoint strings")
+            kw[key] = tuple(value)
     if "multicast" in table:
         kw["multicast"] = _typed(table, "multicast", bool, where)
     if "lease_ms" in table:
@@ -435,20 +415,15 @@ def resolve(args: Any) -> ServeSettings:
     if fox_flag is not None:
         if not sensors:
             sensors = [SensorSettings()]
-        table = dict(sensors[0].foxglove or {})
-        table["port"] = int(fox_flag)
+        table = {**(sensors[0].foxglove or {}), "port": int(fox_flag)}
         sensors = [replace(sensors[0], foxglove=table)]
-    device_flags = {
-        "dialect": getattr(args, "dialect", None),
-        "frequency_hz": getattr(args, "frequency", None),
-        "resolution_deg": getattr(args, "resolution", None),
-        "step_deg": getattr(args, "step", None),
-        "method": getattr(args, "method", None),
-        "handoff": getattr(args, "handoff", None),
-        "status_poll_s": getattr(args, "status_poll", None),
-        "prewarm_ms": getattr(args, "prewarm_ms", None),
+    # the device flags (every [[sensor]] key serve has a flag of the same name for, but the
+    # sensor's own name, url and prefix) apply to every sensor
+    overrides = {
+        attr: v
+        for key, (attr, _kinds) in _SENSOR_FIELDS.items()
+        if key not in ("name", "url", "prefix") and (v := getattr(args, key, None)) is not None
     }
-    overrides = {k: v for k, v in device_flags.items() if v is not None}
     if "dialect" in overrides:
         overrides["dialect"] = str(overrides["dialect"]).lower()
     sensors = [replace(s, **overrides) for s in sensors]

@@ -3,10 +3,9 @@ thread.
 
 ``handoff="inline"`` (the default): the acquisition thread decodes, segments and publishes each
 scan itself, lines first, then the scan message, then the optional outputs; no thread hand-off on
-the critical path (``bench pipeline`` measured it against the hand-off: see README,
-Performance). Scans that arrive while one is being segmented wait in the socket and are all
-processed, oldest first. ``bench pipeline`` measured the hand-off at p50 0.10 ms and p99 2.6 to
-2.8 ms of a scan's time (the ``handoff`` stage, two 30 s runs), inline 0.01 / 0.06 to 0.4 ms.
+the critical path (``bench pipeline``, two 30 s runs: the ``handoff`` stage took p50 0.10 ms and
+p99 2.6 to 2.8 ms of a scan's time, inline 0.01 / 0.06 to 0.4 ms; README, Performance). Scans
+that arrive while one is being segmented wait in the socket and are all processed, oldest first.
 
 ``handoff="thread"``: the acquisition thread only reads scans and drops them into
 a bounded latest-wins :class:`Mailbox` that a segmentation worker empties; when the worker is
@@ -192,9 +191,8 @@ class Pipeline:
     the source ends or fails (``pipeline.error`` says why). ``outputs`` (see
     :mod:`service.output`) get ``publish(scan, lines, seq)`` after the zenoh puts, in the worker
     thread; one that raises is logged, closed and dropped. They are closed in :meth:`join`.
-    ``mailbox_depth`` scans wait for the worker at most (see :class:`Mailbox`), with ``handoff``
-    ``"thread"``; ``"inline"`` segments and publishes in the acquisition thread (see the module
-    docstring).
+    ``handoff`` and ``mailbox_depth`` (scans waiting at most, ``"thread"`` only): see the module
+    docstring and :class:`Mailbox`.
     """
 
     def __init__(
@@ -295,8 +293,7 @@ class Pipeline:
         return ended
 
     def stop(self, timeout: float = 1.5) -> bool:
-        self.request_stop()
-        return self.join(timeout)
+        return self.join(timeout)  # which asks the source to stop first
 
     @property
     def running(self) -> bool:

@@ -38,10 +38,8 @@ QoS announced: ``/scan`` SensorDataQoS (best effort, volatile, keep last 5: ``2:
 ``/lines`` reliable, volatile, keep last 10 (``::,10:,:,:,,``). In zenoh every publisher matches
 every subscriber whatever the QoS, so RViz's defaults work for both.
 
-Integration seam (the :class:`service.output.Output` protocol): the pipeline calls
-``publish(scan, lines, seq)`` once per scan from its publishing thread and ``close()`` once at
-exit; ``close()`` undeclares the publishers and tokens but leaves the session open (the caller
-owns it). Config: ``[ros2]`` table in ``scanseg serve --config`` -> :meth:`Ros2Config.from_mapping`.
+:class:`Ros2Output` is a :class:`service.output.Output`; its ``close()`` leaves the session open
+(the caller owns it). Config: ``[ros2]`` in ``scanseg serve --config`` -> :class:`Ros2Config`.
 """
 
 from __future__ import annotations
@@ -327,9 +325,8 @@ class Ros2Encoder:
             intensities = np.zeros(0, dtype=np.float32)
         else:
             intensities = np.ascontiguousarray(scan.intensities, dtype=np.float32)
-        sec, nsec = split_stamp(scan.scan_time)
         return self._LaserScan(
-            header=self._header(sec, nsec, self.config.frame_id),
+            header=self._header(*split_stamp(scan.scan_time), self.config.frame_id),
             angle_min=float(scan.angle_min),
             angle_max=float(scan.angle_max),
             angle_increment=float(scan.angle_increment),
@@ -368,17 +365,12 @@ class Ros2Encoder:
 
     def marker_array(self, scan: Scan, lines: Sequence[Line]) -> Any:
         """DELETEALL, then one LINE_LIST marker with 2 points per line (m, sensor frame)."""
-        sec, nsec = split_stamp(scan.scan_time)
-        header = self._header(sec, nsec, self.config.frame_id)
+        header = self._header(*split_stamp(scan.scan_time), self.config.frame_id)
         M = self._Marker
         markers = [self._marker(header, M.DELETEALL, [])]
         if lines:
-            P = self._Point
-            points = []
-            for line in lines:
-                (x0, y0), (x1, y1) = line.start, line.end
-                points.append(P(x=float(x0), y=float(y0), z=0.0))
-                points.append(P(x=float(x1), y=float(y1), z=0.0))
+            ends = [end for line in lines for end in (line.start, line.end)]
+            points = [self._Point(x=float(x), y=float(y), z=0.0) for x, y in ends]
             markers.append(self._marker(header, M.ADD, points))
         return self._MarkerArray(markers=markers)
 

@@ -28,7 +28,7 @@ Use::
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Self
 
@@ -90,6 +90,11 @@ def _get(m: Mapping[str, Any], name: str, kinds: type | tuple[type, ...]) -> Any
     return value
 
 
+def _optional(m: Mapping[str, Any], name: str, kinds: type | tuple[type, ...], default: Any) -> Any:
+    """``m[name]`` checked by :func:`_get`, or ``default`` when the field is missing."""
+    return _get(m, name, kinds) if name in m else default
+
+
 def _typed(m: Mapping[str, Any], **kinds: type | tuple[type, ...]) -> dict[str, Any]:
     """``{name: value}`` of the fields ``name=kind`` of ``m``, each checked by :func:`_get`."""
     return {name: _get(m, name, k) for name, k in kinds.items()}
@@ -102,14 +107,6 @@ def _header(m: object, kind: str) -> Mapping[str, Any]:
     if v != SCHEMA_VERSION:
         raise SchemaError(f"{kind}: schema version {v!r}, this reader knows {SCHEMA_VERSION}")
     return m
-
-
-def _loads(payload: bytes | bytearray | memoryview, kind: str) -> Mapping[str, Any]:
-    try:
-        m = msgpack.unpackb(payload, raw=False, strict_map_key=True)
-    except (msgpack.UnpackException, ValueError, TypeError) as exc:
-        raise SchemaError(f"{kind}: not valid msgpack ({exc})") from exc
-    return _header(m, kind)
 
 
 def _point(raw: object, name: str) -> tuple[float, float]:
@@ -133,7 +130,11 @@ class _Packed:
 
     @classmethod
     def from_msgpack(cls, payload: bytes | bytearray | memoryview) -> Self:
-        return cls.from_dict(_loads(payload, cls.KIND))  # type: ignore[attr-defined]
+        try:
+            m = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+        except (msgpack.UnpackException, ValueError, TypeError) as exc:
+            raise SchemaError(f"{cls.KIND}: not valid msgpack ({exc})") from exc
+        return cls.from_dict(m)  # type: ignore[attr-defined]  # checks the header
 
 
 # --- scan -------------------------------------------------------------------------------------
@@ -222,19 +223,16 @@ class ScanMsg(_Packed):
             raise SchemaError(
                 f"intensities: {intensities.shape[0]} values for {ranges.shape[0]} ranges"
             )
+        status = m.get("device_status", (0, 0))
+        ok = isinstance(status, list | tuple) and len(status) == 2
+        if not ok or not all(type(b) is int and 0 <= b <= 255 for b in status):
+            raise SchemaError(f"field 'device_status': expected two bytes, got {status!r}")
         return cls(
             **_typed(m, **_SCAN_FIELDS),
             ranges=ranges,
             intensities=intensities,
-            device_status=_status_bytes(m.get("device_status", (0, 0))),
+            device_status=(status[0], status[1]),
         )
-
-
-def _status_bytes(raw: Any) -> tuple[int, int]:
-    ok = isinstance(raw, list | tuple) and len(raw) == 2
-    if not ok or not all(type(b) is int and 0 <= b <= 255 for b in raw):
-        raise SchemaError(f"field 'device_status': expected two bytes, got {raw!r}")
-    return (raw[0], raw[1])
 
 
 # --- lines ------------------------------------------------------------------------------------
@@ -259,18 +257,7 @@ class LineMsg:
 
     @classmethod
     def from_line(cls, line: Line) -> LineMsg:
-        c = np.asarray(line.covariance, dtype=np.float64).reshape(2, 2)
-        return cls(
-            start=(float(line.start[0]), float(line.start[1])),
-            end=(float(line.end[0]), float(line.end[1])),
-            rho=float(line.rho),
-            alpha=float(line.alpha),
-            covariance=((float(c[0, 0]), float(c[0, 1])), (float(c[1, 0]), float(c[1, 1]))),
-            n_inliers=int(line.n_inliers),
-            rms=float(line.rms),
-            first_beam=int(line.first_beam),
-            last_beam=int(line.last_beam),
-        )
+        return cls.from_dict(_line_dict(line))
 
     @property
     def length(self) -> float:
@@ -481,21 +468,13 @@ class StatusMsg(_Packed):
     @classmethod
     def from_dict(cls, m: Mapping[str, Any]) -> StatusMsg:
         m = _header(m, "status")
-        device = m.get("device")
-        if device is not None and not isinstance(device, Mapping):
-            raise SchemaError("field 'device': expected a map or nil")
+        device = _optional(m, "device", (Mapping, type(None)), None)
         error = m.get("error")
-        segment = m.get("segment_ms", {})
-        if not isinstance(segment, Mapping):
-            raise SchemaError("field 'segment_ms': expected a map")
-        stages = m.get("stages_ms", {})
-        if not isinstance(stages, Mapping) or not all(
-            isinstance(p, Mapping) for p in stages.values()
-        ):
+        segment = _optional(m, "segment_ms", Mapping, {})
+        stages = _optional(m, "stages_ms", Mapping, {})
+        if not all(isinstance(p, Mapping) for p in stages.values()):
             raise SchemaError("field 'stages_ms': expected a map of maps")
-        health = m.get("device_health")
-        if health is not None and not isinstance(health, str):
-            raise SchemaError("field 'device_health': expected a string or nil")
+        health = _optional(m, "device_health", (str, type(None)), None)
         maps = _typed(m, config=dict, drops=dict, latency_ms=dict)
         return cls(
             **_typed(m, sensor=str, seq=int, stamp=float, state=str, scans_in_hz=float),
@@ -515,9 +494,7 @@ Message = ScanMsg | LinesMsg | StatusMsg
 
 #: last key chunk -> message class
 KINDS: dict[str, type[ScanMsg] | type[LinesMsg] | type[StatusMsg]] = {
-    "scan": ScanMsg,
-    "lines": LinesMsg,
-    "status": StatusMsg,
+    c.KIND: c for c in (ScanMsg, LinesMsg, StatusMsg)
 }
 
 
@@ -547,16 +524,9 @@ def unpack(key: object, payload: bytes | bytearray | memoryview) -> Message:
     return KINDS[kind_of(key)].from_msgpack(payload)
 
 
-def unpack_scan(payload: bytes | bytearray | memoryview) -> ScanMsg:
-    return ScanMsg.from_msgpack(payload)
-
-
-def unpack_lines(payload: bytes | bytearray | memoryview) -> LinesMsg:
-    return LinesMsg.from_msgpack(payload)
-
-
-def unpack_status(payload: bytes | bytearray | memoryview) -> StatusMsg:
-    return StatusMsg.from_msgpack(payload)
+unpack_scan = ScanMsg.from_msgpack
+unpack_lines = LinesMsg.from_msgpack
+unpack_status = StatusMsg.from_msgpack
 
 
 class SeqGaps:
@@ -592,8 +562,7 @@ def validate_name(name: str) -> str:
 
 def validate_prefix(prefix: str) -> str:
     """A key prefix: chunks separated by ``/``, no wildcards, no empty chunk."""
-    chunks: Sequence[str] = prefix.split("/")
-    if not prefix or any(not c or any(x in c for x in "*$?# ") for c in chunks):
+    if not prefix or any(not c or any(x in c for x in "*$?# ") for c in prefix.split("/")):
         raise ConfigError(f"key prefix {prefix!r}: use chunks like scanseg/front, no wildcards")
     return prefix
 

@@ -1,23 +1,19 @@
 """The live terminal view of ``scanseg demo``: a zenoh subscriber that draws each scan's points and
 lines and the rates.
 
-Three pieces, each usable alone:
+Three pieces, each usable alone (and :class:`TerminalScreen` for the terminal itself):
 
 - :class:`BrailleCanvas` and :func:`render_frame`: pure rendering. A top-down plot in character
   cells, each cell a braille character of 2 x 4 dots (a terminal cell is about twice as tall as
   wide, so the dots are about square). The sensor sits in the middle, x (forward) points up, y
   (left) points left; scan points are grey dots, lines are coloured. ANSI colours only (no curses);
   ``color=False`` gives plain braille.
-- :class:`ViewStats`: rates and latency of the lines stream as the viewer sees it (latency =
-  receive time - message ``stamp``, same host clock), drops (gaps in ``scan_seq`` plus the
-  daemon's ``source_lost``), over a sliding window.
+- :class:`ViewStats`: rates, latency and drops of the lines stream as the viewer sees it
+  (:class:`ViewSnapshot` says what each is).
 - :class:`LiveView`: the zenoh side. ``<prefix>/lines`` through a callback that only hands the
   bytes and the receive time to a bounded deque (every lines message counts for the rates);
   ``<prefix>/scan`` and ``<prefix>/status`` through ``RingChannel(1)`` (only the newest is drawn).
   :meth:`LiveView.poll` decodes in the caller's thread.
-
-:class:`TerminalScreen` switches a tty to the alternate screen with the cursor hidden and echo off,
-and restores all of it on exit (also after an exception).
 """
 
 from __future__ import annotations
@@ -29,7 +25,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, TextIO
 
@@ -37,6 +33,7 @@ import numpy as np
 
 from driver.scan import beam_angles
 from service import schema
+from service.pipeline import percentiles_ms
 
 # --- rendering --------------------------------------------------------------------------------
 
@@ -145,10 +142,7 @@ def fit_extent(x: np.ndarray, y: np.ndarray, quantile: float = 0.97) -> float:
     if not ok.any():
         return NICE_EXTENTS_M[-1]
     need = float(np.quantile(np.maximum(np.abs(x[ok]), np.abs(y[ok])), quantile)) * 1.05
-    for e in NICE_EXTENTS_M:
-        if e >= need:
-            return e
-    return NICE_EXTENTS_M[-1]
+    return next((e for e in NICE_EXTENTS_M if e >= need), NICE_EXTENTS_M[-1])
 
 
 @dataclass(frozen=True)
@@ -179,14 +173,11 @@ def draw_scene(
     """Scan points (grey), lines (palette colours, by index) and the sensor (``^``, facing up)."""
     proj = Projection.fit(canvas, extent_m)
     if scan is not None:
-        x, y = scan_points(scan)
-        u, v = proj(x, y)
-        canvas.dots(u, v, _POINT, priority=1)
+        canvas.dots(*proj(*scan_points(scan)), _POINT, priority=1)
     if lines is not None:
         for i, line in enumerate(lines.lines):
-            (u0, u1), (v0, v1) = proj(
-                np.array([line.start[0], line.end[0]]), np.array([line.start[1], line.end[1]])
-            )
+            u0, v0 = proj(*line.start)
+            u1, v1 = proj(*line.end)
             canvas.segment(
                 float(u0), float(v0), float(u1), float(v1), 3 + i % _N_LINE_COLOURS, priority=2
             )
@@ -228,17 +219,10 @@ def render_frame(
     out += canvas.lines(color)
     out.append(_fit_text(status, width))
     out.append(dim + _fit_text(f"{scale} | {note}" if note else scale, width) + reset)
-    erase = "\x1b[K"
-    return "\r\n".join(line + erase for line in out[:rows])
+    return "\r\n".join(line + "\x1b[K" for line in out[:rows])  # erase to the end of the line
 
 
 # --- statistics --------------------------------------------------------------------------------
-
-
-def _percentile_ms(values: Sequence[float], q: float) -> float:
-    if not values:
-        return math.nan
-    return float(np.percentile(np.asarray(values, dtype=np.float64), q) * 1e3)
 
 
 def _or_dash(x: float, unit: str = "") -> str:
@@ -276,10 +260,7 @@ class ViewSnapshot:
         """``template`` filled in (``str.format`` fields ``t``, ``scans``, ``rate_hz``, ``drops``,
         and ``lps``, ``p50``, ``p99`` with one decimal, ``-`` for NaN, latencies + ``ms_unit``)."""
         return template.format(
-            t=self.t,
-            scans=self.scans,
-            rate_hz=self.rate_hz,
-            drops=self.drops,
+            **vars(self),
             lps=_or_dash(self.lines_per_scan),
             p50=_or_dash(self.p50_ms, ms_unit),
             p99=_or_dash(self.p99_ms, ms_unit),
@@ -333,21 +314,16 @@ class ViewStats:
         w = self._window
         first = self._first_arrival
         span = self.window_s if first is None else min(self.window_s, max(1e-3, now - first))
-        lat = [x[2] for x in w]
+        lat = percentiles_ms([x[2] for x in w])
         return ViewSnapshot(
             t=mono - self.start,
             scans=self.scans,
             rate_hz=len(w) / span,
             lines_per_scan=(sum(x[1] for x in w) / len(w)) if w else math.nan,
-            p50_ms=_percentile_ms(lat, 50),
-            p99_ms=_percentile_ms(lat, 99),
+            p50_ms=lat["p50"],
+            p99_ms=lat["p99"],
             drops=self.drops,
         )
-
-
-def status_text(snap: ViewSnapshot) -> str:
-    """The status row of the terminal view."""
-    return snap.render(_STATUS_ROW, " ms")
 
 
 # --- the zenoh subscriber ----------------------------------------------------------------------
@@ -446,7 +422,7 @@ class LiveView:
             cols=cols,
             rows=rows,
             title=title,
-            status=status_text(self.stats.snapshot()),
+            status=self.stats.snapshot().render(_STATUS_ROW, " ms"),
             note=note,
             extent_m=self.extent(),
             color=color,

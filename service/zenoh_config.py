@@ -65,19 +65,10 @@ class ZenohSettings:
             connect = self.connect or ()
         else:
             listen = self.listen or ()
-            if self.connect is not None:
-                connect = self.connect
-            else:
-                # a subscriber next to a daemon that listens on the default endpoint
-                connect = () if (self.listen or self.mode == "router") else (DEFAULT_ENDPOINT,)
+            # a subscriber next to a daemon that listens on the default endpoint
+            default = () if (self.listen or self.mode == "router") else (DEFAULT_ENDPOINT,)
+            connect = self.connect if self.connect is not None else default
         return tuple(listen), tuple(connect)
-
-
-def _check_endpoint(ep: str) -> str:
-    proto, sep, rest = ep.partition("/")
-    if not sep or not proto or not rest:
-        raise ConfigError(f"zenoh endpoint {ep!r}: expected PROTO/ADDRESS, e.g. {DEFAULT_ENDPOINT}")
-    return ep
 
 
 def build_config(settings: ZenohSettings, role: Role) -> zenoh.Config:
@@ -99,7 +90,11 @@ def build_config(settings: ZenohSettings, role: Role) -> zenoh.Config:
         raise ConfigError(f"zenoh mode {mode!r}: use one of {', '.join(MODES)}")
     listen, connect = settings.endpoints(role)
     for ep in (*listen, *connect):
-        _check_endpoint(ep)
+        proto, sep, rest = ep.partition("/")
+        if not sep or not proto or not rest:
+            raise ConfigError(
+                f"zenoh endpoint {ep!r}: expected PROTO/ADDRESS, e.g. {DEFAULT_ENDPOINT}"
+            )
     if mode == "client" and not connect:
         raise ConfigError("zenoh mode client needs --connect ENDPOINT (a router or a peer)")
     conf = zenoh.Config()
@@ -149,22 +144,19 @@ def add_zenoh_arguments(parser: Any, role: Role) -> None:
     parser.add_argument(
         "--zenoh-config",
         metavar="FILE",
-        default=None,
         help="zenoh JSON5 config file, used as is (routers, TLS, access control)",
     )
-    parser.add_argument("--mode", choices=MODES, default=None, help="zenoh mode (default peer)")
+    parser.add_argument("--mode", choices=MODES, help="zenoh mode (default peer)")
     parser.add_argument(
         "--connect",
         metavar="EP",
         action="append",
-        default=None,
         help="zenoh endpoint to connect to, e.g. tcp/10.0.0.2:7447 (repeatable)",
     )
     parser.add_argument(
         "--listen",
         metavar="EP",
         action="append",
-        default=None,
         help=f"zenoh endpoint to listen on (repeatable; by default {role} {default} "
         f"{DEFAULT_ENDPOINT})",
     )

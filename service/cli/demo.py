@@ -26,7 +26,7 @@ import socket
 import sys
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Iterator
 from typing import Any, TextIO
 
@@ -119,18 +119,13 @@ class LogTap(logging.Handler):
 
     def summary(self, limit: int = 20) -> list[tuple[str, int]]:
         """The distinct messages kept (oldest first) and how often each came; at most ``limit``."""
-        counts: dict[str, int] = {}
-        for r in self.records:
-            text = f"{r.levelname.lower()}: {r.getMessage()}"
-            counts[text] = counts.get(text, 0) + 1
+        counts = Counter(f"{r.levelname.lower()}: {r.getMessage()}" for r in self.records)
         return list(counts.items())[-limit:]
 
     def recent(self, seconds: float = 5.0) -> str:
         """The last message if it came within ``seconds``, else ``""``."""
-        if not self.records:
-            return ""
-        r = self.records[-1]
-        if time.time() - r.created > seconds:
+        r = self.records[-1] if self.records else None
+        if r is None or time.time() - r.created > seconds:
             return ""
         return f"{r.levelname.lower()}: {r.getMessage()}"
 
@@ -282,9 +277,7 @@ def _loop_tty(
             cols, rows = screen.size()
             title = demo.title(cols - 1)
             screen.draw(demo.view.frame(cols, rows, title=title, note=demo.note(tap), color=color))
-            if any(c in "qQ" for c in screen.key_pressed()):
-                break
-            if demo.pipeline.failed:
+            if any(c in "qQ" for c in screen.key_pressed()) or demo.pipeline.failed:
                 break
             next_frame += FRAME_PERIOD_S
             now = time.monotonic()

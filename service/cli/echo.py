@@ -44,9 +44,7 @@ HELP = "subscribe and print scans / lines / status, with rates and latency"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--key", default="scanseg/**", help="key expression (default scanseg/**)")
     add_zenoh_arguments(parser, "echo")
-    parser.add_argument(
-        "--count", type=int, default=None, metavar="N", help="exit after N messages"
-    )
+    parser.add_argument("--count", type=int, metavar="N", help="exit after N messages")
     add_duration_argument(parser, default=None, help="exit after S seconds")
     parser.add_argument(
         "--interval", type=float, default=1.0, metavar="S", help="rates every S s (0: never)"
@@ -177,8 +175,7 @@ class Echo:
         for key in sorted(self._window):
             ages = self._window[key]
             p = percentiles_ms(ages)
-            gaps = self._gaps.get(key)
-            missed = gaps.missed if gaps is not None else 0
+            missed = self._gaps[key].missed  # every key of the window has its gaps
             parts.append(
                 f"{key} {len(ages) / dt:.1f}/s age p50={_ms(p['p50'])} p99={_ms(p['p99'])}"
                 + (f" missed={missed}" if missed else "")

@@ -66,23 +66,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     which.add_argument(
         "--scans",
-        default=None,
         metavar="A:B[:S]",
         help="a strip of these scans (slice of scan numbers, e.g. 0:40:10), or the video's",
     )
     parser.add_argument("--method", default="hybrid", choices=METHODS, help="default hybrid")
-    parser.add_argument("--step", type=float, default=None, metavar="DEG", help="decimate to DEG")
+    parser.add_argument("--step", type=float, metavar="DEG", help="decimate to DEG")
     parser.add_argument("--seed", type=int, default=0, help="RANSAC seed (default 0)")
-    parser.add_argument("--out", default=None, metavar="PNG", help="the PNG file to write")
-    parser.add_argument(
-        "--video", default=None, metavar="FILE", help="an animation of the scans (.gif, .mp4)"
-    )
+    parser.add_argument("--out", metavar="PNG", help="the PNG file to write")
+    parser.add_argument("--video", metavar="FILE", help="an animation of the scans (.gif, .mp4)")
     parser.add_argument("--fps", type=float, default=10.0, help="video frames per second")
-    parser.add_argument("--title", default=None, help="figure title (default: file and scan)")
+    parser.add_argument("--title", help="figure title (default: file and scan)")
     parser.add_argument(
         "--range",
         type=float,
-        default=None,
         metavar="M",
         dest="range_m",
         help="show +-M metres around the sensor (default: fit the points)",
@@ -123,12 +119,6 @@ def parse_slice(text: str) -> slice:
     if len(values) == 3 and values[2] is not None and values[2] <= 0:
         raise ConfigError(f"--scans {text!r}: the step S must be positive")
     return slice(*values)
-
-
-def pick_scan(args: argparse.Namespace, index: int) -> LaserScan:
-    """Scan ``index`` of the file (negative: from the end), numbered as ``scanseg segment``
-    numbers them."""
-    return pick_scans(args, slice(index, index + 1 or None), 1, f"--scan {index}")[0][1]
 
 
 def pick_scans(
@@ -211,9 +201,8 @@ def _panel(
     )
     if not small:
         ax.annotate("sensor", (0.0, 0.0), xytext=(8, -14), textcoords="offset points", fontsize=8)
-    x0, x1, y0, y1 = limits
-    ax.set_xlim(x0, x1)
-    ax.set_ylim(y0, y1)
+    ax.set_xlim(*limits[:2])
+    ax.set_ylim(*limits[2:])
     ax.set_aspect("equal", adjustable="box")
     ax.grid(True, color="0.9", linewidth=0.6)
     ax.set_axisbelow(True)
@@ -255,10 +244,8 @@ Panel = tuple[str, np.ndarray, np.ndarray, Sequence[Any]]
 
 
 def _shared_limits(panels: Sequence[Panel], range_m: float | None) -> tuple[float, ...]:
-    xys = [_xy(r, a) for _t, r, a, _l in panels]
-    return _limits(
-        np.concatenate([x for x, _ in xys]), np.concatenate([y for _, y in xys]), range_m
-    )
+    x, y = zip(*(_xy(r, a) for _t, r, a, _l in panels), strict=True)
+    return _limits(np.concatenate(x), np.concatenate(y), range_m)
 
 
 def draw_strip(
@@ -346,8 +333,9 @@ def run(args: argparse.Namespace) -> int:
 
     which = parse_slice(args.scans) if args.scans is not None else slice(None)
     if args.out is not None and args.scans is None:
-        scan = pick_scan(args, args.scan)
-        title, r, a, lines = panel(args.scan, scan, True)
+        n = args.scan  # negative: from the end
+        ((_n, scan),) = pick_scans(args, slice(n, n + 1 or None), 1, f"--scan {n}")
+        title, r, a, lines = panel(n, scan, True)
         draw(r, a, lines, args.out, title=args.title or title, range_m=args.range_m, dpi=args.dpi)
         print(f"wrote {args.out}: scan {args.scan}, {r.size} beams, {len(lines)} lines")
     elif args.out is not None:

@@ -33,18 +33,16 @@ HELP = "record the sensor's telegrams with receive timestamps"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sensor", required=True, help="tcp://HOST[:PORT] or serial://DEVICE...")
-    parser.add_argument("--out", default=None, help="recording file to write")
-    parser.add_argument(
-        "--mcap", default=None, help="also write scans and lines to this MCAP file (Foxglove)"
-    )
+    parser.add_argument("--out", help="recording file to write")
+    parser.add_argument("--mcap", help="also write scans and lines to this MCAP file (Foxglove)")
     parser.add_argument("--method", default="hybrid", help="segmentation method for --mcap")
     stop = parser.add_mutually_exclusive_group()
-    stop.add_argument("--count", type=int, default=None, help="stop after N scans")
-    stop.add_argument("--duration", type=float, default=None, help="stop after S seconds")
+    stop.add_argument("--count", type=int, help="stop after N scans")
+    stop.add_argument("--duration", type=float, help="stop after S seconds")
     parser.add_argument("--dialect", choices=("auto", "a", "b"), default="auto")
     parser.add_argument("--password", default="client", help="SetAccessMode level-3 password")
-    parser.add_argument("--frequency", type=float, choices=(25.0, 50.0), default=None)
-    parser.add_argument("--resolution", type=float, choices=(0.25, 0.5), default=None)
+    parser.add_argument("--frequency", type=float, choices=(25.0, 50.0))
+    parser.add_argument("--resolution", type=float, choices=(0.25, 0.5))
     parser.add_argument("--rssi", action="store_true", help="ask for remission values too")
     parser.add_argument("--mode", choices=("stream", "poll"), default="stream")
     parser.add_argument("--force", action="store_true", help="overwrite an existing file")
@@ -98,21 +96,18 @@ def run(args: argparse.Namespace) -> int:
             def on_scan(scan: Scan, seq: int) -> None:
                 mcap.publish(scan, segment(scan.ranges, scan.angles), seq)
 
-        return _record(args, _driver_config(args), on_scan)
+        from driver.lms100 import DriverConfig
 
-
-def _driver_config(args: argparse.Namespace) -> DriverConfig:
-    from driver.lms100 import DriverConfig
-
-    return DriverConfig(
-        url=args.sensor,
-        dialect=args.dialect,
-        password=args.password,
-        frequency_hz=args.frequency,
-        resolution_deg=args.resolution,
-        rssi=args.rssi,
-        mode=args.mode,
-    )
+        cfg = DriverConfig(
+            url=args.sensor,
+            dialect=args.dialect,
+            password=args.password,
+            frequency_hz=args.frequency,
+            resolution_deg=args.resolution,
+            rssi=args.rssi,
+            mode=args.mode,
+        )
+        return _record(args, cfg, on_scan)
 
 
 def _record(
