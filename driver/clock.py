@@ -123,7 +123,6 @@ class ClockFilter:
         self._a = 0.0  # host_rel = a + b * dev_s
         self._b = 1.0
         self._floor: float | None = None  # running min of host_rel - dev_s (startup model)
-        self._samples_epoch = 0
 
     @property
     def drift_ppm(self) -> float:
@@ -172,7 +171,6 @@ class ClockFilter:
             self._ext_base += U32
         self._last_raw = tx_raw
         self._last_host = host_time
-        self._samples_epoch += 1
 
         lag_s = ((tx_raw - start_raw) % U32) / 1e6
         dev_s = (ext_tx - self._ref_dev_us) / 1e6  # transmission time, s since epoch start

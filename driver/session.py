@@ -87,14 +87,10 @@ def password_hash(password: str) -> int:
 class ChannelStats:
     """Counters of one :class:`ColaChannel` (cumulative while it lives)."""
 
-    requests: int = 0
     timeouts: int = 0
     sopas_errors: int = 0
     protocol_issues: int = 0
     late_answers: int = 0
-    events: int = 0
-    bytes_in: int = 0
-    bytes_out: int = 0
 
 
 #: a receive hook: (telegram or issue, host receive time in epoch seconds)
@@ -154,7 +150,6 @@ class ColaChannel:
         if self.on_bytes is not None:
             self.on_bytes("tx", data, self.wall())
         self.transport.write(data)
-        self.stats.bytes_out += len(data)
 
     def pump(self, timeout: float) -> bool:
         """Read once (waiting up to ``timeout`` s) and dispatch what arrived; True if bytes came.
@@ -175,7 +170,6 @@ class ColaChannel:
             return False
         now = self.wall()
         t_read = time.perf_counter()
-        self.stats.bytes_in += len(data)
         if self.on_bytes is not None:
             self.on_bytes("rx", data, now)
         self.conn.receive_data(data)
@@ -198,7 +192,6 @@ class ColaChannel:
                 self._log_issue(ev)
                 continue
             if ev.kind == "sSN":
-                self.stats.events += 1
                 self.events.append((ev, now, (t_read, t_parse, pc())))
                 continue
             req = self._outstanding
@@ -281,7 +274,6 @@ class ColaChannel:
             )
         self._outstanding = telegram
         self._answer = None
-        self.stats.requests += 1
         try:
             self.send(telegram)
         except BaseException:
@@ -654,10 +646,6 @@ class Lms100Session:
             if stop is not None and stop.is_set():
                 raise ColaTimeoutError("stopped while waiting for the sensor to be ready")
             wait(min(poll_interval, max(0.0, timeout - waited)))
-
-    def device_status(self, timeout: float | None = None) -> DeviceStatus:
-        """``sRN STlms``: the device's state, temperature flag and clock (cola-lms1xx.md 3.8)."""
-        return DeviceStatus.from_answer(self.ch.request(request_read("STlms"), timeout))
 
     def subscribe_scans(self, on: bool = True, timeout: float | None = None) -> None:
         """``sEN LMDscandata 1|0`` and its ``sEA``."""

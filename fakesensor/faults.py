@@ -367,7 +367,6 @@ class ConnectionManipulator:
     rng: random.Random
     scans: int = 0
     stall_until: float = 0.0
-    dropped_scans: int = 0
     _specs: tuple[tuple[int, FaultSpec], ...] = field(default=(), init=False)
 
     def __post_init__(self) -> None:
@@ -393,7 +392,6 @@ class ConnectionManipulator:
                 elif s.kind == "corrupt-checksum":
                     data = _corrupt(data, binary)
             if now < self.stall_until:
-                self.dropped_scans += 1
                 return []
         elif now < self.stall_until:
             out.insert(0, Sleep(self.stall_until - now))

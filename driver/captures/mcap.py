@@ -199,8 +199,7 @@ def _foxglove_scan(fields: dict[str, Any], topic: str) -> LaserScan | None:
 class _McapScans:
     """One read of an MCAP file: channels as they appear, LaserScans out, damage counted."""
 
-    def __init__(self, path: Path, stats: ScanReadStats, topic: str | None) -> None:
-        self.path = path
+    def __init__(self, stats: ScanReadStats, topic: str | None) -> None:
         self.stats = stats
         self.topic = topic
         self.schemas: dict[int, tuple[str, str]] = {}
@@ -318,7 +317,7 @@ def read_mcap_scans(
             data = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)  # no copy of a large file
     except (OSError, ValueError) as exc:
         raise CaptureError(f"{path}: cannot read: {exc}") from exc
-    reader = _McapScans(path, stats, topic)
+    reader = _McapScans(stats, topic)
     view = memoryview(data)
     try:
         if view[:8] != MAGIC:
