@@ -623,10 +623,6 @@ class Lms100:
         """Arrival jitter against the clock filter's estimate (see :mod:`driver.clock`)."""
         return self._clock.jitter()
 
-    @property
-    def stopped(self) -> bool:
-        return self._stop.is_set()
-
     # --- control ----------------------------------------------------------------------------
 
     def stop(self) -> None:
@@ -757,22 +753,15 @@ class Lms100:
             on_bytes=self.on_bytes,
         )
         self._channel = ch
-        session = Lms100Session(ch)
-        self._session = session
-        return session
-
-    def _probe_order(self) -> tuple[Dialect, ...]:
-        """The configured probe order; with ``auto``, the dialect last seen first."""
-        order = self.config.preferred_dialects
-        seen = self._dialect_seen
-        if self.config.dialect != "auto" or seen is None:
-            return order
-        return (seen, *(d for d in order if d is not seen))
+        self._session = Lms100Session(ch)
+        return self._session
 
     def _connect(self) -> None:
         cfg = self.config
         self._state = "connecting"
-        order = self._probe_order()
+        order, seen = cfg.preferred_dialects, self._dialect_seen
+        if cfg.dialect == "auto" and seen is not None:  # the dialect last seen first
+            order = (seen, *(d for d in order if d is not seen))
         session = self._open_session(order[0])
         log.info("connected to %s", self._url.describe())
         forced = {"a": Dialect.A, "b": Dialect.B}.get(cfg.dialect)
