@@ -86,16 +86,6 @@ SCAN_MESSAGES: dict[str, str] = {
     "cola": "LMDscandata scans",
 }
 
-_SNIFF = 1 << 16
-
-
-def _text_head(path: Path) -> str:
-    try:
-        with open_text(path) as f:
-            return f.read(_SNIFF)
-    except (OSError, EOFError) as exc:  # a damaged gzip stream
-        raise CaptureError(f"{path}: cannot read: {exc}") from exc
-
 
 def detect_scan_format(path: str | Path) -> str:
     """The format key (:data:`FORMATS`) of the file or directory at ``path``, from its content.
@@ -106,12 +96,10 @@ def detect_scan_format(path: str | Path) -> str:
     a raw CoLa byte stream.
     """
     p = Path(path)
-    if p.is_dir():
-        if bag_directory(p) is not None:
-            return "ros2"
-        raise CaptureError(f"{p}: a directory without metadata.yaml (not a ROS 2 bag)")
     if bag_directory(p) is not None:
         return "ros2"
+    if p.is_dir():
+        raise CaptureError(f"{p}: a directory without metadata.yaml (not a ROS 2 bag)")
     head = read_bytes(p, 64)
     if head.startswith(b"#ROSBAG V2.0"):
         return "ros1"
@@ -125,7 +113,11 @@ def detect_scan_format(path: str | Path) -> str:
         return "cola"
     if head[:1] == b"\x02":
         return "cola"  # a raw CoLa stream starts with STX
-    text = _text_head(p)
+    try:
+        with open_text(p) as f:
+            text = f.read(1 << 16)
+    except (OSError, EOFError) as exc:  # a damaged gzip stream
+        raise CaptureError(f"{p}: cannot read: {exc}") from exc
     stripped = text.lstrip(" \t\r\n\ufeff")
     if stripped[:1] in ("[", "{"):
         return "cola" if '"_source"' in text[:4096] else "json"

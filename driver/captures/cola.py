@@ -208,7 +208,8 @@ def _read_raw(path: Path) -> Iterator[CapturedTelegram]:
     yield from framer.close(None)
 
 
-def _json_entries(path: Path) -> list[Any]:
+def _read_json(path: Path, dedupe: bool, stats: CaptureStats) -> Iterator[CapturedTelegram]:
+    """sick_scan_xd pcap_json_converter output (cola-lms1xx.md 0.3)."""
     try:
         entries = json.loads(path.read_bytes())
     except (ValueError, UnicodeDecodeError) as exc:
@@ -217,12 +218,6 @@ def _json_entries(path: Path) -> list[Any]:
         entries = [entries]
     if not isinstance(entries, list):
         raise CaptureError(f"{path}: expected a JSON list of packets")
-    return entries
-
-
-def _read_json(path: Path, dedupe: bool, stats: CaptureStats) -> Iterator[CapturedTelegram]:
-    """sick_scan_xd pcap_json_converter output (cola-lms1xx.md 0.3)."""
-    entries = _json_entries(path)
     framer = _Framer(None)
     dd = Deduplicator() if dedupe else None
     t: float | None = None
@@ -457,16 +452,9 @@ class _TcpReassembler:
         self.halves: dict[tuple[Any, Any], _Half] = {}
         self.streams = 0
 
-    def _direction(self, seg: _Segment) -> str | None:
-        ports = self.ports or COLA_PORTS
-        if seg.src[1] in ports:
-            return "device"
-        if seg.dst[1] in ports:
-            return "client"
-        return None
-
     def segment(self, seg: _Segment, sniff: bool) -> Iterator[CapturedTelegram]:
-        direction = self._direction(seg)
+        ports = self.ports or COLA_PORTS
+        direction = "device" if seg.src[1] in ports else "client" if seg.dst[1] in ports else None
         key = (seg.src, seg.dst)
         if direction is None:
             if not sniff:
@@ -559,7 +547,6 @@ def _read_pcap(
     path: Path, data: bytes, ports: frozenset[int] | None, stats: CaptureStats
 ) -> Iterator[CapturedTelegram]:
     packets = _pcapng_packets if data[:4] == _PCAPNG_SHB else _pcap_packets
-    stats.format = "pcapng" if data[:4] == _PCAPNG_SHB else "pcap"
     # first pass over the TCP segments: are there flows on the CoLa ports at all?
     segs: list[_Segment | CapturedTelegram] = []
     any_port = False
