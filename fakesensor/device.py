@@ -41,6 +41,7 @@ import random
 import re
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -453,54 +454,41 @@ class Device:
 
     # --- sRN
     def _read(self, s: Session, name: str, now: float) -> Telegram:
-        c = self.config
-        values: tuple[Any, ...]
-        if name == "SCdevicestate":
-            values = (self.device_state(s, now),)
-        elif name == "FirmwareVersion":
-            values = (c.firmware,)
-        elif name == "DeviceIdent":
-            values = (c.device_name, c.device_version)
-        elif name == "LocationName":
-            values = (self.location,)
-        elif name == "ODoprh":
-            values = (c.operating_hours + round((now - self.power_on_at) / 360),)
-        elif name == "ODpwrc":
-            values = (c.power_on_count + self.restarts,)
-        elif name == "EIHstCola":
-            values = (1 if self.dialect is Dialect.B else 0,)
-        elif name == "LMPoutputRange":
-            values = self.output_range
-        elif name == "LMPscancfg":
-            f, r = self.pending_scancfg
-            values = (f, 1, r, DEVICE_START_ANGLE, DEVICE_STOP_ANGLE)
-        elif name == "LMDscandatacfg":
-            values = self.scandatacfg
-        elif name == "STlms":
-            cal = self.calendar(now)
-            values = (
-                self.stlms_status(now),
-                0,
-                f"{cal.hour:02d}:{cal.minute:02d}:{cal.second:02d}",
-                f"{cal.day:02d}.{cal.month:02d}.{cal.year:04d}",
-                0,
-                0,
-                0,
-            )
-        elif name == "LIDinputstate":
-            values = (1, 0, 2, 2, 2, 2, None)  # as the LMS111 answers: counter 0, inputs 2
-        elif name == "LIDoutputstate":
-            values = self._outputstate(now)
-        elif name == "LMDscandata":
+        if name == "LMDscandata":
             return self._poll(now)
-        elif (m := _FIELD.match(name)) is not None:
-            fv = field_value(int(m.group(1)))
-            if fv is None:
-                raise _Refusal(3)
-            values = fv
+        c = self.config
+        f, r = self.pending_scancfg
+        reads: dict[str, Callable[[], tuple[Any, ...]]] = {
+            "SCdevicestate": lambda: (self.device_state(s, now),),
+            "FirmwareVersion": lambda: (c.firmware,),
+            "DeviceIdent": lambda: (c.device_name, c.device_version),
+            "LocationName": lambda: (self.location,),
+            "ODoprh": lambda: (c.operating_hours + round((now - self.power_on_at) / 360),),
+            "ODpwrc": lambda: (c.power_on_count + self.restarts,),
+            "EIHstCola": lambda: (1 if self.dialect is Dialect.B else 0,),
+            "LMPoutputRange": lambda: self.output_range,
+            "LMPscancfg": lambda: (f, 1, r, DEVICE_START_ANGLE, DEVICE_STOP_ANGLE),
+            "LMDscandatacfg": lambda: self.scandatacfg,
+            "STlms": lambda: self._stlms(now),
+            # as the LMS111 answers: counter 0, inputs 2
+            "LIDinputstate": lambda: (1, 0, 2, 2, 2, 2, None),
+            "LIDoutputstate": lambda: self._outputstate(now),
+        }
+        if name in reads:
+            values = reads[name]()
         else:
+            m = _FIELD.match(name)
+            values = field_value(int(m.group(1))) if m else None
+        if values is None:
             raise _Refusal(3)
         return answer("sRA", name, *values)
+
+    def _stlms(self, now: float) -> tuple[Any, ...]:
+        """The STlms answer: status, temperature ok, device clock, three zeros."""
+        cal = self.calendar(now)
+        hms = f"{cal.hour:02d}:{cal.minute:02d}:{cal.second:02d}"
+        date = f"{cal.day:02d}.{cal.month:02d}.{cal.year:04d}"
+        return (self.stlms_status(now), 0, hms, date, 0, 0, 0)
 
     def _outputstate(self, now: float) -> tuple[Any, ...]:
         outputs = ((0, 0), (0, 0), (0, 0)) + ((2, 0),) * 8
@@ -584,8 +572,7 @@ class Device:
     def _set_scan_config(self, s: Session, args: tuple[Any, ...]) -> Telegram:
         if len(args) < 5:
             raise _Refusal(8)
-        freq, n, res = args[0], args[1], args[2]
-        start, stop = args[3], args[4]
+        freq, n, res, start, stop = args[:5]
         status = 0
         if freq not in _FREQS:
             status |= 1
@@ -648,14 +635,11 @@ class Device:
         """Monotonic send time of the next scan (``None`` when not measuring)."""
         if not self.measuring:
             return None
-        return (
-            self.measure_start + self._start_offset(self.run_index) + self.config.tx_delay_us / _US
-        )
-
-    def _start_offset(self, k: int) -> float:
-        if self._paced_by_frequency:
-            return k * 100.0 / self.frequency  # an exact multiple: no accumulated error
-        return self.run_offset
+        if self._paced_by_frequency:  # an exact multiple of the period: no accumulated error
+            offset = self.run_index * 100.0 / self.frequency
+        else:
+            offset = self.run_offset
+        return self.measure_start + offset + self.config.tx_delay_us / _US
 
     def frame_needed(self, now: float) -> tuple[int, int] | None:
         """``(frame index, resolution)`` of the next scan's source frame when it is due within
@@ -664,7 +648,8 @@ class Device:
         The server makes that frame outside the lock and hands it over with :meth:`store_frame`,
         so the (expensive) ray casting happens before the deadline, not at it."""
         due = self.next_scan_due()
-        if due is None or due - now > PREPARE_LEAD_S or not self._has_subscribers():
+        subscribed = any("LMDscandata" in s.subscriptions for s in self.sessions)
+        if due is None or due - now > PREPARE_LEAD_S or not subscribed:
             return None
         key = (self.frame_index, self.resolution)
         return None if self._frame_cache and self._frame_cache[0] == key else key
@@ -679,9 +664,6 @@ class Device:
 
     def store_frame(self, key: tuple[int, int], frame: SourceFrame) -> None:
         self._frame_cache = (key, frame)
-
-    def _has_subscribers(self) -> bool:
-        return any("LMDscandata" in s.subscriptions for s in self.sessions)
 
     def _frame(self, index: int) -> SourceFrame:
         key = (index, self.resolution)
