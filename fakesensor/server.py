@@ -160,7 +160,7 @@ class _Client:
         now = time.monotonic()
         with self.server.device.lock:
             out = self.server.device.handle(self.session, event, now)
-        self.server._wake_streamer()
+        self.server._streamer_wake.set()
         for item in out:
             if self.server.latency and item.delay > 0:
                 time.sleep(item.delay)
@@ -190,7 +190,8 @@ class _Client:
             self.sock.close()
         with self.server.device.lock:
             self.server.device.close_session(self.session, time.monotonic())
-        self.server._forget(self)
+        with self.server._lock:
+            self.server._clients.discard(self)
         log.info("client %s: disconnected", self.peer)
 
 
@@ -330,7 +331,7 @@ class FakeSensor:
         with self._lock:
             self._counters = dict.fromkeys(ServerStats.__dataclass_fields__, 0)
         self._started_at = time.monotonic()
-        self._wake_streamer()
+        self._streamer_wake.set()
 
     def start(self) -> None:
         """Bind every port and start serving (ready at once: the first scan is made and encoded
@@ -483,10 +484,6 @@ class FakeSensor:
         log.info("client %s: connected", peer)
         client.start()
 
-    def _forget(self, client: _Client) -> None:
-        with self._lock:
-            self._clients.discard(client)
-
     def _drop_clients(self) -> list[_Client]:
         """Shut every client down (without waiting); the clients dropped."""
         with self._lock:
@@ -496,9 +493,6 @@ class FakeSensor:
         return clients
 
     # -- streaming
-    def _wake_streamer(self) -> None:
-        self._streamer_wake.set()
-
     def _stream_loop(self) -> None:
         if self.realtime:
             _realtime_priority()

@@ -103,8 +103,11 @@ class SceneSource:
         if path is None and walk:
             path = self.scene.path()
         if path is None:
-            if pose is None:
-                pose = self.scene.poses[0] if self.scene.poses else _centre_pose(self.scene, sc)
+            if pose is None and self.scene.poses:
+                pose = self.scene.poses[0]
+            elif pose is None:  # the centre of the scene
+                x0, y0, x1, y1 = self.scene.bounds()
+                pose = sc.Pose((x0 + x1) / 2.0, (y0 + y1) / 2.0, 0.0)
             path = (pose,)
         self.path = tuple(path)
         self.seed = seed
@@ -129,11 +132,6 @@ class SceneSource:
 
     def interval(self, index: int) -> float | None:
         return None
-
-
-def _centre_pose(scene: Any, sc: Any) -> Any:
-    x0, y0, x1, y1 = scene.bounds()
-    return sc.Pose((x0 + x1) / 2.0, (y0 + y1) / 2.0, 0.0)
 
 
 class ReplaySource:

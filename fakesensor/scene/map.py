@@ -113,7 +113,6 @@ def interpolate_path(
         raise ConfigError("a path needs at least one pose")
     if len(pts) == 1:
         return (pts[0],)
-    closed = loop != "open"
     if loop == "bounce":
         pts = pts + pts[-2::-1]
     elif loop == "closed":
@@ -125,7 +124,7 @@ def interpolate_path(
         n = max(1, math.ceil(dist / spacing), math.ceil(abs(dth) / turn_step))
         f = np.arange(n, dtype=np.float64) / n
         legs.append(np.stack([a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), a.theta + f * dth], 1))
-    if not closed:
+    if loop == "open":
         last = pts[-1]
         legs.append(np.array([[last.x, last.y, last.theta]]))
     return tuple(Pose(x, y, t) for x, y, t in np.concatenate(legs).tolist())
