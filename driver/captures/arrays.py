@@ -91,20 +91,13 @@ def scans_of_object(doc: Any, default: tuple[float, float] | None, source: str) 
     rmax = float(doc.get("range_max", 0.0) or 0.0)
     inten = np.asarray(doc.get("intensities") or [], dtype=np.float32)
     inten_rows = inten if inten.shape == rows.shape else inten.reshape(1, -1)
+    i_rows = inten_rows if inten_rows.shape == rows.shape else [None] * len(rows)
+    top = rmax if rmax > 0 else math.inf
     stamp = _stamp_of(doc)
-    out = []
-    for k, row in enumerate(rows):
-        i_row = inten_rows[k] if inten_rows.shape == rows.shape else None
-        out.append(
-            LaserScan(
-                clean_ranges(row, rmin, rmax if rmax > 0 else math.inf),
-                angles,
-                stamp,
-                i_row,
-                source,
-            )
-        )
-    return out
+    return [
+        LaserScan(clean_ranges(row, rmin, top), angles, stamp, i_row, source)
+        for row, i_row in zip(rows, i_rows, strict=True)
+    ]
 
 
 def _is_one_object(line: str) -> bool:
@@ -155,14 +148,6 @@ def read_json_scans(
             stats.skip(f"item {k}: {exc}")
 
 
-def _npz_arrays(path: Path) -> dict[str, np.ndarray]:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
-        raise CaptureError(f"{path}: not a readable .npz archive: {exc}") from exc
-
-
 def read_array_scans(
     path: Path, stats: ScanReadStats, angles: tuple[float, float] | None = None
 ) -> Iterator[LaserScan]:
@@ -171,7 +156,11 @@ def read_array_scans(
         npz = f.read(4) == b"PK\x03\x04"
     if npz:
         stats.format = ".npz arrays"
-        arrays = _npz_arrays(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+        except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+            raise CaptureError(f"{path}: not a readable .npz archive: {exc}") from exc
         if "ranges" in arrays:
             ranges = arrays["ranges"]
         elif len(arrays) == 1:

@@ -99,7 +99,10 @@ class _Parser:
             if value > 0 and math.isfinite(value):
                 self.max_range[laser] = value
 
-    def _beams(self, start: float, inc: float, n: int) -> np.ndarray:
+    def _geometry(self, n: int, start: float, inc: float) -> np.ndarray:
+        if self.span is not None:
+            lo, hi = self.span
+            start, inc = lo, (hi - lo) / (n - 1) if n > 1 else 0.0
         key = (start, inc, n)
         a = self._angles.get(key)
         if a is None:
@@ -107,12 +110,6 @@ class _Parser:
             a.flags.writeable = False
             self._angles[key] = a
         return a
-
-    def _geometry(self, n: int, start: float, inc: float) -> np.ndarray:
-        if self.span is not None:
-            lo, hi = self.span
-            return self._beams(lo, (hi - lo) / (n - 1) if n > 1 else 0.0, n)
-        return self._beams(start, inc, n)
 
     def parse(self, name: str, tokens: list[str]) -> LaserScan:
         if name in OLD_LASERS:
