@@ -449,14 +449,11 @@ class FakeSensor:
                 elif not end and not self._listening:
                     self._reopen_listeners()
                     refusing_noted = False
-            timeout = 0.5
             if end:
-                timeout = min(timeout, max(0.0, end - now))
-            else:
-                for at, _ in self.faults.refusals():
-                    start = self._started_at + at
-                    if start > now:
-                        timeout = min(timeout, start - now)
+                timeout = min(0.5, max(0.0, end - now))
+            else:  # until the next refusal window begins
+                starts = (self._started_at + at for at, _ in self.faults.refusals())
+                timeout = min([0.5, *(s - now for s in starts if s > now)])
             for key, _ in self._sel.select(timeout):
                 if key.data is None:
                     with contextlib.suppress(OSError):
