@@ -257,8 +257,7 @@ class ColaChannel:
                 self.pump(left)
             ans = self._answer
         finally:
-            self._outstanding = None
-            self._answer = None
+            self.abandon_request()
         if ans.kind == "sFA":
             self.stats.sopas_errors += 1
             raise _sopas_error(ans, telegram.command)
@@ -286,8 +285,7 @@ class ColaChannel:
         ans = self._answer
         if ans is None or self._outstanding is None:
             return None
-        self._outstanding = None
-        self._answer = None
+        self.abandon_request()
         if ans.kind == "sFA":
             self.stats.sopas_errors += 1
         return ans
@@ -663,25 +661,20 @@ class Lms100Session:
         Best effort with a short timeout per step: errors are logged, not raised.
         """
         timeout = min(self.ch.request_timeout_s, 0.5)
-        saved, self.ch.stop_event = self.ch.stop_event, None  # a stop request must not cut this
-        try:
-            self._shutdown_steps(streaming, stop_measurement, password, timeout)
-        finally:
-            self.ch.stop_event = saved
-
-    def _shutdown_steps(
-        self, streaming: bool, stop_measurement: bool, password: str, timeout: float
-    ) -> None:
         steps: list[tuple[str, Callable[[], object]]] = []
         if streaming:
             steps.append(("sEN LMDscandata 0", lambda: self.subscribe_scans(False, timeout)))
         if stop_measurement:
             steps.append(("SetAccessMode", lambda: self.login(password)))
             steps.append(("LMCstopmeas", self.stop_measurement))
-        for what, step in steps:
-            try:
-                step()
-            except (DeviceError, SopasError, ColaTimeoutError, ConnectionError) as exc:
-                log.info("clean stop: %s failed: %s", what, exc)
-                if isinstance(exc, ConnectionError):
-                    return
+        saved, self.ch.stop_event = self.ch.stop_event, None  # a stop request must not cut this
+        try:
+            for what, step in steps:
+                try:
+                    step()
+                except (DeviceError, SopasError, ColaTimeoutError, ConnectionError) as exc:
+                    log.info("clean stop: %s failed: %s", what, exc)
+                    if isinstance(exc, ConnectionError):
+                        return
+        finally:
+            self.ch.stop_event = saved
