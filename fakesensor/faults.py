@@ -188,33 +188,28 @@ def parse_fault(text: str) -> FaultSpec:
 
 
 def _validate(spec: FaultSpec, text: str) -> None:
-    def bad(msg: str) -> ConfigError:
-        return ConfigError(f"--fault {text!r}: {msg}")
-
-    if spec.after < 0:
-        raise bad("after must be >= 0")
-    if spec.every is not None and spec.every < 1:
-        raise bad("every must be >= 1")
-    if spec.count is not None and spec.count < 1:
-        raise bad("count must be >= 1")
-    if spec.kind in ("stall", "refuse", "late-first-scan") and spec.seconds <= 0:
-        raise bad("seconds must be > 0")
-    if spec.at < 0 or spec.down < 0:
-        raise bad("times must be >= 0")
-    if spec.kind == "garbage" and not 1 <= spec.bytes <= 65536:
-        raise bad("bytes must be 1..65536")
-    if spec.kind == "slow-write" and spec.bytes_per_s <= 0:
-        raise bad("bytes_per_s must be > 0")
-    if spec.kind == "partial-writes" and spec.max < 1:
-        raise bad("max must be >= 1")
-    if spec.code is not None and not 0 <= spec.code <= 0xFFFF:
-        raise bad("code must be 0..65535")
-    if spec.scans is not None and spec.scans < 1:
-        raise bad("scans must be >= 1")
-    if spec.kind == "dialect" and spec.to.lower() not in ("a", "b"):
-        raise bad("to must be a or b")
-    if spec.kind in ("sfa", "drop") and not spec.command:
-        raise bad("command must name a request")
+    """The first rule ``spec`` breaks, as a ConfigError (parse_fault made every value's type)."""
+    kind = spec.kind
+    rules = (
+        (spec.after < 0, "after must be >= 0"),
+        (spec.every is not None and spec.every < 1, "every must be >= 1"),
+        (spec.count is not None and spec.count < 1, "count must be >= 1"),
+        (
+            kind in ("stall", "refuse", "late-first-scan") and spec.seconds <= 0,
+            "seconds must be > 0",
+        ),
+        (spec.at < 0 or spec.down < 0, "times must be >= 0"),
+        (kind == "garbage" and not 1 <= spec.bytes <= 65536, "bytes must be 1..65536"),
+        (kind == "slow-write" and spec.bytes_per_s <= 0, "bytes_per_s must be > 0"),
+        (kind == "partial-writes" and spec.max < 1, "max must be >= 1"),
+        (spec.code is not None and not 0 <= spec.code <= 0xFFFF, "code must be 0..65535"),
+        (spec.scans is not None and spec.scans < 1, "scans must be >= 1"),
+        (kind == "dialect" and spec.to.lower() not in ("a", "b"), "to must be a or b"),
+        (kind in ("sfa", "drop") and not spec.command, "command must name a request"),
+    )
+    for broken, msg in rules:
+        if broken:
+            raise ConfigError(f"--fault {text!r}: {msg}")
 
 
 def parse_faults(texts: Iterable[str]) -> tuple[FaultSpec, ...]:
