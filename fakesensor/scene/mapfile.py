@@ -94,10 +94,11 @@ def scene_from_dict(doc: Any, *, source: str = "<dict>") -> SceneMap:
         pts = p["points"]
         if not isinstance(pts, list) or len(pts) < 2:
             raise ConfigError(f"{ctx}: 'points' must be a list of >= 2 [x, y]")
-        b.polyline(
-            [_numbers(q, 2, f"{ctx}.points[{k}]") for k, q in enumerate(pts)],
-            closed=_bool(p.get("closed", False), f"{ctx}.closed"),
-        )
+        points = [_numbers(q, 2, f"{ctx}.points[{k}]") for k, q in enumerate(pts)]
+        closed = p.get("closed", False)
+        if not isinstance(closed, bool):
+            raise ConfigError(f"{ctx}.closed must be true or false")
+        b.polyline(points, closed=closed)
     for i, p in enumerate(_list(doc, "boxes", where)):
         ctx = f"{where}: boxes[{i}]"
         _keys(p, {"center", "size"}, {"angle_deg"}, ctx)
@@ -111,13 +112,8 @@ def scene_from_dict(doc: Any, *, source: str = "<dict>") -> SceneMap:
         sides = p.get("sides", 12)
         if not isinstance(sides, int) or isinstance(sides, bool) or sides < 3:
             raise ConfigError(f"{ctx}.sides must be an integer >= 3")
-        b.polygon(
-            cx,
-            cy,
-            _number(p["radius"], f"{ctx}.radius"),
-            sides,
-            _number(p.get("angle_deg", 0.0), f"{ctx}.angle_deg"),
-        )
+        radius = _number(p["radius"], f"{ctx}.radius")
+        b.polygon(cx, cy, radius, sides, _number(p.get("angle_deg", 0.0), f"{ctx}.angle_deg"))
     for i, p in enumerate(_list(doc, "poses", where)):
         x, y, th = _numbers(p, 3, f"{where}: poses[{i}]")
         b.pose(x, y, th)
@@ -165,9 +161,3 @@ def _numbers(v: Any, n: int, ctx: str) -> list[float]:
     if not isinstance(v, list) or len(v) != n:
         raise ConfigError(f"{ctx} must be a list of {n} numbers, got {v!r}")
     return [_number(x, ctx) for x in v]
-
-
-def _bool(v: Any, ctx: str) -> bool:
-    if not isinstance(v, bool):
-        raise ConfigError(f"{ctx} must be true or false")
-    return v
