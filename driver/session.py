@@ -87,14 +87,10 @@ def password_hash(password: str) -> int:
 class ChannelStats:
     """Counters of one :class:`ColaChannel` (cumulative while it lives)."""
 
-    requests: int = 0
     timeouts: int = 0
     sopas_errors: int = 0
     protocol_issues: int = 0
     late_answers: int = 0
-    events: int = 0
-    bytes_in: int = 0
-    bytes_out: int = 0
 
 
 #: a receive hook: (telegram or issue, host receive time in epoch seconds)
@@ -154,7 +150,6 @@ class ColaChannel:
         if self.on_bytes is not None:
             self.on_bytes("tx", data, self.wall())
         self.transport.write(data)
-        self.stats.bytes_out += len(data)
 
     def pump(self, timeout: float) -> bool:
         """Read once (waiting up to ``timeout`` s) and dispatch what arrived; True if bytes came.
@@ -175,7 +170,6 @@ class ColaChannel:
             return False
         now = self.wall()
         t_read = time.perf_counter()
-        self.stats.bytes_in += len(data)
         if self.on_bytes is not None:
             self.on_bytes("rx", data, now)
         self.conn.receive_data(data)
@@ -198,7 +192,6 @@ class ColaChannel:
                 self._log_issue(ev)
                 continue
             if ev.kind == "sSN":
-                self.stats.events += 1
                 self.events.append((ev, now, (t_read, t_parse, pc())))
                 continue
             req = self._outstanding
@@ -264,8 +257,7 @@ class ColaChannel:
                 self.pump(left)
             ans = self._answer
         finally:
-            self._outstanding = None
-            self._answer = None
+            self.abandon_request()
         if ans.kind == "sFA":
             self.stats.sopas_errors += 1
             raise _sopas_error(ans, telegram.command)
@@ -281,7 +273,6 @@ class ColaChannel:
             )
         self._outstanding = telegram
         self._answer = None
-        self.stats.requests += 1
         try:
             self.send(telegram)
         except BaseException:
@@ -294,8 +285,7 @@ class ColaChannel:
         ans = self._answer
         if ans is None or self._outstanding is None:
             return None
-        self._outstanding = None
-        self._answer = None
+        self.abandon_request()
         if ans.kind == "sFA":
             self.stats.sopas_errors += 1
         return ans
@@ -655,10 +645,6 @@ class Lms100Session:
                 raise ColaTimeoutError("stopped while waiting for the sensor to be ready")
             wait(min(poll_interval, max(0.0, timeout - waited)))
 
-    def device_status(self, timeout: float | None = None) -> DeviceStatus:
-        """``sRN STlms``: the device's state, temperature flag and clock (cola-lms1xx.md 3.8)."""
-        return DeviceStatus.from_answer(self.ch.request(request_read("STlms"), timeout))
-
     def subscribe_scans(self, on: bool = True, timeout: float | None = None) -> None:
         """``sEN LMDscandata 1|0`` and its ``sEA``."""
         ans = self.ch.request(request_event("LMDscandata", on), timeout)
@@ -675,25 +661,20 @@ class Lms100Session:
         Best effort with a short timeout per step: errors are logged, not raised.
         """
         timeout = min(self.ch.request_timeout_s, 0.5)
-        saved, self.ch.stop_event = self.ch.stop_event, None  # a stop request must not cut this
-        try:
-            self._shutdown_steps(streaming, stop_measurement, password, timeout)
-        finally:
-            self.ch.stop_event = saved
-
-    def _shutdown_steps(
-        self, streaming: bool, stop_measurement: bool, password: str, timeout: float
-    ) -> None:
         steps: list[tuple[str, Callable[[], object]]] = []
         if streaming:
             steps.append(("sEN LMDscandata 0", lambda: self.subscribe_scans(False, timeout)))
         if stop_measurement:
             steps.append(("SetAccessMode", lambda: self.login(password)))
             steps.append(("LMCstopmeas", self.stop_measurement))
-        for what, step in steps:
-            try:
-                step()
-            except (DeviceError, SopasError, ColaTimeoutError, ConnectionError) as exc:
-                log.info("clean stop: %s failed: %s", what, exc)
-                if isinstance(exc, ConnectionError):
-                    return
+        saved, self.ch.stop_event = self.ch.stop_event, None  # a stop request must not cut this
+        try:
+            for what, step in steps:
+                try:
+                    step()
+                except (DeviceError, SopasError, ColaTimeoutError, ConnectionError) as exc:
+                    log.info("clean stop: %s failed: %s", what, exc)
+                    if isinstance(exc, ConnectionError):
+                        return
+        finally:
+            self.ch.stop_event = saved
