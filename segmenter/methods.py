@@ -28,7 +28,8 @@ parameters in :class:`~segmenter.params.Params`):
 9. steps (:mod:`~segmenter.steps`): a line across two parallel surfaces a step apart (a door
    recess seen obliquely) split in two, when one of the pieces can be a line;
 10. total least squares fit, endpoints the projections of the extreme inliers; lines dropped
-    when sparse among the beams they span, shorter than ``min_length`` or bowed like an arc.
+    when sparse among the beams they span, met by every beam at less than ``min_grazing_deg``,
+    shorter than ``min_length`` or bowed like an arc.
 """
 
 from __future__ import annotations
