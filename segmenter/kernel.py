@@ -330,9 +330,8 @@ def line_rows(
     clutter, not a surface); lines that every beam meets at less than ``min_grazing_deg``
     (a fit along the beams through an object's points and the mixed pixels behind it: a
     surface seen that obliquely does not keep its points in one run, see ``gap_lambda_deg``);
-    shorter than ``min_length``; and arcs
-    shorter than
-    ``curve_max_length`` (:func:`curved`: a round pillar, a bin, not a flat surface).
+    shorter than ``min_length``; and arcs shorter than ``curve_max_length`` (:func:`curved`: a
+    round pillar, a bin, not a flat surface).
     """
     n_lines = m.shape[0]
     rows = np.empty((n_lines, len(ROW_FIELDS)))

@@ -68,13 +68,12 @@ def _gap_rows(theta: np.ndarray, lam: float) -> int:
 @dataclass(frozen=True, eq=False)
 class AngleTables:
     """The constants of one beam-angle array: ``angles`` ``(N,)`` float64 rad (a copy), their
-    ``cos``/``sin``, ``index`` ``(N,)`` read-only ``0..N-1``, ``step`` rad (:func:`scan_step`)
-    and the :class:`GapTables` per ``lam`` rad, made on demand (``gaps``)."""
+    ``cos``/``sin``, ``step`` rad (:func:`scan_step`) and the :class:`GapTables` per ``lam``
+    rad, made on demand (``gaps``)."""
 
     angles: np.ndarray
     cos: np.ndarray
     sin: np.ndarray
-    index: np.ndarray
     step: float
     gaps: dict[float, GapTables | None]
 
@@ -83,9 +82,7 @@ class AngleTables:
         a = np.array(angles, dtype=np.float64, copy=True)
         if not np.all(np.isfinite(a)):
             raise SegmenterError("beam angles must be finite")
-        index = np.arange(a.shape[0])
-        index.flags.writeable = False
-        return cls(a, np.cos(a), np.sin(a), index, scan_step(a), {})
+        return cls(a, np.cos(a), np.sin(a), scan_step(a), {})
 
     def gap_tables(self, lam: float) -> GapTables | None:
         """The gap tables for ``lam`` rad (None when the angles are not monotonic, or the tables

@@ -137,9 +137,12 @@ def split_steps(
     rms_ratio = tol[T_RMS_RATIO]
     floor_alpha = tol[T_SIGMA_ALPHA] ** 2
     sig = sigma if sigma > 0.0 else 0.0  # NaN -> 0: the floor decides
-    # pass 1: the point (index into x) each line is cut at, or -1; the work arrays are made only
-    # for a line that may be a step, the output only when one is
+    # pass 1: each cut line's two pieces (moments, first / last point) in slot cut_at[i] (-1:
+    # not cut); the work arrays are made only for a line that may be a step, the output only
+    # when one is
     cut_at = np.full(n_lines, -1, dtype=np.intp)
+    piece_m = np.empty((0, 2, 6))
+    piece_ends = np.empty((0, 4), dtype=np.intp)
     idx = np.empty(0, dtype=np.intp)
     pre = np.empty(0)
     acc = np.zeros(6)
@@ -157,6 +160,8 @@ def split_steps(
         if idx.shape[0] == 0:
             idx = np.empty(x.shape[0], dtype=np.intp)
             pre = np.empty(x.shape[0] + 1)
+            piece_m = np.empty((n_lines, 2, 6))
+            piece_ends = np.empty((n_lines, 4), dtype=np.intp)
         n, var = _near(m[i], first[i], last[i], x, y, r, eps, eps_per_m, idx, acc)
         if n < 2 * MIN_PIECE:
             continue
@@ -201,7 +206,11 @@ def split_steps(
             keep += 1
         # the pieces' alpha variances widened by the floor, as consolidation's are
         if keep > 0 and parallel(aa, va + floor_alpha, ab, vb + floor_alpha, tol[T_MAX_ANGLE]):
-            cut_at[i] = idx[cut]
+            cut_at[i] = n_cut
+            piece_m[n_cut, 0] = acc
+            piece_m[n_cut, 1] = other
+            ends = piece_ends[n_cut]
+            ends[0], ends[1], ends[2], ends[3] = idx[0], idx[cut - 1], idx[cut], idx[n - 1]
             n_cut += 1
     if n_cut == 0:
         return m, first, last, False
@@ -211,22 +220,16 @@ def split_steps(
     out_l = np.empty(n_lines + n_cut, dtype=last.dtype)
     k_out = 0
     for i in range(n_lines):
-        if cut_at[i] < 0:
+        c = cut_at[i]
+        if c < 0:
             out_m[k_out] = m[i]
             out_f[k_out] = first[i]
             out_l[k_out] = last[i]
             k_out += 1
             continue
-        n, _ = _near(m[i], first[i], last[i], x, y, r, eps, eps_per_m, idx, acc)
-        cut = 0
-        while idx[cut] != cut_at[i]:
-            cut += 1
-        _pieces(idx, n, cut, x, y, acc, other)
-        out_m[k_out] = acc
-        out_f[k_out] = idx[0]
-        out_l[k_out] = idx[cut - 1]
-        out_m[k_out + 1] = other
-        out_f[k_out + 1] = idx[cut]
-        out_l[k_out + 1] = idx[n - 1]
+        for h in range(2):
+            out_m[k_out + h] = piece_m[c, h]
+            out_f[k_out + h] = piece_ends[c, 2 * h]
+            out_l[k_out + h] = piece_ends[c, 2 * h + 1]
         k_out += 2
     return out_m, out_f, out_l, True
