@@ -50,7 +50,7 @@ import math
 import os
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from scanseg.errors import ConfigError
@@ -120,24 +120,23 @@ class SensorSettings:
     """One sensor and its pipeline. ``frequency_hz`` / ``resolution_deg`` of ``None`` keep the
     device's configuration; ``password`` (the device login) never appears in logs or status."""
 
-    # in the order :meth:`public` serves them
     name: str = DEFAULT_NAME
-    prefix: str = ""
     url: str | None = None
+    prefix: str = ""
     dialect: str = "auto"
     frequency_hz: float | None = None
     resolution_deg: float | None = None
     step_deg: float = 1.0
     method: str = DEFAULT_METHOD
     publish_scans: bool = True
+    password: str | None = field(default=None, repr=False)
+    ros2: Mapping[str, Any] | None = None
+    foxglove: Mapping[str, Any] | None = None
     watchdog_periods: float = DEFAULT_WATCHDOG_PERIODS
     queue: int = DEFAULT_QUEUE
     handoff: str = "inline"
     status_poll_s: float = DEFAULT_STATUS_POLL_S
     prewarm_ms: float = DEFAULT_PREWARM_MS
-    ros2: Mapping[str, Any] | None = None
-    foxglove: Mapping[str, Any] | None = None
-    password: str | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         schema.validate_name(self.name)
@@ -182,11 +181,24 @@ class SensorSettings:
 
     def public(self) -> dict[str, Any]:
         """The settings as served on ``<prefix>/config`` and in the status (no password)."""
-        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "password"}
-        d["url"] = redact_url(self.url or "")
-        for key in ("ros2", "foxglove"):
-            d[key] = None if d[key] is None else dict(d[key])
-        return d
+        return {
+            "name": self.name,
+            "prefix": self.prefix,
+            "url": redact_url(self.url or ""),
+            "dialect": self.dialect,
+            "frequency_hz": self.frequency_hz,
+            "resolution_deg": self.resolution_deg,
+            "step_deg": self.step_deg,
+            "method": self.method,
+            "publish_scans": self.publish_scans,
+            "watchdog_periods": self.watchdog_periods,
+            "queue": self.queue,
+            "handoff": self.handoff,
+            "status_poll_s": self.status_poll_s,
+            "prewarm_ms": self.prewarm_ms,
+            "ros2": None if self.ros2 is None else dict(self.ros2),
+            "foxglove": None if self.foxglove is None else dict(self.foxglove),
+        }
 
 
 @dataclass(frozen=True)
@@ -417,13 +429,18 @@ def resolve(args: Any) -> ServeSettings:
             sensors = [SensorSettings()]
         table = {**(sensors[0].foxglove or {}), "port": int(fox_flag)}
         sensors = [replace(sensors[0], foxglove=table)]
-    # the device flags (every [[sensor]] key serve has a flag of the same name for, but the
-    # sensor's own name, url and prefix) apply to every sensor
-    overrides = {
-        attr: v
-        for key, (attr, _kinds) in _SENSOR_FIELDS.items()
-        if key not in ("name", "url", "prefix") and (v := getattr(args, key, None)) is not None
+    # the device flags apply to every sensor
+    device_flags = {
+        "dialect": getattr(args, "dialect", None),
+        "frequency_hz": getattr(args, "frequency", None),
+        "resolution_deg": getattr(args, "resolution", None),
+        "step_deg": getattr(args, "step", None),
+        "method": getattr(args, "method", None),
+        "handoff": getattr(args, "handoff", None),
+        "status_poll_s": getattr(args, "status_poll", None),
+        "prewarm_ms": getattr(args, "prewarm_ms", None),
     }
+    overrides = {k: v for k, v in device_flags.items() if v is not None}
     if "dialect" in overrides:
         overrides["dialect"] = str(overrides["dialect"]).lower()
     sensors = [replace(s, **overrides) for s in sensors]

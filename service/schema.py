@@ -153,6 +153,7 @@ _SCAN_FIELDS: dict[str, type] = {
     "angle_increment": float,
     "range_max": float,
 }
+_SCAN_ITEMS = tuple(_SCAN_FIELDS.items())
 
 
 @dataclass(frozen=True, eq=False)
@@ -206,7 +207,8 @@ class ScanMsg(_Packed):
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"v": self.v}
-        d.update((k, kind(getattr(self, k))) for k, kind in _SCAN_FIELDS.items())
+        for k, kind in _SCAN_ITEMS:  # a plain loop: the daemon writes one per scan
+            d[k] = kind(getattr(self, k))
         d["ranges"] = _f32_bytes(self.ranges)
         d["device_status"] = [int(self.device_status[0]), int(self.device_status[1])]
         if self.intensities is not None:

@@ -16,7 +16,6 @@ and decoding goes on. The default text format prints one line per telegram.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import sys
@@ -78,28 +77,43 @@ def _scan_data(tel: Any) -> Any:
 
 
 def scan_row(s: Any) -> dict[str, Any]:
-    """The JSON fields of one :class:`~driver.cola.ScanData`, in its field order: the two channel
-    tuples as one ``channels`` list, ``scan_frequency`` (1/100 Hz) as ``scan_frequency_hz``."""
-    row: dict[str, Any] = {}
-    for f in dataclasses.fields(s):
-        if f.name == "scan_frequency":
-            row["scan_frequency_hz"] = s.scan_frequency / 100.0
-        elif f.name == "channels16":
-            row["channels"] = [
-                {
-                    "name": c.name,
-                    "scale": _num(c.scale),
-                    "offset": _num(c.offset),
-                    "start_angle_deg": c.start_angle / 10000.0,
-                    "step_deg": c.step / 10000.0,
-                    "bits": c.bits,
-                    "values": c.values.tolist(),
-                }
-                for c in (*s.channels16, *s.channels8)
-            ]
-        elif f.name != "channels8":
-            row[f.name] = _jsonable(getattr(s, f.name))
-    return row
+    """The JSON fields of one :class:`~driver.cola.ScanData` (the ``decode --format jsonl``
+    format: written out field by field, so that it changes only here)."""
+    chans = [
+        {
+            "name": c.name,
+            "scale": _num(c.scale),
+            "offset": _num(c.offset),
+            "start_angle_deg": c.start_angle / 10000.0,
+            "step_deg": c.step / 10000.0,
+            "bits": c.bits,
+            "values": c.values.tolist(),
+        }
+        for c in (*s.channels16, *s.channels8)
+    ]
+    t = s.timestamp
+    return {
+        "version": s.version,
+        "device_number": s.device_number,
+        "serial_number": s.serial_number,
+        "device_status": list(s.device_status),
+        "telegram_counter": s.telegram_counter,
+        "scan_counter": s.scan_counter,
+        "time_since_startup_us": s.time_since_startup_us,
+        "time_of_transmission_us": s.time_of_transmission_us,
+        "inputs": list(s.inputs),
+        "outputs": list(s.outputs),
+        "reserved": s.reserved,
+        "scan_frequency_hz": s.scan_frequency / 100.0,
+        "measurement_frequency": s.measurement_frequency,
+        "encoders": [list(e) for e in s.encoders],
+        "channels": chans,
+        "position": _jsonable(s.position),
+        "device_name": s.device_name,
+        "comment": s.comment,
+        "timestamp": None if t is None else t.isoformat(),
+        "event": _jsonable(s.event),
+    }
 
 
 def telegram_row(item: Any) -> dict[str, Any]:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import inspect
 import logging
 import signal
 import sys
@@ -191,11 +190,18 @@ def build_pipeline(
         session, sensor.prefix, store, allow_config_writes=allow_config_writes
     )
 
-    # every keyword of open_source is a SensorSettings field of the same name
-    names = [k for k in inspect.signature(open_source).parameters if k != "url"]
-
     def opener() -> Source:
-        return open_source(sensor.url or "", **{k: getattr(sensor, k) for k in names})
+        return open_source(
+            sensor.url or "",
+            dialect=sensor.dialect,
+            frequency_hz=sensor.frequency_hz,
+            resolution_deg=sensor.resolution_deg,
+            step_deg=sensor.step_deg,
+            password=sensor.password,
+            watchdog_periods=sensor.watchdog_periods,
+            status_poll_s=sensor.status_poll_s,
+            prewarm_ms=sensor.prewarm_ms,
+        )
 
     try:
         outputs = make_outputs(session, sensor)
