@@ -902,8 +902,7 @@ class Lms100:
         left = self._last_scan_mono + limit - time.monotonic()
         timeout = min(max(left, 0.0), 0.1)
         warm = self._prewarm
-        due = warm.due() if warm is not None else None
-        if warm is not None and due is not None:
+        if warm is not None and (due := warm.due()) is not None:
             # a socket wait ends on a whole ms (CPython's poll(2) rounds up): wake up to
             # _WAIT_TICK_S early and warm up then, so the lead is prewarm_s to prewarm_s + 1 ms
             wait = due - time.perf_counter()
@@ -947,8 +946,8 @@ class Lms100:
             step(*args)
         except Exception as exc:
             log.warning("prewarm failed, off for this connection: %s", exc)
-            if self._prewarm is not None:
-                self._prewarm.off = True
+            assert self._prewarm is not None  # only the warm-up calls this
+            self._prewarm.off = True
 
     def _poll_status(self, ch: ColaChannel) -> None:
         """Start, collect or give up the STlms poll; never waits (the scans stream on)."""
