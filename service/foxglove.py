@@ -157,12 +157,7 @@ class FoxgloveOutput(_Sink):
     """
 
     def __init__(
-        self,
-        host: str = "127.0.0.1",
-        port: int = 0,
-        *,
-        name: str = "scanseg",
-        **channels: Any,
+        self, host: str = "127.0.0.1", port: int = 0, *, name: str = "scanseg", **channels: Any
     ) -> None:
         if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
             raise ConfigError(f"foxglove port {port!r} must be an integer in 0..65535")

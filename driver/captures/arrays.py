@@ -32,12 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from driver.captures.base import (
-    LaserScan,
-    ScanReadStats,
-    clean_ranges,
-    spanned_angles,
-)
+from driver.captures.base import LaserScan, ScanReadStats, clean_ranges, spanned_angles
 from driver.captures.carmen import open_text
 from driver.errors import CaptureError
 from driver.scan import beam_angles

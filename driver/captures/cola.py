@@ -414,13 +414,7 @@ def _tcp_of(ip: bytes, t: float | None) -> _Segment | str | None:
     doff = (tcp[12] >> 4) * 4
     flags = tcp[13]
     return _Segment(
-        t,
-        (src, sport),
-        (dst, dport),
-        seq,
-        bool(flags & 0x02),
-        bool(flags & 0x04),
-        tcp[doff:],
+        t, (src, sport), (dst, dport), seq, bool(flags & 0x02), bool(flags & 0x04), tcp[doff:]
     )
 
 

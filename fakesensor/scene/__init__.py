@@ -12,13 +12,7 @@ from .geometry import LMS100_ANGLE_MIN, LMS100_STEPS_DEG, BeamGeometry, Pose
 from .map import SceneBuilder, SceneMap, interpolate_path, merge_collinear
 from .mapfile import load_scene, resolve_scene, scene_from_dict, scene_to_dict
 from .raycast import cast_rays
-from .simulator import (
-    MeasurementModel,
-    SceneSimulator,
-    SyntheticScan,
-    TrueSegment,
-    scan_sequence,
-)
+from .simulator import MeasurementModel, SceneSimulator, SyntheticScan, TrueSegment, scan_sequence
 
 __all__ = [
     "LMS100_ANGLE_MIN",

@@ -19,11 +19,7 @@ _EPS_BEAMS = 1e-6
 
 
 def cast_beams(
-    origin: np.ndarray,
-    directions: np.ndarray,
-    angle0: float,
-    increment: float,
-    walls: np.ndarray,
+    origin: np.ndarray, directions: np.ndarray, angle0: float, increment: float, walls: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Nearest hit of each beam on the walls.
 

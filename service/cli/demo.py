@@ -66,9 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", default="hybrid", help="segmentation method (default hybrid)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the scene's noise")
     parser.add_argument(
-        "--plain",
-        action="store_true",
-        help="print plain status lines even on a terminal",
+        "--plain", action="store_true", help="print plain status lines even on a terminal"
     )
 
 

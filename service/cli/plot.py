@@ -249,12 +249,7 @@ def _shared_limits(panels: Sequence[Panel], range_m: float | None) -> tuple[floa
 
 
 def draw_strip(
-    panels: Sequence[Panel],
-    out: str,
-    *,
-    title: str,
-    range_m: float | None = None,
-    dpi: int = 150,
+    panels: Sequence[Panel], out: str, *, title: str, range_m: float | None = None, dpi: int = 150
 ) -> None:
     """Write a PNG of several scans side by side (up to 4 per row), all at the same scale."""
     cols = min(4, len(panels))
@@ -269,12 +264,7 @@ def draw_strip(
 
 
 def write_video(
-    panels: Sequence[Panel],
-    out: str,
-    *,
-    fps: float,
-    range_m: float | None = None,
-    dpi: int = 100,
+    panels: Sequence[Panel], out: str, *, fps: float, range_m: float | None = None, dpi: int = 100
 ) -> None:
     """Write an animation, one frame per panel, same scale throughout: ``.gif`` (Pillow, which
     matplotlib brings) or ``.mp4`` (needs ffmpeg on PATH)."""

@@ -111,9 +111,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _record(
-    args: argparse.Namespace,
-    cfg: DriverConfig,
-    on_scan: Callable[[Scan, int], None] | None,
+    args: argparse.Namespace, cfg: DriverConfig, on_scan: Callable[[Scan, int], None] | None
 ) -> int:
     from driver.lms100 import Lms100
     from driver.recording import RecordingWriter
