@@ -139,8 +139,7 @@ def pick_scans(
             if n in range(which.start or 0, which.stop, which.step or 1):
                 picked.append((n, scan))
     else:
-        numbered = list(enumerate(stream))
-        picked = numbered[which]
+        picked = list(enumerate(stream))[which]
     if not picked:
         raise ConfigError(f"{flag}: no scans of {args.file} in that range ({stats.scans} read)")
     if len(picked) > limit:
@@ -183,18 +182,10 @@ def _panel(
         x, y, s=1.5 if small else 3, c="0.2", linewidths=0, zorder=3, label=f"{n_points} points"
     )
     for i, line in enumerate(lines):
-        (xa, ya), (xb, yb) = line.start, line.end
+        xs, ys = [line.start[0], line.end[0]], [line.start[1], line.end[1]]
         colour = PALETTE[i % len(PALETTE)]
-        ax.plot(
-            [xa, xb],
-            [ya, yb],
-            "-",
-            color=colour,
-            linewidth=1.6 if small else 2.4,
-            alpha=0.8,
-            zorder=2,
-        )
-        ax.plot([xa, xb], [ya, yb], "o", color=colour, markersize=2 if small else 3.5, zorder=2)
+        ax.plot(xs, ys, "-", color=colour, linewidth=1.6 if small else 2.4, alpha=0.8, zorder=2)
+        ax.plot(xs, ys, "o", color=colour, markersize=2 if small else 3.5, zorder=2)
     ax.plot([], [], "-", color=PALETTE[0], linewidth=2.2, label=f"{len(lines)} lines")
     ax.plot(
         [0.0], [0.0], marker=">", markersize=6 if small else 11, color="black", linestyle="none"
@@ -313,12 +304,11 @@ def run(args: argparse.Namespace) -> int:
         k = decimation(scan.step, args.step)
         r, a = scan.ranges[::k], scan.angles[::k]
         lines = segment(r, a)
-        step = math.degrees(abs(scan.step)) * k
         text = f"scan {n}: {r.size} beams, {len(lines)} lines"
         if long:
-            text = f"{name}, scan {n}: {r.size} beams ({step:.4g} deg), {len(lines)} lines " + (
-                f"({args.method})"
-            )
+            step = math.degrees(abs(scan.step)) * k
+            text = f"{name}, scan {n}: {r.size} beams ({step:.4g} deg), {len(lines)} lines"
+            text += f" ({args.method})"
         return text, r, a, lines
 
     which = parse_slice(args.scans) if args.scans is not None else slice(None)
