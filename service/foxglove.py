@@ -84,7 +84,11 @@ class _Sink:
         self.line_width = float(line_width)
         self._scan = fg.channels.LaserScanChannel(scan_topic, context=self._context)
         self._lines = fg.channels.SceneUpdateChannel(lines_topic, context=self._context)
-        self._color = self._m.Color(r=1.0, g=0.2, b=0.2, a=1.0)
+        self._line_style = {
+            "type": self._m.LinePrimitiveLineType.LineList,
+            "thickness": self.line_width,
+            "color": self._m.Color(r=1.0, g=0.2, b=0.2, a=1.0),
+        }
         self._closed = False
 
     def publish(self, scan: Scan, lines: Sequence[Line], seq: int = 0) -> None:
@@ -111,18 +115,7 @@ class _Sink:
         )
         ends = [end for line in lines for end in (line.start, line.end)]
         points = [m.Point3(x=float(x), y=float(y), z=0.0) for x, y in ends]
-        primitives = (
-            [
-                m.LinePrimitive(
-                    type=m.LinePrimitiveLineType.LineList,
-                    thickness=self.line_width,
-                    color=self._color,
-                    points=points,
-                )
-            ]
-            if points
-            else []
-        )
+        primitives = [m.LinePrimitive(**self._line_style, points=points)] if points else []
         entity = m.SceneEntity(
             timestamp=stamp, frame_id=self.frame_id, id="lines", lines=primitives
         )
