@@ -192,11 +192,6 @@ class Int(Field):
         except LocalProtocolError as exc:
             raise LocalProtocolError(f"{self.name}: {exc}") from None
 
-    def count_of(self, v: Any) -> int:
-        if not isinstance(v, int) or v < 0:
-            raise LocalProtocolError(f"{self.name}: count {v!r} is not a non-negative int")
-        return v
-
 
 class Float32(Field):
     """An IEEE-754 float32; CoLa-A 8 hex digits of its bits."""
@@ -313,8 +308,9 @@ class Repeat(Field):
 
     def _encode(self, it: Iterator[Any], out: list[Any], method: str) -> None:
         """The count, then ``n`` x the items, each written by its ``method`` (enc_a or enc_b)."""
-        v = _next(it, self.name)
-        n = self.count.count_of(v)
+        n = _next(it, self.name)
+        if not isinstance(n, int) or n < 0:
+            raise LocalProtocolError(f"{self.name}: count {n!r} is not a non-negative int")
         if self.max_count is not None and n > self.max_count:
             raise LocalProtocolError(f"{self.name}: count {n} above {self.max_count}")
         getattr(self.count, method)(iter((n,)), out)
@@ -382,13 +378,6 @@ class Opt(Field):
             f.dec_a(cur, vals)
         out.append(self._wrap(vals))
 
-    def _inner(self, v: Any) -> Iterator[Any]:
-        if self.single:
-            return iter((v,))
-        if not isinstance(v, tuple):
-            raise LocalProtocolError(f"{self.name}: block {v!r} is not a tuple")
-        return iter(v)
-
     def _encode(self, it: Iterator[Any], out: list[Any], method: str, flags: tuple) -> None:
         """The flag (``flags[0]`` for no block, ``flags[1]``), then the block's items, each
         written by its ``method`` (enc_a or enc_b)."""
@@ -396,7 +385,9 @@ class Opt(Field):
         out.append(flags[v is not None])
         if v is None:
             return
-        inner = self._inner(v)
+        if not self.single and not isinstance(v, tuple):
+            raise LocalProtocolError(f"{self.name}: block {v!r} is not a tuple")
+        inner = iter((v,) if self.single else v)
         for f in self.items:
             getattr(f, method)(inner, out)
         _check_done(inner, self.name)
@@ -787,13 +778,6 @@ def layout_for(kind: str, name: str) -> tuple[Layout | None, bool]:
 # --- telegram payloads --------------------------------------------------------------------------
 
 
-def _kind_of(payload: bytes) -> str:
-    kind = payload[:3].decode("latin-1")
-    if kind not in ALL_KINDS:
-        raise DecodeError(f"unknown telegram kind {kind!r}")
-    return kind
-
-
 _HEAD_CACHE: dict[bytes, tuple[str, str, Layout | None, bool]] = {}
 
 
@@ -801,7 +785,9 @@ def _head(head: bytes) -> tuple[str, str, Layout | None, bool]:
     """``b"sSN LMDscandata"`` -> (kind, name, layout, strict), cached."""
     hit = _HEAD_CACHE.get(head)
     if hit is None:
-        kind = _kind_of(head)
+        kind = head[:3].decode("latin-1")
+        if kind not in ALL_KINDS:
+            raise DecodeError(f"unknown telegram kind {kind!r}")
         if len(head) < 5 or head[3] != 0x20:
             raise DecodeError(f"telegram {head[:40]!r} lacks '<kind> <name>'")
         name = head[4:].decode("latin-1")
