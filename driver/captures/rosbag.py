@@ -57,7 +57,9 @@ def laser_scan_of_message(msg: Any, source: str) -> LaserScan | None:
     values = np.asarray(msg.ranges, dtype=np.float32)
     if values.size == 0:
         return None
-    ranges = clean_ranges(values, float(msg.range_min), _range_max(float(msg.range_max)))
+    top = float(msg.range_max)  # 0 or not finite: not given (no upper limit)
+    top = top if math.isfinite(top) and top > 0 else math.inf
+    ranges = clean_ranges(values, float(msg.range_min), top)
     stamp = msg.header.stamp
     intensities = np.asarray(msg.intensities, dtype=np.float32)
     return LaserScan(
@@ -67,11 +69,6 @@ def laser_scan_of_message(msg: Any, source: str) -> LaserScan | None:
         intensities if intensities.shape == ranges.shape else None,
         source,
     )
-
-
-def _range_max(value: float) -> float:
-    """``range_max`` of a message; 0 or not finite means "not given" (no upper limit)."""
-    return value if math.isfinite(value) and value > 0 else math.inf
 
 
 def _pick_topics(path: Path, laser_topics: dict[str, str], topic: str | None) -> list[str]:
