@@ -688,12 +688,9 @@ def read_cola_scans(path: Path, stats: ScanReadStats) -> Iterator[LaserScan]:
         if isinstance(tel, ProtocolIssue):
             stats.skip(f"{tel.error}")
             continue
-        if not (tel.name == "LMDscandata" and len(tel.args) == 1):
+        if tel.name != "LMDscandata" or len(tel.args) != 1 or not isinstance(tel.args[0], ScanData):
             continue
-        data = tel.args[0]
-        if not isinstance(data, ScanData):
-            continue
-        scan = laser_scan_of(data, item.time)
+        scan = laser_scan_of(tel.args[0], item.time)
         if scan is None:
             stats.skip("an LMDscandata telegram without a DIST channel")
             continue
