@@ -194,8 +194,7 @@ class ClockFilter:
             predicted = self._a + self._b * dev_s
             # a point below the line: the envelope moved down (drift or a quicker path); take it
             if host_rel < predicted:
-                shift = host_rel - predicted
-                self._a += shift
+                self._a += host_rel - predicted
                 predicted = host_rel
         else:
             predicted = self._floor + dev_s
