@@ -181,13 +181,8 @@ class SceneBuilder:
         if radius <= 0 or sides < 3:
             raise ConfigError(f"scene {self.name!r}: polygon needs radius > 0 and >= 3 sides")
         a0 = math.radians(angle_deg)
-        pts = [
-            (
-                cx + radius * math.cos(a0 + 2 * math.pi * k / sides),
-                cy + radius * math.sin(a0 + 2 * math.pi * k / sides),
-            )
-            for k in range(sides)
-        ]
+        angles = [a0 + 2 * math.pi * k / sides for k in range(sides)]
+        pts = [(cx + radius * math.cos(a), cy + radius * math.sin(a)) for a in angles]
         return self.polyline(pts, closed=True)
 
     def pose(self, x: float, y: float, theta_deg: float) -> SceneBuilder:
