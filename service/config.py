@@ -299,10 +299,8 @@ def _keys(table: Mapping[str, Any], allowed: set[str], where: str) -> None:
 
 def _typed(table: Mapping[str, Any], key: str, kinds: type | tuple[type, ...], where: str) -> Any:
     value = table[key]
-    bad_bool = isinstance(value, bool) and bool not in (
-        kinds if isinstance(kinds, tuple) else (kinds,)
-    )
-    if bad_bool or not isinstance(value, kinds):
+    allowed = kinds if isinstance(kinds, tuple) else (kinds,)
+    if (isinstance(value, bool) and bool not in allowed) or not isinstance(value, kinds):
         raise ConfigError(f"{where}: {key} = {value!r} has the wrong type")
     return value
 
@@ -374,13 +372,9 @@ def sensor_from_table(table: Mapping[str, Any], where: str) -> SensorSettings:
 
 def resolve(args: Any) -> ServeSettings:
     """The settings of ``serve``: flags and variables (in ``args``) over the file over defaults."""
-    doc: dict[str, Any] = {}
-    where = "config"
     path = getattr(args, "config", None)
-    if path:
-        doc = load_file(path)
-        where = f"config {path}"
-
+    doc: dict[str, Any] = load_file(path) if path else {}
+    where = f"config {path}" if path else "config"
     raw_sensors = doc.get("sensor", [])
     if isinstance(raw_sensors, Mapping):  # a single [sensor] table
         raw_sensors = [raw_sensors]
