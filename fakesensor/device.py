@@ -359,9 +359,7 @@ class Device:
     def device_state(self, session: Session, now: float) -> int:
         """SCdevicestate for ``session``: 0 busy or logged in, 1 ready."""
         self._update(now)
-        if session.level > 0 or self.phase in ("boot", "spinup"):
-            return 0
-        return 1
+        return 0 if session.level > 0 or self.phase in ("boot", "spinup") else 1
 
     # --- sessions ------------------------------------------------------------------------------
 
@@ -627,10 +625,6 @@ class Device:
 
     # --- scans ---------------------------------------------------------------------------------
 
-    def _interval(self, index: int) -> float:
-        gap = self.source.interval(index)
-        return gap if gap is not None else 100.0 / self.frequency
-
     def next_scan_due(self) -> float | None:
         """Monotonic send time of the next scan (``None`` when not measuring)."""
         if not self.measuring:
@@ -720,10 +714,10 @@ class Device:
         k = self.run_index
         start_t = due - self.config.tx_delay_us / _US
         index = self.frame_index
-        gap = self._interval(index)
+        gap = self.source.interval(index)
         self.frame_index += 1
         self.run_index += 1
-        self.run_offset += gap
+        self.run_offset += gap if gap is not None else 100.0 / self.frequency
         self.scans_since_power += 1
         result.scans_produced += 1
         scan_counter = k % 65536
