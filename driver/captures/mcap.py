@@ -255,9 +255,8 @@ class _McapScans:
         decode = _FOXGLOVE_DECODERS.get(ch.message_encoding)
         if ch.schema_name == FOXGLOVE_LASERSCAN and decode is not None:
             return lambda data: _foxglove_scan(decode(data), ch.topic)
-        if ch.schema_name in (ROS2_LASERSCAN, "sensor_msgs/LaserScan") and (
-            ch.message_encoding == "cdr"
-        ):
+        ros2 = ch.schema_name in (ROS2_LASERSCAN, "sensor_msgs/LaserScan")
+        if ros2 and ch.message_encoding == "cdr":
             return lambda data: self._cdr_scan(data, ch.topic)
         return None
 
@@ -331,11 +330,9 @@ def read_mcap_scans(
         have = ", ".join(sorted(reader.laser_topics)) or "none"
         raise CaptureError(f"{path}: --topic {topic}: not a LaserScan channel (LaserScan: {have})")
     if not reader.laser_topics:
+        chans = reader.channels.values()
         seen = ", ".join(
-            sorted(
-                f"{c.topic} ({c.schema_name or c.message_encoding})"
-                for c in reader.channels.values()
-            )
+            sorted(f"{c.topic} ({c.schema_name or c.message_encoding})" for c in chans)
         )
         raise CaptureError(
             f"{path}: read as MCAP: no foxglove.LaserScan or sensor_msgs/msg/LaserScan channel "
