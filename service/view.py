@@ -341,7 +341,6 @@ class LiveView:
 
         self._extent = NICE_EXTENTS_M[0]
         self._smaller = 0
-
         self.prefix = schema.validate_prefix(prefix)
         self.stats = ViewStats(window_s)
         self.scan: schema.ScanMsg | None = None
@@ -407,12 +406,9 @@ class LiveView:
         if self.scan is None:
             return self._extent
         want = fit_extent(*scan_points(self.scan))
-        if want >= self._extent:
+        self._smaller = 0 if want >= self._extent else self._smaller + 1
+        if self._smaller == 0 or self._smaller >= self.SHRINK_AFTER:
             self._extent, self._smaller = want, 0
-        else:
-            self._smaller += 1
-            if self._smaller >= self.SHRINK_AFTER:
-                self._extent, self._smaller = want, 0
         return self._extent
 
     def frame(self, cols: int, rows: int, *, title: str, note: str = "", color: bool = True) -> str:
