@@ -537,9 +537,8 @@ class Lms100Session:
         except SopasError as exc:
             log.info("sRN %s: %s (not supported by this device)", name, exc)
             return None
-        if ans.raw is not None:
-            return (_text(ans.raw.data),)
-        return tuple(_text(v) for v in ans.args)
+        raw = ans.raw
+        return (_text(raw.data),) if raw is not None else tuple(_text(v) for v in ans.args)
 
     def read_scan_config(self) -> ScanConfig:
         return _scan_config(self.ch.request(request_read("LMPscancfg")).args, "LMPscancfg")

@@ -134,9 +134,7 @@ class FaultSpec:
         first = self.after + 1
         if n < first:
             return False
-        if self.every is None:
-            return n == first
-        return (n - first) % self.every == 0
+        return n == first if self.every is None else (n - first) % self.every == 0
 
     def matches(self, kind: str, name: str) -> bool:
         """Whether a request ``kind name`` is the one ``command=`` names."""

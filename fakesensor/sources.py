@@ -165,9 +165,7 @@ class ReplaySource:
         return SourceFrame(None, recorded=self.scans[index % len(self.scans)])
 
     def interval(self, index: int) -> float | None:
-        if self.pace == "frequency":
-            return None
-        return self._gaps[index % len(self._gaps)]
+        return None if self.pace == "frequency" else self._gaps[index % len(self._gaps)]
 
 
 def load_recorded_scans(path: str) -> tuple[list[Any], list[float]]:

@@ -52,9 +52,7 @@ def _stamp_of(doc: Mapping[str, Any]) -> float | None:
         sec = st.get("sec", st.get("secs", 0))
         nsec = st.get("nanosec", st.get("nsecs", 0))
         return float(sec) + float(nsec) * 1e-9
-    if isinstance(st, int | float):
-        return float(st)
-    return None
+    return float(st) if isinstance(st, int | float) else None
 
 
 def _angles_of(doc: Mapping[str, Any], n: int, default: tuple[float, float] | None) -> np.ndarray:

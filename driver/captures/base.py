@@ -45,9 +45,7 @@ class LaserScan:
     @property
     def step(self) -> float:
         """The beam spacing ``angles[1] - angles[0]`` in rad (0 for fewer than two beams)."""
-        if self.angles.shape[0] < 2:
-            return 0.0
-        return float(self.angles[1] - self.angles[0])
+        return float(self.angles[1] - self.angles[0]) if self.angles.shape[0] >= 2 else 0.0
 
 
 @dataclass

@@ -104,9 +104,7 @@ class ACursor:
         return self.data[pos:stop]
 
     def tokens_left(self) -> int:
-        if self.pos >= self.end:
-            return 0
-        return self.data.count(b" ", self.pos, self.end) + 1
+        return 0 if self.pos >= self.end else self.data.count(b" ", self.pos, self.end) + 1
 
 
 # --- field types -------------------------------------------------------------------------------
@@ -867,9 +865,7 @@ def encode_args(telegram: Telegram, dialect: Dialect) -> bytes:
                 f"{telegram.command}: no layout known; pass the arguments as RawArgs"
             )
         return b""
-    if dialect is Dialect.B:
-        return lay.encode_b(args)
-    return lay.encode_a(args)
+    return lay.encode_b(args) if dialect is Dialect.B else lay.encode_a(args)
 
 
 def encode_payload(telegram: Telegram, dialect: Dialect) -> bytes:

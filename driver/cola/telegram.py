@@ -106,9 +106,7 @@ class Telegram:
     @property
     def error_code(self) -> int | None:
         """The ``sFA`` code, ``None`` for any other kind."""
-        if self.kind != "sFA" or not self.args:
-            return None
-        return int(self.args[0])
+        return int(self.args[0]) if self.kind == "sFA" and self.args else None
 
     @property
     def error_name(self) -> str | None:
@@ -119,9 +117,8 @@ class Telegram:
     @property
     def raw(self) -> RawArgs | None:
         """The :class:`RawArgs` when the layout was unknown, else ``None``."""
-        if len(self.args) == 1 and isinstance(self.args[0], RawArgs):
-            return self.args[0]
-        return None
+        args = self.args
+        return args[0] if len(args) == 1 and isinstance(args[0], RawArgs) else None
 
 
 def _check_name(name: str) -> str:
