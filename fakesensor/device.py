@@ -427,13 +427,8 @@ class Device:
             tokens = parts[2].split(b" ")
             if any(not re.fullmatch(rb"[+-]?[0-9A-Fa-f]+", t) for t in tokens):
                 code = 17  # COLA_A_INVALID_CHARACTER
-        log.info(
-            "%s: malformed %s %s -> sFA %d",
-            session.peer,
-            kind,
-            parts[1][:40].decode("latin-1"),
-            code,
-        )
+        name = parts[1][:40].decode("latin-1")
+        log.info("%s: malformed %s %s -> sFA %d", session.peer, kind, name, code)
         return [Outgoing(sopas_error(code), dialect)]
 
     def _dispatch(self, s: Session, tel: Telegram, dialect: Dialect, now: float) -> Telegram | None:
