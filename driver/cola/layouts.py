@@ -497,11 +497,7 @@ class OutputStates(Field):
         n = (left - 1) // 2 if (left - 1) % 2 == 0 else (left - 8) // 2
         if n < 0:
             raise DecodeError(f"{self.name}: {left} tokens do not form output states + trailer")
-        pairs = []
-        for _ in range(n):
-            s = parse_a_uint(cur.token(), 8)
-            c = parse_a_uint(cur.token(), 32)
-            pairs.append((s, c))
+        pairs = ((parse_a_uint(cur.token(), 8), parse_a_uint(cur.token(), 32)) for _ in range(n))
         out.append(tuple(pairs))
 
     def _pairs(self, it: Iterator[Any]) -> tuple[tuple[int, int], ...]:
