@@ -122,8 +122,7 @@ class Ros2Config:
             raise ConfigError(f"ros2 domain {self.domain} is outside 0..232 (ROS_DOMAIN_ID)")
         if not isinstance(self.frame_id, str) or not self.frame_id or " " in self.frame_id:
             raise ConfigError(f"ros2 frame_id {self.frame_id!r} must be a non-empty word")
-        for label, topic in (("scan_topic", self.scan_topic), ("lines_topic", self.lines_topic)):
-            resolve_topic(topic, self.namespace, label)
+        # resolving checks both topic names (scan_topic first), as the comparison needs them
         if self.resolved_scan_topic == self.resolved_lines_topic:
             raise ConfigError(
                 f"ros2 scan_topic and lines_topic are both {self.resolved_scan_topic}"
