@@ -98,21 +98,18 @@ class _Sink:
         m = self._m
         stamp = m.Timestamp.from_epoch_secs(scan.scan_time)
         log_time = _ns(scan.stamp)
-        ranges = np.asarray(scan.ranges, dtype=np.float64)
         intensities = (
             np.zeros(0) if scan.intensities is None else np.asarray(scan.intensities, np.float64)
         )
-        self._scan.log(
-            m.LaserScan(
-                timestamp=stamp,
-                frame_id=self.frame_id,
-                start_angle=float(scan.angle_min),
-                end_angle=float(scan.angle_max),
-                ranges=ranges,
-                intensities=intensities,
-            ),
-            log_time=log_time,
+        laser = m.LaserScan(
+            timestamp=stamp,
+            frame_id=self.frame_id,
+            start_angle=float(scan.angle_min),
+            end_angle=float(scan.angle_max),
+            ranges=np.asarray(scan.ranges, dtype=np.float64),
+            intensities=intensities,
         )
+        self._scan.log(laser, log_time=log_time)
         ends = [end for line in lines for end in (line.start, line.end)]
         points = [m.Point3(x=float(x), y=float(y), z=0.0) for x, y in ends]
         primitives = [m.LinePrimitive(**self._line_style, points=points)] if points else []
