@@ -86,8 +86,9 @@ class DeviceHealth:
         startup = scan_in_connection < STARTUP_SCANS
         if status != self._status or startup != self._startup:
             self._change(status, startup)
-        if self._flags:
-            self._count(startup)
+        for name in self._flags:  # () while the status is ok: nothing to count
+            if name in self._counts and not (startup and name == "error"):
+                self._counts[name] += 1
 
     def snapshot(self) -> HealthSnapshot:
         c = self._counts
@@ -99,11 +100,6 @@ class DeviceHealth:
             contamination_warning_scans=c["contamination_warning"],
             contamination_error_scans=c["contamination_error"],
         )
-
-    def _count(self, startup: bool) -> None:
-        for name in self._flags:
-            if name in self._counts and not (startup and name == "error"):
-                self._counts[name] += 1
 
     def _change(self, status: tuple[int, int], startup: bool) -> None:
         before, flags = self._flags, status_flags(status)
