@@ -225,13 +225,9 @@ def run(args: argparse.Namespace) -> int:
     from driver.captures import CaptureStats
 
     stats = CaptureStats()
+    dedupe = not args.keep_duplicates
     n, scans, issues = decode(
-        args.file,
-        sys.stdout,
-        args.format,
-        dedupe=not args.keep_duplicates,
-        ports=args.port,
-        stats=stats,
+        args.file, sys.stdout, args.format, dedupe=dedupe, ports=args.port, stats=stats
     )
     sys.stdout.flush()
     dup = f", {stats.duplicates} duplicates dropped" if stats.duplicates else ""
