@@ -527,9 +527,8 @@ class Device:
             ok = PASSWORD_HASHES.get(level) == pw
             if ok:
                 s.level = level
-            log.info(
-                "%s: SetAccessMode level %d %s", s.peer, level, "accepted" if ok else "refused"
-            )
+            verdict = "accepted" if ok else "refused"
+            log.info("%s: SetAccessMode level %d %s", s.peer, level, verdict)
             return answer("sAN", name, 1 if ok else 0)
         if name == "Run":
             was = s.level
