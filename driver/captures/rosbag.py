@@ -130,11 +130,8 @@ def read_bag_scans(
 
 def storage_of(directory: Path) -> str:
     """``"sqlite3"``, ``"MCAP"`` (or both) from the storage files of a ROS 2 bag directory."""
-    kinds = [
-        name
-        for ext, name in ((".db3", "sqlite3"), (".mcap", "MCAP"))
-        if any(directory.glob(f"*{ext}"))
-    ]
+    storages = ((".db3", "sqlite3"), (".mcap", "MCAP"))
+    kinds = [name for ext, name in storages if any(directory.glob(f"*{ext}"))]
     return " + ".join(kinds) or "no storage files"
 
 
