@@ -613,9 +613,7 @@ def read_capture(
     """
     p = Path(path)
     st = stats if stats is not None else CaptureStats()
-    head = read_bytes(p, 64)  # a directory fails here too (IsADirectoryError)
-    fmt = detect_format(head)
-    st.format = fmt
+    fmt = st.format = detect_format(read_bytes(p, 64))  # a directory fails here (IsADirectoryError)
     portset = frozenset(ports) if ports is not None else None
     if fmt in ("pcap", "pcapng"):
         source: Iterator[CapturedTelegram] = _read_pcap(p, read_bytes(p), portset, st)
