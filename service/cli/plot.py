@@ -192,14 +192,13 @@ def _panel(
     )
     if not small:
         ax.annotate("sensor", (0.0, 0.0), xytext=(8, -14), textcoords="offset points", fontsize=8)
+        ax.set_xlabel("x (m, forward)")
+        ax.set_ylabel("y (m, left)")
     ax.set_xlim(*limits[:2])
     ax.set_ylim(*limits[2:])
     ax.set_aspect("equal", adjustable="box")
     ax.grid(True, color="0.9", linewidth=0.6)
     ax.set_axisbelow(True)
-    if not small:
-        ax.set_xlabel("x (m, forward)")
-        ax.set_ylabel("y (m, left)")
     ax.tick_params(labelsize=6 if small else 9)
     ax.set_title(title, fontsize=7 if small else 10)
     ax.legend(loc="upper right", fontsize=5 if small else 8, frameon=True)
