@@ -389,8 +389,7 @@ def _tcp_of(ip: bytes, t: float | None) -> _Segment | str | None:
         total = int.from_bytes(ip[2:4], "big")
         if ip[9] != 6:
             return None
-        frag = int.from_bytes(ip[6:8], "big")
-        if frag & 0x3FFF:
+        if int.from_bytes(ip[6:8], "big") & 0x3FFF:  # a fragment offset or more fragments
             return "fragmented IPv4 packet (not reassembled)"
         end = min(len(ip), total) if total else len(ip)
         src, dst, tcp = ip[12:16], ip[16:20], ip[ihl:end]
