@@ -143,8 +143,7 @@ class SyntheticSource:
         else:
             ranges = np.array(self._sim.scan(index).ranges, dtype=np.float32)
             ranges.flags.writeable = False
-        if stamp is None:
-            stamp = time.time()
+        stamp = time.time() if stamp is None else stamp
         period = 1.0 / self.rate_hz
         return Scan(
             ranges=ranges,
