@@ -130,9 +130,7 @@ def summary(path: str, stats: ScanReadStats, seconds: float) -> str:
     text = f"{path}: {stats.scans} scans ({stats.format}), {seconds:.2f} s{rate}"
     if stats.skipped:
         text += f"; skipped {stats.skipped} damaged records (first: {stats.reasons[0]})"
-    for note in stats.notes:
-        text += f"; {note}"
-    return text
+    return text + "".join(f"; {note}" for note in stats.notes)
 
 
 def _write_text(out: TextIO, i: int, n: int, lines: list[Any]) -> None:
