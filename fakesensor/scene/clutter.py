@@ -65,8 +65,7 @@ def add_clutter(
         placed += 1
     if not b._segments:
         return scene
-    extra = np.array(b._segments, dtype=np.float64).reshape(-1, 2, 2)
-    return scene.with_walls(extra)
+    return scene.with_walls(np.array(b._segments, dtype=np.float64))  # reshaped to (K, 2, 2)
 
 
 def _legs(
