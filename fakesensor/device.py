@@ -531,8 +531,7 @@ class Device:
             log.info("%s: SetAccessMode level %d %s", s.peer, level, verdict)
             return answer("sAN", name, 1 if ok else 0)
         if name == "Run":
-            was = s.level
-            s.level = 0
+            was, s.level = s.level, 0
             if was > 0:
                 self._apply_config(now)
             return answer("sAN", name, 1)
