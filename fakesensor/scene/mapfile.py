@@ -86,8 +86,7 @@ def scene_from_dict(doc: Any, *, source: str = "<dict>") -> SceneMap:
         raise ConfigError(f"{where}: 'name' must be a non-empty string")
     b = SceneBuilder(name)
     for i, w in enumerate(_list(doc, "walls", where)):
-        x1, y1, x2, y2 = _numbers(w, 4, f"{where}: walls[{i}]")
-        b.wall(x1, y1, x2, y2)
+        b.wall(*_numbers(w, 4, f"{where}: walls[{i}]"))  # x1, y1, x2, y2
     for i, p in enumerate(_list(doc, "polylines", where)):
         ctx = f"{where}: polylines[{i}]"
         _keys(p, {"points"}, {"closed"}, ctx)
@@ -115,8 +114,7 @@ def scene_from_dict(doc: Any, *, source: str = "<dict>") -> SceneMap:
         radius = _number(p["radius"], f"{ctx}.radius")
         b.polygon(cx, cy, radius, sides, _number(p.get("angle_deg", 0.0), f"{ctx}.angle_deg"))
     for i, p in enumerate(_list(doc, "poses", where)):
-        x, y, th = _numbers(p, 3, f"{where}: poses[{i}]")
-        b.pose(x, y, th)
+        b.pose(*_numbers(p, 3, f"{where}: poses[{i}]"))  # x, y, theta_deg
     if not b._segments:
         raise ConfigError(f"{where}: the map has no segments")
     return b.build()
