@@ -240,9 +240,7 @@ class ClockFilter:
         n = len(res)
 
         def pct(q: float) -> float:
-            if not res:
-                return math.nan
-            return res[min(n - 1, round(q * (n - 1)))]
+            return res[min(n - 1, round(q * (n - 1)))] if res else math.nan
 
         mean = sum(res) / n if n else math.nan
         std = math.sqrt(sum((r - mean) ** 2 for r in res) / n) if n else math.nan
