@@ -109,10 +109,8 @@ def detect_scan_format(path: str | Path) -> str:
         return "db3"
     if head.startswith(b"\x93NUMPY") or head.startswith(b"PK\x03\x04"):
         return "npy"
-    if detect_format(head) in ("pcap", "pcapng", "recording"):
-        return "cola"
-    if head[:1] == b"\x02":
-        return "cola"  # a raw CoLa stream starts with STX
+    if detect_format(head) in ("pcap", "pcapng", "recording") or head[:1] == b"\x02":
+        return "cola"  # (a raw CoLa stream starts with STX)
     try:
         with open_text(p) as f:
             text = f.read(1 << 16)
