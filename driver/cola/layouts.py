@@ -423,15 +423,8 @@ class Time(Field):
     """The 11-byte time block: uint16 year, uint8 month day hour minute second, uint32 us."""
 
     _st = cstruct("HBBBBBI")
-    _fields = (
-        Int("year", "H"),
-        Int("month", "B"),
-        Int("day", "B"),
-        Int("hour", "B"),
-        Int("minute", "B"),
-        Int("second", "B"),
-        Int("microsecond", "I"),
-    )
+    _names = ("year", "month", "day", "hour", "minute", "second", "microsecond")
+    _fields = tuple(Int(name, code) for name, code in zip(_names, "HBBBBBI", strict=True))
 
     def __init__(self, name: str = "time") -> None:
         self.name = name
