@@ -18,6 +18,7 @@ import numpy as np
 from .consolidate import N_TOLERANCES, T_EPS, Tolerances, consolidate_lines
 from .corners import settle_corners
 from .draws import scan_hash, scan_state
+from .explained import explained
 from .extend import extend_lines
 from .fit import add_point, fit_cov, fit_lines, hypot
 from .jit import kernel
@@ -61,7 +62,8 @@ P_CURVE_T = 28
 P_TRIM_REACH = 29  # scaled to the scan's step
 P_STEP_ALPHA = 30
 P_SIN_GRAZING = 31
-P_TOL = 32  # the consolidation's Tolerances.array() (its eps the scan's own at run time)
+P_EXPLAINED = 32
+P_TOL = 33  # the consolidation's Tolerances.array() (its eps the scan's own at run time)
 N_PARAMS = P_TOL + N_TOLERANCES
 
 #: Columns of a line's float row: start (x, y), end (x, y) m, rho m, alpha rad, rms m ...
@@ -98,6 +100,7 @@ _AS_IS: tuple[tuple[int, str], ...] = (
     (P_CURVE_LENGTH, "curve_max_length"),
     (P_CURVE_T, "curve_t"),
     (P_STEP_ALPHA, "step_alpha"),
+    (P_EXPLAINED, "explained_share"),
 )
 
 
@@ -316,6 +319,7 @@ def line_rows(
     theta: np.ndarray,
     beam: np.ndarray,
     prm: np.ndarray,
+    eps: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The output lines of moments ``(L, 6)`` with first / last inlier ``(L,)`` (indices into
     the valid points ``x``, ``y``, ``r``, ``theta``, ``beam`` ``(A,)``).
@@ -331,7 +335,9 @@ def line_rows(
     (a fit along the beams through an object's points and the mixed pixels behind it: a
     surface seen that obliquely does not keep its points in one run, see ``gap_lambda_deg``);
     shorter than ``min_length``; and arcs shorter than ``curve_max_length`` (:func:`curved`: a
-    round pillar, a bin, not a flat surface).
+    round pillar, a bin, not a flat surface). Of the lines left, those the others explain
+    (:func:`~segmenter.explained.explained`, points within ``eps + eps_per_m * r`` m; ``eps``
+    0: no such test) are dropped last.
     """
     n_lines = m.shape[0]
     rows = np.empty((n_lines, len(ROW_FIELDS)))
@@ -340,6 +346,7 @@ def line_rows(
     n_min = prm[P_N_MIN]
     max_rms = prm[P_MAX_RMS]
     min_length = prm[P_MIN_LENGTH]
+    ends = np.empty((n_lines, 2), dtype=np.intp)  # each row's first / last point
     k = 0
     for i in range(n_lines):
         c, s, rho, rms, c00, c01, c11 = fit_cov(m[i], prm[P_SIGMA_MIN])
@@ -391,7 +398,15 @@ def line_rows(
         cov[k, 0, 1] = c01
         cov[k, 1, 0] = c01
         cov[k, 1, 1] = c11
+        ends[k, 0] = f
+        ends[k, 1] = e
         k += 1
+    if eps > 0.0 and prm[P_EXPLAINED] > 0.0 and k > 1:
+        stay = ~explained(
+            rows[:k], ints[:k, 0], ends[:k], x, y, r, eps, prm[P_EPS_PER_M], prm[P_EXPLAINED], n_min
+        )
+        if not stay.all():
+            return rows[:k][stay], ints[:k][stay], cov[:k][stay]
     return rows[:k], ints[:k], cov[:k]
 
 
@@ -471,7 +486,7 @@ def hybrid_scan(
             m, first, last, ax, ay, ar, eps0, prm[P_EPS_PER_M], sigma, prm[P_TOL:],
             prm[P_STEP_ALPHA], prm[P_N_MIN], prm[P_MIN_LENGTH],
         )  # fmt: skip
-    return line_rows(m, first, last, ax, ay, ar, at, ab, prm)
+    return line_rows(m, first, last, ax, ay, ar, at, ab, prm, eps0)
 
 
 @kernel
@@ -534,4 +549,4 @@ def split_scan(
     last = e - 1
     if merge:
         m, first, last = _merge(m, first, last, x, y, r, th, beam, rs, prm)
-    return line_rows(m, pos[first], pos[last], ax, ay, ar, at, ab, prm)
+    return line_rows(m, pos[first], pos[last], ax, ay, ar, at, ab, prm, 0.0)

@@ -29,7 +29,9 @@ parameters in :class:`~segmenter.params.Params`):
    recess seen obliquely) split in two, when one of the pieces can be a line;
 10. total least squares fit, endpoints the projections of the extreme inliers; lines dropped
     when sparse among the beams they span, met by every beam at less than ``min_grazing_deg``,
-    shorter than ``min_length`` or bowed like an arc.
+    shorter than ``min_length`` or bowed like an arc; last, a line whose points the others
+    already explain (:mod:`~segmenter.explained`: a bridge drawn across a shallow corner or
+    a step, sharing beams with both surfaces).
 """
 
 from __future__ import annotations
@@ -230,6 +232,7 @@ class RansacSegmenter(_Base):
             pts.all_theta,
             pts.all_beam,
             prm,
+            0.0,
         )
         return _lines(rows, ints, cov)
 

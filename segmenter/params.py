@@ -67,6 +67,7 @@ class Params:
     min_grazing_deg: float = 6.0  # deg, lines that every beam meets at less than this are dropped
     curve_max_length: float = 1.0  # m, lines shorter than this are tested for a bow (pillars)
     curve_t: float = 4.0  # ... and dropped when the bow's t statistic is over this
+    explained_share: float = 0.5  # lines whose points other lines explain this much are dropped
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -102,6 +103,8 @@ class Params:
             raise SegmenterError("need 0 < s < 1 and 0 <= e, e_scan < 1")
         if self.extend_skip < 0:
             raise SegmenterError("need extend_skip >= 0")
+        if not 0.0 <= self.explained_share <= 1.0:
+            raise SegmenterError("need 0 <= explained_share <= 1 (0: no such test)")
         if not 0.0 <= self.step_alpha < 1.0:
             raise SegmenterError("need 0 <= step_alpha < 1 (0: no step test)")
         if self.trim_reach < 2:
