@@ -36,7 +36,6 @@ from .fit import rms_of
 from .jit import kernel
 from .merge import chi2_fits, fit5, wrap
 from .params import Params
-from .points import Points
 
 #: m, the narrowest occluder: two adjacent beams 0.5 deg apart span 1 cm at 0.57 m; a nearer pair
 #: in front of a wall is a wire at most, and far likelier two spurious returns
@@ -88,32 +87,6 @@ class Tolerances:
 T_EPS, T_EPS_PER_M, T_RANGE_MIN, T_LAM, T_GAP_SIGMA, T_SIGMA_MIN = 0, 1, 2, 3, 4, 5
 T_CHI2, T_SIGMA_RHO, T_SIGMA_ALPHA, T_RMS_RATIO, T_MAX_ANGLE, T_MAX_GAP = 6, 7, 8, 9, 10, 11
 N_TOLERANCES = 12
-
-
-def consolidate(
-    m: np.ndarray,
-    first: np.ndarray,
-    last: np.ndarray,
-    pts: Points,
-    ranges: np.ndarray,
-    angles: np.ndarray,
-    tol: Tolerances,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-    """:func:`consolidate_lines` of lines on ``pts`` (its valid points ``pts.all_*``)."""
-    a = np.ascontiguousarray(angles, dtype=np.float64)
-    return consolidate_lines(
-        m,
-        first,
-        last,
-        pts.all_beam,
-        pts.all_x,
-        pts.all_y,
-        np.ascontiguousarray(ranges, dtype=np.float64),
-        a,
-        np.cos(a),
-        np.sin(a),
-        tol.array(),
-    )
 
 
 @kernel

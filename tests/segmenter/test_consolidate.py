@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 from segmenter import make_segmenter
-from segmenter.consolidate import N_TOLERANCES, T_EPS, T_LAM, T_MAX_GAP, Tolerances, consolidate
+from segmenter.consolidate import (
+    N_TOLERANCES,
+    T_EPS,
+    T_LAM,
+    T_MAX_GAP,
+    Tolerances,
+    consolidate_lines,
+)
 from segmenter.fit import moments_of
 from segmenter.params import Params
 from segmenter.points import GeometryCache, prepare
@@ -43,8 +50,12 @@ def pieces(r: np.ndarray, cut: tuple[int, int]):
 
 
 def run(pts, m, first, last, r):
-    tol = Tolerances.of(Params())
-    return consolidate(m, first, last, pts, r, ANG, tol)
+    """consolidate_lines of the lines on ``pts`` (its valid points), default tolerances."""
+    tol = Tolerances.of(Params()).array()
+    r = np.ascontiguousarray(r, dtype=np.float64)
+    return consolidate_lines(
+        m, first, last, pts.all_beam, pts.all_x, pts.all_y, r, ANG, np.cos(ANG), np.sin(ANG), tol
+    )
 
 
 def test_two_pieces_of_one_wall_merge_across_a_shut_gap():
