@@ -381,13 +381,7 @@ class _Converter:
         return n
 
     def convert(
-        self,
-        data: Any,
-        *,
-        stamp: float,
-        scan_time: float,
-        clock_scale: float,
-        seq: int,
+        self, data: Any, *, stamp: float, scan_time: float, clock_scale: float, seq: int
     ) -> Scan:
         dist = data.channel("DIST1")
         if dist is None:

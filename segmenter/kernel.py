@@ -197,12 +197,7 @@ def lines_of_inliers(
 
 @kernel
 def _sum_lines(
-    x: np.ndarray,
-    y: np.ndarray,
-    idx: np.ndarray,
-    line: np.ndarray,
-    keep: np.ndarray,
-    n_lines: int,
+    x: np.ndarray, y: np.ndarray, idx: np.ndarray, line: np.ndarray, keep: np.ndarray, n_lines: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Moments ``(L, 6)`` and first / last point ``(L,)`` of the kept points ``idx`` of lines
     ``line`` (summed in order; an empty line has zero moments)."""
@@ -426,10 +421,7 @@ def _points(
 
 @kernel
 def hybrid_scan(
-    ranges: np.ndarray,
-    geo: Geometry,
-    prm: np.ndarray,
-    seed: int,
+    ranges: np.ndarray, geo: Geometry, prm: np.ndarray, seed: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The hybrid on one scan: ``ranges`` ``(N,)`` m of the beams of the geometry ``geo``
     (:meth:`~segmenter.points.GeometryCache.geometry`), the parameters ``prm`` and the base
@@ -523,10 +515,7 @@ def _merge(
 
 @kernel
 def split_scan(
-    ranges: np.ndarray,
-    geo: Geometry,
-    prm: np.ndarray,
-    merge: bool,
+    ranges: np.ndarray, geo: Geometry, prm: np.ndarray, merge: bool
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The split baseline (``merge``: split-merge, lone outliers dropped first and neighbouring
     collinear lines merged) on one scan, arguments as :func:`hybrid_scan`: every split subset is

@@ -337,13 +337,7 @@ def prepare(
     lam = math.radians(gap_lambda_deg)
     geo, step = cache.geometry(a_in, lam)
     ab, ax, ay, ar, at, pos, start, end = scan_points(
-        r_in.astype(np.float64, copy=False),
-        geo,
-        range_min,
-        range_max,
-        lam,
-        gap_sigma,
-        isolated_max,
+        r_in.astype(np.float64, copy=False), geo, range_min, range_max, lam, gap_sigma, isolated_max
     )
     return Points(
         ab[pos], ax[pos], ay[pos], ar[pos], at[pos], start, end, step, ab, ax, ay, ar, at, pos

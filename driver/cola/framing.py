@@ -33,12 +33,7 @@ import numpy as np
 
 from driver.cola.layouts import decode_payload, encode_payload
 from driver.cola.telegram import ALL_KINDS, DEVICE_KINDS, REQUEST_KINDS, Dialect, Role, Telegram
-from driver.errors import (
-    DecodeError,
-    FramingError,
-    LocalProtocolError,
-    RemoteProtocolError,
-)
+from driver.errors import DecodeError, FramingError, LocalProtocolError, RemoteProtocolError
 
 #: The largest CoLa-B LEN and CoLa-A telegram accepted (real frames reach 10 123 bytes).
 MAX_FRAME = 64 * 1024
