@@ -46,6 +46,39 @@ def test_systemd_unit_has_the_documented_settings():
     assert "scanseg serve --config /etc/scanseg/scanseg.toml" in e["ExecStart"][0]
 
 
+def test_systemd_unit_lets_numba_run_and_keeps_its_cache():
+    e = unit_entries()
+    # numba makes compiled code executable at run time (see the next test)
+    assert e.get("MemoryDenyWriteExecute", ["no"]) == ["no"]
+    # the install is read-only and /tmp private: the kernels' cache needs a directory that lasts
+    assert e["CacheDirectory"] == ["scanseg"]
+    assert "NUMBA_CACHE_DIR=/var/cache/scanseg" in e["Environment"]
+
+
+#: the kernel's form of systemd's MemoryDenyWriteExecute= (Linux >= 6.3): no mapping may become
+#: executable after it was writable
+_UNDER_MDWE = """
+import ctypes, sys
+libc = ctypes.CDLL(None, use_errno=True)
+if libc.prctl(65, 1, 0, 0, 0) != 0:  # PR_SET_MDWE, PR_MDWE_REFUSE_EXEC_GAIN
+    sys.exit(77)
+import segmenter
+"""
+
+
+def test_numba_cannot_run_under_memory_deny_write_execute():
+    """Why the unit has no MemoryDenyWriteExecute=yes: the daemon's first import fails."""
+    if not sys.platform.startswith("linux"):
+        pytest.skip("PR_SET_MDWE is Linux's")
+    proc = subprocess.run(
+        [sys.executable, "-c", _UNDER_MDWE], capture_output=True, text=True, timeout=120
+    )
+    if proc.returncode == 77:
+        pytest.skip("this kernel has no PR_SET_MDWE (Linux < 6.3)")
+    assert proc.returncode != 0
+    assert "cannot allocate executable memory" in proc.stderr
+
+
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze")
 def test_systemd_unit_verifies(tmp_path):
     scanseg = Path(sys.executable).with_name("scanseg")
