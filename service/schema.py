@@ -139,7 +139,7 @@ class _Packed:
 
 # --- scan -------------------------------------------------------------------------------------
 
-#: the scalar fields of a scan message after ``v`` and their types, in the order they are written
+#: the scalar fields of a scan message after ``v`` and their types (what from_dict checks)
 _SCAN_FIELDS: dict[str, type] = {
     "sensor": str,
     "seq": int,
@@ -153,7 +153,6 @@ _SCAN_FIELDS: dict[str, type] = {
     "angle_increment": float,
     "range_max": float,
 }
-_SCAN_ITEMS = tuple(_SCAN_FIELDS.items())
 
 
 @dataclass(frozen=True, eq=False)
@@ -194,7 +193,15 @@ class ScanMsg(_Packed):
         return cls(
             sensor=sensor,
             seq=scan.seq if seq is None else seq,
-            **{k: getattr(scan, k) for k in _SCAN_FIELDS if k not in ("sensor", "seq")},
+            stamp=scan.stamp,
+            scan_time=scan.scan_time,
+            time_increment=scan.time_increment,
+            scan_period=scan.scan_period,
+            device_time_us=scan.device_time_us,
+            scan_counter=scan.scan_counter,
+            angle_min=scan.angle_min,
+            angle_increment=scan.angle_increment,
+            range_max=scan.range_max,
             ranges=scan.ranges,
             intensities=scan.intensities,
             device_status=scan.device_status,
@@ -206,11 +213,23 @@ class ScanMsg(_Packed):
         return beam_angles(self.angle_min, self.angle_increment, len(self.ranges))
 
     def to_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = {"v": self.v}
-        for k, kind in _SCAN_ITEMS:  # a plain loop: the daemon writes one per scan
-            d[k] = kind(getattr(self, k))
-        d["ranges"] = _f32_bytes(self.ranges)
-        d["device_status"] = [int(self.device_status[0]), int(self.device_status[1])]
+        # written out: one per scan in the daemon (0.9 us; a loop over _SCAN_FIELDS took 1.5)
+        d: dict[str, Any] = {
+            "v": self.v,
+            "sensor": self.sensor,
+            "seq": int(self.seq),
+            "stamp": float(self.stamp),
+            "scan_time": float(self.scan_time),
+            "time_increment": float(self.time_increment),
+            "scan_period": float(self.scan_period),
+            "device_time_us": int(self.device_time_us),
+            "scan_counter": int(self.scan_counter),
+            "angle_min": float(self.angle_min),
+            "angle_increment": float(self.angle_increment),
+            "range_max": float(self.range_max),
+            "ranges": _f32_bytes(self.ranges),
+            "device_status": [int(self.device_status[0]), int(self.device_status[1])],
+        }
         if self.intensities is not None:
             d["intensities"] = _f32_bytes(self.intensities)
         return d
