@@ -36,11 +36,8 @@ def explained(
     ``n`` ``(K,)``, ``ends`` ``(K, 2)`` first / last inlier index into the valid points ``x``,
     ``y``, ``r`` ``(A,)``) the others explain (module docstring): ``(K,)`` bool, True: drop."""
     k_lines = n.shape[0]
-    rho = rows[:, 4]
-    c = np.cos(rows[:, 5])
-    s = np.sin(rows[:, 5])
-    first = ends[:, 0]
-    last = ends[:, 1]
+    rho, c, s = rows[:, 4], np.cos(rows[:, 5]), np.sin(rows[:, 5])
+    first, last = ends[:, 0], ends[:, 1]
     drop = np.zeros(k_lines, dtype=np.bool_)
     if share <= 0.0 or k_lines < 2:
         return drop
