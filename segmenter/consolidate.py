@@ -32,8 +32,9 @@ from dataclasses import astuple, dataclass
 
 import numpy as np
 
+from scanseg.jit import kernel
+
 from .fit import rms_of
-from .jit import kernel
 from .merge import chi2_fits, fit5, wrap
 from .params import Params
 

@@ -13,8 +13,9 @@ import math
 
 import numpy as np
 
+from scanseg.jit import kernel
+
 from .fit import hypot
-from .jit import kernel
 
 
 @kernel

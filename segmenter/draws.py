@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .jit import kernel
+from scanseg.jit import kernel
 
 _GAMMA = np.uint64(0x9E3779B97F4A7C15)  # splitmix64's increment (2**64 / golden ratio)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)

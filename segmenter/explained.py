@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .jit import kernel
+from scanseg.jit import kernel
 
 
 @kernel

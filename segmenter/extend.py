@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from scanseg.jit import kernel
+
 from .fit import add_point
-from .jit import kernel
 
 
 @kernel

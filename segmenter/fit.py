@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .jit import kernel
+from scanseg.jit import kernel
 
 
 @kernel

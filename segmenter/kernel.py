@@ -15,13 +15,14 @@ import math
 
 import numpy as np
 
+from scanseg.jit import kernel
+
 from .consolidate import N_TOLERANCES, T_EPS, Tolerances, consolidate_lines
 from .corners import settle_corners
 from .draws import scan_hash, scan_state
 from .explained import explained
 from .extend import extend_lines
 from .fit import add_point, fit_cov, fit_lines, hypot
-from .jit import kernel
 from .merge import merge_adjacent
 from .params import Params
 from .points import Geometry, scan_points, trim_run_ends

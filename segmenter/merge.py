@@ -7,8 +7,9 @@ import math
 
 import numpy as np
 
+from scanseg.jit import kernel
+
 from .fit import add_point, fit_cov, rms_of
-from .jit import kernel
 
 
 @kernel

@@ -12,9 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scanseg.jit import kernel
+
 from .errors import SegmenterError
 from .fit import add_point, fit_row
-from .jit import kernel
 
 _MAX_TABLE = 1 << 20  # entries of one gap-sine table; beyond it the sines are computed per scan
 _NO_TABLE = np.empty(0)

@@ -13,9 +13,10 @@ from collections.abc import Callable
 
 import numpy as np
 
+from scanseg.jit import kernel
+
 from .draws import uniforms
 from .fit import add_point, fit_row, hypot, moments_of
-from .jit import kernel
 
 
 @kernel

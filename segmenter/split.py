@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from scanseg.jit import kernel
+
 from .fit import hypot
-from .jit import kernel
 
 
 @kernel

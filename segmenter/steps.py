@@ -41,9 +41,10 @@ import math
 
 import numpy as np
 
+from scanseg.jit import kernel
+
 from .consolidate import T_MAX_ANGLE, T_RMS_RATIO, T_SIGMA_ALPHA, T_SIGMA_MIN, parallel
 from .fit import add_point, fit_row, rss_of
-from .jit import kernel
 from .merge import fit5
 
 #: points on each side of a step at least: a direction with 3 residual degrees of freedom; fewer

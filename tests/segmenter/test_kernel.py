@@ -17,7 +17,7 @@ import numba
 import numpy as np
 
 import segmenter
-from segmenter import jit
+from scanseg import jit
 from segmenter.draws import new_state, uniforms
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -114,10 +114,12 @@ def test_read_only_install_caches_in_the_fallback_and_any_module_change_recompil
         PYTHONPATH=str(site), XDG_CACHE_HOME=str(blocked), HOME=str(blocked), TMPDIR=str(tmp)
     )
     code = (
-        "import segmenter, segmenter.draws as d, segmenter.jit as j; "
+        "import segmenter, segmenter.draws as d, scanseg.jit as j, pathlib; "
         f"assert segmenter.__file__.startswith({str(site)!r}), segmenter.__file__; "
         "u = d.uniforms(d.new_state(1), 2).tolist(); "
-        "print(j.CACHE, j.cache_location(), sum(d.uniforms.stats.cache_hits.values()), u)"
+        "p = pathlib.Path(segmenter.__file__).resolve().parent; "
+        "print(j.caches(p), j.cache_location(p / '__pycache__'), "
+        "sum(d.uniforms.stats.cache_hits.values()), u)"
     )
 
     def run() -> list[str]:
@@ -163,7 +165,7 @@ def test_every_parameter_slot_is_filled_once() -> None:
 def test_the_kernels_release_the_gil() -> None:
     for fn in (segmenter.kernel.hybrid_scan, segmenter.kernel.split_scan):
         assert fn.targetoptions["nogil"] is True
-        assert (type(fn._cache).__name__ == "FunctionCache") is jit.CACHE
+        assert (type(fn._cache).__name__ == "FunctionCache") is jit.caches(ROOT / "segmenter")
 
 
 def test_a_base_seed_beyond_64_bits_is_taken_modulo_2_to_the_32() -> None:

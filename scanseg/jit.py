@@ -1,18 +1,21 @@
-"""How the kernel pieces are compiled: numba's ``njit`` with ``nogil`` and an on-disk cache that
-is invalidated by a change to any module of the package and also works from a read-only install.
+"""How the compiled kernels (the segmenter's, the CoLa-A scan decoder's) are built: numba's
+``njit`` with ``nogil`` and an on-disk cache that is invalidated by a change to any module of
+the kernel's package and also works from a read-only install.
 
 numba checks a cached function against its own source file only, but a kernel inlines the
-functions of other modules: here every function's stamp is the hash of all the package's
-sources. The cache goes where numba would put it (``NUMBA_CACHE_DIR``, the package's
-``__pycache__``, the user's cache directory), else to a private directory of this user under
-the temporary directory (mode 0700, used only if this user owns it and nobody else can write
-it: a cache holds pickles). Failing all, the functions are compiled without a cache.
+functions of other modules: here every function's stamp is the hash of all the sources of its
+package (the directory of its module). The cache goes where numba would put it
+(``NUMBA_CACHE_DIR``, the package's ``__pycache__``, the user's cache directory), else to a
+private directory of this user under the temporary directory (mode 0700, used only if this
+user owns it and nobody else can write it: a cache holds pickles). Failing all, the functions
+are compiled without a cache.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
+import inspect
 import os
 import stat
 import tempfile
@@ -25,14 +28,15 @@ from numba.core import caching
 
 F = TypeVar("F", bound=Callable[..., object])
 
-PACKAGE = Path(__file__).resolve().parent
+#: the directories whose modules hold kernels (each registered by :func:`kernel`)
+PACKAGES: set[Path] = set()
 
 
 @functools.cache
-def source_stamp() -> bytes:
-    """sha256 of the names and contents of the package's modules."""
+def source_stamp(package: Path) -> bytes:
+    """sha256 of the names and contents of the modules in ``package`` (a directory)."""
     h = hashlib.sha256()
-    for f in sorted(PACKAGE.glob("*.py")):
+    for f in sorted(package.glob("*.py")):
         h.update(f.name.encode())
         h.update(f.read_bytes())
     return h.digest()
@@ -77,18 +81,16 @@ def _user_cache() -> Path:
     return Path(base) / "numba"
 
 
-def cache_location(
-    package: Path | None = None, user: Path | None = None, tmp: Path | None = None
-) -> Path | None:
-    """Where the cache goes: ``NUMBA_CACHE_DIR`` when set, else the first usable of ``package``
-    (the in-tree ``__pycache__``), ``user`` (numba's user-wide directory) and this user's
+def cache_location(in_tree: Path, user: Path | None = None, tmp: Path | None = None) -> Path | None:
+    """Where the cache goes: ``NUMBA_CACHE_DIR`` when set, else the first usable of ``in_tree``
+    (a package's ``__pycache__``), ``user`` (numba's user-wide directory) and this user's
     :func:`private_tmp` directory under ``tmp``; None when none is. The defaults are where
     numba and Python look."""
     from numba import config
 
     if config.CACHE_DIR:
         return Path(config.CACHE_DIR)
-    for path in (package or PACKAGE / "__pycache__", user or _user_cache()):
+    for path in (in_tree, user or _user_cache()):
         if _writable(path):
             return path
     private = private_tmp(tmp)
@@ -96,14 +98,15 @@ def cache_location(
 
 
 class _PackageStamp:
-    """Locator mixin: only for this package's functions, stamped with :func:`source_stamp`."""
+    """Locator mixin: only for the functions of :data:`PACKAGES`, stamped with
+    :func:`source_stamp`."""
 
     def get_source_stamp(self) -> bytes:
-        return source_stamp()
+        return source_stamp(Path(self._py_file).resolve().parent)  # type: ignore[attr-defined]
 
     @classmethod
     def from_function(cls, py_func: Any, py_file: str) -> Any:
-        if Path(py_file).resolve().parent != PACKAGE:
+        if Path(py_file).resolve().parent not in PACKAGES:
             return None
         return super().from_function(py_func, py_file)  # type: ignore[misc]
 
@@ -130,7 +133,7 @@ class _PrivateTmp(_PackageStamp, caching.UserProvidedCacheLocator):
 
     @classmethod
     def from_function(cls, py_func: Any, py_file: str) -> Any:
-        if Path(py_file).resolve().parent != PACKAGE or not _private_dir(private_tmp()):
+        if Path(py_file).resolve().parent not in PACKAGES or not _private_dir(private_tmp()):
             return None
         self = cls(py_func, py_file)
         try:
@@ -144,11 +147,17 @@ _LOCATORS = (_UserProvided, _InTree, _UserWide, _PrivateTmp)
 if not any(c in caching.CacheImpl._locator_classes for c in _LOCATORS):
     caching.CacheImpl._locator_classes[:0] = _LOCATORS
 
-#: Whether the kernels are cached on disk (some location is usable).
-CACHE = cache_location() is not None
+
+@functools.cache
+def caches(package: Path) -> bool:
+    """Whether the kernels of ``package`` (a directory) are cached on disk (some location is
+    usable)."""
+    return cache_location(package / "__pycache__") is not None
 
 
 def kernel(fn: F) -> F:
-    """``@njit(cache=CACHE, nogil=True)``: compiled on first call (or loaded from the cache),
-    the GIL released while it runs."""
-    return njit(cache=CACHE, nogil=True)(fn)  # type: ignore[no-any-return]
+    """``@njit(cache=..., nogil=True)``: compiled on first call (or loaded from the cache when
+    :func:`caches` says one is usable), the GIL released while it runs."""
+    package = Path(inspect.getfile(fn)).resolve().parent
+    PACKAGES.add(package)
+    return njit(cache=caches(package), nogil=True)(fn)  # type: ignore[no-any-return]
