@@ -776,6 +776,10 @@ class Lms100:
     def _configure(self, session: Lms100Session, dialect: Dialect) -> None:
         cfg = self.config
         self._state = "configuring"
+        if dialect is Dialect.A:  # its scan decoder compiled (or loaded) now, not at scan 1
+            from driver.cola.a_to_b import warm
+
+            log.debug("CoLa-A scan decoder ready in %.2f s", warm())
         session.login(cfg.password)
         ident = session.read_optional_text("DeviceIdent")
         firmware = session.read_optional_text("FirmwareVersion")

@@ -5,18 +5,17 @@ decode to the same :class:`ScanData`, and encoding a decoded scan gives back the
 from (CoLa-B always; CoLa-A when the sender wrote canonical hex, as devices do).
 
 Speed: CoLa-B uses one cached :class:`struct.Struct` for the 38-byte header and
-``numpy.frombuffer`` for channel data (no per-value Python). CoLa-A decodes the usual telegram
-in one pass (one backwards split, one translate checking every token, two numpy operations per
-channel: see :func:`_scan_a_fast` and :func:`_hex_array`) and anything else block by block
-(:func:`_scan_a_careful`, token by token for decimal input). The daemon sleeps ~18 ms between
-scans, after which every distinct code path is slow again (a cold cache in this VM), so the
-fast paths keep the number of distinct operations small rather than the arithmetic.
+``numpy.frombuffer`` for channel data (no per-value Python). The usual CoLa-A telegram is
+rewritten as its CoLa-B bytes by one compiled pass (:mod:`driver.cola.a_to_b`) and read as
+CoLa-B; anything else goes block by block (:func:`_scan_a_careful`, token by token for decimal
+input). The daemon sleeps ~18 ms between scans, after which every distinct code path is slow
+again (a cold cache in this VM), so the fast paths keep the number of distinct operations small
+rather than the arithmetic.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -524,79 +523,25 @@ def _chan_head_b(c: Channel) -> bytes:
 
 # --- CoLa-A -----------------------------------------------------------------------------------
 
-_HEXSP = b"0123456789ABCDEFabcdef "
 _HEXCHARS = b"0123456789ABCDEFabcdef"
 
 
-def _pair_table() -> np.ndarray:
-    """``(65536,)`` uint8: for two ASCII bytes ``c0 + 256 * c1`` (c0 the less significant hex
-    digit, NUL = no digit) the byte ``nibble(c0) + 16 * nibble(c1)``; 0 for anything else."""
-    nib = {c: i for i, c in enumerate(b"0123456789ABCDEF")}
-    nib.update({c: 10 + i for i, c in enumerate(b"abcdef")})
-    nib[0] = 0
-    table = np.zeros(65536, np.uint8)
-    for c0, v0 in nib.items():
-        for c1, v1 in nib.items():
-            table[c0 + 256 * c1] = v0 + 16 * v1
-    table.flags.writeable = False
-    return table
-
-
-_PAIRS = _pair_table()
-
-
-def _hex_array(rtoks: list[bytes], bits: int) -> np.ndarray | None:
-    """Hex tokens written backwards (``b"DA5"`` for 0x5AD) -> read-only uint16 (``bits`` 16) or
-    uint8 array; ``None`` when a token is longer than ``bits / 4`` digits.
-
-    The caller guarantees non-empty tokens of hex digits. Vectorised in two numpy operations
-    (the fewest distinct ones: cheap on a cold cache): the tokens become one fixed-width bytes
-    array (``|S4``: digits least significant first, NUL-padded), read as little-endian pairs of
-    characters, and one ``take`` from :data:`_PAIRS` turns every pair into its byte: the bytes
-    of token k are then its value, read as one little-endian uint16 (uint8).
-    """
-    width = bits >> 2
-    if not rtoks:
-        out = np.zeros(0, np.uint16 if bits == 16 else np.uint8)
-    else:
-        chars = np.array(rtoks, _S4 if bits == 16 else _S2)
-        out = _PAIRS.take(chars.view(np.uint16))
-        # a longer token lost its most significant digits to the fixed width: the count of
-        # digits kept (the nonzero pair bytes are not it: "0" digits map to 0) must be all
-        if len(b"".join(rtoks)) != width * len(rtoks) - chars.tobytes().count(0):
-            return None
-        if bits == 16:
-            out = out.view(_LE16)
-    out.flags.writeable = False
-    return out
-
-
-_S4 = np.dtype("S4")
-_S2 = np.dtype("S2")
-_LE16 = np.dtype("<u2")
-
-
 def _hex_values(data: bytes, pos: int, end: int, n: int, bits: int) -> tuple[np.ndarray, int]:
-    """``n`` hex tokens from ``data[pos:end]`` -> (uint16/uint8 array, position after them).
+    """``n`` hex tokens from ``data[pos:end]`` -> (read-only uint16/uint8 array, position after
+    them), by the compiled :func:`driver.cola.a_to_b.hex_tokens`.
 
     Raises :class:`_NotHex` for anything but plain hex tokens of at most ``bits`` bits (the
     caller then parses token by token, which gives the precise error).
     """
-    parts = data[pos:end].split(b" ", n)
-    if len(parts) > n:
-        after = end - len(parts[n])
-        del parts[n]
-    elif len(parts) == n:
-        after = end
-    elif end - pos > ((bits >> 2) + 1) * n:
-        raise _NotHex  # a token longer than `bits` allow: the token-by-token error
-    else:
+    from driver.cola.a_to_b import hex_tokens
+
+    values = np.empty(n, np.uint16 if bits == 16 else np.uint8)
+    after = hex_tokens(data if type(data) is bytes else bytes(data), pos, end, values)
+    if after == -2:
         raise DecodeError(f"CoLa-A LMDscandata: {n} values announced, fewer tokens sent")
-    if not all(parts) or b"".join(parts).translate(None, _HEXCHARS):
+    if after < 0:
         raise _NotHex
-    values = _hex_array([t[::-1] for t in parts], bits)
-    if values is None:
-        raise _NotHex  # a token of more digits (leading zeros?): the token-by-token parse
+    values.flags.writeable = False
     return values, after
 
 
@@ -661,90 +606,15 @@ def _header_a(cur: ACursor) -> list[int]:
 
 
 def _scan_a_fast(data: bytes, pos: int, end: int) -> ScanData | None:
-    """Decode ``data[pos:end]`` in one pass when the telegram is a usual one, else ``None``.
+    """Decode ``data[pos:end]`` through its CoLa-B bytes (:mod:`driver.cola.a_to_b`, compiled)
+    when the telegram is a usual one, else ``None``: :func:`decode_scan_a` then parses it
+    carefully (so the errors come from one place). The kernel's module (numba) is imported on
+    the first CoLa-A scan, not with the codec."""
+    from driver.cola.a_to_b import a_to_b
 
-    Usual: every token plain hex except the channel names; any header, encoders and channels;
-    the tail without position, name, comment and event (what LMS1xx devices send). Anything else,
-    malformed input included, gives ``None`` and :func:`decode_scan_a` parses it carefully (so the
-    errors come from one place). Cold-cache cost matters here more than hot speed, so the work
-    is a few C-level passes: one split of the arguments written backwards (every token then
-    reads least significant digit first, as :func:`_hex_array` wants), one translate that
-    checks every token at once, and two numpy operations per channel.
-    """
-    if end - pos < 64 or data.find(b"  ", pos, end) >= 0:
-        # too short for a scan, or an empty token: the careful path says what is wrong (an
-        # empty token at either end fails below: the first header token does not parse, the
-        # last is not the event flag)
-        return None
-    rev = data[end - 1 : pos - 1 : -1] if pos else data[end - 1 :: -1]  # data[pos:end] backwards
-    rtoks = rev.split(b" ")  # forward token j is rtoks[last - j][::-1]
-    last = len(rtoks) - 1
-    try:
-        head = [int(t[::-1], 16) for t in rtoks[last - 16 :][::-1]]
-        _HEAD.pack(*head)  # struct.error unless every value fits its field (16, 32, 8 bits ...)
-        k = 17
-        n_enc = head[16]
-        encoders: tuple[tuple[int, int], ...] = ()
-        if n_enc:
-            encoders = tuple(
-                (
-                    parse_a_uint(rtoks[last - k - 2 * i][::-1], 32),
-                    parse_a_int(rtoks[last - k - 2 * i - 1][::-1], 16),
-                )
-                for i in range(n_enc)
-            )
-            k += 2 * n_enc
-        names = b""
-        blocks: list[tuple[Channel, ...]] = []
-        for bits in (16, 8):
-            count = parse_a_uint(rtoks[last - k][::-1], 16)
-            k += 1
-            chans = []
-            for _ in range(count):
-                # name, scale, offset, start angle, step, count; then the values
-                j = last - k
-                n = parse_a_uint(rtoks[j - 5][::-1], 16)
-                if k + 6 + n > last:
-                    return None
-                values = _hex_array(rtoks[j - 5 - n : j - 5][::-1], bits)
-                if values is None:
-                    return None
-                name = rtoks[j][::-1]
-                names += name
-                chans.append(
-                    _channel(
-                        name.decode("latin-1"),
-                        parse_a_float(rtoks[j - 1][::-1]),
-                        parse_a_float(rtoks[j - 2][::-1]),
-                        parse_a_int(rtoks[j - 3][::-1], 32),
-                        parse_a_uint(rtoks[j - 4][::-1], 16),
-                        values,
-                        bits,
-                    )
-                )
-                k += 6 + n
-            blocks.append(tuple(chans))
-        # every token but the channel names is plain hex
-        if len(rev.translate(None, _HEXSP)) != len(names.translate(None, _HEXSP)):
-            return None
-        tail = rtoks[: last - k + 1]  # backwards: the event flag first
-        timestamp = None
-        if tail == _TAIL_NO_TIME:
-            pass
-        elif len(tail) == 12 and tail[0] == b"0" and tail[8:] == _TAIL_TIME:
-            t = [int(x[::-1], 16) for x in tail[7:0:-1]]
-            _TIME.pack(*t)  # struct.error unless every value fits
-            timestamp = _device_time(*t)
-        else:
-            return None
-    except (DecodeError, ValueError, IndexError, struct.error):
-        return None
-    return _scan_data(head, encoders, blocks[0], blocks[1], None, None, None, timestamp, None)
-
-
-#: the usual tails, backwards: event, time (+ 7 values), comment, name, position flags
-_TAIL_NO_TIME = [b"0", b"0", b"0", b"0", b"0"]
-_TAIL_TIME = [b"1", b"0", b"0", b"0"]
+    dst = np.empty(2 * (end - pos) + 64, np.uint8)
+    n = a_to_b(data if type(data) is bytes else bytes(data), pos, end, dst)
+    return decode_scan_b(dst[:n].tobytes(), 0, n) if n >= 0 else None
 
 
 def decode_scan_a(data: bytes, pos: int, end: int) -> ScanData:

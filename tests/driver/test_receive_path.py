@@ -1,4 +1,4 @@
-"""The fast receive paths agree with the careful ones: CoLa-A one-pass scan decode, range tables."""
+"""The fast receive paths agree with the careful ones: CoLa-A through CoLa-B, range tables."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from driver.cola import Channel, Dialect, ScanData, answer, encode_telegram, scan_equal
-from driver.cola.scandata import _hex_array, _scan_a_careful, _scan_a_fast, decode_scan_a
+from driver.cola.a_to_b import hex_tokens
+from driver.cola.scandata import _scan_a_careful, _scan_a_fast, decode_scan_a
 from driver.errors import DecodeError
 from driver.lms100 import _Converter
 from harness.bench.decode import synthetic_scan
@@ -78,6 +79,20 @@ def _variants() -> list[bytes]:
             t[j] = new
             out.append(b" ".join(t))
     out += [args + b" ", b" " + args, args.replace(b" ", b"  ", 1), args[:-2], args + b" 0"]
+    # the channel head and the tail: names not of 5 characters, floats not of 8 digits, time
+    # values wider than their field, flags other than 0 / 1
+    for j, new in (
+        (first - 6, b"DIST"),
+        (first - 6, b"DIST12"),
+        (first - 5, b"3F80000"),
+        (first - 4, b"000000000"),
+        (len(toks) - 7, b"100"),
+        (len(toks) - 9, b"2"),
+        (len(toks) - 11, b"1"),
+    ):
+        t = list(toks)
+        t[j] = new
+        out.append(b" ".join(t))
     out.append(b" ".join(toks[:first] + [b"1"] * 541 + toks[first + 541 :]))
     rssi = _args_a(BASE.replace(channels8=(_rssi(8),)))
     t8 = rssi.split(b" ")
@@ -117,20 +132,21 @@ def test_fast_path_agrees_with_the_careful_path(args: bytes) -> None:
         assert type(got) is type(careful) and str(got) == str(careful)
 
 
-def test_hex_array_reads_backwards_tokens() -> None:
+def test_hex_tokens_reads_plain_hex_within_the_width() -> None:
     rng = np.random.default_rng(1)
-    for bits in (16, 8):
+    for bits, dtype in ((16, np.uint16), (8, np.uint8)):
         vals = rng.integers(0, 1 << bits, 300)
         vals[:3] = (0, 1, (1 << bits) - 1)
-        toks = [f"{v:X}".encode()[::-1] for v in vals]
-        out = _hex_array(toks, bits)
-        assert out is not None and not out.flags.writeable
-        assert out.dtype == (np.uint16 if bits == 16 else np.uint8)
-        assert out.tolist() == vals.tolist()
-        assert _hex_array([f"{v:x}".encode()[::-1] for v in vals], bits).tolist() == vals.tolist()
-    assert _hex_array([b"1", b"00001"], 16) is None  # too many digits: the caller falls back
-    assert _hex_array([b"100"], 8) is None
-    assert _hex_array([], 16).shape == (0,)
+        for case in (str.upper, str.lower):
+            text = " ".join(case(f"{v:X}") for v in vals).encode()
+            out = np.zeros(300, dtype)
+            assert hex_tokens(text + b" 7", 0, len(text) + 2, out) == len(text) + 1
+            assert out.tolist() == vals.tolist()
+            assert hex_tokens(text, 0, len(text), np.zeros(300, dtype)) == len(text)
+        wide = f"{1 << bits:X}".encode()
+        for text, want in ((b"1 " + wide, -1), (b"1 0x1", -1), (b"1  2", -1), (b"1 2", -2)):
+            assert hex_tokens(text, 0, len(text), np.zeros(3, dtype)) == want, text
+    assert hex_tokens(b"0001 00FF", 0, 9, np.zeros(2, np.uint8)) == 9  # leading zeros
 
 
 def _per_beam(raw: np.ndarray, scale: float, offset: float) -> np.ndarray:

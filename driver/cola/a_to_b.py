@@ -1,0 +1,151 @@
+"""The usual CoLa-A LMDscandata arguments rewritten as their CoLa-B bytes in one compiled pass.
+
+Parsing the 1,100 hex tokens of a 1081-beam CoLa-A scan in Python takes 0.09 ms back to back
+but 0.3 to 0.4 ms after the 40 ms a reader sleeps between scans (cold caches). This kernel
+writes the same fields as CoLa-B arguments, which :func:`~driver.cola.scandata.decode_scan_b`
+then reads, so both dialects end in one decoder. Usual: every token plain hex (leading zeros
+allowed) and within its field, channel names of 5 characters, no position, name, comment or
+event block, the time block or none (what LMS1xx devices send). For anything else it returns
+-1 and the caller parses token by token, which also gives the precise error.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from scanseg.jit import kernel
+
+#: bits of the 17 header fields (version .. number of encoders), then of the 7 time fields
+_HEAD_BITS = (16, 16, 32, 8, 8, 16, 16, 32, 32, 8, 8, 8, 8, 16, 32, 32, 16)
+_TIME_BITS = (16, 8, 8, 8, 8, 8, 32)
+
+#: the value of every byte as a hex digit; -1 for a space, -2 for any other non-digit
+_DIGIT = np.full(256, -2, np.int8)
+_DIGIT[32] = -1
+_DIGIT[list(b"0123456789ABCDEF")] = range(16)
+_DIGIT[list(b"abcdef")] = range(10, 16)
+_DIGIT.flags.writeable = False
+
+
+@kernel
+def _hex(src: bytes, i: int, end: int) -> tuple[int, int]:
+    """The hex token at ``src[i:]`` -> (value, index after it); value -1 when it is empty, has a
+    non-hex character or more than 15 digits. The token ends at a space or at ``end``."""
+    v = 0
+    j = i
+    while j < end:
+        d = _DIGIT[src[j]]
+        if d < 0:
+            if d == -1:
+                break
+            return -1, j
+        v = v * 16 + d
+        j += 1
+    if j == i or j - i > 15:
+        return -1, j
+    return v, j
+
+
+@kernel
+def _put(dst: np.ndarray, o: int, v: int, bits: int) -> int:
+    """``v`` as a big-endian field of ``bits`` bits at ``dst[o:]`` -> the index after it."""
+    for k in range(bits >> 3):
+        dst[o + k] = (v >> (bits - 8 - 8 * k)) & 0xFF
+    return o + (bits >> 3)
+
+
+@kernel
+def _field(
+    src: bytes, i: int, end: int, dst: np.ndarray, o: int, bits: int
+) -> tuple[int, int, int]:
+    """The hex token at ``src[i:]`` as a big-endian field of ``bits`` bits at ``dst[o:]`` ->
+    (its value, the index after it and its space, the index after the field); value -1 when
+    the token is not plain hex within ``bits`` or is the last one."""
+    v, j = _hex(src, i, end)
+    if v < 0 or v >> bits or j == end:
+        return -1, i, o
+    return v, j + 1, _put(dst, o, v, bits)
+
+
+@kernel
+def a_to_b(src: bytes, pos: int, end: int, dst: np.ndarray) -> int:
+    """The CoLa-B bytes of the CoLa-A arguments ``src[pos:end]`` into ``dst`` (uint8, at least
+    ``2 * (end - pos) + 64`` long) -> their length, or -1 when the telegram is not a usual one.
+    """
+    i, o, v = pos, 0, 0
+    for f in range(17):  # the header; its last field is the number of encoders
+        v, i, o = _field(src, i, end, dst, o, _HEAD_BITS[f])
+        if v < 0:
+            return -1
+    for e in range(2 * v):  # position uint32, speed int16 (two's complement hex)
+        v, i, o = _field(src, i, end, dst, o, 16 if e & 1 else 32)
+        if v < 0:
+            return -1
+    for bits in (16, 8):
+        count, i, o = _field(src, i, end, dst, o, 16)
+        if count < 0:
+            return -1
+        for _ in range(count):
+            if i + 5 >= end or src[i + 5] != 32:
+                return -1
+            for k in range(5):  # the name
+                if src[i + k] == 32:
+                    return -1
+                dst[o + k] = src[i + k]
+            o += 5
+            i += 6
+            for f in range(5):  # scale, offset (float32 bits), start angle, step, count
+                start = i
+                v, i, o = _field(src, i, end, dst, o, 32 if f < 3 else 16)
+                if v < 0 or (f < 2 and i - start != 9):
+                    return -1
+            for _ in range(v):  # the values: _field, with the byte writes unrolled
+                x, j = _hex(src, i, end)
+                if x < 0 or x >> bits or j == end:
+                    return -1
+                if bits == 16:
+                    dst[o] = x >> 8
+                    o += 1
+                dst[o] = x & 0xFF
+                o += 1
+                i = j + 1
+    # position, name, comment flags 0; the time flag (and 7 values); the event flag 0, last
+    for f in range(4):
+        v, i, o = _field(src, i, end, dst, o, 16)
+        if v < 0 or v > (1 if f == 3 else 0):
+            return -1
+    for f in range(7 if v else 0):
+        v, i, o = _field(src, i, end, dst, o, _TIME_BITS[f])
+        if v < 0:
+            return -1
+    v, j = _hex(src, i, end)
+    return _put(dst, o, 0, 16) if v == 0 and j == end else -1
+
+
+@kernel
+def hex_tokens(src: bytes, pos: int, end: int, out: np.ndarray) -> int:
+    """``out.size`` hex tokens from ``src[pos:end]`` into ``out`` (uint16 or uint8) -> the index
+    after the last one and its space; -1 when one is not plain hex within ``out``'s bits, -2
+    when the text ends first."""
+    bits = 8 * out.itemsize
+    i = pos
+    for k in range(out.size):
+        if i >= end:
+            return -2
+        v, j = _hex(src, i, end)
+        if v < 0 or v >> bits:
+            return -1
+        out[k] = v
+        i = j + 1 if j < end else end
+    return i
+
+
+def warm() -> float:
+    """Compile the kernels (or load them from numba's cache) -> the seconds that took."""
+    t0 = time.perf_counter()
+    a_to_b(b"0", 0, 1, np.zeros(66, np.uint8))
+    hex_tokens(b"0", 0, 1, np.zeros(1, np.uint16))
+    hex_tokens(b"0", 0, 1, np.zeros(1, np.uint8))
+    return time.perf_counter() - t0
