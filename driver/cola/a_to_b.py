@@ -1,12 +1,12 @@
-"""The usual CoLa-A LMDscandata arguments rewritten as their CoLa-B bytes in one compiled pass.
+"""CoLa-A LMDscandata arguments rewritten as their CoLa-B bytes in one compiled pass.
 
 Parsing the 1,100 hex tokens of a 1081-beam CoLa-A scan in Python takes 0.09 ms back to back
 but 0.3 to 0.4 ms after the 40 ms a reader sleeps between scans (cold caches). This kernel
 writes the same fields as CoLa-B arguments, which :func:`~driver.cola.scandata.decode_scan_b`
-then reads, so both dialects end in one decoder. Usual: every token plain hex (leading zeros
-allowed) and within its field, channel names of 5 characters, no position, name, comment or
-event block, the time block or none (what LMS1xx devices send). For anything else it returns
--1 and the caller parses token by token, which also gives the precise error.
+then reads, so both dialects end in one decoder. It takes what devices send: every number in
+plain hex (leading zeros allowed) and within its field, channel names of 5 characters and
+event types of 4, every block. For anything else (decimal numbers, other names) it returns -1
+and the caller parses token by token, which also gives the precise error.
 """
 
 from __future__ import annotations
@@ -62,11 +62,28 @@ def _field(
 ) -> tuple[int, int, int]:
     """The hex token at ``src[i:]`` as a big-endian field of ``bits`` bits at ``dst[o:]`` ->
     (its value, the index after it and its space, the index after the field); value -1 when
-    the token is not plain hex within ``bits`` or is the last one."""
+    the token is not plain hex within ``bits``. After the last token the index is ``end + 1``.
+    """
     v, j = _hex(src, i, end)
-    if v < 0 or v >> bits or j == end:
+    if v < 0 or v >> bits:
         return -1, i, o
     return v, j + 1, _put(dst, o, v, bits)
+
+
+@kernel
+def _chars(
+    src: bytes, i: int, end: int, dst: np.ndarray, o: int, n: int, token: bool
+) -> tuple[int, int]:
+    """``n`` characters at ``src[i:]`` copied to ``dst[o:]`` -> (the index after them and their
+    space, the index after the copy); -1 when they do not end at a space or at ``end``, or
+    (``token``: a fixed-width token, not a string) when one of them is a space."""
+    if i + n > end or (i + n < end and src[i + n] != 32):
+        return -1, o
+    for k in range(n):
+        if token and src[i + k] == 32:
+            return -1, o
+        dst[o + k] = src[i + k]
+    return i + n + 1, o + n
 
 
 @kernel
@@ -88,14 +105,9 @@ def a_to_b(src: bytes, pos: int, end: int, dst: np.ndarray) -> int:
         if count < 0:
             return -1
         for _ in range(count):
-            if i + 5 >= end or src[i + 5] != 32:
+            i, o = _chars(src, i, end, dst, o, 5, True)  # the name
+            if i < 0:
                 return -1
-            for k in range(5):  # the name
-                if src[i + k] == 32:
-                    return -1
-                dst[o + k] = src[i + k]
-            o += 5
-            i += 6
             for f in range(5):  # scale, offset (float32 bits), start angle, step, count
                 start = i
                 v, i, o = _field(src, i, end, dst, o, 32 if f < 3 else 16)
@@ -103,7 +115,7 @@ def a_to_b(src: bytes, pos: int, end: int, dst: np.ndarray) -> int:
                     return -1
             for _ in range(v):  # the values: _field, with the byte writes unrolled
                 x, j = _hex(src, i, end)
-                if x < 0 or x >> bits or j == end:
+                if x < 0 or x >> bits:
                     return -1
                 if bits == 16:
                     dst[o] = x >> 8
@@ -111,41 +123,39 @@ def a_to_b(src: bytes, pos: int, end: int, dst: np.ndarray) -> int:
                 dst[o] = x & 0xFF
                 o += 1
                 i = j + 1
-    # position, name, comment flags 0; the time flag (and 7 values); the event flag 0, last
-    for f in range(4):
-        v, i, o = _field(src, i, end, dst, o, 16)
-        if v < 0 or v > (1 if f == 3 else 0):
+    for block in range(5):  # position, name, comment, time, event: a flag, then the block
+        flag, i, o = _field(src, i, end, dst, o, 16)
+        if flag < 0 or flag > 1:
             return -1
-    for f in range(7 if v else 0):
-        v, i, o = _field(src, i, end, dst, o, _TIME_BITS[f])
-        if v < 0:
+        if flag and block == 0:  # 6 float32 (8 digits each), a uint8
+            for f in range(7):
+                start = i
+                v, i, o = _field(src, i, end, dst, o, 8 if f == 6 else 32)
+                if v < 0 or (f < 6 and i - start != 9):
+                    return -1
+        elif flag and block < 3:  # a string: its uint8 length, then its characters
+            n, i, o = _field(src, i, end, dst, o, 8)
+            if n < 0:
+                return -1
+            i, o = _chars(src, i, end, dst, o, n, False) if n else (i, o)
+        elif flag and block == 3:
+            for f in range(7):
+                v, i, o = _field(src, i, end, dst, o, _TIME_BITS[f])
+                if v < 0:
+                    return -1
+        elif flag:  # the event: a 4-character type, uint32, uint32, int32
+            i, o = _chars(src, i, end, dst, o, 4, True)
+            for _ in range(3):
+                v, i, o = _field(src, i, end, dst, o, 32)
+                if v < 0:
+                    return -1
+        if i < 0:
             return -1
-    v, j = _hex(src, i, end)
-    return _put(dst, o, 0, 16) if v == 0 and j == end else -1
-
-
-@kernel
-def hex_tokens(src: bytes, pos: int, end: int, out: np.ndarray) -> int:
-    """``out.size`` hex tokens from ``src[pos:end]`` into ``out`` (uint16 or uint8) -> the index
-    after the last one and its space; -1 when one is not plain hex within ``out``'s bits, -2
-    when the text ends first."""
-    bits = 8 * out.itemsize
-    i = pos
-    for k in range(out.size):
-        if i >= end:
-            return -2
-        v, j = _hex(src, i, end)
-        if v < 0 or v >> bits:
-            return -1
-        out[k] = v
-        i = j + 1 if j < end else end
-    return i
+    return o if i == end + 1 else -1
 
 
 def warm() -> float:
     """Compile the kernels (or load them from numba's cache) -> the seconds that took."""
     t0 = time.perf_counter()
     a_to_b(b"0", 0, 1, np.zeros(66, np.uint8))
-    hex_tokens(b"0", 0, 1, np.zeros(1, np.uint16))
-    hex_tokens(b"0", 0, 1, np.zeros(1, np.uint8))
     return time.perf_counter() - t0

@@ -5,12 +5,12 @@ decode to the same :class:`ScanData`, and encoding a decoded scan gives back the
 from (CoLa-B always; CoLa-A when the sender wrote canonical hex, as devices do).
 
 Speed: CoLa-B uses one cached :class:`struct.Struct` for the 38-byte header and
-``numpy.frombuffer`` for channel data (no per-value Python). The usual CoLa-A telegram is
-rewritten as its CoLa-B bytes by one compiled pass (:mod:`driver.cola.a_to_b`) and read as
-CoLa-B; anything else goes block by block (:func:`_scan_a_careful`, token by token for decimal
-input). The daemon sleeps ~18 ms between scans, after which every distinct code path is slow
-again (a cold cache in this VM), so the fast paths keep the number of distinct operations small
-rather than the arithmetic.
+``numpy.frombuffer`` for channel data (no per-value Python). A CoLa-A telegram in plain hex
+(what devices send) is rewritten as its CoLa-B bytes by one compiled pass
+(:mod:`driver.cola.a_to_b`) and read as CoLa-B; anything else goes token by token
+(:func:`_scan_a_careful`). The daemon sleeps ~18 ms between scans, after which every distinct
+code path is slow again (a cold cache in this VM), so the fast paths keep the number of
+distinct operations small rather than the arithmetic.
 """
 
 from __future__ import annotations
@@ -523,56 +523,21 @@ def _chan_head_b(c: Channel) -> bytes:
 
 # --- CoLa-A -----------------------------------------------------------------------------------
 
-_HEXCHARS = b"0123456789ABCDEFabcdef"
-
-
-def _hex_values(data: bytes, pos: int, end: int, n: int, bits: int) -> tuple[np.ndarray, int]:
-    """``n`` hex tokens from ``data[pos:end]`` -> (read-only uint16/uint8 array, position after
-    them), by the compiled :func:`driver.cola.a_to_b.hex_tokens`.
-
-    Raises :class:`_NotHex` for anything but plain hex tokens of at most ``bits`` bits (the
-    caller then parses token by token, which gives the precise error).
-    """
-    from driver.cola.a_to_b import hex_tokens
-
-    values = np.empty(n, np.uint16 if bits == 16 else np.uint8)
-    after = hex_tokens(data if type(data) is bytes else bytes(data), pos, end, values)
-    if after == -2:
-        raise DecodeError(f"CoLa-A LMDscandata: {n} values announced, fewer tokens sent")
-    if after < 0:
-        raise _NotHex
-    values.flags.writeable = False
-    return values, after
-
-
-class _NotHex(Exception):
-    """Channel values that need the token-by-token parse (decimal or malformed)."""
-
 
 def _channels_a(cur: ACursor, bits: int) -> tuple[Channel, ...]:
-    count = parse_a_uint(cur.token(), 16)
+    tok = cur.token
     chans = []
-    for _ in range(count):
-        parts = cur.data[cur.pos : cur.end].split(b" ", 6)
-        if len(parts) < 7:
-            raise DecodeError("CoLa-A LMDscandata ends inside a channel header")
-        cur.pos = cur.end - len(parts[6])
-        if not parts[0]:
-            raise DecodeError("empty CoLa-A channel name")
-        name = parts[0].decode("latin-1")
-        scale = parse_a_float(parts[1])
-        offset = parse_a_float(parts[2])
-        start = parse_a_int(parts[3], 32)
-        step = parse_a_uint(parts[4], 16)
-        n = parse_a_uint(parts[5], 16)
-        try:
-            values, cur.pos = _hex_values(cur.data, cur.pos, cur.end, n, bits)
-        except _NotHex:
-            vals = [parse_a_uint(cur.token(), bits) for _ in range(n)]
-            values = np.array(vals, np.uint16 if bits == 16 else np.uint8)
-            values.flags.writeable = False
+    for _ in range(parse_a_uint(tok(), 16)):
+        name = tok().decode("latin-1")
+        scale, offset = parse_a_float(tok()), parse_a_float(tok())
+        start, step, n = parse_a_int(tok(), 32), parse_a_uint(tok(), 16), parse_a_uint(tok(), 16)
+        values = np.array([parse_a_uint(tok(), bits) for _ in range(n)], _DTYPE[bits])
+        values.flags.writeable = False
         chans.append(_channel(name, scale, offset, start, step, values, bits))
     return tuple(chans)
+
+
+_DTYPE = {16: np.dtype(np.uint16), 8: np.dtype(np.uint8)}
 
 
 def _flag_a(cur: ACursor, what: str) -> int:
@@ -586,28 +551,9 @@ def _flag_a(cur: ACursor, what: str) -> int:
 _HEAD_BITS = (16, 16, 32, 8, 8, 16, 16, 32, 32, 8, 8, 8, 8, 16, 32, 32, 16)
 
 
-def _header_a(cur: ACursor) -> list[int]:
-    """The 17 header tokens: one split, one validity check, one list comprehension."""
-    data, pos, end = cur.data, cur.pos, cur.end
-    parts = data[pos:end].split(b" ", 17)
-    if len(parts) < 18:
-        raise DecodeError("CoLa-A LMDscandata ends inside its header")
-    head = parts[:17]
-    if b"".join(head).translate(None, _HEXCHARS) or not all(head):
-        # decimal or malformed tokens: the careful path
-        vals = [parse_a_uint(t, b) for t, b in zip(head, _HEAD_BITS, strict=True)]
-    else:
-        vals = [int(t, 16) for t in head]
-        for v, b in zip(vals, _HEAD_BITS, strict=True):
-            if v >> b:
-                raise DecodeError(f"CoLa-A LMDscandata header value {v:X} exceeds {b} bits")
-    cur.pos = end - len(parts[17])
-    return vals
-
-
 def _scan_a_fast(data: bytes, pos: int, end: int) -> ScanData | None:
     """Decode ``data[pos:end]`` through its CoLa-B bytes (:mod:`driver.cola.a_to_b`, compiled)
-    when the telegram is a usual one, else ``None``: :func:`decode_scan_a` then parses it
+    when every token is plain hex, else ``None``: :func:`decode_scan_a` then parses it
     carefully (so the errors come from one place). The kernel's module (numba) is imported on
     the first CoLa-A scan, not with the codec."""
     from driver.cola.a_to_b import a_to_b
@@ -624,11 +570,11 @@ def decode_scan_a(data: bytes, pos: int, end: int) -> ScanData:
 
 
 def _scan_a_careful(data: bytes, pos: int, end: int) -> ScanData:
-    """:func:`decode_scan_a` block by block with a cursor: unusual telegrams (decimal tokens,
-    position / name / comment / event blocks) and every malformed one (the precise error)."""
+    """:func:`decode_scan_a` token by token with a cursor: unusual telegrams (decimal tokens,
+    channel names not of 5 characters) and every malformed one (the precise error)."""
     cur = ACursor(data, pos, end)
     tok = cur.token
-    head = _header_a(cur)
+    head = [parse_a_uint(tok(), b) for b in _HEAD_BITS]
     n_enc = head[16]
     encoders = tuple((parse_a_uint(tok(), 32), parse_a_int(tok(), 16)) for _ in range(n_enc))
     ch16 = _channels_a(cur, 16)

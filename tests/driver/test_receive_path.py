@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from driver.cola import Channel, Dialect, ScanData, answer, encode_telegram, scan_equal
-from driver.cola.a_to_b import hex_tokens
 from driver.cola.scandata import _scan_a_careful, _scan_a_fast, decode_scan_a
 from driver.errors import DecodeError
 from driver.lms100 import _Converter
@@ -40,6 +39,12 @@ USUAL = [
     BASE.replace(
         channels16=(Channel("DIST1", 1.0, 0.0, 0, 5000, np.array([0, 1, 0xF, 0x10, 0xFFFF]), 16),)
     ),
+    BASE.replace(position=(1.0, 2.0, 3.0, 0.5, 0.25, 0.125, 1)),
+    BASE.replace(device_name="front"),
+    BASE.replace(comment="x y"),
+    BASE.replace(comment="", device_name="a"),
+    BASE.replace(event=("ABCD", 1, 2, -3)),
+    BASE.replace(timestamp=None, event=("ABCD", 0xFFFFFFFF, 0, 7)),
 ]
 
 
@@ -101,13 +106,9 @@ def _variants() -> list[bytes]:
         t = list(t8)
         t[r + 3] = new
         out.append(b" ".join(t))
-    for other in (
-        BASE.replace(position=(1.0, 2.0, 3.0, 0.5, 0.25, 0.125, 1)),
-        BASE.replace(device_name="front"),
-        BASE.replace(comment="x y"),
-        BASE.replace(event=("ABCD", 1, 2, -3)),
-    ):
-        out.append(_args_a(other))
+    for other in (BASE.replace(device_name="front"), BASE.replace(comment="x y")):
+        a = _args_a(other)
+        out += [a.replace(b" 5 front", b" 6 front"), a.replace(b"3 x y", b"4 x y"), a[:-12]]
     return out
 
 
@@ -130,23 +131,6 @@ def test_fast_path_agrees_with_the_careful_path(args: bytes) -> None:
         assert isinstance(got, ScanData) and scan_equal(got, careful)
     else:
         assert type(got) is type(careful) and str(got) == str(careful)
-
-
-def test_hex_tokens_reads_plain_hex_within_the_width() -> None:
-    rng = np.random.default_rng(1)
-    for bits, dtype in ((16, np.uint16), (8, np.uint8)):
-        vals = rng.integers(0, 1 << bits, 300)
-        vals[:3] = (0, 1, (1 << bits) - 1)
-        for case in (str.upper, str.lower):
-            text = " ".join(case(f"{v:X}") for v in vals).encode()
-            out = np.zeros(300, dtype)
-            assert hex_tokens(text + b" 7", 0, len(text) + 2, out) == len(text) + 1
-            assert out.tolist() == vals.tolist()
-            assert hex_tokens(text, 0, len(text), np.zeros(300, dtype)) == len(text)
-        wide = f"{1 << bits:X}".encode()
-        for text, want in ((b"1 " + wide, -1), (b"1 0x1", -1), (b"1  2", -1), (b"1 2", -2)):
-            assert hex_tokens(text, 0, len(text), np.zeros(3, dtype)) == want, text
-    assert hex_tokens(b"0001 00FF", 0, 9, np.zeros(2, np.uint8)) == 9  # leading zeros
 
 
 def _per_beam(raw: np.ndarray, scale: float, offset: float) -> np.ndarray:
