@@ -15,11 +15,8 @@ import time
 
 import numpy as np
 
+from driver.cola.scandata import _HEAD_BITS, _TIME_BITS  # the header's and time block's fields
 from scanseg.jit import kernel
-
-#: bits of the 17 header fields (version .. number of encoders), then of the 7 time fields
-_HEAD_BITS = (16, 16, 32, 8, 8, 16, 16, 32, 32, 8, 8, 8, 8, 16, 32, 32, 16)
-_TIME_BITS = (16, 8, 8, 8, 8, 8, 32)
 
 #: the value of every byte as a hex digit; -1 for a space, -2 for any other non-digit
 _DIGIT = np.full(256, -2, np.int8)
