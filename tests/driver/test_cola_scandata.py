@@ -28,6 +28,7 @@ from driver.cola import (
     example_scan,
     scan_equal,
 )
+from driver.cola.scandata import _scan_a_fast
 from driver.errors import DecodeError, LocalProtocolError
 
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -281,6 +282,8 @@ def test_random_scans_round_trip_both_dialects(s):
     from_b = decode_scan_b(b, 0, len(b))
     from_a = decode_scan_a(a, 0, len(a))
     assert scan_equal(from_b, s) and scan_equal(from_a, s) and scan_equal(from_a, from_b)
+    fast = _scan_a_fast(a, 0, len(a))  # what we encode is what devices send: the compiled pass
+    assert fast is not None and scan_equal(fast, s)
     assert encode_scan_b(from_a) == b and encode_scan_a(from_b) == a
     for dialect in Dialect:
         frame = encode_telegram(answer("sRA", "LMDscandata", s), dialect)
