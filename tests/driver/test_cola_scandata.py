@@ -110,6 +110,7 @@ def test_quoted_lms111_cola_a_poll_answer():
     assert d.values.shape == (541,) and d.values[:3].tolist() == [126, 130, 125]
     assert d.values[-1] == 0x67 and d.values.dtype == np.uint16 and not d.values.flags.writeable
     assert encode_telegram(t, Dialect.A) == b"\x02" + text + b"\x03"
+    assert scan_equal(_scan_a_fast(text, 16, len(text)), s)  # the compiled pass, name block too
     # and the same scan from CoLa-B
     b = encode_telegram(t, Dialect.B)
     t2 = decode_payload(b[8:-1], Dialect.B)
@@ -128,6 +129,7 @@ def test_every_captured_scan_round_trips_both_dialects(name):
         a = encode_telegram(t, Dialect.A)
         ta = decode_payload(a[1:-1], Dialect.A)
         assert scan_equal(ta.args[0], s)
+        assert scan_equal(_scan_a_fast(a, a.index(b" ", 5) + 1, len(a) - 1), s)
         assert encode_telegram(ta, Dialect.A) == a
         assert encode_telegram(ta, Dialect.B) == fr
 
