@@ -16,7 +16,8 @@ distinct operations small rather than the arithmetic.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+import functools
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -551,15 +552,21 @@ def _flag_a(cur: ACursor, what: str) -> int:
 _HEAD_BITS = (16, 16, 32, 8, 8, 16, 16, 32, 32, 8, 8, 8, 8, 16, 32, 32, 16)
 
 
+@functools.cache
+def _a_to_b() -> Callable[[bytes, int, int, np.ndarray], int]:
+    """The compiled pass :func:`driver.cola.a_to_b.a_to_b`, imported with the first CoLa-A scan
+    (numba is not loaded with the codec) and then bound (no import per scan)."""
+    from driver.cola.a_to_b import a_to_b
+
+    return a_to_b
+
+
 def _scan_a_fast(data: bytes, pos: int, end: int) -> ScanData | None:
     """Decode ``data[pos:end]`` through its CoLa-B bytes (:mod:`driver.cola.a_to_b`, compiled)
     when every token is plain hex, else ``None``: :func:`decode_scan_a` then parses it
-    carefully (so the errors come from one place). The kernel's module (numba) is imported on
-    the first CoLa-A scan, not with the codec."""
-    from driver.cola.a_to_b import a_to_b
-
+    carefully (so the errors come from one place)."""
     dst = np.empty(2 * (end - pos) + 64, np.uint8)
-    n = a_to_b(data if type(data) is bytes else bytes(data), pos, end, dst)
+    n = _a_to_b()(data if type(data) is bytes else bytes(data), pos, end, dst)
     return decode_scan_b(dst[:n].tobytes(), 0, n) if n >= 0 else None
 
 
