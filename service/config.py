@@ -96,6 +96,17 @@ _SENSOR_FIELDS: dict[str, tuple[str, type | tuple[type, ...]]] = {
     "prewarm_ms": ("prewarm_ms", _NUMBER),
 }
 _SENSOR_KEYS = {*_SENSOR_FIELDS, "ros2", "foxglove"}
+#: the [[sensor]] keys that serve also takes as a flag for every sensor
+_DEVICE_FLAGS = (
+    "dialect",
+    "frequency",
+    "resolution",
+    "step",
+    "method",
+    "handoff",
+    "status_poll",
+    "prewarm_ms",
+)
 _FOXGLOVE_KEYS = {"host", "port", "frame_id", "scan_topic", "lines_topic", "line_width"}
 #: scan periods without a scan before serve's driver reconnects (the driver's own default is 5:
 #: on a loaded host a 100 ms stall then costs a reconnect and the scans buffered in the socket;
@@ -423,18 +434,12 @@ def resolve(args: Any) -> ServeSettings:
             sensors = [SensorSettings()]
         table = {**(sensors[0].foxglove or {}), "port": int(fox_flag)}
         sensors = [replace(sensors[0], foxglove=table)]
-    # the device flags apply to every sensor
-    device_flags = {
-        "dialect": getattr(args, "dialect", None),
-        "frequency_hz": getattr(args, "frequency", None),
-        "resolution_deg": getattr(args, "resolution", None),
-        "step_deg": getattr(args, "step", None),
-        "method": getattr(args, "method", None),
-        "handoff": getattr(args, "handoff", None),
-        "status_poll_s": getattr(args, "status_poll", None),
-        "prewarm_ms": getattr(args, "prewarm_ms", None),
+    # the device flags apply to every sensor (each named as its [[sensor]] key)
+    overrides = {
+        _SENSOR_FIELDS[key][0]: v
+        for key in _DEVICE_FLAGS
+        if (v := getattr(args, key, None)) is not None
     }
-    overrides = {k: v for k, v in device_flags.items() if v is not None}
     if "dialect" in overrides:
         overrides["dialect"] = str(overrides["dialect"]).lower()
     sensors = [replace(s, **overrides) for s in sensors]
