@@ -23,16 +23,9 @@ from typing import Any
 
 import numpy as np
 
+from driver.cola import values as num
 from driver.cola.layouts import ACursor, Field, cstruct, register
 from driver.cola.telegram import DeviceTime, fast_new
-from driver.cola.values import (
-    format_a_float,
-    format_a_int,
-    format_a_uint,
-    parse_a_float,
-    parse_a_int,
-    parse_a_uint,
-)
 from driver.errors import DecodeError, LocalProtocolError
 
 
@@ -528,11 +521,15 @@ def _chan_head_b(c: Channel) -> bytes:
 def _channels_a(cur: ACursor, bits: int) -> tuple[Channel, ...]:
     tok = cur.token
     chans = []
-    for _ in range(parse_a_uint(tok(), 16)):
+    for _ in range(num.parse_a_uint(tok(), 16)):
         name = tok().decode("latin-1")
-        scale, offset = parse_a_float(tok()), parse_a_float(tok())
-        start, step, n = parse_a_int(tok(), 32), parse_a_uint(tok(), 16), parse_a_uint(tok(), 16)
-        values = np.array([parse_a_uint(tok(), bits) for _ in range(n)], _DTYPE[bits])
+        scale, offset = num.parse_a_float(tok()), num.parse_a_float(tok())
+        start, step, n = (
+            num.parse_a_int(tok(), 32),
+            num.parse_a_uint(tok(), 16),
+            num.parse_a_uint(tok(), 16),
+        )
+        values = np.array([num.parse_a_uint(tok(), bits) for _ in range(n)], _DTYPE[bits])
         values.flags.writeable = False
         chans.append(_channel(name, scale, offset, start, step, values, bits))
     return tuple(chans)
@@ -542,7 +539,7 @@ _DTYPE = {16: np.dtype(np.uint16), 8: np.dtype(np.uint8)}
 
 
 def _flag_a(cur: ACursor, what: str) -> int:
-    flag = parse_a_uint(cur.token(), 16)
+    flag = num.parse_a_uint(cur.token(), 16)
     if flag > 1:
         raise DecodeError(f"LMDscandata {what} flag is {flag}")
     return flag
@@ -581,9 +578,11 @@ def _scan_a_careful(data: bytes, pos: int, end: int) -> ScanData:
     channel names not of 5 characters) and every malformed one (the precise error)."""
     cur = ACursor(data, pos, end)
     tok = cur.token
-    head = [parse_a_uint(tok(), b) for b in _HEAD_BITS]
+    head = [num.parse_a_uint(tok(), b) for b in _HEAD_BITS]
     n_enc = head[16]
-    encoders = tuple((parse_a_uint(tok(), 32), parse_a_int(tok(), 16)) for _ in range(n_enc))
+    encoders = tuple(
+        (num.parse_a_uint(tok(), 32), num.parse_a_int(tok(), 16)) for _ in range(n_enc)
+    )
     ch16 = _channels_a(cur, 16)
     ch8 = _channels_a(cur, 8)
     position, name, comment, timestamp, event = _tail_a(cur)
@@ -600,23 +599,23 @@ def _tail_a(cur: ACursor) -> tuple[Any, Any, Any, Any, Any]:
     tok = cur.token
     position = None
     if _flag_a(cur, "position"):
-        position = (*tuple(parse_a_float(tok()) for _ in range(6)), parse_a_uint(tok(), 8))
+        position = (*tuple(num.parse_a_float(tok()) for _ in range(6)), num.parse_a_uint(tok(), 8))
     name = None
     if _flag_a(cur, "name"):
-        name = cur.chars(parse_a_uint(tok(), 8)).decode("latin-1")
+        name = cur.chars(num.parse_a_uint(tok(), 8)).decode("latin-1")
     comment = None
     if _flag_a(cur, "comment"):
-        comment = cur.chars(parse_a_uint(tok(), 8)).decode("latin-1")
+        comment = cur.chars(num.parse_a_uint(tok(), 8)).decode("latin-1")
     timestamp = None
     if _flag_a(cur, "time"):
-        timestamp = DeviceTime(*(parse_a_uint(tok(), b) for b in _TIME_BITS))
+        timestamp = DeviceTime(*(num.parse_a_uint(tok(), b) for b in _TIME_BITS))
     event = None
     if _flag_a(cur, "event"):
         event = (
             tok().decode("latin-1"),
-            parse_a_uint(tok(), 32),
-            parse_a_uint(tok(), 32),
-            parse_a_int(tok(), 32),
+            num.parse_a_uint(tok(), 32),
+            num.parse_a_uint(tok(), 32),
+            num.parse_a_int(tok(), 32),
         )
     return position, name, comment, timestamp, event
 
@@ -639,12 +638,12 @@ def _text_a(text: str, what: str) -> list[str]:
 
 def encode_scan_a(s: ScanData) -> bytes:
     """The CoLa-A LMDscandata arguments of ``s`` (hex per 8.6)."""
-    u = format_a_uint
+    u = num.format_a_uint
     try:
         toks = [u(v, b) for v, b in zip(_head_values(s), _HEAD_BITS, strict=True)]
         for p, v in s.encoders:
             toks.append(u(p, 32))
-            toks.append(format_a_int(v, 16))
+            toks.append(num.format_a_int(v, 16))
     except (TypeError, IndexError) as exc:
         raise _lpe("header", exc) from exc
     table = _hex_table()
@@ -655,9 +654,9 @@ def encode_scan_a(s: ScanData) -> bytes:
             values = _values(c, bits)
             toks += [
                 c.name,
-                format_a_float(c.scale),
-                format_a_float(c.offset),
-                format_a_int(c.start_angle, 32),
+                num.format_a_float(c.scale),
+                num.format_a_float(c.offset),
+                num.format_a_int(c.start_angle, 32),
                 u(c.step, 16),
                 u(len(values), 16),
             ]
@@ -667,7 +666,7 @@ def encode_scan_a(s: ScanData) -> bytes:
         toks.append("0")
     else:
         toks.append("1")
-        toks += [format_a_float(x) for x in s.position[:6]]
+        toks += [num.format_a_float(x) for x in s.position[:6]]
         toks.append(u(s.position[6], 8))
     for text, what in ((s.device_name, "name"), (s.comment, "comment")):
         toks += ["0"] if text is None else _text_a(text, what)
@@ -682,7 +681,7 @@ def encode_scan_a(s: ScanData) -> bytes:
     else:
         etype, epos, etime, eangle = s.event
         toks += ["1", _type4(etype).decode(), u(epos, 32), u(etime, 32)]
-        toks.append(format_a_int(eangle, 32))
+        toks.append(num.format_a_int(eangle, 32))
     return " ".join(toks).encode("latin-1")
 
 

@@ -12,19 +12,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from driver.cola import (
+from driver.cola.framing import (
     EOF,
     NEED_DATA,
     ColaConnection,
-    Dialect,
     ProtocolIssue,
-    Role,
-    Telegram,
     encode_telegram,
     frame_a,
     frame_b,
-    request_read,
 )
+from driver.cola.telegram import Dialect, Role, Telegram, request_read
 from driver.errors import DecodeError, FramingError
 
 DATA = Path(__file__).resolve().parents[1] / "data"

@@ -4,93 +4,86 @@ from __future__ import annotations
 
 import pytest
 
-from driver.cola import (
-    ColaConnection,
-    DeviceTime,
-    Dialect,
-    RawArgs,
-    Role,
-    Telegram,
-    answer,
-    encode_args,
-    encode_telegram,
-    frame_b,
-    request_event,
-    request_method,
-    request_read,
-    request_write,
-    sopas_error,
-)
+from driver import cola
 from driver.errors import LocalProtocolError
 
 
-def decode_one(frame: bytes, role: Role = Role.MONITOR) -> Telegram:
-    conn = ColaConnection(role)
+def decode_one(frame: bytes, role: cola.Role = cola.Role.MONITOR) -> cola.Telegram:
+    conn = cola.ColaConnection(role)
     conn.receive_data(frame)
     evs = list(conn.events())
     assert len(evs) == 1, evs
-    assert isinstance(evs[0], Telegram), evs[0]
+    assert isinstance(evs[0], cola.Telegram), evs[0]
     assert conn.buffered == 0
     return evs[0]
 
 
 # Appendix B: sick_scan_xd CoLa-B requests, exact frames, with the constructor that builds each.
 APPENDIX_B = [
-    (request_read("SCdevicestate"), "020202020000001173524e205343646576696365737461746530"),
+    (cola.request_read("SCdevicestate"), "020202020000001173524e205343646576696365737461746530"),
     (
-        request_method("SetAccessMode", 3, 0xF4724744),
+        cola.request_method("SetAccessMode", 3, 0xF4724744),
         "0202020200000017734d4e205365744163636573734d6f64652003f4724744b3",
     ),
-    (request_write("EIHstCola", 1), "020202020000000f73574e204549487374436f6c61200109"),
-    (request_read("FirmwareVersion"), "020202020000001373524e204669726d7761726556657273696f6e24"),
-    (request_read("ODoprh"), "020202020000000a73524e204f446f70726841"),
-    (request_read("ODpwrc"), "020202020000000a73524e204f447077726352"),
-    (request_read("LocationName"), "020202020000001073524e204c6f636174696f6e4e616d6555"),
-    (request_read("LMPoutputRange"), "020202020000001273524e204c4d506f757470757452616e67655e"),
+    (cola.request_write("EIHstCola", 1), "020202020000000f73574e204549487374436f6c61200109"),
     (
-        request_write("LMPoutputRange", 1, 5000, -449997, 2249997),
+        cola.request_read("FirmwareVersion"),
+        "020202020000001373524e204669726d7761726556657273696f6e24",
+    ),
+    (cola.request_read("ODoprh"), "020202020000000a73524e204f446f70726841"),
+    (cola.request_read("ODpwrc"), "020202020000000a73524e204f447077726352"),
+    (cola.request_read("LocationName"), "020202020000001073524e204c6f636174696f6e4e616d6555"),
+    (cola.request_read("LMPoutputRange"), "020202020000001273524e204c4d506f757470757452616e67655e"),
+    (
+        cola.request_write("LMPoutputRange", 1, 5000, -449997, 2249997),
         "020202020000002173574e204c4d506f757470757452616e676520000100001388fff922330022550d8c",
     ),
-    (request_read("field000"), "020202020000000c73524e206669656c643030301d"),
-    (request_read("field029"), "020202020000000c73524e206669656c6430323916"),
-    (request_read("LIDinputstate"), "020202020000001173524e204c4944696e70757473746174650f"),
+    (cola.request_read("field000"), "020202020000000c73524e206669656c643030301d"),
+    (cola.request_read("field029"), "020202020000000c73524e206669656c6430323916"),
+    (cola.request_read("LIDinputstate"), "020202020000001173524e204c4944696e70757473746174650f"),
     (
-        request_write("LMDscandatacfg", 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1),
+        cola.request_write("LMDscandatacfg", 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1),
         "020202020000002073574e204c4d447363616e64617461636667200100000000000000000001000143",
     ),
-    (request_read("LMDscandatacfg"), "020202020000001273524e204c4d447363616e6461746163666767"),
+    (cola.request_read("LMDscandatacfg"), "020202020000001273524e204c4d447363616e6461746163666767"),
     (
-        request_method("mLMPsetscancfg", 5000, 1, 5000, -450000, 2250000),
+        cola.request_method("mLMPsetscancfg", 5000, 1, 5000, -450000, 2250000),
         "0202020200000025734d4e206d4c4d507365747363616e6366672000001388000100001388fff922300022551021",
     ),
-    (request_read("LMPscancfg"), "020202020000000e73524e204c4d507363616e63666763"),
-    (request_event("LFErec", True), "020202020000000c73454e204c4645726563200142"),
+    (cola.request_read("LMPscancfg"), "020202020000000e73524e204c4d507363616e63666763"),
+    (cola.request_event("LFErec", True), "020202020000000c73454e204c4645726563200142"),
     (
-        request_event("LIDoutputstate", True),
+        cola.request_event("LIDoutputstate", True),
         "020202020000001473454e204c49446f75747075747374617465200150",
     ),
     (
-        request_event("LIDinputstate", True),
+        cola.request_event("LIDinputstate", True),
         "020202020000001373454e204c4944696e7075747374617465200139",
     ),
-    (request_method("LMCstartmeas"), "0202020200000010734d4e204c4d4373746172746d65617368"),
-    (request_method("Run"), "0202020200000007734d4e2052756e19"),
-    (request_event("LMDscandata", True), "020202020000001173454e204c4d447363616e64617461200133"),
-    (request_event("LMDscandata", False), "020202020000001173454e204c4d447363616e64617461200032"),
-    (request_method("LMCstopmeas"), "020202020000000f734d4e204c4d4373746f706d65617310"),
+    (cola.request_method("LMCstartmeas"), "0202020200000010734d4e204c4d4373746172746d65617368"),
+    (cola.request_method("Run"), "0202020200000007734d4e2052756e19"),
+    (
+        cola.request_event("LMDscandata", True),
+        "020202020000001173454e204c4d447363616e64617461200133",
+    ),
+    (
+        cola.request_event("LMDscandata", False),
+        "020202020000001173454e204c4d447363616e64617461200032",
+    ),
+    (cola.request_method("LMCstopmeas"), "020202020000000f734d4e204c4d4373746f706d65617310"),
 ]
 
 
 @pytest.mark.parametrize(("tel", "hexframe"), APPENDIX_B, ids=[t.command for t, _ in APPENDIX_B])
 def test_appendix_b_requests(tel, hexframe):
     frame = bytes.fromhex(hexframe)
-    assert encode_telegram(tel, Dialect.B) == frame
-    got = decode_one(frame, Role.DEVICE)
+    assert cola.encode_telegram(tel, cola.Dialect.B) == frame
+    got = decode_one(frame, cola.Role.DEVICE)
     assert (got.kind, got.name, got.args, got.dialect) == (
         tel.kind,
         tel.name,
         tel.args,
-        Dialect.B,
+        cola.Dialect.B,
     )
 
 
@@ -98,16 +91,16 @@ def test_worked_login_example():
     frame = bytes.fromhex(
         "02020202 00000017" + "734D4E205365744163636573734D6F646520" + "03F4724744B3"
     )
-    t = decode_one(frame, Role.DEVICE)
+    t = decode_one(frame, cola.Role.DEVICE)
     assert t.command == "sMN SetAccessMode" and t.args == (3, 0xF4724744)
 
 
 def test_clearpath_cola_a_login():
     frame = bytes.fromhex("02734d4e205365744163636573734d6f646520303320463437323437343403")
-    t = decode_one(frame, Role.DEVICE)
-    assert (t.command, t.args, t.dialect) == ("sMN SetAccessMode", (3, 0xF4724744), Dialect.A)
+    t = decode_one(frame, cola.Role.DEVICE)
+    assert (t.command, t.args, t.dialect) == ("sMN SetAccessMode", (3, 0xF4724744), cola.Dialect.A)
     # our encoder writes the device form: no leading zeros
-    assert encode_telegram(t, Dialect.A) == b"\x02sMN SetAccessMode 3 F4724744\x03"
+    assert cola.encode_telegram(t, cola.Dialect.A) == b"\x02sMN SetAccessMode 3 F4724744\x03"
 
 
 # (payload, LEN, CRC) test vectors of Appendix B
@@ -133,23 +126,23 @@ VECTORS = [
 
 @pytest.mark.parametrize(("payload", "length", "crc"), VECTORS)
 def test_len_crc_vectors(payload, length, crc):
-    frame = frame_b(payload)
+    frame = cola.frame_b(payload)
     assert frame[4:8] == length.to_bytes(4, "big")
     assert frame[-1] == crc
     t = decode_one(frame)
-    assert encode_telegram(t, Dialect.B) == frame
+    assert cola.encode_telegram(t, cola.Dialect.B) == frame
 
 
 def test_sfa_both_dialects():
     frame = bytes.fromhex("0202020200000005734641000377")
-    t = decode_one(frame, Role.CLIENT)
-    assert t == Telegram("sFA", "", (3,), Dialect.B)
+    t = decode_one(frame, cola.Role.CLIENT)
+    assert t == cola.Telegram("sFA", "", (3,), cola.Dialect.B)
     assert t.error_name == "VARIABLE_UNKNOWNINDEX"
-    assert encode_telegram(sopas_error(3), Dialect.B) == frame
-    assert encode_telegram(sopas_error(3), Dialect.A) == b"\x02sFA 3\x03"
-    assert encode_telegram(sopas_error(10), Dialect.A) == b"\x02sFA A\x03"
-    t = decode_one(b"\x02sFA 8\x03", Role.CLIENT)
-    assert (t.error_code, t.error_name, t.dialect) == (8, "BUFFER_UNDERFLOW", Dialect.A)
+    assert cola.encode_telegram(cola.sopas_error(3), cola.Dialect.B) == frame
+    assert cola.encode_telegram(cola.sopas_error(3), cola.Dialect.A) == b"\x02sFA 3\x03"
+    assert cola.encode_telegram(cola.sopas_error(10), cola.Dialect.A) == b"\x02sFA A\x03"
+    t = decode_one(b"\x02sFA 8\x03", cola.Role.CLIENT)
+    assert (t.error_code, t.error_name, t.dialect) == (8, "BUFFER_UNDERFLOW", cola.Dialect.A)
 
 
 # Appendix A: real LMS111 answers (args hex, CRC), their typed values, and the CoLa-A form.
@@ -219,16 +212,16 @@ APPENDIX_A = [
 )
 def test_appendix_a_answers(kind, name, argshex, crc, values, cola_a):
     payload = f"{kind} {name} ".encode() + bytes.fromhex(argshex)
-    frame = frame_b(payload)
+    frame = cola.frame_b(payload)
     assert frame[-1] == crc
-    t = decode_one(frame, Role.CLIENT)
+    t = decode_one(frame, cola.Role.CLIENT)
     assert t.args == values
-    built = answer(kind, name, *values)
-    assert encode_telegram(built, Dialect.B) == frame
-    a_frame = encode_telegram(built, Dialect.A)
+    built = cola.answer(kind, name, *values)
+    assert cola.encode_telegram(built, cola.Dialect.B) == frame
+    a_frame = cola.encode_telegram(built, cola.Dialect.A)
     assert a_frame == b"\x02" + cola_a.encode() + b"\x03"
-    back = decode_one(a_frame, Role.CLIENT)
-    assert back.args == values and back.dialect is Dialect.A
+    back = decode_one(a_frame, cola.Role.CLIENT)
+    assert back.args == values and back.dialect is cola.Dialect.A
 
 
 def test_lidoutputstate_lms111():
@@ -237,15 +230,15 @@ def test_lidoutputstate_lms111():
         + "0200000000" * 8
         + "0001 07b2 01 01 02 37 23 000061a8"
     )
-    frame = frame_b(b"sSN LIDoutputstate " + args)
+    frame = cola.frame_b(b"sSN LIDoutputstate " + args)
     assert len(frame) - 9 == 93 and frame[-1] == 0x59
-    t = decode_one(frame, Role.CLIENT)
+    t = decode_one(frame, cola.Role.CLIENT)
     version, counter, outputs, time = t.args
     assert (version, counter) == (1, 0x742A9B02)
     assert outputs == ((0, 252), (0, 274), (1, 93)) + ((2, 0),) * 8
-    assert time == DeviceTime(1970, 1, 1, 2, 55, 35, 25000)
-    assert encode_telegram(t, Dialect.B) == frame
-    a = encode_telegram(t, Dialect.A)
+    assert time == cola.DeviceTime(1970, 1, 1, 2, 55, 35, 25000)
+    assert cola.encode_telegram(t, cola.Dialect.B) == frame
+    a = cola.encode_telegram(t, cola.Dialect.A)
     assert decode_one(a).args == t.args
 
 
@@ -262,31 +255,31 @@ FIELD000 = bytes.fromhex(
 
 
 def test_field_configurations():
-    frame = frame_b(b"sRA field000 " + FIELD000)
+    frame = cola.frame_b(b"sRA field000 " + FIELD000)
     assert len(frame) - 9 == 299 and frame[-1] == 0xFD
-    t = decode_one(frame, Role.CLIENT)
+    t = decode_one(frame, cola.Role.CLIENT)
     scale, offset, step, angle0, ftype, number, seg, rect, radial, dyn, names, *rest = t.args
     assert (scale, offset, step, angle0, ftype, number) == (1.0, 0.0, 5000, -450000, 2, 1)
     assert seg[0] == 41 and seg[1:4] == (0x19A, 0xFFFF, 0x176)
     assert rect is None and radial is None and dyn is None
     assert (names, rest) == (1, ["FIELD1", 0])
-    assert encode_telegram(t, Dialect.B) == frame
-    assert decode_one(encode_telegram(t, Dialect.A)).args == t.args
+    assert cola.encode_telegram(t, cola.Dialect.B) == frame
+    assert decode_one(cola.encode_telegram(t, cola.Dialect.A)).args == t.args
     f1 = bytes.fromhex(
         "3f800000 00000000 00001388 fff92230 01 02 0000 0001 0019e4b7 045e fffeee90 00000190"
         "00000064 0000 0000 0001 0006 4649454c4432 0000"
     )
-    t1 = decode_one(frame_b(b"sRA field001 " + f1))
+    t1 = decode_one(cola.frame_b(b"sRA field001 " + f1))
     assert t1.args[7] == (1696951, 1118, -70000, 400, 100)
-    assert frame_b(b"sRA field001 " + f1)[-1] == 0xEC
+    assert cola.frame_b(b"sRA field001 " + f1)[-1] == 0xEC
 
 
 def test_stlms_both_dialects():
     a = b"\x02sRA STlms 7 0 8 00:00:00 8 01.01.06 0 0 0\x03"
-    t = decode_one(a, Role.CLIENT)
+    t = decode_one(a, cola.Role.CLIENT)
     assert t.args == (7, 0, "00:00:00", "01.01.06", 0, 0, 0)
-    assert encode_telegram(t, Dialect.A) == a
-    b = encode_telegram(t, Dialect.B)
+    assert cola.encode_telegram(t, cola.Dialect.A) == a
+    b = cola.encode_telegram(t, cola.Dialect.B)
     assert b[4:8] == bytes.fromhex("0000002D") and b[-1] == 0x14
     assert b[8:-1] == b"sRA STlms " + bytes.fromhex(
         "0007 00 0008 30303a30303a3030 0008 30312e30312e3036 00000000 00000000 00000000"
@@ -305,31 +298,31 @@ def test_cola_a_strings_with_spaces_and_rms_forms():
     ]:
         t = decode_one(b"\x02" + text + b"\x03")
         assert t.args == args
-        assert encode_telegram(t, Dialect.A) == b"\x02" + text + b"\x03"
+        assert cola.encode_telegram(t, cola.Dialect.A) == b"\x02" + text + b"\x03"
 
 
 def test_cola_a_decimal_input_forms():
-    t = decode_one(b"\x02sMN mLMPsetscancfg +5000 +1 +5000 -450000 +2250000\x03", Role.DEVICE)
+    t = decode_one(b"\x02sMN mLMPsetscancfg +5000 +1 +5000 -450000 +2250000\x03", cola.Role.DEVICE)
     assert t.args == (5000, 1, 5000, -450000, 2250000)
-    t2 = decode_one(b"\x02sMN mLMPsetscancfg 1388 +1 1388 FFF92230 225510\x03", Role.DEVICE)
+    t2 = decode_one(b"\x02sMN mLMPsetscancfg 1388 +1 1388 FFF92230 225510\x03", cola.Role.DEVICE)
     assert t2.args == t.args
-    t3 = decode_one(b"\x02sWN LMDscandatacfg 01 00 1 1 0 00 00 0 0 0 0 +1\x03", Role.DEVICE)
+    t3 = decode_one(b"\x02sWN LMDscandatacfg 01 00 1 1 0 00 00 0 0 0 0 +1\x03", cola.Role.DEVICE)
     assert t3.args == (1, 0, 1, 1, 0, 0, 0, 0, 0, 0, 0, 1)
-    ans = answer("sAN", "mLMPsetscancfg", 0, 5000, 1, 5000, -450000, 2250000)
+    ans = cola.answer("sAN", "mLMPsetscancfg", 0, 5000, 1, 5000, -450000, 2250000)
     assert (
-        encode_telegram(ans, Dialect.A)
+        cola.encode_telegram(ans, cola.Dialect.A)
         == b"\x02sAN mLMPsetscancfg 0 1388 1 1388 FFF92230 225510\x03"
     )
-    assert encode_args(ans, Dialect.B) == bytes.fromhex(
+    assert cola.encode_args(ans, cola.Dialect.B) == bytes.fromhex(
         "00 00001388 0001 00001388 FFF92230 00225510"
     )
 
 
 def test_underflowing_string_is_a_decode_issue():
-    conn = ColaConnection(Role.DEVICE)
+    conn = cola.ColaConnection(cola.Role.DEVICE)
     conn.receive_data(b"\x02sWN LocationName D CVRS\x03")
     (ev,) = list(conn.events())
-    assert not isinstance(ev, Telegram)
+    assert not isinstance(ev, cola.Telegram)
     assert "runs past" in str(ev.error)
     assert ev.raw == b"\x02sWN LocationName D CVRS\x03" and ev.offset == 0
     assert conn.stats.decode_errors == 1
@@ -337,38 +330,49 @@ def test_underflowing_string_is_a_decode_issue():
 
 def test_unknown_layout_stays_raw_and_reencodes():
     frame = bytes.fromhex("0202020200000021") + b"sWN SetActiveApplications \x00\x01FEVL\x00"
-    frame = frame_b(frame[8:])
-    t = decode_one(frame, Role.DEVICE)
-    assert t.args == (RawArgs(Dialect.B, b"\x00\x01FEVL\x00"),)
+    frame = cola.frame_b(frame[8:])
+    t = decode_one(frame, cola.Role.DEVICE)
+    assert t.args == (cola.RawArgs(cola.Dialect.B, b"\x00\x01FEVL\x00"),)
     assert t.raw.data == b"\x00\x01FEVL\x00"
-    assert encode_telegram(t, Dialect.B) == frame
+    assert cola.encode_telegram(t, cola.Dialect.B) == frame
     with pytest.raises(LocalProtocolError):
-        encode_telegram(t, Dialect.A)
+        cola.encode_telegram(t, cola.Dialect.A)
     with pytest.raises(LocalProtocolError):
-        encode_telegram(request_write("SetActiveApplications", 1, 2), Dialect.B)
+        cola.encode_telegram(cola.request_write("SetActiveApplications", 1, 2), cola.Dialect.B)
 
 
 def test_encode_errors_are_local():
     with pytest.raises(LocalProtocolError):
-        encode_telegram(request_write("EIHstCola", 256), Dialect.B)
+        cola.encode_telegram(cola.request_write("EIHstCola", 256), cola.Dialect.B)
     with pytest.raises(LocalProtocolError):
-        encode_telegram(request_write("EIHstCola"), Dialect.A)
+        cola.encode_telegram(cola.request_write("EIHstCola"), cola.Dialect.A)
     with pytest.raises(LocalProtocolError):
-        encode_telegram(request_write("EIHstCola", 1, 2), Dialect.A)
+        cola.encode_telegram(cola.request_write("EIHstCola", 1, 2), cola.Dialect.A)
     with pytest.raises(LocalProtocolError):
-        encode_telegram(request_write("LocationName", "a\x01b"), Dialect.A)
+        cola.encode_telegram(cola.request_write("LocationName", "a\x01b"), cola.Dialect.A)
     with pytest.raises(LocalProtocolError):
-        request_read("bad name")
+        cola.request_read("bad name")
     with pytest.raises(LocalProtocolError):
-        ColaConnection(Role.CLIENT).send(answer("sRA", "SCdevicestate", 1), Dialect.B)
+        cola.ColaConnection(cola.Role.CLIENT).send(
+            cola.answer("sRA", "SCdevicestate", 1), cola.Dialect.B
+        )
     with pytest.raises(LocalProtocolError):
-        ColaConnection(Role.DEVICE).send(request_read("SCdevicestate"), Dialect.B)
+        cola.ColaConnection(cola.Role.DEVICE).send(
+            cola.request_read("SCdevicestate"), cola.Dialect.B
+        )
 
 
 def test_separator_rules():
     assert (
-        encode_telegram(request_read("FirmwareVersion"), Dialect.B)[8:-1] == b"sRN FirmwareVersion"
+        cola.encode_telegram(cola.request_read("FirmwareVersion"), cola.Dialect.B)[8:-1]
+        == b"sRN FirmwareVersion"
     )
-    assert encode_telegram(answer("sWA", "EIHstCola"), Dialect.B)[8:-1] == b"sWA EIHstCola "
-    assert encode_telegram(answer("sWA", "EIHstCola"), Dialect.A) == b"\x02sWA EIHstCola\x03"
-    assert encode_telegram(request_read("STlms"), Dialect.A) == b"\x02sRN STlms\x03"
+    assert (
+        cola.encode_telegram(cola.answer("sWA", "EIHstCola"), cola.Dialect.B)[8:-1]
+        == b"sWA EIHstCola "
+    )
+    assert (
+        cola.encode_telegram(cola.answer("sWA", "EIHstCola"), cola.Dialect.A)
+        == b"\x02sWA EIHstCola\x03"
+    )
+    assert cola.encode_telegram(cola.request_read("STlms"), cola.Dialect.A) == b"\x02sRN STlms\x03"

@@ -7,16 +7,8 @@ import threading
 
 import pytest
 
+from driver import errors
 from driver.cola import Dialect, request_read
-from driver.errors import (
-    AccessDeniedError,
-    ColaTimeoutError,
-    ConfigurationRejectedError,
-    DeviceError,
-    LocalProtocolError,
-    SopasError,
-    TransportClosedError,
-)
 from driver.session import ColaChannel, Lms100Session, ScanDataConfig, password_hash
 from driver.transport import make_transport
 from tests.driver.test_session_device import ScriptedDevice
@@ -66,7 +58,7 @@ def test_probe_silence_in_both_dialects_times_out(dev):
     dev.fault("SCdevicestate", "silent")
     transport, ch, s = open_session(dev)
     try:
-        with pytest.raises(ColaTimeoutError, match="no SCdevicestate probe"):
+        with pytest.raises(errors.ColaTimeoutError, match="no SCdevicestate probe"):
             s.probe_dialect((Dialect.A, Dialect.B), 0.15)
         assert ch.stats.timeouts == 0  # probes are not counted as faults
     finally:
@@ -91,7 +83,7 @@ def test_full_startup_order_never_polls_state_while_logged_in(dev, session):
 
 
 def test_wrong_password_is_access_denied(dev, session):
-    with pytest.raises(AccessDeniedError, match="wrong password"):
+    with pytest.raises(errors.AccessDeniedError, match="wrong password"):
         session.login("not-the-password")
     session.login("client")  # the right one still works on the same connection
 
@@ -100,7 +92,7 @@ def test_sfa_becomes_sopas_error_naming_the_code(dev, session):
     dev.fault("FirmwareVersion", "sfa", 3)
     dev.fault("LMPscancfg", "sfa", 13)
     assert session.read_optional_text("FirmwareVersion") is None  # optional: tolerated
-    with pytest.raises(SopasError) as info:
+    with pytest.raises(errors.SopasError) as info:
         session.read_scan_config()
     assert info.value.code == 13 and info.value.name == "METHODIN_SERVER_BUSY"
     assert "sRN LMPscancfg" in str(info.value)
@@ -108,13 +100,15 @@ def test_sfa_becomes_sopas_error_naming_the_code(dev, session):
 
 def test_sfa_to_login_with_access_code_is_access_denied(dev, session):
     dev.fault("SetAccessMode", "sfa", 1)
-    with pytest.raises(AccessDeniedError):
+    with pytest.raises(errors.AccessDeniedError):
         session.login("client")
 
 
 def test_invalid_scan_configuration_is_rejected_clearly(dev, session):
     session.login("client")
-    with pytest.raises(ConfigurationRejectedError, match=r"50 Hz at 0.25 deg.*frequency and res"):
+    with pytest.raises(
+        errors.ConfigurationRejectedError, match=r"50 Hz at 0.25 deg.*frequency and res"
+    ):
         session.set_scan_config(5000, 2500)
     cfg = session.set_scan_config(2500, 2500)
     assert (cfg.frequency, cfg.resolution) == (2500, 2500)
@@ -122,7 +116,7 @@ def test_invalid_scan_configuration_is_rejected_clearly(dev, session):
 
 def test_silence_times_out_and_the_late_answer_is_dropped(dev, session, caplog):
     dev.fault("LMPscancfg", "delay", 0.5, times=1)
-    with pytest.raises(ColaTimeoutError, match="LMPscancfg"):
+    with pytest.raises(errors.ColaTimeoutError, match="LMPscancfg"):
         session.read_scan_config()
     ch = session.ch
     assert ch.stats.timeouts == 1
@@ -148,16 +142,16 @@ def test_garbage_before_an_answer_is_counted_not_fatal(dev, session):
 
 def test_disconnect_in_the_middle_of_an_answer(dev, session):
     dev.fault("LMPscancfg", "half")
-    with pytest.raises(TransportClosedError):
+    with pytest.raises(errors.TransportClosedError):
         session.read_scan_config()
-    with pytest.raises(TransportClosedError):  # it stays closed
+    with pytest.raises(errors.TransportClosedError):  # it stays closed
         session.read_output_range()
 
 
 def test_wrong_dialect_is_silence(dev):
     transport, ch, _s = open_session(dev, Dialect.B)  # the device speaks A
     try:
-        with pytest.raises(ColaTimeoutError, match="CoLa-B"):
+        with pytest.raises(errors.ColaTimeoutError, match="CoLa-B"):
             ch.request(request_read("FirmwareVersion"), timeout=0.15)
     finally:
         transport.close()
@@ -173,7 +167,7 @@ def test_one_request_outstanding():
         transport, ch, _ = open_session(dev)
         try:
             ch._outstanding = request_read("X")
-            with pytest.raises(LocalProtocolError):
+            with pytest.raises(errors.LocalProtocolError):
                 ch.request(request_read("FirmwareVersion"))
         finally:
             transport.close()
@@ -191,7 +185,7 @@ def test_wait_ready_logs_while_waiting_and_times_out(caplog):
             assert 0.2 <= waited < 5.0
             assert "waiting for the sensor to be ready (SCdevicestate 0)" in caplog.text
             dev.model.ready_at = float("inf")
-            with pytest.raises(ColaTimeoutError, match=r"not ready after 0\.2 s"):
+            with pytest.raises(errors.ColaTimeoutError, match=r"not ready after 0\.2 s"):
                 s.wait_ready(0.2, poll_interval=0.05)
         finally:
             transport.close()
@@ -205,7 +199,7 @@ def test_wait_ready_error_state():
         dev.faults["SCdevicestate"][0].value = answer("sRA", "SCdevicestate", 2)
         transport, _ch, s = open_session(dev)
         try:
-            with pytest.raises(DeviceError, match="SCdevicestate 2"):
+            with pytest.raises(errors.DeviceError, match="SCdevicestate 2"):
                 s.wait_ready(1.0, poll_interval=0.01)
         finally:
             transport.close()
@@ -218,7 +212,7 @@ def test_stop_event_cuts_a_wait_short():
         transport, ch, _s = open_session(dev, stop_event=stop)
         try:
             threading.Timer(0.05, stop.set).start()
-            with pytest.raises(ColaTimeoutError, match="stopped"):
+            with pytest.raises(errors.ColaTimeoutError, match="stopped"):
                 ch.request(request_read("LMPscancfg"), timeout=5.0)
         finally:
             transport.close()
