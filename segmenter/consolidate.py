@@ -34,7 +34,7 @@ import numpy as np
 
 from scanseg.jit import kernel
 
-from .fit import rms_of
+from .fit import BeamArrays, LineArrays, PointArrays, rms_of
 from .merge import chi2_fits, fit5, wrap
 from .params import Params
 
@@ -118,26 +118,16 @@ def _widened(
 
 @kernel
 def consolidate_lines(
-    m: np.ndarray,
-    first: np.ndarray,
-    last: np.ndarray,
-    beam: np.ndarray,
-    ax: np.ndarray,
-    ay: np.ndarray,
-    ranges: np.ndarray,
-    angles: np.ndarray,
-    cos: np.ndarray,
-    sin: np.ndarray,
-    tol: np.ndarray,
+    lines: LineArrays, pts: PointArrays, beams: BeamArrays, tol: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """Merge the lines that are one surface (module docstring); repeat until none merge.
 
-    ``m`` ``(L, 6)`` line moments, ``first`` / ``last`` ``(L,)`` indices of each line's first /
-    last inlier in the valid points ``beam``, ``ax``, ``ay`` ``(A,)``, lines sorted by
-    ``first``; ``ranges`` / ``angles`` ``(N,)`` the scan (m, NaN = no echo; rad) and ``cos`` /
-    ``sin`` of the angles; ``tol`` the :class:`Tolerances` as an array. Returns ``(m, first,
-    last)`` in the same form and whether anything merged.
+    ``lines`` ``(m, first, last)``: ``m`` ``(L, 6)`` line moments, ``first`` / ``last`` ``(L,)``
+    indices of each line's first / last inlier in the valid points ``pts`` (``(A,)`` each),
+    lines sorted by ``first``; ``beams`` the scan's beams; ``tol`` the :class:`Tolerances` as
+    an array. Returns ``(m, first, last)`` in the same form and whether anything merged.
     """
+    m, first, last = lines
     n_lines = m.shape[0]
     if n_lines < 2:
         return m, first, last, False
@@ -163,9 +153,7 @@ def consolidate_lines(
                 if chi2_fits(fi, fj) > tol[T_CHI2]:
                     continue
                 ends = (fl[i], ll[i], fl[j], ll[j])
-                score = _pair_score(
-                    cols[i], cols[j], ends, beam, ax, ay, ranges, angles, cos, sin, tol
-                )
+                score = _pair_score(cols[i], cols[j], ends, pts, beams, tol)
                 if score >= 0.0 and (bi < 0 or score < best):
                     best, bi, bj = score, i, j
         if bi < 0:
@@ -196,19 +184,15 @@ def _pair_score(
     ca: np.ndarray,
     cb: np.ndarray,
     ends: tuple[int, int, int, int],
-    beam: np.ndarray,
-    ax: np.ndarray,
-    ay: np.ndarray,
-    ranges: np.ndarray,
-    angles: np.ndarray,
-    cos: np.ndarray,
-    sin: np.ndarray,
+    pts: PointArrays,
+    beams: BeamArrays,
     tol: np.ndarray,
 ) -> float:
     """The merged rms over the allowed rms (< 1: merge; lower is better), or -1 when the two
     lines (moments ``ca`` / ``cb`` ``(6,)``; ``ends`` their first / last valid-point indices,
     ``(first a, last a, first b, last b)``) must not merge."""
     fa, la, fb, lb = ends
+    ax, ay, _, _, beam = pts
     sigma_min = tol[T_SIGMA_MIN]
     merged = ca + cb
     n = merged[0]
@@ -237,7 +221,7 @@ def _pair_score(
         lo, hi = (la, fb) if la < fb else (lb, fa)
         # the tolerance follows the noise the two lines show (3 sigma), never under eps
         k0, k1 = beam[lo] + 1, beam[hi]
-        closed = _gap_closed(k0, k1, ranges, angles, cos, sin, rho, c, s, 3.0 * pooled, tol)
+        closed = _gap_closed(k0, k1, beams, rho, c, s, 3.0 * pooled, tol)
         if not closed:
             return -1.0
     return ratio
@@ -247,10 +231,7 @@ def _pair_score(
 def _gap_closed(
     k0: int,
     k1: int,
-    ranges: np.ndarray,
-    angles: np.ndarray,
-    cos: np.ndarray,
-    sin: np.ndarray,
+    beams: BeamArrays,
     rho: float,
     c: float,
     s: float,
@@ -261,6 +242,7 @@ def _gap_closed(
     beyond it or misses it, and no two adjacent ones stop in front of it on one surface (the
     breakpoint rule of the runs). A beam's tolerance is the larger of ``noise_tol`` m and
     ``eps + eps_per_m * range``."""
+    ranges, angles, cos, sin = beams
     inv_sin_lam = 1.0 / math.sin(tol[T_LAM])
     eps, eps_per_m = tol[T_EPS], tol[T_EPS_PER_M]
     range_min, gap_sigma = tol[T_RANGE_MIN], tol[T_GAP_SIGMA]

@@ -12,6 +12,14 @@ import numpy as np
 
 from scanseg.jit import kernel
 
+#: lines as the kernels pass them on: moments ``(L, 6)``, first / last inlier index ``(L,)``
+LineArrays = tuple[np.ndarray, np.ndarray, np.ndarray]
+#: points as the kernels take them: ``(x, y, r, theta, beam)``, each ``(P,)`` (m, m, m, rad, index)
+PointArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+#: a scan's beams: ``(ranges, angles, cos, sin)``, each ``(N,)`` (m, NaN = no echo; rad; the
+#: angles' cosine and sine)
+BeamArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
 
 @kernel
 def hypot(a: float, b: float) -> float:

@@ -22,7 +22,7 @@ from .corners import settle_corners
 from .draws import scan_hash, scan_state
 from .explained import explained
 from .extend import extend_lines
-from .fit import add_point, fit_cov, fit_lines, hypot
+from .fit import LineArrays, PointArrays, add_point, fit_cov, fit_lines, hypot
 from .merge import merge_adjacent
 from .params import Params
 from .points import Geometry, scan_points, trim_run_ends
@@ -306,19 +306,13 @@ def range_noise(r: np.ndarray, run_start: np.ndarray) -> float:
 
 @kernel
 def line_rows(
-    m: np.ndarray,
-    first: np.ndarray,
-    last: np.ndarray,
-    x: np.ndarray,
-    y: np.ndarray,
-    r: np.ndarray,
-    theta: np.ndarray,
-    beam: np.ndarray,
+    lines: LineArrays,
+    pts: PointArrays,
     prm: np.ndarray,
     eps: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The output lines of moments ``(L, 6)`` with first / last inlier ``(L,)`` (indices into
-    the valid points ``x``, ``y``, ``r``, ``theta``, ``beam`` ``(A,)``).
+    """The output lines ``(m, first, last)``: moments ``(L, 6)`` with first / last inlier
+    ``(L,)`` (indices into the valid points ``pts``, ``(x, y, r, theta, beam)`` each ``(A,)``).
 
     Returns the rows ``(K, len(ROW_FIELDS))`` float, ``(K, len(INT_FIELDS))`` int and the
     ``(K, 2, 2)`` covariances of ``(rho,
@@ -335,6 +329,8 @@ def line_rows(
     (:func:`~segmenter.explained.explained`, points within ``eps + eps_per_m * r`` m; ``eps``
     0: no such test) are dropped last.
     """
+    m, first, last = lines
+    x, y, r, theta, beam = pts
     n_lines = m.shape[0]
     rows = np.empty((n_lines, len(ROW_FIELDS)))
     ints = np.empty((n_lines, len(INT_FIELDS)), dtype=np.int64)
@@ -457,7 +453,7 @@ def hybrid_scan(
     )
     # steps 5-6: corners settled, split vertices kept once, neighbours merged
     m, first, last = lines_of_inliers(x, y, r, th, inliers, line_of, eps, prm[P_CORNER_REACH], True)
-    m, first, last = _merge(m, first, last, x, y, r, th, beam, rs, prm)
+    m, first, last = _merge((m, first, last), (x, y, r, th, beam), rs, prm)
     first = pos[first]
     last = pos[last]
     # step 7: lines grown over the isolated points that continue them
@@ -471,47 +467,29 @@ def hybrid_scan(
         tol = prm[P_TOL:].copy()
         tol[T_EPS] = eps0
         m, first, last, _ = consolidate_lines(
-            m, first, last, ab, ax, ay, ranges, geo[0], geo[1], geo[2], tol
+            (m, first, last), (ax, ay, ar, at, ab), (ranges, geo[0], geo[1], geo[2]), tol
         )
     # step 9: a line across a step (two parallel surfaces) is two
     if prm[P_STEP_ALPHA] > 0.0:
         m, first, last, _ = split_steps(
-            m, first, last, ax, ay, ar, eps0, prm[P_EPS_PER_M], sigma, prm[P_TOL:],
+            (m, first, last), ax, ay, ar, eps0, prm[P_EPS_PER_M], sigma, prm[P_TOL:],
             prm[P_STEP_ALPHA], prm[P_N_MIN], prm[P_MIN_LENGTH],
         )  # fmt: skip
-    return line_rows(m, first, last, ax, ay, ar, at, ab, prm, eps0)
+    return line_rows((m, first, last), (ax, ay, ar, at, ab), prm, eps0)
 
 
 @kernel
 def _merge(
-    m: np.ndarray,
-    first: np.ndarray,
-    last: np.ndarray,
-    x: np.ndarray,
-    y: np.ndarray,
-    r: np.ndarray,
-    theta: np.ndarray,
-    beam: np.ndarray,
+    lines: LineArrays,
+    pts: PointArrays,
     run_start: np.ndarray,
     prm: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`~segmenter.merge.merge_adjacent` with the merge thresholds of ``prm``."""
     return merge_adjacent(
-        m,
-        first,
-        last,
-        x,
-        y,
-        r,
-        theta,
-        beam,
-        run_start,
-        prm[P_MERGE_CHI2],
-        int(prm[P_MERGE_GAP_BEAMS]),
-        prm[P_MERGE_GAP],
-        prm[P_LAM],
-        prm[P_SIGMA_MIN],
-        prm[P_MERGE_RMS],
-    )
+        lines, pts, run_start, prm[P_MERGE_CHI2], int(prm[P_MERGE_GAP_BEAMS]), prm[P_MERGE_GAP],
+        prm[P_LAM], prm[P_SIGMA_MIN], prm[P_MERGE_RMS],
+    )  # fmt: skip
 
 
 @kernel
@@ -538,5 +516,5 @@ def split_scan(
     first = s
     last = e - 1
     if merge:
-        m, first, last = _merge(m, first, last, x, y, r, th, beam, rs, prm)
-    return line_rows(m, pos[first], pos[last], ax, ay, ar, at, ab, prm, 0.0)
+        m, first, last = _merge((m, first, last), (x, y, r, th, beam), rs, prm)
+    return line_rows((m, pos[first], pos[last]), (ax, ay, ar, at, ab), prm, 0.0)

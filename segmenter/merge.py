@@ -9,7 +9,7 @@ import numpy as np
 
 from scanseg.jit import kernel
 
-from .fit import add_point, fit_cov, rms_of
+from .fit import LineArrays, PointArrays, add_point, fit_cov, rms_of
 
 
 @kernel
@@ -50,14 +50,8 @@ def chi2_fits(
 
 @kernel
 def merge_adjacent(
-    m: np.ndarray,
-    first: np.ndarray,
-    last: np.ndarray,
-    x: np.ndarray,
-    y: np.ndarray,
-    r: np.ndarray,
-    theta: np.ndarray,
-    beam: np.ndarray,
+    lines: LineArrays,
+    pts: PointArrays,
     run_start: np.ndarray,
     chi2: float,
     gap_beams: int,
@@ -69,15 +63,16 @@ def merge_adjacent(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Merge chains of beam-order neighbours that pass the test; refit from summed moments.
 
-    ``m`` ``(L, 6)`` line moments, ``first`` / ``last`` ``(L,)`` point index of each line's first
-    and last inlier, lines sorted by ``first``; the points ``x``, ``y``, ``r``, ``theta``,
-    ``beam`` ``(P,)`` and their runs' starts ``run_start``. Neighbours merge when at most
-    ``gap_beams`` beams lie between them, their facing endpoints are within ``gap`` m plus the
-    adaptive beam spacing, and no other run (an occluder) lies between their runs; and either
-    ``chi2`` bounds the Mahalanobis distance of their ``(rho, alpha)`` or the fit of their points
-    together has an rms of at most ``rms`` m (``rms`` 0: chi-square only). Returns the merged
-    ``(m, first, last)``.
-    """
+    ``lines`` ``(m, first, last)``: ``m`` ``(L, 6)`` line moments, ``first`` / ``last`` ``(L,)``
+    point index of each line's first and last inlier, lines sorted by ``first``; ``pts`` the points
+    ``(x, y, r, theta, beam)``, each ``(P,)``, and their runs' starts ``run_start``. Neighbours
+    merge when at most ``gap_beams`` beams lie between them, their facing endpoints are within
+    ``gap`` m plus the adaptive beam spacing, and no other run (an occluder) lies between their
+    runs; and either ``chi2`` bounds the Mahalanobis distance of their ``(rho, alpha)`` or the fit
+    of their points together has an rms of at most ``rms`` m (``rms`` 0: chi-square only). Returns
+    the merged ``(m, first, last)``."""
+    m, first, last = lines
+    x, y, r, theta, beam = pts
     if m.shape[0] < 2:
         return m, first, last
     inv_sin = 1.0 / math.sin(lam)

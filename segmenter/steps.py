@@ -44,7 +44,7 @@ import numpy as np
 from scanseg.jit import kernel
 
 from .consolidate import T_MAX_ANGLE, T_RMS_RATIO, T_SIGMA_ALPHA, T_SIGMA_MIN, parallel
-from .fit import add_point, fit_row, rss_of
+from .fit import LineArrays, add_point, fit_row, rss_of
 from .merge import fit5
 
 #: points on each side of a step at least: a direction with 3 residual degrees of freedom; fewer
@@ -111,9 +111,7 @@ def _pieces(
 
 @kernel
 def split_steps(
-    m: np.ndarray,
-    first: np.ndarray,
-    last: np.ndarray,
+    lines: LineArrays,
     x: np.ndarray,
     y: np.ndarray,
     r: np.ndarray,
@@ -125,14 +123,14 @@ def split_steps(
     n_min: float,
     min_length: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-    """Lines of moments ``m`` ``(L, 6)`` with first / last inlier ``(L,)`` (indices into the
-    valid points ``x``, ``y``, ``r`` ``(A,)``), each split in two at a step (module
-    docstring): a point belongs to a line when it lies within ``eps + eps_per_m * r`` m of it;
-    ``sigma`` m is the scan's range noise (NaN: unknown, ``sigma_min`` is used); ``tol`` the
-    consolidation's :class:`~segmenter.consolidate.Tolerances` array; ``alpha`` the test's
-    level (0: no test); ``n_min`` points and ``min_length`` m: what an output line needs.
-    Returns the lines in the same order, a split line's two pieces in its place, and whether
-    any was split."""
+    """Lines ``(m, first, last)`` of moments ``m`` ``(L, 6)`` with first / last inlier ``(L,)``
+    (indices into the valid points ``x``, ``y``, ``r`` ``(A,)``), each split in two at a step
+    (module docstring): a point belongs to a line when it lies within ``eps + eps_per_m * r`` m of
+    it; ``sigma`` m is the scan's range noise (NaN: unknown, ``sigma_min`` is used); ``tol`` the
+    consolidation's :class:`~segmenter.consolidate.Tolerances` array; ``alpha`` the test's level (0:
+    no test); ``n_min`` points and ``min_length`` m: what an output line needs. Returns the lines in
+    the same order, a split line's two pieces in its place, and whether any was split."""
+    m, first, last = lines
     n_lines = m.shape[0]
     sigma_min = tol[T_SIGMA_MIN]
     rms_ratio = tol[T_RMS_RATIO]

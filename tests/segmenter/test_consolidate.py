@@ -53,9 +53,8 @@ def run(pts, m, first, last, r):
     """consolidate_lines of the lines on ``pts`` (its valid points), default tolerances."""
     tol = Tolerances.of(Params()).array()
     r = np.ascontiguousarray(r, dtype=np.float64)
-    return consolidate_lines(
-        m, first, last, pts.all_beam, pts.all_x, pts.all_y, r, ANG, np.cos(ANG), np.sin(ANG), tol
-    )
+    points = (pts.all_x, pts.all_y, pts.all_r, pts.all_theta, pts.all_beam)
+    return consolidate_lines((m, first, last), points, (r, ANG, np.cos(ANG), np.sin(ANG)), tol)
 
 
 def test_two_pieces_of_one_wall_merge_across_a_shut_gap():

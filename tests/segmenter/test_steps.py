@@ -66,7 +66,7 @@ def _split(x, y, r, th, sigma: float, min_length: float = 0.4, alpha: float | No
     first, last = np.array([0]), np.array([x.shape[0] - 1])
     tol = Tolerances.of(p, eps=0.05).array()
     return split_steps(
-        m, first, last, x, y, r, 0.05, p.eps_per_m, sigma, tol,
+        (m, first, last), x, y, r, 0.05, p.eps_per_m, sigma, tol,
         p.step_alpha if alpha is None else alpha, 6.0,
         min_length,
     )  # fmt: skip
