@@ -7,13 +7,17 @@ one, greedy by overlap) with scan ``i``'s lines in the place of the truth. Persi
 over *static* pairs of consecutive scans only: pairs whose median absolute range change (over the
 beams valid in both) is at most ``static_tol`` m, so that a moving sensor's new view is not
 counted as instability. Persistence = persisted lines / lines of the first scans of static pairs.
+
+Where persistence is lost: the lines that did not persist are grouped by place (midpoints within
+:data:`PLACE_RADIUS` m of the first such line of a group), most lost first
+(:class:`UnstablePlace`), so a user sees which object in the scene makes lines come and go.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -22,6 +26,24 @@ from harness.evaluation import json_fields, ratio
 
 #: Pairs of scans whose median |range change| is at most this (m) count as static.
 STATIC_TOL = 0.03
+#: m, the lines that did not persist are grouped by midpoints this near (see UnstablePlace)
+PLACE_RADIUS = 0.3
+#: the places kept per capture, most lost lines first
+MAX_PLACES = 5
+
+
+@dataclass(frozen=True)
+class UnstablePlace:
+    """A place where lines did not persist: midpoints within :data:`PLACE_RADIUS` m of
+    ``(x, y)`` (m, sensor frame; the midpoint of the first line lost there)."""
+
+    x: float
+    y: float
+    lost: int  # lines of the first scans of static pairs that did not persist, here
+    seen: int  # lines of the first scans of static pairs, here
+    length: float  # m, median length of the lines lost here
+    range: float  # m, median distance of their midpoints from the sensor
+    first_scan: int  # index (from 0) of the first scan whose line here did not persist
 
 
 @dataclass(frozen=True)
@@ -36,6 +58,7 @@ class RealResult:
     static_pairs: int
     compared: int  # lines of the first scan of the static pairs
     persisted: int  # of those, lines that persist into the next scan
+    unstable: tuple[UnstablePlace, ...] = ()  # where lines did not persist, most lost first
 
     @property
     def lines_per_scan(self) -> float:
@@ -46,8 +69,10 @@ class RealResult:
         return ratio(self.persisted, self.compared)
 
     def to_dict(self) -> dict[str, Any]:
-        plain = [f.name for f in fields(self)]
-        return json_fields(self, plain, ("lines_per_scan", "persistence"))
+        plain = [f.name for f in fields(self) if f.name != "unstable"]
+        out = json_fields(self, plain, ("lines_per_scan", "persistence"))
+        out["unstable"] = [asdict(p) for p in self.unstable]
+        return out
 
 
 def is_static(r0: np.ndarray, r1: np.ndarray, tol: float = STATIC_TOL) -> bool:
@@ -60,13 +85,61 @@ def is_static(r0: np.ndarray, r1: np.ndarray, tol: float = STATIC_TOL) -> bool:
     return bool(ok.any() and np.median(np.abs(a[ok] - b[ok])) <= tol)
 
 
-def persisted_lines(lines: Sequence[Any], next_lines: Sequence[Any]) -> int:
-    """How many of ``lines`` persist into ``next_lines`` (see the module docstring)."""
+def persisting(lines: Sequence[Any], next_lines: Sequence[Any]) -> np.ndarray:
+    """``(len(lines),)`` bool: which of ``lines`` persist into ``next_lines`` (see the module
+    docstring)."""
     from harness.evaluation import match_lines
 
-    if not lines or not next_lines:
-        return 0
-    return len(match_lines(next_lines, lines))
+    out = np.zeros(len(lines), dtype=bool)
+    if lines and next_lines:
+        out[[m.truth for m in match_lines(next_lines, lines)]] = True
+    return out
+
+
+def persisted_lines(lines: Sequence[Any], next_lines: Sequence[Any]) -> int:
+    """How many of ``lines`` persist into ``next_lines`` (see the module docstring)."""
+    return int(persisting(lines, next_lines).sum())
+
+
+def unstable_places(
+    mids: np.ndarray,
+    lengths: np.ndarray,
+    scans: np.ndarray,
+    kept: np.ndarray,
+    radius: float = PLACE_RADIUS,
+    most: int = MAX_PLACES,
+) -> tuple[UnstablePlace, ...]:
+    """The places where lines did not persist, from the compared lines' midpoints ``(K, 2)``
+    m, lengths ``(K,)`` m, scan indices ``(K,)`` and persistence flags ``(K,)`` bool (in stream
+    order): each lost line joins the first place whose first lost midpoint lies within
+    ``radius`` m, or starts one; the ``most`` places with the most lost lines, in that order."""
+    places: list[int] = []  # index of each place's first lost line
+    member = np.full(len(kept), -1)
+    for i in np.flatnonzero(~kept):
+        for k, lead in enumerate(places):
+            if math.dist(mids[i], mids[lead]) <= radius:
+                member[i] = k
+                break
+        else:
+            member[i] = len(places)
+            places.append(int(i))
+    out = []
+    for k, lead in enumerate(places):
+        here = member == k
+        near = np.hypot(*(mids - mids[lead]).T) <= radius
+        out.append(
+            UnstablePlace(
+                x=float(mids[lead, 0]),
+                y=float(mids[lead, 1]),
+                lost=int(here.sum()),
+                seen=int(max(near.sum(), here.sum())),
+                length=float(np.median(lengths[here])),
+                range=float(np.median(np.hypot(*mids[here].T))),
+                first_scan=int(scans[lead]),
+            )
+        )
+    out.sort(key=lambda p: (-p.lost, p.first_scan))
+    return tuple(out[:most])
 
 
 def evaluate_sequence(
@@ -78,9 +151,13 @@ def evaluate_sequence(
     static_tol: float = STATIC_TOL,
 ) -> RealResult:
     """Segment ``scans`` (``(ranges, angles)`` in stream order) with ``segment`` and count lines
-    per scan and persistence over the static pairs."""
-    n = lines = pairs = static = compared = persisted = 0
+    per scan and persistence over the static pairs, and where lines did not persist."""
+    n = lines = pairs = static = 0
     prev: tuple[np.ndarray, Sequence[Any]] | None = None
+    mids: list[np.ndarray] = []  # per compared line: midpoint, length, scan index, persisted
+    lengths: list[float] = []
+    where: list[int] = []
+    kept: list[np.ndarray] = []
     for ranges, angles in scans:
         out = segment(ranges, angles)
         n += 1
@@ -89,10 +166,21 @@ def evaluate_sequence(
             pairs += 1
             if is_static(prev[0], ranges, static_tol):
                 static += 1
-                compared += len(prev[1])
-                persisted += persisted_lines(prev[1], out)
+                if prev[1]:
+                    ends = np.array([(ln.start, ln.end) for ln in prev[1]], np.float64)
+                    mids.append(ends.mean(axis=1))
+                    lengths.extend(np.hypot(*(ends[:, 1] - ends[:, 0]).T))
+                    where.extend([n - 2] * len(prev[1]))  # the index of the earlier scan
+                    kept.append(persisting(prev[1], out))
         prev = (ranges, out)
-    return RealResult(file, method, n, lines, pairs, static, compared, persisted)
+    flags = np.concatenate(kept) if kept else np.zeros(0, dtype=bool)
+    places = (
+        unstable_places(np.concatenate(mids), np.array(lengths), np.array(where), flags)
+        if not flags.all()
+        else ()
+    )
+    compared, persisted = len(flags), int(flags.sum())
+    return RealResult(file, method, n, lines, pairs, static, compared, persisted, places)
 
 
 def format_real(results: Sequence[RealResult]) -> str:
@@ -113,4 +201,12 @@ def format_real(results: Sequence[RealResult]) -> str:
             f"{r.method:<12} {r.scans:>5} {lps:>10} {f'{r.static_pairs}/{r.pairs}':>12} "
             f"{pers:>11}  {r.file}"
         )
+    for r in results:
+        if r.unstable:
+            rows.append(f"where lines come and go ({r.method}, {r.file}):")
+        for p in r.unstable[:3]:
+            rows.append(
+                f"  at ({p.x:.2f}, {p.y:.2f}) m, {p.range:.2f} m away: {p.lost} of {p.seen} lines "
+                f"did not persist ({p.length:.2f} m long; first in scan {p.first_scan})"
+            )
     return "\n".join(rows)

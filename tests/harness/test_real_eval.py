@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -12,10 +13,12 @@ import pytest
 from fakesensor.scene import BeamGeometry, MeasurementModel, Pose, SceneSimulator, builtin_scene
 from harness.real_eval import (
     RealResult,
+    UnstablePlace,
     evaluate_sequence,
     format_real,
     is_static,
     persisted_lines,
+    unstable_places,
 )
 from segmenter import make_segmenter
 from service.cli.main import main
@@ -87,6 +90,43 @@ def test_persistence_over_a_synthetic_sequence():
     assert res.persistence == pytest.approx(1 - lost / res.compared)
     assert res.lines_per_scan == pytest.approx(sum(counts) / 12)
     assert res.to_dict()["persistence"] == pytest.approx(res.persistence)
+    # the place where lines came and went: the first wall, lost after scans 1, 4 and 7, of the
+    # six compared scans that had it
+    (place,) = res.unstable
+    mid = (np.asarray(walls[0].start) + np.asarray(walls[0].end)) / 2
+    assert (place.x, place.y) == pytest.approx(tuple(mid))
+    assert place.lost == 3 and place.first_scan == 1
+    assert (
+        place.seen
+        == 6
+        + sum(  # with the other walls' lines whose midpoints lie that near
+            6 * (math.dist(mid, (np.asarray(w.start) + np.asarray(w.end)) / 2) <= 0.3)
+            for w in walls[1:]
+        )
+    )
+    assert place.length == pytest.approx(walls[0].length)
+    assert place.range == pytest.approx(math.hypot(*mid))
+    assert res.to_dict()["unstable"] == [dataclasses.asdict(place)]
+    text = format_real([res])
+    assert "where lines come and go (m, x):" in text and "3 of " in text and "scan 1)" in text
+
+
+def test_lost_lines_are_grouped_by_place_most_lost_first():
+    mids = np.array([[1.0, 0.0], [1.0, 0.25], [3.0, 0.0], [3.1, 0.0], [3.0, 0.2], [1.0, 0.0]])
+    lengths = np.array([0.5, 0.7, 1.0, 2.0, 3.0, 0.9])
+    scans = np.array([0, 1, 2, 3, 4, 5])
+    kept = np.array([False, False, False, False, False, True])
+    far, near = unstable_places(mids, lengths, scans, kept)
+    # three lost near (3, 0), two near (1, 0) (0.25 m apart: one place) plus one kept there
+    r = math.hypot(3.0, 0.2)  # the median of the three distances
+    assert far == UnstablePlace(3.0, 0.0, lost=3, seen=3, length=2.0, range=r, first_scan=2)
+    assert (near.x, near.y, near.lost, near.seen, near.first_scan) == (1.0, 0.0, 2, 3, 0)
+    assert near.length == pytest.approx(0.6)
+    assert near.range == pytest.approx((1.0 + math.hypot(1.0, 0.25)) / 2)
+    # a line farther than the radius from a place's first lost line starts a place of its own
+    assert len(unstable_places(mids, lengths, scans, kept, radius=0.2)) == 3
+    assert len(unstable_places(mids, lengths, scans, kept, most=1)) == 1
+    assert unstable_places(mids[:0], lengths[:0], scans[:0], kept[:0]) == ()
 
 
 @pytest.mark.skipif(not LMS511.exists(), reason="the LMS511 capture is not here")
@@ -112,6 +152,10 @@ def test_eval_real_segments_with_the_base_seed_of_scanseg_segment(capsys):
     (row,) = json.loads(capsys.readouterr().out)["real"]
     segment = make_segmenter("hybrid", seed=3)
     assert row["lines"] == sum(len(segment(r, a)) for r, a, _ in capture_scans(str(TIM781S)))
+    # where lines came and went: every lost line in one of the few places listed
+    lost = row["compared"] - row["persisted"]
+    assert 0 < len(row["unstable"]) <= 5 and sum(p["lost"] for p in row["unstable"]) == lost
+    assert all(p["lost"] <= p["seen"] and p["length"] > 0 for p in row["unstable"])
 
 
 _COUNTS = ("file", "method", "scans", "lines", "pairs", "static_pairs", "compared", "persisted")
