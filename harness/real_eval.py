@@ -132,7 +132,7 @@ def unstable_places(
                 x=float(mids[lead, 0]),
                 y=float(mids[lead, 1]),
                 lost=int(here.sum()),
-                seen=int(max(near.sum(), here.sum())),
+                seen=int((near | here).sum()),
                 length=float(np.median(lengths[here])),
                 range=float(np.median(np.hypot(*mids[here].T))),
                 first_scan=int(scans[lead]),
