@@ -222,8 +222,8 @@ class RansacSegmenter(_Base):
         m, first, last = lines_of_inliers(
             pts.x, pts.y, pts.r, pts.theta, inliers, line_of, eps, 0.0, False
         )
-        beams = (pts.all_x, pts.all_y, pts.all_r, pts.all_theta, pts.all_beam)
-        rows, ints, cov = line_rows((m, pts.pos[first], pts.pos[last]), beams, prm, 0.0)
+        valid = (pts.all_x, pts.all_y, pts.all_r, pts.all_theta, pts.all_beam)  # PointArrays
+        rows, ints, cov = line_rows((m, pts.pos[first], pts.pos[last]), valid, prm, 0.0)
         return _lines(rows, ints, cov)
 
 

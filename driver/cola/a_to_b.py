@@ -142,6 +142,8 @@ def a_to_b(src: bytes, pos: int, end: int, dst: np.ndarray) -> int:
                     return -1
         elif flag:  # the event: a 4-character type, uint32, uint32, int32
             i, o = _chars(src, i, end, dst, o, 4, True)
+            if i < 0:  # before the fields read on from it
+                return -1
             for _ in range(3):
                 v, i, o = _field(src, i, end, dst, o, 32)
                 if v < 0:

@@ -109,6 +109,9 @@ def _variants() -> list[bytes]:
     for other in (BASE.replace(device_name="front"), BASE.replace(comment="x y")):
         a = _args_a(other)
         out += [a.replace(b" 5 front", b" 6 front"), a.replace(b"3 x y", b"4 x y"), a[:-12]]
+    # an event type not of 4 characters (the compiled pass stops there, reads nothing before)
+    a = _args_a(BASE.replace(event=("ABCD", 1, 2, -3)))
+    out += [a.replace(b" ABCD ", b" ABCDE "), a.replace(b" ABCD ", b" ABC ")]
     return out
 
 
