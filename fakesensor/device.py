@@ -16,14 +16,18 @@ State per connection (:class:`Session`): the access level and the subscriptions.
 
 Phases: ``boot`` (power-up warm-up) -> ``measuring``; ``LMCstopmeas`` / ``LMCstandby`` ->
 ``stopped``; ``LMCstartmeas`` while stopped -> ``spinup`` -> ``measuring``, while measuring: a new
-measuring run at once (scan counter from 0, as the spinning LMS111 did); a new frequency or
-resolution (on ``Run``) -> ``spinup`` for ``respin_s``. STlms: boot 1, 2 then 4, 5, 6; spin-up 4,
-5, 6; measuring 7; stopped 3. SCdevicestate: 0 while the asking connection is logged in or the
-device is busy (boot / spin-up), else 1.
+measuring run from the mirror's next revolution (scan counter from 0, as the spinning LMS111
+did); a new frequency or resolution (on ``Run``) -> ``spinup`` for ``respin_s``. STlms: boot 1,
+2 then 4, 5, 6; spin-up 4, 5, 6; measuring 7; stopped 3. SCdevicestate: 0 while the asking
+connection is logged in or the device is busy (boot / spin-up), else 1.
 
 Scan timing: scan ``k`` of a measuring run starts at device time ``t0 + k * 1e6 / f`` us (or at
 the recorded offsets of a replay) and is sent ``tx_delay_us`` (about 3.2 ms) later; deadlines are
-absolute on the monotonic clock, so there is no drift. The first ``startup_status_scans`` scans
+absolute on the monotonic clock, so no error accumulates. A scan starts where the spinning mirror
+passes the first beam's angle, so the scans of every run fall on one grid of revolutions, set
+when the mirror came up to speed (power-up, a spin-up) or by ``mirror_phase_s``: a new run on a
+spinning mirror does not shift it. Two devices started apart thus scan out of phase, as two real
+ones do. The first ``startup_status_scans`` scans
 of a run carry device status ``01 00``. A new subscriber's first scan is the next scan of the
 running measurement that starts after its ``sEA`` (it arrives 3-24 ms later at 50 Hz,
 cola-lms1xx.md 6.5 item 8); ``first_scan_delay_s`` and the ``late-first-scan`` fault hold it back
@@ -37,6 +41,7 @@ it is created (``warmup_s`` 0) and at once after ``LMCstartmeas`` (``spinup_s`` 
 from __future__ import annotations
 
 import logging
+import math
 import random
 import re
 import threading
@@ -108,6 +113,8 @@ MAX_TRUTHS = 1024
 #: The next scan's source frame is made this long (s) before its deadline.
 PREPARE_LEAD_S = 0.012
 _WRAP32 = 1 << 32
+#: The largest mirror drift (ppm) a device is configured with: 5 %.
+MAX_DRIFT_PPM = 50_000.0
 
 
 @dataclass(frozen=True)
@@ -115,7 +122,11 @@ class DeviceConfig:
     """The device at power-up (what the CLI flags set).
 
     ``frequency`` in 1/100 Hz, ``resolution`` in 1/10000 deg; delays in s; ``tx_delay_us`` the
-    scan start -> transmission time (us).
+    scan start -> transmission time (us). ``mirror_phase_s``: scans start at monotonic times
+    ``mirror_phase_s + k / f`` (s, any k); ``None``: where the mirror came up to speed.
+    ``mirror_drift_ppm``: each revolution takes this much longer than ``1 / f`` (ppm; the
+    device clock stays true): a motor's small error, or a large one that walks several fake
+    devices through every phase relative to each other within a short run.
     """
 
     dialect: Dialect = Dialect.A
@@ -128,6 +139,8 @@ class DeviceConfig:
     first_scan_delay_s: float = 0.0
     startup_status_scans: int = 7
     tx_delay_us: int = 3200
+    mirror_phase_s: float | None = None
+    mirror_drift_ppm: float = 0.0
     serial_number: int = 11270483
     device_name: str = "LMS10x_FieldEval"
     device_version: str = "V1.36-21.10.2010"
@@ -160,6 +173,13 @@ class DeviceConfig:
         for key in ("warmup_s", "spinup_s", "respin_s", "first_scan_delay_s"):
             if key in kw and not 0 <= float(kw[key]) <= 3600:
                 raise ConfigError(f"{key} must be 0..3600 s, got {kw[key]}")
+        phase = kw.get("mirror_phase_s")
+        if phase is not None and not math.isfinite(float(phase)):
+            raise ConfigError(f"mirror_phase_s must be a finite number of s, got {phase}")
+        if not abs(float(kw.get("mirror_drift_ppm", 0.0))) <= MAX_DRIFT_PPM:  # NaN fails too
+            raise ConfigError(
+                f"mirror_drift_ppm must be within +-{MAX_DRIFT_PPM:g}, got {kw['mirror_drift_ppm']}"
+            )
         return cls(dialect=Dialect(d), frequency=freq, resolution=res, **kw)
 
 
@@ -271,6 +291,7 @@ class Device:
         self.phase_started = now
         self.ready_at: float | None = now + self.config.warmup_s
         self.measure_start = 0.0
+        self.mirror_origin: float | None = None  # a scan start of the spinning mirror (s)
         self.run_index = 0  # scans of the current measuring run
         self.run_offset = 0.0  # s from measure_start to the next scan's start (replay pacing)
         self.last_scan: Any = None
@@ -310,6 +331,8 @@ class Device:
             self._start_measuring(self.ready_at)
 
     def _start_measuring(self, t: float) -> None:
+        """A measuring run whose first scan starts at the mirror's first revolution from ``t``."""
+        t = self._next_revolution(t)
         self.phase = "measuring"
         self.phase_started = t
         self.ready_at = None
@@ -320,7 +343,27 @@ class Device:
         self.truths.clear()
         log.info("measuring at %.2f Hz / %.4f deg", self.frequency / 100, self.resolution / 1e4)
 
+    def _next_revolution(self, t: float) -> float:
+        """The first scan start of the spinning mirror at or after ``t`` (s); ``t`` itself when
+        the mirror has just come up to speed (its revolutions start there) or a replay paces
+        the scans by its recorded gaps."""
+        origin = self.config.mirror_phase_s
+        if origin is None:
+            origin = self.mirror_origin
+        if origin is None or not self._paced_by_frequency:
+            self.mirror_origin = t
+            return t
+        period = self.period_s()
+        k = math.ceil((t - origin) / period - 1e-9)
+        self.mirror_origin = origin + k * period
+        return self.mirror_origin
+
+    def period_s(self) -> float:
+        """One revolution of the mirror, i.e. the time from one scan start to the next (s)."""
+        return 100.0 / self.frequency * (1.0 + self.config.mirror_drift_ppm * 1e-6)
+
     def _spin(self, now: float, seconds: float) -> None:
+        self.mirror_origin = None  # the mirror stops (or changes speed): a new grid at speed
         self.phase = "spinup"
         self.phase_started = now
         self.ready_at = now + seconds
@@ -622,10 +665,8 @@ class Device:
         """Monotonic send time of the next scan (``None`` when not measuring)."""
         if not self.measuring:
             return None
-        if self._paced_by_frequency:  # an exact multiple of the period: no accumulated error
-            offset = self.run_index * 100.0 / self.frequency
-        else:
-            offset = self.run_offset
+        # paced: an exact multiple of the period, no accumulated error
+        offset = self.run_index * self.period_s() if self._paced_by_frequency else self.run_offset
         return self.measure_start + offset + self.config.tx_delay_us / _US
 
     def frame_needed(self, now: float) -> tuple[int, int] | None:
@@ -710,7 +751,7 @@ class Device:
         gap = self.source.interval(index)
         self.frame_index += 1
         self.run_index += 1
-        self.run_offset += gap if gap is not None else 100.0 / self.frequency
+        self.run_offset += gap if gap is not None else self.period_s()
         self.scans_since_power += 1
         result.scans_produced += 1
         scan_counter = k % 65536
@@ -726,8 +767,12 @@ class Device:
             if "LMDscandata" in s.subscriptions and s.stream_from <= start_t and not s.closed
         )
         # what a poll would answer; the scan itself is only made when someone gets it
-        if self._paced_by_frequency:  # exactly +1e6/f us per scan
+        drift = self.config.mirror_drift_ppm
+        if self._paced_by_frequency and not drift:  # exactly +1e6/f us per scan
             start_us = (self._measure_start_us + k * 100 * _US // self.frequency) % _WRAP32
+        elif self._paced_by_frequency:
+            us = round(k * 100 * _US * (1.0 + drift * 1e-6) / self.frequency)
+            start_us = (self._measure_start_us + us) % _WRAP32
         else:
             start_us = self.device_us(start_t)
         self._last = (index, scan_counter, start_t, status, start_us)

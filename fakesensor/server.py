@@ -232,7 +232,10 @@ class FakeSensor:
     ``warmup`` / ``spinup`` / ``respin``: seconds from power-up to measuring, from LMCstartmeas
     (while stopped) to measuring, and after a new frequency / resolution; by default the device
     has been on for a while (no warm-up, no spin-up). ``first_scan_delay``: s by which the
-    stream of a new subscriber is held back (default 0: the next scan). ``latency``: sleep the
+    stream of a new subscriber is held back (default 0: the next scan). ``mirror_phase``: scans
+    start at monotonic times ``mirror_phase + k / frequency`` s (default: where the mirror came
+    up to speed, so two fake sensors started apart scan out of phase); ``mirror_drift``: ppm by
+    which a revolution is longer than the period (default 0). ``latency``: sleep the
     real device's answer latencies (1.2-14 ms) before answering. ``realtime``: run the streamer
     thread under SCHED_FIFO (needs the privilege; less jitter on a busy host).
     """
@@ -253,6 +256,8 @@ class FakeSensor:
         spinup: float = 0.0,
         respin: float = 2.0,
         first_scan_delay: float = 0.0,
+        mirror_phase: float | None = None,
+        mirror_drift: float = 0.0,
         latency: bool = False,
         realtime: bool = False,
         config: DeviceConfig | None = None,
@@ -274,6 +279,8 @@ class FakeSensor:
             spinup_s=spinup,
             respin_s=respin,
             first_scan_delay_s=first_scan_delay,
+            mirror_phase_s=mirror_phase,
+            mirror_drift_ppm=mirror_drift,
             seed=seed,
         )
         self.latency = latency

@@ -106,6 +106,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     for flag, default, text in _TIMINGS:
         parser.add_argument(flag, type=float, default=default, metavar="SECONDS", help=text)
     parser.add_argument(
+        "--mirror-phase",
+        type=float,
+        metavar="MS",
+        help="scans start at monotonic times of MS + k periods (ms; the clock is the host's, so "
+        "several fake sensors can be put in or out of phase); default: where the mirror came "
+        "up to speed",
+    )
+    parser.add_argument(
+        "--mirror-drift",
+        type=float,
+        default=0.0,
+        metavar="PPM",
+        help="each revolution of the mirror takes this much longer than the period (ppm, "
+        "+-50000; default 0): sensors whose mirrors drift apart pass through every phase",
+    )
+    parser.add_argument(
         "--latency",
         action="store_true",
         help="answer after the real device's latencies (1.2-14 ms)",
@@ -145,6 +161,8 @@ def run(args: argparse.Namespace) -> int:
         warmup=args.warmup,
         spinup=args.spinup,
         respin=args.respin,
+        mirror_phase=None if args.mirror_phase is None else args.mirror_phase / 1000.0,
+        mirror_drift=args.mirror_drift,
         latency=args.latency,
         realtime=args.realtime,
     )

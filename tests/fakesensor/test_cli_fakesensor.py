@@ -66,3 +66,18 @@ def test_defaults_are_a_device_that_has_been_on():
     add_arguments(p)
     args = p.parse_args([])
     assert (args.warmup, args.spinup) == (0.0, 0.0)
+
+
+def test_mirror_phase_flag_reaches_the_device():
+    """``--mirror-phase MS`` (ms) becomes the device's ``mirror_phase_s`` (s); none by default."""
+    import argparse
+
+    from fakesensor.server import FakeSensor
+    from service.cli.fakesensor import add_arguments
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    assert p.parse_args([]).mirror_phase is None
+    assert p.parse_args(["--mirror-phase", "13.5"]).mirror_phase == 13.5
+    assert FakeSensor(mirror_phase=0.0135).config.mirror_phase_s == 0.0135
+    assert FakeSensor().config.mirror_phase_s is None

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import pytest
+
 from driver.cola import Dialect, Telegram, request_event, request_method, request_read
+from driver.errors import ConfigError
 from fakesensor.device import Device, DeviceConfig
 from fakesensor.faults import FaultPlan, parse_fault
 from fakesensor.sources import SceneSource
@@ -102,6 +105,63 @@ def test_startmeas_while_measuring_starts_a_new_run():
     scans = [d.telegram.args[0] for d in dev.tick(100.51 + 0.2).deliveries]
     assert [x.scan_counter for x in scans] == list(range(len(scans)))
     assert scans[0].device_status == (1, 0)
+
+
+def _scan_starts(dev: Device, n: int) -> list[float]:
+    """The start times (s) of the next ``n`` scans, ticked exactly at their deadlines."""
+    tx = dev.config.tx_delay_us / 1e6
+    starts = []
+    while len(starts) < n:
+        due = dev.next_scan_due()
+        assert due is not None
+        starts.append(round(due - tx, 9))
+        dev.tick(due)
+    return starts
+
+
+def test_a_new_run_keeps_the_mirrors_revolutions():
+    """LMCstartmeas on a spinning mirror restarts the counters, not the phase: the first scan of
+    the new run starts at the next revolution of the old grid."""
+    dev = _device(warmup_s=0.0)
+    s = dev.open_session("t", 100.0)
+    _ask(dev, s, request_method("SetAccessMode", 3, 0xF4724744), 100.0)
+    _ask(dev, s, request_event("LMDscandata", True), 100.0)
+    assert _scan_starts(dev, 3) == [100.0, 100.02, 100.04]
+    _ask(dev, s, request_method("LMCstartmeas"), 100.0537)
+    assert dev.run_index == 0
+    assert _scan_starts(dev, 3) == [100.06, 100.08, 100.1]
+    # stopped, the mirror's grid is gone: after the spin-up (1 s) a new one starts
+    _ask(dev, s, request_method("LMCstopmeas"), 100.107)
+    _ask(dev, s, request_method("LMCstartmeas"), 100.2)
+    dev.tick(101.2)
+    assert _scan_starts(dev, 2) == [101.2, 101.22]
+
+
+def test_mirror_phase_puts_devices_in_phase():
+    """Devices powered up apart scan out of phase; a fixed ``mirror_phase_s`` aligns them on the
+    monotonic clock (s mod the period)."""
+    late = Device(DeviceConfig(dialect=Dialect.B), SRC, now=100.007)
+    late.tick(100.007)  # measuring from the (zero) warm-up's end
+    assert _scan_starts(late, 2) == [100.007, 100.027]
+    for now in (100.0, 100.007, 100.013):
+        dev = Device(DeviceConfig(dialect=Dialect.B, mirror_phase_s=0.005), SRC, now=now)
+        dev.tick(now)
+        first = 100.005 if now <= 100.005 else 100.025
+        assert _scan_starts(dev, 2) == [first, round(first + 0.02, 9)]
+    with pytest.raises(ConfigError, match="mirror_phase_s"):
+        DeviceConfig.from_options(mirror_phase_s=float("nan"))
+
+
+def test_a_drifting_mirror_is_slower_by_its_ppm_and_stamps_true_times():
+    dev = Device(DeviceConfig(dialect=Dialect.B, mirror_drift_ppm=1000.0), SRC, now=100.0)
+    s = dev.open_session("t", 100.0)
+    _ask(dev, s, request_event("LMDscandata", True), 100.0)
+    assert _scan_starts(dev, 3) == [100.0, 100.02002, 100.04004]
+    scans = [d.telegram.args[0] for d in dev.tick(100.5).deliveries]
+    assert [x.time_since_startup_us for x in scans[:2]] == [60060, 80080]  # scans 3 and 4
+    for bad in (60_000.0, float("nan")):
+        with pytest.raises(ConfigError, match="mirror_drift_ppm"):
+            DeviceConfig.from_options(mirror_drift_ppm=bad)
 
 
 def _first_streamed_start(dev: Device, s, t_sen: float) -> float:
