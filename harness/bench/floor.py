@@ -1,13 +1,15 @@
 """The floor of ``bench pipeline``: a bare zenoh hop between two processes, nothing else.
 
 A publisher process (``python -m harness.bench.floor --listen EP --keys K[,K...] --sizes L,S
---frequency HZ --duration S``) puts, for each key ``K``, a payload of ``L`` bytes on ``K/lines``
-(priority DATA_HIGH, express) and then one of ``S`` bytes on ``K/scan`` (priority DATA), every
-``1 / HZ`` s, congestion control DROP: the daemon's publishers and order, without a sensor,
-decoding or segmentation. The first 16 bytes of each payload are the host time just before the
-put (float64 Unix s) and a sequence number (uint64), little-endian; the rest is zeros. It prints
-``ready`` once every key's lines has a subscriber, then publishes for ``S`` seconds (or until
-SIGTERM) and exits.
+--frequency HZ --duration S [--mirrors P:D[,P:D...]]``) puts, for each key ``K``, a payload of
+``L`` bytes on ``K/lines`` (priority DATA_HIGH, express) and then one of ``S`` bytes on
+``K/scan`` (priority DATA), every ``1 / HZ`` s, congestion control DROP: the daemon's publishers
+and order, without a sensor, decoding or segmentation. All keys at once, or with
+``--mirrors`` key ``i`` at ``P`` ms past the start and then every ``1 / HZ`` s times ``1 + D``
+ppm, as the fake sensors of ``bench pipeline --phases`` scan. The first 16 bytes of each
+payload are the host time just before the put (float64 Unix s) and the key's sequence number
+(uint64), little-endian; the rest is zeros. It prints ``ready`` once every key's lines has a
+subscriber, then publishes for ``S`` seconds (or until SIGTERM) and exits.
 
 :class:`Floor` runs it and subscribes here (a session of its own), the way the pipeline benchmark
 subscribes to the daemon: the callback takes the receive time and the header only. ``bench
@@ -72,22 +74,36 @@ def _publish(args: argparse.Namespace) -> int:
     print("ready", flush=True)
     lines_pad = bytes(lines_size - HEADER.size)
     scan_pad = bytes(scan_size - HEADER.size)
-    period = 1.0 / args.frequency
-    t_next = time.monotonic()
-    end = t_next + args.duration
-    seq = 0
+    mirrors = _parse_mirrors(args.mirrors, len(pubs))
+    offsets = [phase_ms / 1e3 for phase_ms, _ in mirrors]
+    periods = [(1.0 + ppm * 1e-6) / args.frequency for _, ppm in mirrors]
+    t0 = time.monotonic()
+    end = t0 + args.duration
+    seqs = [0] * len(pubs)
     pack = HEADER.pack
-    while t_next < end:
-        left = t_next - time.monotonic()
+    while True:  # the key due first (the lowest index among keys due together)
+        due, i = min((t0 + offsets[j] + seqs[j] * periods[j], j) for j in range(len(pubs)))
+        if due >= end:
+            break
+        left = due - time.monotonic()
         if left > 0:
             time.sleep(left)
-        for lines, scan in pubs:
-            lines.put(pack(time.time(), seq) + lines_pad)
-            scan.put(pack(time.time(), seq) + scan_pad)
-        seq += 1
-        t_next += period
+        lines, scan = pubs[i]
+        lines.put(pack(time.time(), seqs[i]) + lines_pad)
+        scan.put(pack(time.time(), seqs[i]) + scan_pad)
+        seqs[i] += 1
     session.close()
     return 0
+
+
+def _parse_mirrors(text: str | None, n: int) -> list[tuple[float, float]]:
+    """``P:D,...`` (ms, ppm per key) -> ``n`` pairs; none given: all ``(0, 0)``."""
+    if not text:
+        return [(0.0, 0.0)] * n
+    pairs = [tuple(float(x) for x in item.split(":")) for item in text.split(",")]
+    if len(pairs) != n or any(len(p) != 2 for p in pairs):
+        raise SystemExit(f"--mirrors needs {n} PHASE_MS:DRIFT_PPM pairs, got {text!r}")
+    return [(p[0], p[1]) for p in pairs]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -97,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sizes", required=True, help="LINES_BYTES,SCAN_BYTES")
     p.add_argument("--frequency", type=float, default=50.0)
     p.add_argument("--duration", type=float, required=True)
+    p.add_argument("--mirrors", help="PHASE_MS:DRIFT_PPM per key, comma-separated")
     return _publish(p.parse_args(argv))
 
 
@@ -106,9 +123,16 @@ class Floor:
     :meth:`stop` ends it, :meth:`result` gives the numbers of the window."""
 
     def __init__(
-        self, keys: list[str], lines_bytes: int, scan_bytes: int, *, frequency: float
+        self,
+        keys: list[str],
+        lines_bytes: int,
+        scan_bytes: int,
+        *,
+        frequency: float,
+        mirrors: list[tuple[float, float]] | None = None,
     ) -> None:
         self.keys = keys
+        self.mirrors = mirrors
         self.lines_bytes = lines_bytes
         self.scan_bytes = scan_bytes
         self.frequency = frequency
@@ -140,6 +164,8 @@ class Floor:
         argv += ["--keys", ",".join(self.keys)]
         argv += ["--sizes", f"{self.lines_bytes},{self.scan_bytes}"]
         argv += ["--frequency", f"{self.frequency:g}", "--duration", f"{max_duration:g}"]
+        if self.mirrors is not None:
+            argv += ["--mirrors", ",".join(f"{p:.6f}:{d:.6f}" for p, d in self.mirrors)]
         self._proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE)
         self._session = open_session(ZenohSettings(connect=(ep,)), "echo")
         cb = zenoh.handlers.Callback
@@ -225,10 +251,11 @@ def measure_floor(
     frequency: float,
     duration: float,
     settle: float = 1.0,
+    mirrors: list[tuple[float, float]] | None = None,
 ) -> dict[str, Any]:
     """A floor run of its own: ``settle`` s, then ``duration`` s measured (see
     :meth:`Floor.result`)."""
-    floor = Floor(keys, lines_bytes, scan_bytes, frequency=frequency)
+    floor = Floor(keys, lines_bytes, scan_bytes, frequency=frequency, mirrors=mirrors)
     try:
         floor.start(settle + duration + 5.0)
         time.sleep(settle)

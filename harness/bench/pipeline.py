@@ -1,8 +1,8 @@
 """Pipeline end to end: fake sensor -> scanseg serve -> zenoh -> a subscriber in this process.
 
 ``scanseg bench pipeline [--duration S] [--frequency 50] [--resolution 0.5] [--step 0.5]
-[--sensor URL] [--sensors N] [--handoff inline|thread] [--no-floor] [--cpu-latency-us US]
-[--json]`` starts ``scanseg fakesensor`` (the office scene,
+[--sensor URL] [--sensors N [--phases aligned|spread|sweep]] [--handoff inline|thread] [--no-floor]
+[--cpu-latency-us US] [--json]`` starts ``scanseg fakesensor`` (the office scene,
 walked; an OS-picked 127.0.0.1 port) and ``scanseg serve --sensor tcp://... --step 0.5 --listen
 tcp/127.0.0.1:PORT`` on it, each in its own process (unless ``--sensor`` names a sensor for
 serve), and subscribes to ``<prefix>/lines``, ``<prefix>/scan`` and ``<prefix>/status`` here.
@@ -24,12 +24,15 @@ Measured over ``--duration`` seconds after the first lines and one settling seco
   receive, decode, handoff, segment, encode, put; see :class:`service.pipeline.StageMeter`).
 
 ``--sensors N`` starts N fake sensors and one serve with N ``[[sensor]]`` tables (CPU is also
-given per sensor). In the same invocation, the **floor** (:mod:`harness.bench.floor`): a bare
-zenoh publisher process -> a subscriber here, with the chain's mean lines and scan payload sizes
-(from the settling second), its rate and N streams, over the same window as the chain
-(``--floor beside``, the default, so both see the same load; ``after``: once the chain is done).
-The difference of the two at p50 / p99 / max, and that less the daemon's segmentation p50, is
-the daemon's own overhead.
+given per sensor); ``--phases`` puts their mirrors in phase, so that every scan of each
+arrives with the others' (the worst case, the default), spreads them over the period, or
+lets them drift apart so that every relative phase comes by in the run (real sensors' phases
+are independent and drift: over hours they meet every one). In the same invocation, the
+**floor** (:mod:`harness.bench.floor`): a bare zenoh publisher process -> a subscriber here,
+with the chain's mean lines and scan payload sizes (from the settling second), its rate and N
+streams, over the same window as the chain (``--floor beside``, the default, so both see the
+same load; ``after``: once the chain is done). The difference of the two at p50 / p99 / max,
+and that less the daemon's segmentation p50, is the daemon's own overhead.
 """
 
 from __future__ import annotations
@@ -114,6 +117,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=1,
         metavar="N",
         help="N fake sensors in one serve (one config, one process; default 1)",
+    )
+    parser.add_argument(
+        "--phases",
+        choices=("aligned", "spread", "sweep"),
+        default="aligned",
+        help="with --sensors N: the fake sensors' mirrors in phase, every scan sent at the same "
+        "moment (the worst case, default); spread over the scan period (1/N apart); or drifting "
+        "apart so that each pair passes through every relative phase during --duration (what "
+        "independent sensors do over hours)",
     )
     parser.add_argument(
         "--handoff",
@@ -315,13 +327,21 @@ def _warnings(f: IO[bytes], n: int = 8) -> list[str]:
 
 
 def _start_fakesensor(
-    frequency: float, resolution: float, dialect: str, stderr: IO[bytes], replay: str | None = None
+    frequency: float,
+    resolution: float,
+    dialect: str,
+    stderr: IO[bytes],
+    replay: str | None = None,
+    mirror: tuple[float, float] | None = None,
 ) -> tuple[subprocess.Popen[bytes], int]:
     """``scanseg fakesensor --port 0`` (the office walked, or ``--replay`` a recording at the
-    configured frequency); its port from the line it prints once it listens."""
+    configured frequency; ``mirror``: its ``--mirror-phase`` ms and ``--mirror-drift`` ppm); its
+    port from the line it prints once it listens."""
     scans = ["--walk"] if replay is None else ["--replay", replay, "--pace", "frequency"]
     argv = ["fakesensor", "--port", "0", *scans, "--warmup", "0.2", "--spinup", "0.2"]
     argv += ["--dialect", dialect]
+    if mirror is not None:
+        argv += ["--mirror-phase", f"{mirror[0]:.6f}", "--mirror-drift", f"{mirror[1]:.6f}"]
     argv += ["--frequency", f"{frequency:g}", "--resolution", f"{resolution:g}"]
     proc = spawn_scanseg(argv, stderr=stderr)
     assert proc.stdout is not None
@@ -331,6 +351,22 @@ def _start_fakesensor(
         stop_process(proc)
         raise ScansegError(f"scanseg fakesensor did not start: {line.strip() or _tail(stderr)}")
     return proc, port
+
+
+def _mirrors(n_sensors: int, args: argparse.Namespace) -> list[tuple[float, float]] | None:
+    """Each fake sensor's ``(--mirror-phase ms, --mirror-drift ppm)``: all in phase at 0
+    (``aligned``); ``i / N`` of the period apart (``spread``); in phase at 0 and sensor ``i``
+    ``i`` periods slower over ``--duration`` (``sweep``: sensors i and j pass through every
+    relative phase ``|i - j|`` times). One sensor: ``None``, its own. The floor's streams
+    follow the same schedule."""
+    if n_sensors == 1:
+        return None
+    period_ms = 1000.0 / args.frequency
+    phases = getattr(args, "phases", "aligned")
+    if phases == "spread":
+        return [(i * period_ms / n_sensors, 0.0) for i in range(n_sensors)]
+    ppm = 1e3 * period_ms / args.duration if phases == "sweep" else 0.0
+    return [(0.0, i * ppm) for i in range(n_sensors)]
 
 
 # --- the run ----------------------------------------------------------------------------------
@@ -368,6 +404,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
         raise ConfigError("--sensors N starts N fake sensors: it does not go with --sensor")
     names = [NAME] if n_sensors == 1 else [f"{NAME}{i}" for i in range(1, n_sensors + 1)]
     collectors = {name: Collector() for name in names}
+    mirrors = _mirrors(n_sensors, args)
     done = threading.Event()
 
     def consume() -> None:
@@ -401,9 +438,14 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
             url = args.sensor
             urls = []
             if url is None:
-                for _ in range(n_sensors):
+                for i in range(n_sensors):
                     fake, port = _start_fakesensor(
-                        args.frequency, args.resolution, args.dialect, fake_err, args.replay
+                        args.frequency,
+                        args.resolution,
+                        args.dialect,
+                        fake_err,
+                        args.replay,
+                        mirrors[i] if mirrors else None,
                     )
                     fakes.append(fake)
                     urls.append(f"tcp://127.0.0.1:{port}")
@@ -457,6 +499,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
                     round(sum(c.lines_bytes for c in cs) / max(1, sum(c.lines_count for c in cs))),
                     round(sum(c.scan_bytes for c in cs) / max(1, sum(c.scans_count for c in cs))),
                     frequency=args.frequency,
+                    mirrors=mirrors,
                 )
                 floor.start(args.duration + 4 * SETTLE_S + 10.0)
                 time.sleep(SETTLE_S)
@@ -513,6 +556,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
         if args.sensor is not None
         else f"scanseg fakesensor ({_scans_of(args)}, CoLa-{args.dialect.upper()})",
         "sensors": n_sensors,
+        "phases": getattr(args, "phases", "aligned") if n_sensors > 1 else None,
         "handoff": args.handoff or "serve's default",
         "prewarm_ms": args.prewarm_ms,
         "frequency_hz": args.frequency,
@@ -627,6 +671,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             frequency=args.frequency,
             duration=args.duration,
             settle=SETTLE_S,
+            mirrors=_mirrors(result["sensors"], args),
         ) | {"when": "after"}
     floor = result["floor"]
     chain, bare = result["latency_ms"], floor["latency_ms"]
@@ -642,6 +687,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
 def table(r: dict[str, Any]) -> str:
     lat, rss = r["latency_ms"], r["daemon_rss_mb"]
     sensors = f"{r['sensors']} x " if r.get("sensors", 1) > 1 else ""
+    if sensors and r.get("phases"):
+        sensors += f"({r['phases']}) "
     rows = [
         f"scanseg bench pipeline: {sensors}{r['sensor']}, {r['frequency_hz']:g} Hz, "
         f"{r['beams']} beams (step {r['step_deg']:g} deg), {r['method']}, handoff "

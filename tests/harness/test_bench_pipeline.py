@@ -113,3 +113,41 @@ def test_rss_growth_is_the_slope_of_the_second_half():
     leak = [80 * mb + i * 1024 for i in range(60)]  # 1 kB a second
     assert abs(rss_growth_mb_per_h(leak) - 3600 / 1024) < 1e-6
     assert rss_growth_mb_per_h([mb] * 5) is None
+
+
+def test_several_fake_sensors_are_put_in_or_out_of_phase():
+    import argparse
+
+    from harness.bench.pipeline import _mirrors
+
+    args = argparse.Namespace(frequency=25.0, phases="spread", duration=20.0)
+    assert _mirrors(3, args) == [(0.0, 0.0), (40.0 / 3, 0.0), (80.0 / 3, 0.0)]
+    assert _mirrors(1, args) is None  # one sensor keeps its own
+    args.phases = "aligned"
+    assert _mirrors(3, args) == [(0.0, 0.0)] * 3
+    args.phases = "sweep"  # 2000 ppm of 20 s: sensor 1 one period (40 ms) behind at the end
+    assert _mirrors(3, args) == [(0.0, 0.0), (0.0, 2000.0), (0.0, 4000.0)]
+
+
+def test_the_floor_streams_keep_the_sensors_phases():
+    """A real floor publisher process, two keys at 25 Hz: with ``mirrors`` the second key's
+    payloads go 20 ms after the first's; each key counts its own sequence."""
+    import statistics
+    import time
+
+    from harness.bench.floor import Floor
+
+    floor = Floor(["t/f0", "t/f1"], 64, 256, frequency=25.0, mirrors=[(0.0, 0.0), (20.0, 0.0)])
+    try:
+        floor.start(3.0)
+        floor.open_window()
+        time.sleep(1.0)
+        floor.close_window()
+        time.sleep(0.2)
+    finally:
+        floor.stop()
+    first, second = ({x.seq: x.sent for x in floor._got[k]} for k in floor.keys)
+    gaps = [second[s] - first[s] for s in first if s in second]
+    assert len(gaps) >= 15
+    assert abs(statistics.median(gaps) - 0.020) < 0.005
+    assert floor.result()["lost"] == 0
