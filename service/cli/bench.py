@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
+import threading
+from typing import Any
 
 NAME = "bench"
 HELP = "benchmarks with real numbers (segment, decode, read, pipeline, driver, fuzz, soak, junk)"
@@ -36,4 +39,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    return int(args._bench.run(args) or 0)
+    """Run the kind; SIGTERM ends it like Ctrl-C (its ``finally`` blocks stop the fake sensors,
+    daemons and publishers it started), so ``timeout`` or ``kill`` leaves no child behind."""
+    if threading.current_thread() is not threading.main_thread():
+        return int(args._bench.run(args) or 0)
+    old = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        return int(args._bench.run(args) or 0)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
