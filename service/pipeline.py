@@ -134,13 +134,31 @@ class ProcessMeter:
             return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
 
 
-def percentiles_ms(samples: Sequence[float]) -> dict[str, float]:
+def percentiles_ms(samples: Sequence[float] | np.ndarray) -> dict[str, float]:
     """``{"p50", "p99", "max", "n"}`` of latencies given in seconds, in milliseconds."""
-    if not samples:
+    a = np.asarray(samples, dtype=np.float64)
+    if a.size == 0:
         return {"p50": float("nan"), "p99": float("nan"), "max": float("nan"), "n": 0}
-    a = np.asarray(samples, dtype=np.float64) * 1e3
-    p50, p99 = np.percentile(a, [50, 99])
-    return {"p50": float(p50), "p99": float(p99), "max": float(a.max()), "n": len(a)}
+    p50, p99, top = quantiles(a.reshape(-1, 1))
+    return {"p50": p50[0] * 1e3, "p99": p99[0] * 1e3, "max": top[0] * 1e3, "n": int(a.size)}
+
+
+def quantiles(a: np.ndarray) -> tuple[list[float], list[float], list[float]]:
+    """Per column of ``a`` ``(n, k)`` (n >= 1): the 50th and 99th percentiles (numpy's linear
+    interpolation) and the maximum. One ``np.partition`` instead of ``np.percentile``, whose
+    Python layers cost about 0.1 ms a call after the status thread's one-second sleep."""
+    n = a.shape[0]
+    ranks = []
+    for q in (0.50, 0.99):
+        lo = int(q * (n - 1))
+        ranks += [lo, min(lo + 1, n - 1)]
+    part = np.partition(a, sorted({*ranks, n - 1}), axis=0)
+    out = []
+    for j, q in enumerate((0.50, 0.99)):
+        lo, hi = part[ranks[2 * j]], part[ranks[2 * j + 1]]
+        t = q * (n - 1) - ranks[2 * j]
+        out.append((lo + (hi - lo) * t).tolist())
+    return out[0], out[1], part[n - 1].tolist()
 
 
 #: the stages of one scan's path through the daemon, in order (see :class:`StageMeter`)
@@ -173,11 +191,9 @@ class StageMeter:
         n = min(self.count, len(self._rows))
         if n == 0:
             return {}
-        a = self._rows[:n] * 1e3
-        p = np.percentile(a, [50, 99], axis=0)
-        top = a.max(axis=0)
+        p50, p99, top = quantiles(self._rows[:n])
         return {
-            name: {"p50": float(p[0, k]), "p99": float(p[1, k]), "max": float(top[k]), "n": n}
+            name: {"p50": p50[k] * 1e3, "p99": p99[k] * 1e3, "max": top[k] * 1e3, "n": n}
             for k, name in enumerate(STAGES)
         }
 
@@ -241,6 +257,7 @@ class Pipeline:
         self._meter = ProcessMeter()
         self._last_rates = (time.monotonic(), 0, 0)
         self._scan_done = threading.Event()  # set by the worker after each scan
+        self._scan_period = 0.0  # s, of the last scan (the status is made mid-gap)
         self._threads = [
             threading.Thread(target=self._acquire, name=f"acquire {name}", daemon=True),
             threading.Thread(target=self._report, name=f"status {name}", daemon=True),
@@ -360,6 +377,7 @@ class Pipeline:
     def _run_one(self, seq: int, scan: Scan, timing: tuple[float, float, float] | None) -> None:
         try:
             self._process(seq, scan, timing)
+            self._scan_period = scan.scan_period
             if not len(self._mailbox):
                 self._scan_done.set()
         except Exception:  # a bug on one scan must not silence the sensor for good
@@ -415,12 +433,15 @@ class Pipeline:
             log.exception("%s: closing output %s failed", self.name, type(out).__name__)
 
     def _report(self) -> None:
-        # a status is made right after the worker finished a scan (or after REPORT_WAIT_S
-        # without one): its GIL turns and cold cache then fall between two scans, not into a
-        # scan's segmentation (one scan in 50 would otherwise pay for it: that is the p99)
+        # a status is made half a scan period after the worker finished a scan (or after
+        # REPORT_WAIT_S without one): its GIL turns and cold cache then fall in the middle of
+        # the gap between two scans, not into a scan's path (one scan in 50 would otherwise pay
+        # for it: that is the p99). Mid-gap, not right after the scan: with several sensors in
+        # phase the others' scans are still on their way right after this one's
         while not self._stop.wait(self.status_period):
             self._scan_done.clear()
-            self._scan_done.wait(min(REPORT_WAIT_S, self.status_period))
+            if self._scan_done.wait(min(REPORT_WAIT_S, self.status_period)):
+                self._stop.wait(min(0.5 * self._scan_period, REPORT_WAIT_S))
             if self._stop.is_set():
                 break
             try:
@@ -464,8 +485,8 @@ class Pipeline:
             lines_out=lines_out,
             drops=drops,
             reconnects=int((stats or {}).get("reconnects", 0) or 0),
-            latency_ms=percentiles_ms(list(self._latency)),
-            segment_ms=percentiles_ms(list(self._segment_s)),
+            latency_ms=percentiles_ms(np.fromiter(self._latency, np.float64)),
+            segment_ms=percentiles_ms(np.fromiter(self._segment_s, np.float64)),
             stages_ms=self._stages.percentiles_ms(),
             cpu=self._meter.cpu(),
             rss_bytes=ProcessMeter.rss_bytes(),

@@ -16,7 +16,7 @@ import threading
 import time
 import urllib.parse
 from collections.abc import Iterator
-from dataclasses import asdict, is_dataclass
+from dataclasses import fields, is_dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -47,7 +47,8 @@ def as_dict(obj: Any) -> dict[str, Any] | None:
     if obj is None:
         return None
     if is_dataclass(obj) and not isinstance(obj, type):
-        raw = asdict(obj)
+        # one level: dataclasses.asdict deep-copies, 0.15 ms for the driver's stats
+        raw = {f.name: getattr(obj, f.name) for f in fields(obj)}
     elif isinstance(obj, dict):
         raw = dict(obj)
     else:
@@ -56,6 +57,8 @@ def as_dict(obj: Any) -> dict[str, Any] | None:
 
 
 def _plain(v: Any) -> Any:
+    if is_dataclass(v) and not isinstance(v, type):
+        return as_dict(v)
     if isinstance(v, tuple | list):
         return [_plain(x) for x in v]
     if isinstance(v, dict):

@@ -13,7 +13,7 @@ import zenoh
 
 from segmenter import make_segmenter
 from service import schema
-from service.pipeline import STAGES, Mailbox, Pipeline, StageMeter, percentiles_ms
+from service.pipeline import STAGES, Mailbox, Pipeline, StageMeter, percentiles_ms, quantiles
 from service.publisher import ConfigStore, SensorPublisher
 from service.sources import SyntheticSource
 
@@ -72,6 +72,17 @@ def test_percentiles():
     p = percentiles_ms([0.001] * 98 + [0.010, 0.020])
     assert p["p50"] == 1.0 and p["max"] == 20.0 and p["n"] == 100
     assert math.isnan(percentiles_ms([])["p50"])
+
+
+def test_quantiles_are_numpys_linear_percentiles():
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 3, 4, 7, 100, 1000):
+        a = rng.random((n, 6))
+        p50, p99, top = quantiles(a)
+        ref = np.percentile(a, [50, 99], axis=0)
+        assert np.allclose(p50, ref[0], rtol=0, atol=1e-15)
+        assert np.allclose(p99, ref[1], rtol=0, atol=1e-15)
+        assert top == a.max(axis=0).tolist()
 
 
 def test_stage_meter_keeps_the_last_window_per_stage():
@@ -312,3 +323,25 @@ def test_status_keeps_coming_without_scans_and_stop_is_prompt(daemon_session, cl
         assert time.monotonic() - t0 < 1.5
     st = [schema.unpack(k, b) for k, b, _ in col.of("/status")]
     assert [m.seq for m in st] == sorted(m.seq for m in st) and st[0].scans_in == 0
+
+
+def test_as_dict_is_plain_msgpack_data_without_passwords():
+    from dataclasses import dataclass
+
+    from service.sources import as_dict
+
+    @dataclass(frozen=True)
+    class Inner:
+        level: np.int64
+        password: str = "secret"
+
+    @dataclass(frozen=True)
+    class Outer:
+        name: str
+        flags: tuple[str, ...]
+        inner: Inner
+        when: object
+
+    d = as_dict(Outer("front", ("error",), Inner(np.int64(3)), when=1.5j))
+    assert d == {"name": "front", "flags": ["error"], "inner": {"level": 3}, "when": "1.5j"}
+    assert type(d["inner"]["level"]) is int and as_dict(None) is None
