@@ -27,11 +27,10 @@ absolute on the monotonic clock, so no error accumulates. A scan starts where th
 passes the first beam's angle, so the scans of every run fall on one grid of revolutions, set
 when the mirror came up to speed (power-up, a spin-up) or by ``mirror_phase_s``: a new run on a
 spinning mirror does not shift it. Two devices started apart thus scan out of phase, as two real
-ones do. The first ``startup_status_scans`` scans
-of a run carry device status ``01 00``. A new subscriber's first scan is the next scan of the
-running measurement that starts after its ``sEA`` (it arrives 3-24 ms later at 50 Hz,
-cola-lms1xx.md 6.5 item 8); ``first_scan_delay_s`` and the ``late-first-scan`` fault hold it back
-further, for tests of clients that time out.
+ones do. The first ``startup_status_scans`` scans of a run carry device status ``01 00``. A new
+subscriber's first scan is the next scan of the running measurement that starts after its
+``sEA`` (it arrives 3-24 ms later at 50 Hz, cola-lms1xx.md 6.5 item 8); ``first_scan_delay_s``
+and the ``late-first-scan`` fault hold it back further, for tests of clients that time out.
 
 The defaults model the usual case, a device that has been on for a while: measuring as soon as
 it is created (``warmup_s`` 0) and at once after ``LMCstartmeas`` (``spinup_s`` 0). A positive
