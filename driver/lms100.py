@@ -391,12 +391,15 @@ class _Converter:
             dist = dists[0]
         n = self.decimation(int(dist.step))
         raw = dist.values[::n] if n > 1 else dist.values
+        metres = dist.metres if n == 1 else None  # the decoder's, by the same arithmetic
         lut = (
             self._ranges_lut(float(dist.scale), float(dist.offset))
-            if raw.dtype == np.uint16
+            if metres is None and raw.dtype == np.uint16
             else None
         )
-        if lut is not None:
+        if metres is not None:
+            ranges = metres
+        elif lut is not None:
             ranges = lut.take(raw)
         else:  # a channel built by hand (other integer types), odd factors: per beam
             ranges = raw * np.float32(float(dist.scale) * 0.001)

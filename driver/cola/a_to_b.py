@@ -3,10 +3,11 @@
 Parsing the 1,100 hex tokens of a 1081-beam CoLa-A scan in Python takes 0.09 ms back to back
 but 0.3 to 0.4 ms after the 40 ms a reader sleeps between scans (cold caches). This kernel
 writes the same fields as CoLa-B arguments, which :func:`~driver.cola.scandata.decode_scan_b`
-then reads, so both dialects end in one decoder. It takes what devices send: every number in
-plain hex (leading zeros allowed) and within its field, channel names of 5 characters and
-event types of 4, every block. For anything else (decimal numbers, other names) it returns -1
-and the caller parses token by token, which also gives the precise error.
+then reads, so both dialects end in one decoder (:func:`a_to_b_scan` also hands over the
+values and ranges of the usual lone distance channel). It takes what devices send: every
+number in plain hex (leading zeros allowed) and within its field, channel names of 5
+characters and event types of 4, every block. For anything else (decimal numbers, other
+names) it returns -1 and the caller parses token by token, which also gives the precise error.
 """
 
 from __future__ import annotations
@@ -153,8 +154,65 @@ def a_to_b(src: bytes, pos: int, end: int, dst: np.ndarray) -> int:
     return o if i == end + 1 else -1
 
 
+@kernel
+def _be(dst: np.ndarray, o: int, n: int) -> int:
+    """The big-endian unsigned field of ``n`` bytes at ``dst[o:]``."""
+    v = 0
+    for k in range(n):
+        v = (v << 8) | dst[o + k]
+    return v
+
+
+_DIST = np.frombuffer(b"DIST", np.uint8)
+
+
+@kernel
+def a_to_b_scan(
+    src: bytes, pos: int, end: int, dst: np.ndarray
+) -> tuple[int, np.ndarray, np.ndarray]:
+    """:func:`a_to_b`, and when the scan has one 16-bit channel and it is a distance channel
+    (``DIST...``, the usual LMS1xx scan) also its values ``(N,)`` uint16 and the ranges they
+    give ``(N,)`` float32 m: ``float32(value) * float32(scale * 0.001)`` plus the float32
+    offset when it is not 0, NaN where the value is 0, the float32 arithmetic of
+    :class:`~driver.lms100._Converter` bit for bit. -> ``(length or -1, values, ranges)``; the
+    arrays are empty for any other scan. The decoder and the converter then skip three numpy
+    steps that are slow after a reader's sleep (1081 beams: decode stage p50 0.337 -> 0.311 ms
+    in ``bench pipeline``, four runs each in turn).
+    """
+    o = a_to_b(src, pos, end, dst)
+    if o < 0:
+        return o, np.empty(0, np.uint16), np.empty(0, np.float32)
+    p = 38 + 6 * _be(dst, 36, 2)  # the header, the encoders
+    if _be(dst, p, 2) != 1:
+        return o, np.empty(0, np.uint16), np.empty(0, np.float32)
+    for k in range(4):
+        if dst[p + 2 + k] != _DIST[k]:
+            return o, np.empty(0, np.uint16), np.empty(0, np.float32)
+    q = p + 7  # after the count and the 5-character name: scale, offset (float32 bits), ...
+    bits = np.empty(2, np.uint32)
+    bits[0] = _be(dst, q, 4)
+    bits[1] = _be(dst, q + 4, 4)
+    factors = bits.view(np.float32)
+    scale = np.float32(np.float64(factors[0]) * 0.001)
+    offset = factors[1]
+    n = _be(dst, q + 14, 2)
+    at = q + 16
+    values = np.empty(n, np.uint16)
+    metres = np.empty(n, np.float32)
+    for i in range(n):
+        raw = _be(dst, at + 2 * i, 2)
+        values[i] = raw
+        if raw == 0:
+            metres[i] = np.nan
+        elif offset != 0:
+            metres[i] = np.float32(raw) * scale + offset
+        else:
+            metres[i] = np.float32(raw) * scale
+    return o, values, metres
+
+
 def warm() -> float:
     """Compile the kernels (or load them from numba's cache) -> the seconds that took."""
     t0 = time.perf_counter()
-    a_to_b(b"0", 0, 1, np.zeros(66, np.uint8))
+    a_to_b_scan(b"0", 0, 1, np.zeros(66, np.uint8))
     return time.perf_counter() - t0

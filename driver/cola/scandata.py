@@ -7,7 +7,8 @@ from (CoLa-B always; CoLa-A when the sender wrote canonical hex, as devices do).
 Speed: CoLa-B uses one cached :class:`struct.Struct` for the 38-byte header and
 ``numpy.frombuffer`` for channel data (no per-value Python). A CoLa-A telegram in plain hex
 (what devices send) is rewritten as its CoLa-B bytes by one compiled pass
-(:mod:`driver.cola.a_to_b`) and read as CoLa-B; anything else goes token by token
+(:mod:`driver.cola.a_to_b`, which also hands over a lone distance channel's values and ranges
+in m) and read as CoLa-B; anything else goes token by token
 (:func:`_scan_a_careful`). The daemon sleeps ~18 ms between scans, after which every distinct
 code path is slow again (a cold cache in this VM), so the fast paths keep the number of
 distinct operations small rather than the arithmetic.
@@ -36,7 +37,10 @@ class Channel:
     ``scale`` and ``offset`` are the float32 factors (distance = raw * scale mm + offset);
     ``start_angle`` the first beam's device angle and ``step`` the beam spacing, both in
     1/10000 deg; ``values`` the raw ``(N,)`` read-only array as sent (uint16 for 16-bit channels,
-    uint8 for 8-bit ones); ``bits`` 16 or 8.
+    uint8 for 8-bit ones); ``bits`` 16 or 8. ``metres``: of a distance channel, the ranges in m
+    ``(N,)`` float32 (NaN where a value is 0) when the decoder made them on the way (the
+    compiled CoLa-A pass), else ``None``; not an ``__init__`` argument, so
+    :func:`dataclasses.replace` (new values) drops them.
     """
 
     name: str
@@ -46,6 +50,7 @@ class Channel:
     step: int
     values: np.ndarray
     bits: int = 16
+    metres: np.ndarray | None = dataclasses.field(default=None, init=False, compare=False)
 
     def __repr__(self) -> str:
         return (
@@ -205,7 +210,14 @@ _new = fast_new
 
 
 def _channel(
-    name: str, scale: float, offset: float, start: int, step: int, values: np.ndarray, bits: int
+    name: str,
+    scale: float,
+    offset: float,
+    start: int,
+    step: int,
+    values: np.ndarray,
+    bits: int,
+    metres: np.ndarray | None = None,
 ) -> Channel:
     """A decoded :class:`Channel` (fields as sent; no ``__init__`` per field)."""
     return _new(
@@ -218,6 +230,7 @@ def _channel(
             "step": step,
             "values": values,
             "bits": bits,
+            "metres": metres,
         },
     )
 
@@ -352,8 +365,12 @@ def _text_b(buf: bytes, pos: int, end: int, what: str) -> tuple[str, int]:
     return buf[pos : pos + n].decode("latin-1"), pos + n
 
 
-def decode_scan_b(buf: bytes, pos: int, end: int) -> ScanData:
-    """Decode the CoLa-B LMDscandata arguments ``buf[pos:end]``; all bytes must be used."""
+def decode_scan_b(
+    buf: bytes, pos: int, end: int, first: tuple[np.ndarray, np.ndarray] | None = None
+) -> ScanData:
+    """Decode the CoLa-B LMDscandata arguments ``buf[pos:end]``; all bytes must be used.
+    ``first``: the values of a lone 16-bit channel and their ranges in m, already decoded (by
+    the compiled CoLa-A pass, from these bytes)."""
     if pos + 38 > end:
         raise DecodeError(f"LMDscandata of {end - pos} bytes is shorter than its header")
     head = _HEAD.unpack_from(buf, pos)
@@ -373,10 +390,15 @@ def decode_scan_b(buf: bytes, pos: int, end: int) -> ScanData:
         stop = pos + 2 * n
         if stop > end:
             raise DecodeError(f"LMDscandata channel {cname!r}: {n} values run past the end")
-        values = np.frombuffer(buf, _BE16, n, pos).astype(np.uint16)
+        metres = None
+        if first is not None and first[0].shape[0] == n:
+            values, metres = first
+            metres.setflags(write=False)
+        else:
+            values = np.frombuffer(buf, _BE16, n, pos).astype(np.uint16)
         values.setflags(write=False)
         ch16: tuple[Channel, ...] = (
-            _channel(cname.decode("latin-1"), scale, offset, start, step, values, 16),
+            _channel(cname.decode("latin-1"), scale, offset, start, step, values, 16, metres),
         )
         pos = stop
     else:
@@ -550,12 +572,12 @@ _HEAD_BITS = (16, 16, 32, 8, 8, 16, 16, 32, 32, 8, 8, 8, 8, 16, 32, 32, 16)
 
 
 @functools.cache
-def _a_to_b() -> Callable[[bytes, int, int, np.ndarray], int]:
-    """The compiled pass :func:`driver.cola.a_to_b.a_to_b`, imported with the first CoLa-A scan
-    (numba is not loaded with the codec) and then bound (no import per scan)."""
-    from driver.cola.a_to_b import a_to_b
+def _a_to_b() -> Callable[[bytes, int, int, np.ndarray], tuple[int, np.ndarray, np.ndarray]]:
+    """The compiled pass :func:`driver.cola.a_to_b.a_to_b_scan`, imported with the first CoLa-A
+    scan (numba is not loaded with the codec) and then bound (no import per scan)."""
+    from driver.cola.a_to_b import a_to_b_scan
 
-    return a_to_b
+    return a_to_b_scan
 
 
 def _scan_a_fast(data: bytes, pos: int, end: int) -> ScanData | None:
@@ -563,8 +585,10 @@ def _scan_a_fast(data: bytes, pos: int, end: int) -> ScanData | None:
     when every token is plain hex, else ``None``: :func:`decode_scan_a` then parses it
     carefully (so the errors come from one place)."""
     dst = np.empty(2 * (end - pos) + 64, np.uint8)
-    n = _a_to_b()(data if type(data) is bytes else bytes(data), pos, end, dst)
-    return decode_scan_b(dst[:n].tobytes(), 0, n) if n >= 0 else None
+    n, values, metres = _a_to_b()(data if type(data) is bytes else bytes(data), pos, end, dst)
+    if n < 0:
+        return None
+    return decode_scan_b(dst[:n].tobytes(), 0, n, (values, metres) if values.shape[0] else None)
 
 
 def decode_scan_a(data: bytes, pos: int, end: int) -> ScanData:

@@ -293,3 +293,54 @@ def test_random_scans_round_trip_both_dialects(s):
         conn.receive_data(frame)
         (t,) = list(conn.events())
         assert t.dialect is dialect and scan_equal(t.args[0], s)
+
+
+def _ranges_by_numpy(c: Channel) -> np.ndarray:
+    """The converter's per-beam float32 arithmetic (driver.lms100._Converter)."""
+    r = c.values * np.float32(float(c.scale) * 0.001)
+    if c.offset:
+        r += np.float32(c.offset)
+    r[c.values == 0] = np.nan
+    return r
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    vals=st.lists(st.integers(0, 65535), min_size=1, max_size=60),
+    scale=st.sampled_from([1.0, 2.0, 0.5, 1.0 / 3.0]) | f32,
+    offset=st.sampled_from([0.0, -0.0, 0.25]) | f32,
+    name=st.sampled_from(["DIST1", "DIST2"]),
+)
+def test_the_compiled_pass_gives_a_distance_channels_ranges(vals, scale, offset, name):
+    """A lone DIST channel decoded by the compiled CoLa-A pass carries its ranges in m, the
+    converter's float32 arithmetic bit for bit; the token-by-token path and a copy with new
+    values (dataclasses.replace) carry none."""
+    import dataclasses
+
+    from driver.cola.scandata import _scan_a_careful
+
+    arr = ro(np.array(vals, np.uint16))
+    s = lms111_scan().replace(channels16=(Channel(name, scale, offset, -450000, 5000, arr, 16),))
+    a = encode_scan_a(s)
+    fast = _scan_a_fast(a, 0, len(a))
+    assert fast is not None and scan_equal(fast, s)
+    ch = fast.channels16[0]
+    expect = _ranges_by_numpy(s.channels16[0])
+    assert ch.metres is not None and ch.metres.dtype == np.float32 and not ch.metres.flags.writeable
+    finite = ~np.isnan(expect)
+    assert np.array_equal(np.isnan(ch.metres), ~finite)
+    assert ch.metres[finite].tobytes() == expect[finite].tobytes()
+    assert _scan_a_careful(a, 0, len(a)).channels16[0].metres is None
+    assert dataclasses.replace(ch, values=ch.values[:1]).metres is None
+
+
+def test_only_a_lone_distance_channel_gets_its_ranges():
+    vals = ro(np.array([0, 100, 65535], np.uint16))
+    lone_rssi = (Channel("RSSI1", 1.0, 0.0, -450000, 5000, vals, 16),)
+    two = (Channel("DIST1", 1.0, 0.0, -450000, 5000, vals, 16), *lone_rssi)
+    for chans in (lone_rssi, two):
+        a = encode_scan_a(lms111_scan().replace(channels16=chans))
+        fast = _scan_a_fast(a, 0, len(a))
+        assert fast is not None and all(c.metres is None for c in fast.channels16)
+    b = encode_scan_b(lms111_scan())
+    assert decode_scan_b(b, 0, len(b)).channels16[0].metres is None  # CoLa-B: the converter's

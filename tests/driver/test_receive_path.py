@@ -7,7 +7,15 @@ import warnings
 import numpy as np
 import pytest
 
-from driver.cola import Channel, Dialect, ScanData, answer, encode_telegram, scan_equal
+from driver.cola import (
+    Channel,
+    Dialect,
+    ScanData,
+    answer,
+    encode_scan_a,
+    encode_telegram,
+    scan_equal,
+)
 from driver.cola.scandata import _scan_a_careful, _scan_a_fast, decode_scan_a
 from driver.errors import DecodeError
 from driver.lms100 import _Converter
@@ -160,6 +168,16 @@ def test_converter_ranges_bit_identical_to_the_arithmetic(scale: float, offset: 
         for _ in range(2):  # built, then from the cache
             scan = conv.convert(data, stamp=1.0, scan_time=1.0, clock_scale=1.0, seq=0)
         assert scan.ranges.dtype == np.float32 and not scan.ranges.flags.writeable
+        assert scan.ranges.tobytes() == want.astype(np.float32).tobytes()
+        # the ranges the compiled CoLa-A pass made on the way (from the factors as sent,
+        # float32) are those of the arithmetic, bit for bit
+        a = encode_scan_a(data)
+        decoded = _scan_a_fast(a, 0, len(a))
+        assert decoded is not None and decoded.channels16[0].metres is not None
+        sent = decoded.channels16[0]
+        want = _per_beam(raw, sent.scale, sent.offset)
+        scan = conv.convert(decoded, stamp=1.0, scan_time=1.0, clock_scale=1.0, seq=0)
+        assert scan.ranges is sent.metres and not scan.ranges.flags.writeable
         assert scan.ranges.tobytes() == want.astype(np.float32).tobytes()
 
 
