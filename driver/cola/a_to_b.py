@@ -16,7 +16,8 @@ import time
 
 import numpy as np
 
-from driver.cola.scandata import _HEAD_BITS, _TIME_BITS  # the header's and time block's fields
+# the CoLa-B layout: the header's and time block's fields, the encoder and channel blocks
+from driver.cola.scandata import _CHAN, _ENC, _HEAD, _HEAD_BITS, _TIME_BITS
 from scanseg.jit import kernel
 
 #: the value of every byte as a hex digit; -1 for a space, -2 for any other non-digit
@@ -25,6 +26,16 @@ _DIGIT[32] = -1
 _DIGIT[list(b"0123456789ABCDEF")] = range(16)
 _DIGIT[list(b"abcdef")] = range(10, 16)
 _DIGIT.flags.writeable = False
+
+#: sizes and byte offsets in the CoLa-B arguments, from scandata's structs: the header, an
+#: encoder, the encoder count (the header's last field); in a channel block (from its start:
+#: the channel count, then _CHAN) the name's width, the value count and the first value
+_HEAD_BYTES = _HEAD.size
+_ENC_BYTES = _ENC.size
+_N_ENC_AT = _HEAD_BYTES - 2
+_NAME_BYTES = 5
+_COUNT_AT = 2 + _CHAN.size - 2  # from the block start: the channel count, then _CHAN
+_VALUES_AT = 2 + _CHAN.size
 
 
 @kernel
@@ -103,7 +114,7 @@ def a_to_b(src: bytes, pos: int, end: int, dst: np.ndarray) -> int:
         if count < 0:
             return -1
         for _ in range(count):
-            i, o = _chars(src, i, end, dst, o, 5, True)  # the name
+            i, o = _chars(src, i, end, dst, o, _NAME_BYTES, True)  # the name
             if i < 0:
                 return -1
             for f in range(5):  # scale, offset (float32 bits), start angle, step, count
@@ -182,21 +193,21 @@ def a_to_b_scan(
     o = a_to_b(src, pos, end, dst)
     if o < 0:
         return o, np.empty(0, np.uint16), np.empty(0, np.float32)
-    p = 38 + 6 * _be(dst, 36, 2)  # the header, the encoders
+    p = _HEAD_BYTES + _ENC_BYTES * _be(dst, _N_ENC_AT, 2)  # the 16-bit channel block
     if _be(dst, p, 2) != 1:
         return o, np.empty(0, np.uint16), np.empty(0, np.float32)
     for k in range(4):
         if dst[p + 2 + k] != _DIST[k]:
             return o, np.empty(0, np.uint16), np.empty(0, np.float32)
-    q = p + 7  # after the count and the 5-character name: scale, offset (float32 bits), ...
+    q = p + 2 + _NAME_BYTES  # after the count and the name: scale, offset (float32 bits), ...
     bits = np.empty(2, np.uint32)
     bits[0] = _be(dst, q, 4)
     bits[1] = _be(dst, q + 4, 4)
     factors = bits.view(np.float32)
     scale = np.float32(np.float64(factors[0]) * 0.001)
     offset = factors[1]
-    n = _be(dst, q + 14, 2)
-    at = q + 16
+    n = _be(dst, p + _COUNT_AT, 2)
+    at = p + _VALUES_AT
     values = np.empty(n, np.uint16)
     metres = np.empty(n, np.float32)
     for i in range(n):
