@@ -332,25 +332,33 @@ def _lines_map(
     stamp: float,
     scan_seq: int,
     scan_time: float,
+    scan_counter: int | None,
     lines: Iterable[Line | LineMsg],
 ) -> dict[str, Any]:
-    """The map of a lines message (version :data:`SCHEMA_VERSION`)."""
-    return {
+    """The map of a lines message (version :data:`SCHEMA_VERSION`); ``scan_counter`` only when
+    known."""
+    m: dict[str, Any] = {
         "v": SCHEMA_VERSION,
         "sensor": sensor,
         "seq": int(seq),
         "stamp": float(stamp),
         "scan_seq": int(scan_seq),
         "scan_time": float(scan_time),
-        "lines": [_line_dict(x) for x in lines],
     }
+    if scan_counter is not None:
+        m["scan_counter"] = int(scan_counter)
+    m["lines"] = [_line_dict(x) for x in lines]
+    return m
 
 
 @dataclass(frozen=True)
 class LinesMsg(_Packed):
     """The lines of one scan on ``<prefix>/lines``; ``scan_seq`` is the ``seq`` of its scan
     message (the daemon sends ``seq == scan_seq``: a gap means scans it had to drop),
-    ``stamp``/``scan_time`` are those of the scan (host Unix seconds)."""
+    ``stamp``/``scan_time`` are those of the scan (host Unix seconds). ``scan_counter`` is the
+    device's 16-bit scan counter, as in the scan message (a step of more than 1 means scans the
+    device sent and the daemon never got), so that a subscriber of lines alone sees losses
+    upstream too; None from publishers that predate it."""
 
     sensor: str
     seq: int
@@ -358,6 +366,7 @@ class LinesMsg(_Packed):
     scan_seq: int
     scan_time: float
     lines: tuple[LineMsg, ...]
+    scan_counter: int | None = None
     v: int = SCHEMA_VERSION
 
     SCHEMA: ClassVar[str] = LINES_SCHEMA
@@ -381,18 +390,25 @@ class LinesMsg(_Packed):
             scan_seq=scan.seq if scan_seq is None else scan_seq,
             scan_time=scan.scan_time,
             lines=tuple(LineMsg.from_line(x) for x in lines),
+            scan_counter=scan.scan_counter,
         )
 
     def to_dict(self) -> dict[str, Any]:
         return _lines_map(
-            self.sensor, self.seq, self.stamp, self.scan_seq, self.scan_time, self.lines
+            self.sensor,
+            self.seq,
+            self.stamp,
+            self.scan_seq,
+            self.scan_time,
+            self.scan_counter,
+            self.lines,
         )
 
     @staticmethod
     def pack(lines: Iterable[Line], scan: Scan, sensor: str, seq: int, scan_seq: int) -> bytes:
         """``LinesMsg.from_lines(lines, scan, sensor, seq, scan_seq).to_msgpack()``, the same
         bytes, without the message objects in between (the daemon's path, once per scan)."""
-        m = _lines_map(sensor, seq, scan.stamp, scan_seq, scan.scan_time, lines)
+        m = _lines_map(sensor, seq, scan.stamp, scan_seq, scan.scan_time, scan.scan_counter, lines)
         return msgpack.packb(m, use_bin_type=True)
 
     @classmethod
@@ -401,6 +417,7 @@ class LinesMsg(_Packed):
         return cls(
             **_typed(m, sensor=str, seq=int, stamp=float, scan_seq=int, scan_time=float),
             lines=tuple(LineMsg.from_dict(x) for x in _get(m, "lines", (list, tuple))),
+            scan_counter=_optional(m, "scan_counter", int, None),
         )
 
 

@@ -1,15 +1,15 @@
 """The floor of ``bench pipeline``: a bare zenoh hop between two processes, nothing else.
 
 A publisher process (``python -m harness.bench.floor --listen EP --keys K[,K...] --sizes L,S
---frequency HZ --duration S [--mirrors P:D[,P:D...]]``) puts, for each key ``K``, a payload of
-``L`` bytes on ``K/lines`` (priority DATA_HIGH, express) and then one of ``S`` bytes on
-``K/scan`` (priority DATA), every ``1 / HZ`` s, congestion control DROP: the daemon's publishers
-and order, without a sensor, decoding or segmentation. All keys at once, or with
-``--mirrors`` key ``i`` at ``P`` ms past the start and then every ``1 / HZ`` s times ``1 + D``
-ppm, as the fake sensors of ``bench pipeline --phases`` scan. The first 16 bytes of each
-payload are the host time just before the put (float64 Unix s) and the key's sequence number
-(uint64), little-endian; the rest is zeros. It prints ``ready`` once every key's lines has a
-subscriber, then publishes for ``S`` seconds (or until SIGTERM) and exits.
+--frequency HZ --duration S [--mirrors P:D[,P:D...]]``) puts, for each key ``K``, a payload of ``L``
+bytes on ``K/lines`` (priority DATA_HIGH, express) and then one of ``S`` bytes on ``K/scan``
+(priority DATA; none when ``S`` is 0), every ``1 / HZ`` s, congestion control DROP: the daemon's
+publishers and order, without a sensor, decoding or segmentation. All keys at once, or with
+``--mirrors`` key ``i`` at ``P`` ms past the start and then every ``1 / HZ`` s times ``1 + D`` ppm,
+as the fake sensors of ``bench pipeline --phases`` scan. The first 16 bytes of each payload are the
+host time just before the put (float64 Unix s) and the key's sequence number (uint64), little-
+endian; the rest is zeros. It prints ``ready`` once every key's lines has a subscriber, then
+publishes for ``S`` seconds (or until SIGTERM) and exits.
 
 :class:`Floor` runs it and subscribes here (a session of its own), the way the pipeline benchmark
 subscribes to the daemon: the callback takes the receive time and the header only. ``bench
@@ -48,7 +48,9 @@ def _publish(args: argparse.Namespace) -> int:
     from service.zenoh_config import ZenohSettings, open_session
 
     keys = [k for k in args.keys.split(",") if k]
-    lines_size, scan_size = (max(HEADER.size, int(x)) for x in args.sizes.split(","))
+    lines_size, scan_size = (
+        max(HEADER.size, int(x)) if int(x) else 0 for x in args.sizes.split(",")
+    )
     session = open_session(ZenohSettings(listen=(args.listen,)), "serve")
     drop = zenoh.CongestionControl.DROP
     pubs = [
@@ -73,7 +75,7 @@ def _publish(args: argparse.Namespace) -> int:
         time.sleep(0.01)
     print("ready", flush=True)
     lines_pad = bytes(lines_size - HEADER.size)
-    scan_pad = bytes(scan_size - HEADER.size)
+    scan_pad = bytes(max(0, scan_size - HEADER.size))
     mirrors = _parse_mirrors(args.mirrors, len(pubs))
     offsets = [phase_ms / 1e3 for phase_ms, _ in mirrors]
     periods = [(1.0 + ppm * 1e-6) / args.frequency for _, ppm in mirrors]
@@ -90,7 +92,8 @@ def _publish(args: argparse.Namespace) -> int:
             time.sleep(left)
         lines, scan = pubs[i]
         lines.put(pack(time.time(), seqs[i]) + lines_pad)
-        scan.put(pack(time.time(), seqs[i]) + scan_pad)
+        if scan_size:
+            scan.put(pack(time.time(), seqs[i]) + scan_pad)
         seqs[i] += 1
     session.close()
     return 0
@@ -171,7 +174,10 @@ class Floor:
         cb = zenoh.handlers.Callback
         for k in self.keys:
             self._subs.append(self._session.declare_subscriber(f"{k}/lines", cb(self._callback(k))))
-            self._subs.append(self._session.declare_subscriber(f"{k}/scan", cb(lambda _s: None)))
+            if self.scan_bytes:
+                self._subs.append(
+                    self._session.declare_subscriber(f"{k}/scan", cb(lambda _s: None))
+                )
         assert self._proc.stdout is not None
         line = self._proc.stdout.readline().decode(errors="replace").strip()
         if line != "ready":

@@ -2,18 +2,21 @@
 
 ``scanseg bench pipeline [--duration S] [--frequency 50] [--resolution 0.5] [--step 0.5]
 [--sensor URL] [--sensors N [--phases aligned|spread|sweep]] [--handoff inline|thread] [--no-floor]
-[--cpu-latency-us US] [--json]`` starts ``scanseg fakesensor`` (the office scene,
-walked; an OS-picked 127.0.0.1 port) and ``scanseg serve --sensor tcp://... --step 0.5 --listen
-tcp/127.0.0.1:PORT`` on it, each in its own process (unless ``--sensor`` names a sensor for
-serve), and subscribes to ``<prefix>/lines``, ``<prefix>/scan`` and ``<prefix>/status`` here.
+[--subscribe all|lines] [--cpu-latency-us US] [--json]`` starts ``scanseg fakesensor`` (the
+office scene, walked; an OS-picked 127.0.0.1 port) and ``scanseg serve --sensor tcp://... --step
+0.5 --listen tcp/127.0.0.1:PORT`` on it, each in its own process (unless ``--sensor`` names a
+sensor for serve), and subscribes to ``<prefix>/lines``, ``<prefix>/scan`` and ``<prefix>/status``
+here; ``--subscribe lines`` leaves out ``<prefix>/scan``, as a localizer that takes only lines
+does (the daemon then packs and sends no scan messages; the floor sends none either).
 The zenoh callbacks only take the receive time and the bytes; a thread of their own decodes.
 Measured over ``--duration`` seconds after the first lines and one settling second:
 
 - latency, telegram received -> lines delivered: receive time here minus the message ``stamp``
   (the host time the daemon's driver received the scan's telegram; same host clock),
   p50 / p90 / p99 / max in ms;
-- loss: ``lost_scans``, the device scan counters the window spans (unwrapped from the ``scan``
-  messages) minus the lines messages received for them; ``seq_gaps``, gaps in ``scan_seq`` (scans
+- loss: ``lost_scans``, the device scan counters the window spans (unwrapped, from the lines
+  messages' ``scan_counter``, or the scan messages' where lines carry none) minus the lines
+  messages received for them; ``seq_gaps``, gaps in ``scan_seq`` (scans
   the daemon acquired whose lines never arrived); ``scan_counter_gaps``, gaps in the device's
   counter between consecutive acquired scans (lost before the daemon); the daemon's own drop
   counters from its last status;
@@ -147,6 +150,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the floor, a bare zenoh hop with the chain's payloads: beside the chain over the "
         "same window (default: both see the same load), after it, or none",
     )
+    parser.add_argument(
+        "--subscribe",
+        choices=("all", "lines"),
+        default="all",
+        help="what the subscriber here takes: lines, scans and status (default), or lines and "
+        "status only, as a localizer does (the daemon then sends no scan messages, the floor "
+        "no scan payloads)",
+    )
     parser.add_argument("--json", action="store_true", help="one JSON object instead of a table")
 
 
@@ -227,6 +238,8 @@ class Collector:
             m = self._unpack(schema.unpack_lines, payload)
             if m is not None:
                 self.lines.append(Received(recv, m.stamp, m.scan_seq, len(m.lines)))
+                if m.scan_counter is not None:
+                    self.counters[m.scan_seq] = m.scan_counter
         k = 0
         while self._scans_in and k < limit:
             k += 1
@@ -471,12 +484,12 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
             serve = spawn_scanseg(argv, stdout=subprocess.DEVNULL, stderr=serve_err)
             session = open_session(ZenohSettings(connect=(ep,)), "echo")
             cb = zenoh.handlers.Callback
+            kinds = ("lines", "status") if _lines_only(args) else ("lines", "scan", "status")
             for name, c in collectors.items():
                 prefix = schema.prefix_for(name)
+                handlers = {"lines": c.on_lines, "scan": c.on_scan, "status": c.on_status}
                 subs += [
-                    session.declare_subscriber(f"{prefix}/lines", cb(c.on_lines)),
-                    session.declare_subscriber(f"{prefix}/scan", cb(c.on_scan)),
-                    session.declare_subscriber(f"{prefix}/status", cb(c.on_status)),
+                    session.declare_subscriber(f"{prefix}/{k}", cb(handlers[k])) for k in kinds
                 ]
             consumer.start()
             deadline = time.monotonic() + args.warmup
@@ -558,6 +571,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
         "sensors": n_sensors,
         "phases": getattr(args, "phases", "aligned") if n_sensors > 1 else None,
         "handoff": args.handoff or "serve's default",
+        "subscribe": getattr(args, "subscribe", "all"),
         "prewarm_ms": args.prewarm_ms,
         "frequency_hz": args.frequency,
         "step_deg": args.step,
@@ -629,6 +643,10 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
     return result
 
 
+def _lines_only(args: argparse.Namespace) -> bool:
+    return getattr(args, "subscribe", "all") == "lines"
+
+
 def _scans_of(args: argparse.Namespace) -> str:
     replay = getattr(args, "replay", None)
     return "office, walked" if replay is None else f"replaying {os.path.basename(replay)}"
@@ -694,7 +712,12 @@ def table(r: dict[str, Any]) -> str:
         f"{r['beams']} beams (step {r['step_deg']:g} deg), {r['method']}, handoff "
         f"{r.get('handoff', 'inline')}, {r['duration_s']:.1f} s measured" + _latency_setting(r),
         f"  lines received       {r['lines_msgs']} ({r['lines_per_s']:.2f}/s), "
-        f"{r['lines_per_scan']:.1f} lines/scan, {r['lines_bytes']} B (scan {r['scan_bytes']} B)",
+        f"{r['lines_per_scan']:.1f} lines/scan, {r['lines_bytes']} B "
+        + (
+            "(lines only subscribed: no scan messages)"
+            if r.get("subscribe") == "lines"
+            else f"(scan {r['scan_bytes']} B)"
+        ),
         f"  chain: telegram -> subscriber   p50 {lat['p50']:.2f}  p90 {lat['p90']:.2f}  "
         f"p99 {lat['p99']:.2f}  max {lat['max']:.2f} ms",
     ]

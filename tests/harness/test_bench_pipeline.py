@@ -12,25 +12,21 @@ from harness.bench.floor import FloorSample, paired_overhead_ms
 from harness.bench.pipeline import Received, loss, rss_growth_mb_per_h
 
 
-def test_bench_pipeline_json_over_the_fake_sensor():
+def bench_pipeline_json(*flags: str) -> dict:
+    """``scanseg bench pipeline FLAGS --json`` in a subprocess -> its JSON object."""
     proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "service.cli.main",
-            "bench",
-            "pipeline",
-            "--duration",
-            "3",
-            "--json",
-        ],
+        [sys.executable, "-m", "service.cli.main", "bench", "pipeline", *flags, "--json"],
         stdin=subprocess.DEVNULL,
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
-    r = json.loads(proc.stdout)
+    return json.loads(proc.stdout)
+
+
+def test_bench_pipeline_json_over_the_fake_sensor():
+    r = bench_pipeline_json("--duration", "3")
     assert r["kind"] == "pipeline" and r["beams"] == 541 and r["frequency_hz"] == 50.0
     assert 2.5 < r["duration_s"] < 10
     assert r["lines_msgs"] > 0 and r["lines_per_s"] > 0 and r["lines_per_scan"] > 0
@@ -67,6 +63,32 @@ def test_bench_pipeline_json_over_the_fake_sensor():
         "encode",
         "put",
     }
+
+
+def test_bench_pipeline_lines_only_takes_counters_from_the_lines():
+    """``--subscribe lines``: no scan message is taken (the daemon sends none, the floor none),
+    and the device counters still come, from the lines messages."""
+    r = bench_pipeline_json("--duration", "2", "--subscribe", "lines")
+    assert r["subscribe"] == "lines" and r["lines_msgs"] > 0
+    assert r["scan_bytes"] == 0 and r["floor"]["scan_bytes"] == 0
+    assert r["floor"]["messages"] > 0 and r["decode_errors"] == 0
+    assert r["lost_scans"] == 0 and r["scan_counter_gaps"] == 0 and r["counter_restarts"] == 0
+
+
+def test_the_collector_reads_the_device_counter_off_lines_messages():
+    from types import SimpleNamespace
+
+    from harness.bench.pipeline import Collector
+    from service import schema
+    from tests.service.helpers import make_test_scan
+
+    c = Collector()
+    for seq, counter in ((5, 65534), (6, 65535), (7, 1)):  # the device lost one scan at the wrap
+        payload = schema.LinesMsg.pack([], make_test_scan(scan_counter=counter), "b", seq, seq)
+        c.on_lines(SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda p=payload: p)))
+    c.drain()
+    assert c.counters == {5: 65534, 6: 65535, 7: 1}
+    assert loss(c.lines, c.counters) == (1, 0, 1, 0)
 
 
 def test_paired_overhead_pairs_each_message_with_the_nearest_floor_payload():

@@ -76,12 +76,27 @@ def test_lines_round_trip():
     back = schema.unpack_lines(msg.to_msgpack())
     assert back == msg
     assert back.scan_seq == 11 and back.stamp == scan.stamp and back.scan_time == scan.scan_time
+    assert back.scan_counter == scan.scan_counter
     assert back.lines[0].start == (1.0, -0.5) and back.lines[0].end == (1.0, 0.5)
     assert back.lines[0].covariance == ((1e-4, 2e-6), (2e-6, 3e-5))
     assert back.lines[0].length == pytest.approx(1.0)
     m = msgpack.unpackb(msg.to_msgpack())
-    assert set(m) == {"v", "sensor", "seq", "stamp", "scan_seq", "scan_time", "lines"}
+    assert set(m) == {
+        "v",
+        "sensor",
+        "seq",
+        "stamp",
+        "scan_seq",
+        "scan_time",
+        "scan_counter",
+        "lines",
+    }
     assert set(m["lines"][0]) >= {"start", "end", "rho", "alpha", "covariance", "n_inliers", "rms"}
+    del m["scan_counter"]  # a publisher from before the field
+    assert schema.unpack_lines(msgpack.packb(m)).scan_counter is None
+    m["scan_counter"] = "7"
+    with pytest.raises(schema.SchemaError, match="scan_counter"):
+        schema.unpack_lines(msgpack.packb(m))
 
 
 def test_lines_pack_writes_the_same_bytes_as_the_message():
