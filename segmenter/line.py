@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 import numpy as np
 
@@ -110,3 +111,32 @@ def lines_of_rows(
         s8(ln, last)
         append(ln)
     return out
+
+
+class LineRows(NamedTuple):
+    """A scan's lines as the kernels give them, one row each, in beam order: ``rows`` ``(K,
+    7)`` float64 ``[start x, start y, end x, end y, rho, alpha, rms]`` (m, rad), ``ints`` ``(K,
+    3)`` int64 ``[n_inliers, first_beam, last_beam]``, ``cov`` ``(K, 2, 2)`` float64, the
+    covariance of ``(rho, alpha)``. What a daemon packs without a :class:`Line` per line."""
+
+    rows: np.ndarray
+    ints: np.ndarray
+    cov: np.ndarray
+
+    @classmethod
+    def empty(cls) -> LineRows:
+        return cls(np.empty((0, 7)), np.empty((0, 3), dtype=np.int64), np.empty((0, 2, 2)))
+
+    def lines(self) -> list[Line]:
+        """The :class:`Line` objects (each covariance a view into ``cov``)."""
+        return lines_of_rows(self.rows.tolist(), self.ints.tolist(), self.cov)
+
+    def reversed(self, n_beams: int) -> LineRows:
+        """The same lines for the scan's beams in the other order (``n_beams`` of them): the
+        last line first, start and end swapped, beam ``b`` now ``n_beams - 1 - b``."""
+        rows = self.rows[::-1][:, [2, 3, 0, 1, 4, 5, 6]]
+        last = n_beams - 1
+        ints = np.stack(
+            (self.ints[::-1, 0], last - self.ints[::-1, 2], last - self.ints[::-1, 1]), axis=1
+        )
+        return LineRows(rows, ints, np.ascontiguousarray(self.cov[::-1]))

@@ -1,7 +1,9 @@
 """The segmenters: the hybrid (robust split + RANSAC + merge) and the three baselines.
 
 All share one API: ``segmenter(ranges, angles) -> list[Line]`` with ``ranges`` ``(N,)`` m (NaN =
-no echo) and ``angles`` ``(N,)`` rad in the sensor frame.
+no echo) and ``angles`` ``(N,)`` rad in the sensor frame; ``segmenter.rows(ranges, angles)`` gives
+the same lines as the kernels' arrays (:class:`~segmenter.line.LineRows`), without an object per
+line.
 
 The hybrid, step by step (one compiled call per scan, :func:`~segmenter.kernel.hybrid_scan`;
 parameters in :class:`~segmenter.params.Params`):
@@ -53,7 +55,7 @@ from .kernel import (
     param_array,
     split_scan,
 )
-from .line import Line, lines_of_rows, make_line
+from .line import Line, LineRows
 from .params import Params, ransac_trials, scaled_count
 from .points import Geometry, GeometryCache, Points, breaks, check_input, prepare
 from .ransac import sequential_ransac
@@ -68,6 +70,8 @@ class Segmenter(Protocol):
     """``(ranges (N,) m, angles (N,) rad) -> list[Line]``."""
 
     def __call__(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]: ...
+
+    def rows(self, ranges: np.ndarray, angles: np.ndarray) -> LineRows: ...
 
 
 def scan_seed(ranges: np.ndarray) -> int:
@@ -100,20 +104,17 @@ class _Base:
         """Lines of one scan: ``ranges`` ``(N,)`` m (NaN = no echo), ``angles`` ``(N,)`` rad,
         ascending or descending (a scanner mounted upside down); beam indices refer to the
         arrays as given."""
+        return self.rows(ranges, angles).lines()
+
+    def rows(self, ranges: np.ndarray, angles: np.ndarray) -> LineRows:
+        """The lines of :meth:`__call__` as the kernels' arrays."""
         ranges, angles = check_input(ranges, angles)
         n = angles.shape[0]
         if n < 2 or not angles[0] > angles[n - 1]:
             return self._segment(ranges, angles)
-        lines = self._segment(ranges[::-1], angles[::-1])
-        last = n - 1
-        out = []
-        for ln in reversed(lines):
-            beams = (last - ln.last_beam, last - ln.first_beam)
-            fields = (ln.rho, ln.alpha, ln.covariance, ln.n_inliers, ln.rms, *beams)
-            out.append(make_line(ln.end, ln.start, *fields))
-        return out
+        return self._segment(ranges[::-1], angles[::-1]).reversed(n)
 
-    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> LineRows:
         raise NotImplementedError
 
     def _rng(self, ranges: np.ndarray) -> np.random.Generator:
@@ -155,21 +156,14 @@ class _Base:
         )
 
 
-def _lines(rows: np.ndarray, ints: np.ndarray, cov: np.ndarray) -> list[Line]:
-    """Line objects of the kernel's rows (:func:`~segmenter.kernel.line_rows`: floats ``(K,
-    len(ROW_FIELDS))``, ints ``(K, len(INT_FIELDS))``, covariances ``(K, 2, 2)``, each line's a
-    view into ``cov``)."""
-    return lines_of_rows(rows.tolist(), ints.tolist(), cov)
-
-
 class HybridSegmenter(_Base):
     """The paper's split + RANSAC made robust (see the module docstring for the steps)."""
 
     method = "hybrid"
 
-    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> LineRows:
         # the stream takes the base seed modulo 2**32 (draws.scan_state); any int >= 0 is fine
-        return _lines(*hybrid_scan(*self._kernel_args(ranges, angles), self.seed & 0xFFFFFFFF))
+        return LineRows(*hybrid_scan(*self._kernel_args(ranges, angles), self.seed & 0xFFFFFFFF))
 
 
 class SplitSegmenter(_Base):
@@ -178,8 +172,8 @@ class SplitSegmenter(_Base):
     method = "split"
     merge = False
 
-    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
-        return _lines(*split_scan(*self._kernel_args(ranges, angles), self.merge))
+    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> LineRows:
+        return LineRows(*split_scan(*self._kernel_args(ranges, angles), self.merge))
 
 
 class SplitMergeSegmenter(SplitSegmenter):
@@ -195,13 +189,13 @@ class RansacSegmenter(_Base):
 
     method = "ransac"
 
-    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> list[Line]:
+    def _segment(self, ranges: np.ndarray, angles: np.ndarray) -> LineRows:
         p = self.params
         pts = self._points(ranges, angles, 0)
         prm = self._param_array(pts.step)
         n_min = int(prm[P_N_MIN])
         if pts.x.shape[0] < n_min or pts.x.shape[0] == 0:
-            return []
+            return LineRows.empty()
         eps = p.eps + p.eps_per_m * pts.r
         gap_beams = int(prm[P_MERGE_GAP_BEAMS])
 
@@ -223,8 +217,7 @@ class RansacSegmenter(_Base):
             pts.x, pts.y, pts.r, pts.theta, inliers, line_of, eps, 0.0, False
         )
         valid = (pts.all_x, pts.all_y, pts.all_r, pts.all_theta, pts.all_beam)  # PointArrays
-        rows, ints, cov = line_rows((m, pts.pos[first], pts.pos[last]), valid, prm, 0.0)
-        return _lines(rows, ints, cov)
+        return LineRows(*line_rows((m, pts.pos[first], pts.pos[last]), valid, prm, 0.0))
 
 
 _CLASSES: dict[str, type[_Base]] = {

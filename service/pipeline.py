@@ -32,17 +32,16 @@ import numpy as np
 
 from driver.scan import Scan
 from scanseg.errors import ScansegError
+from segmenter import Segmenter
 from service import schema
 from service.config import DEFAULT_QUEUE, HANDOFFS
+from service.lines_packer import LinesPacker
 from service.publisher import SensorPublisher
 from service.sources import Source, as_dict
 
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
-
-#: ``segment(ranges (N,) float m, angles (N,) float rad) -> list of Line``
-Segment = Callable[[np.ndarray, np.ndarray], Sequence[Any]]
 
 
 #: s the status thread waits, once its period is up, for the worker to finish a scan
@@ -200,7 +199,8 @@ class StageMeter:
 
 class Pipeline:
     """The pipeline of sensor ``name``: ``open_source()`` runs in the acquisition thread (it may
-    do I/O and block while connecting); ``segment`` is swapped at run time by :meth:`set_segment`.
+    do I/O and block while connecting); ``segment`` (its :meth:`~segmenter.Segmenter.rows` is
+    what the pipeline calls) is swapped at run time by :meth:`set_segment`.
 
     ``publish_scans=False`` publishes only lines and status. ``latency_window`` scans make the
     latency percentiles of the status. ``on_exit(pipeline)`` runs in the acquisition thread when
@@ -216,7 +216,7 @@ class Pipeline:
         name: str,
         open_source: Callable[[], Source],
         publisher: SensorPublisher,
-        segment: Segment,
+        segment: Segmenter,
         *,
         publish_scans: bool = True,
         status_period: float = 1.0,
@@ -238,6 +238,7 @@ class Pipeline:
         self.failed = False
         self._open_source = open_source
         self._segment = segment
+        self._packer = LinesPacker(name)
         self._on_exit = on_exit
         self._outputs = list(outputs)
         self._source: Source | None = None
@@ -276,7 +277,7 @@ class Pipeline:
             t.start()
         return self
 
-    def set_segment(self, segment: Segment) -> None:
+    def set_segment(self, segment: Segmenter) -> None:
         """Use ``segment`` from the next scan on (thread-safe)."""
         self._segment = segment
 
@@ -394,15 +395,15 @@ class Pipeline:
         pc = time.perf_counter
         t0 = pc()
         try:
-            lines = self._segment(scan.ranges, scan.angles)
+            rows = self._segment.rows(scan.ranges, scan.angles)
         except ScansegError as exc:
-            lines = None
+            rows = None
             if self._count_segment_error():
                 log.warning("%s: segmentation failed (%d): %s", name, self._segment_errors, exc)
         t1 = pc()
-        if lines is not None:  # lines first: their latency is what subscribers wait for
+        if rows is not None:  # lines first: their latency is what subscribers wait for
             self._segment_s.append(t1 - t0)
-            payload = schema.LinesMsg.pack(lines, scan, name, seq, seq)
+            payload = self._packer.pack(rows, scan, seq)
             t2 = pc()
             ok = pub.put_lines(payload)
             t3 = pc()
@@ -416,8 +417,9 @@ class Pipeline:
         if self.publish_scans and pub.scan_wanted():
             pub.put_scan(schema.ScanMsg.from_scan(scan, name, seq))
             self._scans_out += 1
-        if lines is None:
+        if rows is None or not self._outputs:
             return
+        lines = rows.lines()
         for out in tuple(self._outputs):
             try:
                 out.publish(scan, lines, seq)

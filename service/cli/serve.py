@@ -17,16 +17,19 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from scanseg.errors import ConfigError, ScansegError
 from service import config as config_mod
-from service import logs
+from service import lines_packer, logs
 from service.cpu_latency import CpuLatencyRequest
-from service.pipeline import Pipeline, Segment
+from service.pipeline import Pipeline
 from service.publisher import ConfigStore, SensorPublisher
 from service.sources import Source, open_source, parse_synthetic_url
 from service.zenoh_config import add_zenoh_arguments, open_session
+
+if TYPE_CHECKING:
+    from segmenter import Segmenter
 
 NAME = "serve"
 HELP = "the daemon: sensor -> segmentation -> zenoh (scan, lines, status, config)"
@@ -115,7 +118,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def make_segment(method: str) -> Segment:
+def make_segment(method: str) -> Segmenter:
     """The segmenter of ``method``; :class:`ConfigError` for an unknown one."""
     from segmenter import METHODS, make_segmenter
 
@@ -183,6 +186,7 @@ def build_pipeline(
 
     # the kernel compiled (or loaded from numba's cache) now, before the sensor is asked for scans
     log.info("segmenter %s ready in %.2f s", sensor.method, warm((sensor.method,)))
+    log.info("lines packer ready in %.2f s", lines_packer.warm())
     store = ConfigStore(
         sensor.public(), writable={"method": _check_method, "publish_scans": _check_bool}
     )

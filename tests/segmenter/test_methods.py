@@ -260,3 +260,8 @@ def test_descending_angles_give_the_same_lines(method):
     for u, d in zip(up, reversed(down), strict=True):
         assert d.first_beam <= d.last_beam
         assert np.allclose(u.start, d.end, atol=0.02) and np.allclose(u.end, d.start, atol=0.02)
+    # rows() is what the call gives, field for field, in both orders
+    for rr, aa, lines in ((r, a, up), (r[::-1].copy(), a[::-1].copy(), down)):
+        rows = make_segmenter(method).rows(rr, aa)
+        assert rows.rows.shape == (len(lines), 7) and rows.ints.dtype == np.int64
+        assert [ln.to_dict() for ln in rows.lines()] == [ln.to_dict() for ln in lines]

@@ -6,9 +6,10 @@ from __future__ import annotations
 import gc
 import tracemalloc
 
+from segmenter import Segmenter
 from service import schema
 from service.cli.serve import make_segment
-from service.pipeline import Segment
+from service.lines_packer import LinesPacker
 from service.sources import SyntheticSource
 
 #: scans run before measuring (caches, free lists, allocator pools)
@@ -19,10 +20,14 @@ SCANS = 600
 LIMIT_BYTES = 256 * 1024
 
 
-def _one(src: SyntheticSource, segment: Segment, i: int) -> None:
+_PACKER = LinesPacker("mem")
+
+
+def _one(src: SyntheticSource, segment: Segmenter, i: int) -> None:
     scan = src.make_scan(i)
-    lines = segment(scan.ranges, scan.angles)
-    schema.LinesMsg.from_lines(lines, scan, "mem", seq=i, scan_seq=i).to_msgpack()
+    rows = segment.rows(scan.ranges, scan.angles)
+    _PACKER.pack(rows, scan, i)
+    schema.LinesMsg.from_lines(rows.lines(), scan, "mem", seq=i, scan_seq=i).to_msgpack()
     schema.ScanMsg.from_scan(scan, "mem", i).to_msgpack()
 
 

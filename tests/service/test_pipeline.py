@@ -264,13 +264,14 @@ def test_a_bug_on_one_scan_does_not_stop_the_worker(daemon_session, client_facto
     segment = make_segmenter("hybrid")
     calls = {"n": 0}
 
-    def flaky(ranges, angles):
-        calls["n"] += 1
-        if calls["n"] % 3 == 1:
-            raise IndexError("a bug in the segmenter")
-        return segment(ranges, angles)
+    class Flaky:
+        def rows(self, ranges, angles):
+            calls["n"] += 1
+            if calls["n"] % 3 == 1:
+                raise IndexError("a bug in the segmenter")
+            return segment.rows(ranges, angles)
 
-    pipeline, pub = _pipeline(session, source, segment=flaky, status_period=0.2)
+    pipeline, pub = _pipeline(session, source, segment=Flaky(), status_period=0.2)
     wait_matching(pub._lines)
     pipeline.start()
     try:
