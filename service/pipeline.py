@@ -415,7 +415,7 @@ class Pipeline:
                     self._stages.add((*spans, t3 - t2))
             self._lines_out += 1
         if self.publish_scans and pub.scan_wanted():
-            pub.put_scan(schema.ScanMsg.from_scan(scan, name, seq))
+            pub.put_scan(schema.ScanMsg.pack(scan, name, seq))
             self._scans_out += 1
         if rows is None or not self._outputs:
             return

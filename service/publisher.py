@@ -136,8 +136,9 @@ class SensorPublisher:
         except zenoh.ZError:
             return True  # closing: let the put fail and be counted
 
-    def put_scan(self, msg: schema.ScanMsg) -> bool:
-        return self._put(self._scan, msg.to_msgpack())
+    def put_scan(self, msg: schema.ScanMsg | bytes) -> bool:
+        """Publish a scan message (or its msgpack bytes, see :meth:`schema.ScanMsg.pack`)."""
+        return self._put(self._scan, msg if isinstance(msg, bytes) else msg.to_msgpack())
 
     def put_lines(self, msg: schema.LinesMsg | bytes) -> bool:
         """Publish a lines message (or its msgpack bytes, see :meth:`schema.LinesMsg.pack`)."""

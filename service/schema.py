@@ -155,6 +155,32 @@ _SCAN_FIELDS: dict[str, type] = {
 }
 
 
+def _scan_map(scan: Scan | ScanMsg, sensor: str, seq: int) -> dict[str, Any]:
+    """The map of a scan message (version :data:`SCHEMA_VERSION`) of a driver scan or a scan
+    message (their fields have the same names)."""
+    # written out: one per scan in the daemon (0.9 us; a loop over _SCAN_FIELDS took 1.5)
+    status = scan.device_status
+    d: dict[str, Any] = {
+        "v": SCHEMA_VERSION,
+        "sensor": sensor,
+        "seq": int(seq),
+        "stamp": float(scan.stamp),
+        "scan_time": float(scan.scan_time),
+        "time_increment": float(scan.time_increment),
+        "scan_period": float(scan.scan_period),
+        "device_time_us": int(scan.device_time_us),
+        "scan_counter": int(scan.scan_counter),
+        "angle_min": float(scan.angle_min),
+        "angle_increment": float(scan.angle_increment),
+        "range_max": float(scan.range_max),
+        "ranges": _f32_bytes(scan.ranges),
+        "device_status": [int(status[0]), int(status[1])],
+    }
+    if scan.intensities is not None:
+        d["intensities"] = _f32_bytes(scan.intensities)
+    return d
+
+
 @dataclass(frozen=True, eq=False)
 class ScanMsg(_Packed):
     """One scan on ``<prefix>/scan``.
@@ -213,26 +239,13 @@ class ScanMsg(_Packed):
         return beam_angles(self.angle_min, self.angle_increment, len(self.ranges))
 
     def to_dict(self) -> dict[str, Any]:
-        # written out: one per scan in the daemon (0.9 us; a loop over _SCAN_FIELDS took 1.5)
-        d: dict[str, Any] = {
-            "v": self.v,
-            "sensor": self.sensor,
-            "seq": int(self.seq),
-            "stamp": float(self.stamp),
-            "scan_time": float(self.scan_time),
-            "time_increment": float(self.time_increment),
-            "scan_period": float(self.scan_period),
-            "device_time_us": int(self.device_time_us),
-            "scan_counter": int(self.scan_counter),
-            "angle_min": float(self.angle_min),
-            "angle_increment": float(self.angle_increment),
-            "range_max": float(self.range_max),
-            "ranges": _f32_bytes(self.ranges),
-            "device_status": [int(self.device_status[0]), int(self.device_status[1])],
-        }
-        if self.intensities is not None:
-            d["intensities"] = _f32_bytes(self.intensities)
-        return d
+        return _scan_map(self, self.sensor, self.seq)
+
+    @staticmethod
+    def pack(scan: Scan, sensor: str, seq: int) -> bytes:
+        """``ScanMsg.from_scan(scan, sensor, seq).to_msgpack()``, the same bytes, without the
+        message object (the daemon's path, once per scan)."""
+        return msgpack.packb(_scan_map(scan, sensor, seq), use_bin_type=True)
 
     @classmethod
     def from_dict(cls, m: Mapping[str, Any]) -> ScanMsg:

@@ -99,6 +99,17 @@ def test_lines_round_trip():
         schema.unpack_lines(msgpack.packb(m))
 
 
+def test_scan_pack_writes_the_same_bytes_as_the_message():
+    for intensities in (True, False):
+        scan = make_scan(n=1081, intensities=intensities)
+        for seq in (0, 7, 2**40):
+            want = ScanMsg.from_scan(scan, "front", seq).to_msgpack()
+            assert ScanMsg.pack(scan, "front", seq) == want
+        back = schema.unpack_scan(ScanMsg.pack(scan, "front", 3))
+        assert back.seq == 3 and back.ranges.tobytes() == scan.ranges.astype("<f4").tobytes()
+        assert (back.intensities is not None) == intensities
+
+
 def test_lines_pack_writes_the_same_bytes_as_the_message():
     from segmenter import make_segmenter
     from service.sources import SyntheticSource
