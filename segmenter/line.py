@@ -133,10 +133,11 @@ class LineRows(NamedTuple):
 
     def reversed(self, n_beams: int) -> LineRows:
         """The same lines for the scan's beams in the other order (``n_beams`` of them): the
-        last line first, start and end swapped, beam ``b`` now ``n_beams - 1 - b``."""
-        rows = self.rows[::-1][:, [2, 3, 0, 1, 4, 5, 6]]
+        last line first, start and end swapped, beam ``b`` now ``n_beams - 1 - b``; C-contiguous
+        arrays, as the kernels give them."""
+        rows = np.ascontiguousarray(self.rows[::-1][:, [2, 3, 0, 1, 4, 5, 6]])
         last = n_beams - 1
         ints = np.stack(
             (self.ints[::-1, 0], last - self.ints[::-1, 2], last - self.ints[::-1, 1]), axis=1
         )
-        return LineRows(rows, ints, np.ascontiguousarray(self.cov[::-1]))
+        return LineRows(rows, np.ascontiguousarray(ints), np.ascontiguousarray(self.cov[::-1]))

@@ -175,6 +175,23 @@ def _write(
     return o
 
 
+def _check(rows: LineRows) -> None:
+    """:class:`~service.schema.SchemaError` unless ``rows`` are as the kernels give them (the
+    compiled pass reads them unchecked): C-contiguous float64 ``(K, 7)``, int64 ``(K, 3)``,
+    float64 ``(K, 2, 2)``."""
+    k = rows.rows.shape[0]
+    for a, shape, dtype in (
+        (rows.rows, (k, 7), np.float64),
+        (rows.ints, (k, 3), np.int64),
+        (rows.cov, (k, 2, 2), np.float64),
+    ):
+        if a.shape != shape or a.dtype != dtype or not a.flags.c_contiguous:
+            raise schema.SchemaError(
+                f"line rows: expected C-contiguous {np.dtype(dtype).name} {shape}, "
+                f"got {a.dtype.name} {a.shape}"
+            )
+
+
 class LinesPacker:
     """The lines messages of sensor ``sensor``: :meth:`pack` gives the bytes of
     ``schema.LinesMsg.pack(rows.lines(), scan, sensor, seq, seq)``. One per pipeline thread (it
@@ -199,12 +216,12 @@ class LinesPacker:
     def pack_fields(
         self, rows: LineRows, seq: int, stamp: float, scan_time: float, scan_counter: int
     ) -> bytes:
-        """:meth:`pack` of a scan's fields (host Unix s, the device's scan counter)."""
+        """:meth:`pack` of a scan's fields (host Unix s, the device's scan counter); ``rows`` as
+        the kernels give them (:class:`~service.schema.SchemaError` otherwise)."""
         need = self._prefix.shape[0] + _HEAD_MAX + _LINE_MAX * rows.rows.shape[0]
         if self._dst.shape[0] < need:
             self._dst = np.empty(max(need, 4096), np.uint8)
-        if not (rows.rows.shape[0] == rows.ints.shape[0] == rows.cov.shape[0]):
-            raise ValueError("rows, ints and cov of different lengths")
+        _check(rows)
         n = _write(
             self._dst,
             self._prefix,

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import msgpack
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
@@ -46,6 +47,10 @@ def test_the_daemons_scans_pack_as_the_schema_packs_them():
         assert back.scan_counter == scan.scan_counter and len(back.lines) == rows.rows.shape[0]
     assert n_lines > 30
     assert packer.pack(LineRows.empty(), scan, 7) == reference(LineRows.empty(), scan, "front", 7)
+    # a scanner mounted upside down: its beams in the other order
+    down = seg.rows(scan.ranges[::-1].copy(), scan.angles[::-1].copy())
+    assert down.rows.shape[0] >= 4
+    assert packer.pack(down, scan, 8) == reference(down, scan, "front", 8)
 
 
 @st.composite
@@ -88,6 +93,24 @@ def test_the_buffer_holds_the_longest_lines_and_grows():
         assert got == reference(rows, scan, "front", 2**40)
         assert len(got) + short == packer._prefix.shape[0] + _HEAD_MAX + _LINE_MAX * k
         assert len(msgpack.unpackb(got)["lines"]) == k
+
+
+def test_rows_not_as_the_kernels_give_them_are_refused():
+    """The compiled pass reads the arrays unchecked: other shapes, types or layouts are a typed
+    error, not a read past an array's end (nor a new compilation)."""
+    ok = LineRows(np.ones((2, 7)), np.ones((2, 3), np.int64), np.ones((2, 2, 2)))
+    bad = [
+        ok._replace(rows=np.ones((2, 6))),
+        ok._replace(ints=np.ones((3, 3), np.int64)),
+        ok._replace(ints=np.ones((2, 3), np.int32)),
+        ok._replace(cov=np.ones((2, 2, 2), np.float32)),
+        ok._replace(rows=np.ones((7, 2)).T),  # not C-contiguous
+    ]
+    packer = LinesPacker("front")
+    for rows in bad:
+        with pytest.raises(schema.SchemaError, match="line rows"):
+            packer.pack_fields(rows, 1, 0.0, 0.0, 0)
+    assert packer.pack_fields(ok, 1, 0.0, 0.0, 0)
 
 
 def test_the_plain_python_source_writes_the_same_bytes():
