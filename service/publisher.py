@@ -104,6 +104,13 @@ class SensorPublisher:
             )
 
         self._scan = declare("scan", zenoh.Priority.DATA)
+        # whether a subscriber takes scans, kept by zenoh's matching events: asking
+        # matching_status per scan cost 0.04 ms after the reader's sleep (py-spy, 541 beams)
+        self._scan_matched = False
+        self._scan_listener = self._scan.declare_matching_listener(
+            zenoh.handlers.Callback(self._on_scan_matching)
+        )
+        self._scan_matched = bool(self._scan.matching_status.matching)
         self._lines = declare("lines", zenoh.Priority.DATA_HIGH, express=True)
         self._status = declare("status", zenoh.Priority.DATA)
         self._token = session.liveliness().declare_token(f"{prefix}/alive")
@@ -129,12 +136,13 @@ class SensorPublisher:
         return True
 
     def scan_wanted(self) -> bool:
-        """Whether a subscriber matches ``<prefix>/scan`` (0.6 us): a scan nobody takes is not
-        packed (pack and put took 0.04 ms p50 a scan in the daemon)."""
-        try:
-            return bool(self._scan.matching_status.matching)
-        except zenoh.ZError:
-            return True  # closing: let the put fail and be counted
+        """Whether a subscriber matches ``<prefix>/scan``, as zenoh last said (an attribute
+        read): a scan nobody takes is not packed (pack and put took 0.04 ms p50 a scan in the
+        daemon)."""
+        return self._scan_matched
+
+    def _on_scan_matching(self, status: zenoh.MatchingStatus) -> None:  # a zenoh thread
+        self._scan_matched = bool(status.matching)
 
     def put_scan(self, msg: schema.ScanMsg | bytes) -> bool:
         """Publish a scan message (or its msgpack bytes, see :meth:`schema.ScanMsg.pack`)."""
@@ -198,7 +206,8 @@ class SensorPublisher:
         if self._closed:
             return
         self._closed = True
-        for entity in (self._token, self._queryable, self._scan, self._lines, self._status):
+        entities = (self._token, self._queryable, self._scan_listener, self._scan)
+        for entity in (*entities, self._lines, self._status):
             try:
                 entity.undeclare()
             except zenoh.ZError as exc:

@@ -254,6 +254,30 @@ def test_scans_are_packed_only_while_someone_subscribes_to_them(daemon_session, 
     assert all(isinstance(schema.unpack(k, b), schema.ScanMsg) for k, b, _ in scans.of("/scan"))
 
 
+def test_scan_wanted_follows_subscribers_coming_and_going(daemon_session, client_factory):
+    """``scan_wanted`` is kept by zenoh's matching events: it turns on when a subscriber of the
+    scans comes and off when it goes."""
+    session, ep = daemon_session
+
+    def until(pred) -> bool:
+        deadline = time.monotonic() + 10.0
+        while not pred():
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return True
+
+    pub = SensorPublisher(session, "scanseg/front", ConfigStore({"name": "front"}))
+    try:
+        assert not pub.scan_wanted()
+        sub = client_factory(ep).declare_subscriber("scanseg/front/scan", lambda _s: None)
+        assert until(pub.scan_wanted)
+        sub.undeclare()
+        assert until(lambda: not pub.scan_wanted())
+    finally:
+        pub.close()
+
+
 def test_a_bug_on_one_scan_does_not_stop_the_worker(daemon_session, client_factory, caplog):
     """An unexpected exception (not a ScansegError) on some scans is logged and counted; the
     scans after it still get their lines."""
