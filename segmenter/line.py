@@ -140,4 +140,4 @@ class LineRows(NamedTuple):
         ints = np.stack(
             (self.ints[::-1, 0], last - self.ints[::-1, 2], last - self.ints[::-1, 1]), axis=1
         )
-        return LineRows(rows, np.ascontiguousarray(ints), np.ascontiguousarray(self.cov[::-1]))
+        return LineRows(rows, ints, np.ascontiguousarray(self.cov[::-1]))

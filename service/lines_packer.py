@@ -73,7 +73,7 @@ def _f64(dst: np.ndarray, o: int, v: float) -> int:
 
 
 @kernel
-def _be(dst: np.ndarray, o: int, tag: int, v: int, n: int) -> int:
+def _tagged(dst: np.ndarray, o: int, tag: int, v: int, n: int) -> int:
     """``tag`` then the low ``n`` bytes of ``v`` big-endian at ``dst[o]`` -> next offset."""
     dst[o] = tag
     for k in range(n):
@@ -89,19 +89,19 @@ def _int(dst: np.ndarray, o: int, v: int) -> int:
         return o + 1
     if v >= 0:
         if v < 1 << 8:
-            return _be(dst, o, 0xCC, v, 1)
+            return _tagged(dst, o, 0xCC, v, 1)
         if v < 1 << 16:
-            return _be(dst, o, 0xCD, v, 2)
+            return _tagged(dst, o, 0xCD, v, 2)
         if v < 1 << 32:
-            return _be(dst, o, 0xCE, v, 4)
-        return _be(dst, o, 0xCF, v, 8)
+            return _tagged(dst, o, 0xCE, v, 4)
+        return _tagged(dst, o, 0xCF, v, 8)
     if v >= -(1 << 7):
-        return _be(dst, o, 0xD0, v, 1)
+        return _tagged(dst, o, 0xD0, v, 1)
     if v >= -(1 << 15):
-        return _be(dst, o, 0xD1, v, 2)
+        return _tagged(dst, o, 0xD1, v, 2)
     if v >= -(1 << 31):
-        return _be(dst, o, 0xD2, v, 4)
-    return _be(dst, o, 0xD3, v, 8)
+        return _tagged(dst, o, 0xD2, v, 4)
+    return _tagged(dst, o, 0xD3, v, 8)
 
 
 @kernel
@@ -119,8 +119,8 @@ def _array_header(dst: np.ndarray, o: int, n: int) -> int:
         dst[o] = 0x90 | n
         return o + 1
     if n < 1 << 16:
-        return _be(dst, o, 0xDC, n, 2)
-    return _be(dst, o, 0xDD, n, 4)
+        return _tagged(dst, o, 0xDC, n, 2)
+    return _tagged(dst, o, 0xDD, n, 4)
 
 
 @kernel

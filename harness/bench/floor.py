@@ -48,9 +48,9 @@ def _publish(args: argparse.Namespace) -> int:
     from service.zenoh_config import ZenohSettings, open_session
 
     keys = [k for k in args.keys.split(",") if k]
-    lines_size, scan_size = (
-        max(HEADER.size, int(x)) if int(x) else 0 for x in args.sizes.split(",")
-    )
+    lines_size, scan_size = (int(x) for x in args.sizes.split(","))
+    lines_size = max(HEADER.size, lines_size)
+    scan_size = max(HEADER.size, scan_size) if scan_size else 0  # 0: no scan payloads
     session = open_session(ZenohSettings(listen=(args.listen,)), "serve")
     drop = zenoh.CongestionControl.DROP
     pubs = [
@@ -75,7 +75,7 @@ def _publish(args: argparse.Namespace) -> int:
         time.sleep(0.01)
     print("ready", flush=True)
     lines_pad = bytes(lines_size - HEADER.size)
-    scan_pad = bytes(max(0, scan_size - HEADER.size))
+    scan_pad = bytes(scan_size - HEADER.size) if scan_size else b""
     mirrors = _parse_mirrors(args.mirrors, len(pubs))
     offsets = [phase_ms / 1e3 for phase_ms, _ in mirrors]
     periods = [(1.0 + ppm * 1e-6) / args.frequency for _, ppm in mirrors]
