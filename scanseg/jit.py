@@ -1,6 +1,7 @@
-"""How the compiled kernels (the segmenter's, the CoLa-A scan decoder's) are built: numba's
-``njit`` with ``nogil`` and an on-disk cache that is invalidated by a change to any module of
-the kernel's package and also works from a read-only install.
+"""How the compiled kernels (the segmenter's, the CoLa-A scan decoder's, the lines packer's) are
+built: numba's ``njit`` with an on-disk cache that is invalidated by a change to any module of
+the kernel's package and also works from a read-only install. A :func:`kernel` releases the GIL
+while it runs; a :func:`short_kernel` keeps it (see there why).
 
 numba checks a cached function against its own source file only, but a kernel inlines the
 functions of other modules: here every function's stamp is the hash of all the sources of its
@@ -158,6 +159,22 @@ def caches(package: Path) -> bool:
 def kernel(fn: F) -> F:
     """``@njit(cache=..., nogil=True)``: compiled on first call (or loaded from the cache when
     :func:`caches` says one is usable), the GIL released while it runs."""
+    return _compiled(fn, nogil=True)
+
+
+def short_kernel(fn: F) -> F:
+    """:func:`kernel` that keeps the GIL while it runs: for calls of some 10 to 50 us on the
+    daemon's path. A thread that gives the GIL up for so short a call must take it back, and
+    with several sensors in one process another sensor's thread often holds it by then: the
+    call's thread waits up to the switch interval (1 ms in serve). Measured with three 1081-beam
+    sensors in phase (``bench pipeline --sensors 3``, 4 + 4 runs in turn): the decode stage's
+    p99 0.82 -> 0.40 ms and the encode stage's 0.45 -> 0.12 ms when the CoLa-A pass and the lines
+    packer keep it. The segmenter's kernel (0.2 to 0.3 ms) releases it: kept, it changed none
+    of the chain's figures (4 + 4 runs)."""
+    return _compiled(fn, nogil=False)
+
+
+def _compiled(fn: F, nogil: bool) -> F:
     package = Path(inspect.getfile(fn)).resolve().parent
     PACKAGES.add(package)
-    return njit(cache=caches(package), nogil=True)(fn)  # type: ignore[no-any-return]
+    return njit(cache=caches(package), nogil=nogil)(fn)  # type: ignore[no-any-return]

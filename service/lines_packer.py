@@ -5,8 +5,9 @@ hands it to msgpack; after the 20 or 40 ms a reader sleeps between scans that to
 15 lines at 1081 beams, and making the :class:`~segmenter.line.Line` objects it packs another
 0.15 ms (a study loop paced like the daemon: segment and payload 0.64 ms cold against 0.43 ms
 this way). :class:`LinesPacker` writes the same bytes, bit for bit, from a scan's
-:class:`~segmenter.line.LineRows` (``numba``, the GIL released while it runs), so the daemon
-makes no object per line unless an output asks for :class:`~segmenter.line.Line` objects.
+:class:`~segmenter.line.LineRows` (``numba``, keeping the GIL: :func:`scanseg.jit.short_kernel`),
+so the daemon makes no object per line unless an output asks for :class:`~segmenter.line.Line`
+objects.
 
 The bytes are those of msgpack-python with ``use_bin_type=True``: maps and arrays with the
 smallest header, each float as a float64 (``0xcb``), each int in its smallest encoding, keys
@@ -23,7 +24,7 @@ import msgpack
 import numpy as np
 
 from driver.scan import Scan
-from scanseg.jit import kernel
+from scanseg.jit import kernel, short_kernel
 from segmenter.line import LineRows
 from service import schema
 
@@ -129,7 +130,7 @@ def _pair(dst: np.ndarray, o: int, a: float, b: float) -> int:
     return _f64(dst, _f64(dst, o + 1, a), b)
 
 
-@kernel
+@short_kernel
 def _write(
     dst: np.ndarray,
     prefix: np.ndarray,

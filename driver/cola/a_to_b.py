@@ -8,6 +8,7 @@ values and ranges of the usual lone distance channel). It takes what devices sen
 number in plain hex (leading zeros allowed) and within its field, channel names of 5
 characters and event types of 4, every block. For anything else (decimal numbers, other
 names) it returns -1 and the caller parses token by token, which also gives the precise error.
+Its entry point keeps the GIL while it runs (:func:`scanseg.jit.short_kernel`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 
 # the CoLa-B layout: the header's and time block's fields, the encoder and channel blocks
 from driver.cola.scandata import _CHAN, _ENC, _HEAD, _HEAD_BITS, _TIME_BITS
-from scanseg.jit import kernel
+from scanseg.jit import kernel, short_kernel
 
 #: the value of every byte as a hex digit; -1 for a space, -2 for any other non-digit
 _DIGIT = np.full(256, -2, np.int8)
@@ -177,7 +178,7 @@ def _be(dst: np.ndarray, o: int, n: int) -> int:
 _DIST = np.frombuffer(b"DIST", np.uint8)
 
 
-@kernel
+@short_kernel
 def a_to_b_scan(
     src: bytes, pos: int, end: int, dst: np.ndarray
 ) -> tuple[int, np.ndarray, np.ndarray]:

@@ -344,3 +344,10 @@ def test_only_a_lone_distance_channel_gets_its_ranges():
         assert fast is not None and all(c.metres is None for c in fast.channels16)
     b = encode_scan_b(lms111_scan())
     assert decode_scan_b(b, 0, len(b)).channels16[0].metres is None  # CoLa-B: the converter's
+
+
+def test_the_compiled_pass_keeps_the_gil():
+    from driver.cola.a_to_b import a_to_b_scan
+
+    # a call of some 50 us: giving the GIL up would make its thread wait for it after (jit)
+    assert a_to_b_scan.targetoptions["nogil"] is False

@@ -137,3 +137,10 @@ def test_the_plain_python_source_writes_the_same_bytes():
     assert bytes.fromhex(plain.stdout) == compiled
     scan = make_test_scan(stamp=1.5, scan_time=1.25, scan_counter=65535)
     assert compiled == reference(rows, scan, "s", 70000)
+
+
+def test_the_packer_keeps_the_gil() -> None:
+    from service import lines_packer
+
+    # a call of some 30 us: giving the GIL up would make its thread wait for it after (jit)
+    assert lines_packer._write.targetoptions["nogil"] is False
