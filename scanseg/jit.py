@@ -163,14 +163,10 @@ def kernel(fn: F) -> F:
 
 
 def short_kernel(fn: F) -> F:
-    """:func:`kernel` that keeps the GIL while it runs: for calls of some 10 to 50 us on the
-    daemon's path. A thread that gives the GIL up for so short a call must take it back, and
-    with several sensors in one process another sensor's thread often holds it by then: the
-    call's thread waits up to the switch interval (1 ms in serve). Measured with three 1081-beam
-    sensors in phase (``bench pipeline --sensors 3``, 4 + 4 runs in turn): the decode stage's
-    p99 0.82 -> 0.40 ms and the encode stage's 0.45 -> 0.12 ms when the CoLa-A pass and the lines
-    packer keep it. The segmenter's kernel (0.2 to 0.3 ms) releases it: kept, it changed none
-    of the chain's figures (4 + 4 runs)."""
+    """:func:`kernel` that keeps the GIL while it runs, for calls of some 10 to 50 us on the
+    daemon's path: a thread that gave the GIL up for so short a call would then wait to take it
+    back, up to the switch interval, while another sensor's thread holds it (README,
+    Performance)."""
     return _compiled(fn, nogil=False)
 
 
