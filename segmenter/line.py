@@ -137,7 +137,6 @@ class LineRows(NamedTuple):
         arrays, as the kernels give them."""
         rows = np.ascontiguousarray(self.rows[::-1][:, [2, 3, 0, 1, 4, 5, 6]])
         last = n_beams - 1
-        ints = np.stack(
-            (self.ints[::-1, 0], last - self.ints[::-1, 2], last - self.ints[::-1, 1]), axis=1
-        )
+        back = self.ints[::-1]
+        ints = np.stack((back[:, 0], last - back[:, 2], last - back[:, 1]), axis=1)
         return LineRows(rows, ints, np.ascontiguousarray(self.cov[::-1]))

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import fields
 
 import msgpack
 import numpy as np
@@ -28,18 +29,8 @@ from scanseg.jit import kernel, short_kernel
 from segmenter.line import LineRows
 from service import schema
 
-#: the keys of a line's map, in the schema's order (start and end are [x, y] arrays)
-_LINE_KEYS = (
-    "start",
-    "end",
-    "rho",
-    "alpha",
-    "covariance",
-    "n_inliers",
-    "rms",
-    "first_beam",
-    "last_beam",
-)
+#: the keys of a line's map: the schema's line fields, in order (start and end are [x, y] arrays)
+_LINE_KEYS = tuple(f.name for f in fields(schema.LineMsg))
 #: the keys after ``"v"`` and ``"sensor"`` (which the packer's prefix holds), in order
 _HEAD_KEYS = ("seq", "stamp", "scan_seq", "scan_time", "scan_counter", "lines")
 #: bytes a line takes at the most: its map header, keys, 11 float64s, 3 ints (9 bytes at the
@@ -141,14 +132,13 @@ def _write(
     rows: np.ndarray,
     ints: np.ndarray,
     cov: np.ndarray,
-    head_keys: np.ndarray,
-    head_at: np.ndarray,
-    line_keys: np.ndarray,
-    line_at: np.ndarray,
 ) -> int:
     """The lines message into ``dst`` -> its length in bytes. ``dst`` must hold the prefix,
     :data:`_HEAD_MAX` and :data:`_LINE_MAX` per line (nothing is checked: compiled code writes
-    past the end of an array as C does)."""
+    past the end of an array as C does). The packed keys are module constants (numba compiles
+    them in)."""
+    head_keys, head_at = _HEAD_KEY_BYTES, _HEAD_KEY_AT
+    line_keys, line_at = _LINE_KEY_BYTES, _LINE_KEY_AT
     o = 0
     for i in range(prefix.shape[0]):
         dst[o] = prefix[i]
@@ -233,10 +223,6 @@ class LinesPacker:
             rows.rows,
             rows.ints,
             rows.cov,
-            _HEAD_KEY_BYTES,
-            _HEAD_KEY_AT,
-            _LINE_KEY_BYTES,
-            _LINE_KEY_AT,
         )
         return self._dst[:n].tobytes()
 
