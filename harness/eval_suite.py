@@ -286,11 +286,12 @@ def _set_names(choice: str) -> tuple[str, ...]:
 
 def _real_capture(path: str, method: str, factory: Callable, seed: int) -> RealResult:
     """Lines per scan and persistence of ``method`` on the capture ``path`` (native
-    resolution; one segmenter for the whole capture, as ``scanseg segment`` runs it)."""
-    from service.cli.segment import capture_scans
+    resolution; one segmenter for the whole capture, as ``scanseg segment`` runs it; the
+    logged poses, if any, for persistence in motion)."""
+    from driver.captures import read_laser_scans
 
     seg = factory(method, seed)  # the base seed itself: the lines of `scanseg segment --seed`
-    scans = ((r, a) for r, a, _step in capture_scans(path))
+    scans = ((s.ranges, s.angles, s.pose) for s in read_laser_scans(path))
     return evaluate_sequence(scans, seg, file=path, method=method)
 
 

@@ -8,6 +8,15 @@ over *static* pairs of consecutive scans only: pairs whose median absolute range
 beams valid in both) is at most ``static_tol`` m, so that a moving sensor's new view is not
 counted as instability. Persistence = persisted lines / lines of the first scans of static pairs.
 
+*In motion*: when the capture logs the sensor's pose with each scan (a CARMEN log's laser
+pose), the other pairs are compared too. Scan ``i``'s lines are moved into scan ``i + 1``'s
+frame by the two poses, and a line is compared only when scan ``i + 1`` has it in view: at least
+:data:`IN_VIEW` of the points along it lie inside its field of view and are not hidden (their
+beam does not end nearer than the point by more than :data:`VIEW_TOL` m plus
+:data:`VIEW_TOL_PER_M` of the range). The same rule then says whether it persists. A beam that
+passes the moved line and ends behind it does not hide it, so pose errors count as lost lines:
+the figure is a bound from below on the segmenter's own steadiness.
+
 Where persistence is lost: the lines that did not persist are grouped by place (midpoints within
 :data:`PLACE_RADIUS` m of the first such line of a group), most lost first
 (:class:`UnstablePlace`), so a user sees which object in the scene makes lines come and go.
@@ -30,6 +39,16 @@ STATIC_TOL = 0.03
 PLACE_RADIUS = 0.3
 #: the places kept per capture, most lost lines first
 MAX_PLACES = 5
+#: in motion: the share of a line's points the next scan must still see for it to be compared
+IN_VIEW = 0.9
+#: m, and m per m of range: a point of a line is hidden when its beam ends this much nearer
+VIEW_TOL = 0.06
+VIEW_TOL_PER_M = 0.01
+#: points sampled along a line for the in-view test
+VIEW_SAMPLES = 11
+
+#: a sensor pose: x m, y m, heading rad (a capture's world frame)
+Pose = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -59,6 +78,9 @@ class RealResult:
     compared: int  # lines of the first scan of the static pairs
     persisted: int  # of those, lines that persist into the next scan
     unstable: tuple[UnstablePlace, ...] = ()  # where lines did not persist, most lost first
+    moving_pairs: int = 0  # pairs that are not static, both scans with a pose
+    moving_compared: int = 0  # lines of their first scans that the next scan has in view
+    moving_persisted: int = 0  # of those, lines that persist into the next scan
 
     @property
     def lines_per_scan(self) -> float:
@@ -68,9 +90,14 @@ class RealResult:
     def persistence(self) -> float:
         return ratio(self.persisted, self.compared)
 
+    @property
+    def persistence_moving(self) -> float:
+        """Persistence in motion (see the module docstring); NaN without such pairs."""
+        return ratio(self.moving_persisted, self.moving_compared)
+
     def to_dict(self) -> dict[str, Any]:
         plain = [f.name for f in fields(self) if f.name != "unstable"]
-        out = json_fields(self, plain, ("lines_per_scan", "persistence"))
+        out = json_fields(self, plain, ("lines_per_scan", "persistence", "persistence_moving"))
         out["unstable"] = [asdict(p) for p in self.unstable]
         return out
 
@@ -83,6 +110,40 @@ def is_static(r0: np.ndarray, r1: np.ndarray, tol: float = STATIC_TOL) -> bool:
         return False
     ok = np.isfinite(a) & np.isfinite(b)
     return bool(ok.any() and np.median(np.abs(a[ok] - b[ok])) <= tol)
+
+
+def in_frame(ends: np.ndarray, pose: Pose, other: Pose) -> np.ndarray:
+    """Points ``(..., 2)`` m in the frame of a sensor at ``pose`` -> the same points in the frame
+    of a sensor at ``other``."""
+    x0, y0, t0 = pose
+    x1, y1, t1 = other
+    c0, s0, c1, s1 = math.cos(t0), math.sin(t0), math.cos(t1), math.sin(t1)
+    dx = x0 - x1 + c0 * ends[..., 0] - s0 * ends[..., 1]
+    dy = y0 - y1 + s0 * ends[..., 0] + c0 * ends[..., 1]
+    return np.stack((c1 * dx + s1 * dy, c1 * dy - s1 * dx), axis=-1)
+
+
+def share_in_view(ends: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """``(K,)``: for segments ``ends`` ``(K, 2, 2)`` m (sensor frame), the share of
+    :data:`VIEW_SAMPLES` points along each that a scan (``ranges`` ``(N,)`` m, NaN = no echo,
+    ``angles`` ``(N,)`` rad, evenly spaced) has in view: the point's bearing lies within the
+    scan's beams and the nearest beam does not end more than :data:`VIEW_TOL` m +
+    :data:`VIEW_TOL_PER_M` x range nearer than it (no echo hides nothing)."""
+    n = angles.shape[0]
+    if ends.shape[0] == 0 or n < 2:
+        return np.zeros(ends.shape[0])
+    f = np.linspace(0.0, 1.0, VIEW_SAMPLES)[None, :, None]
+    pts = ends[:, None, 0, :] * (1.0 - f) + ends[:, None, 1, :] * f  # (K, S, 2)
+    dist = np.hypot(pts[..., 0], pts[..., 1])
+    inc = float(angles[1] - angles[0])
+    turn = np.arctan2(pts[..., 1], pts[..., 0]) - angles[0]
+    turn = np.mod(turn, 2 * math.pi) if inc > 0 else -np.mod(-turn, 2 * math.pi)
+    beam = np.rint(turn / inc)
+    inside = (beam >= 0) & (beam <= n - 1)
+    seen = ranges[np.where(inside, beam, 0).astype(np.intp)]
+    with np.errstate(invalid="ignore"):
+        hidden = seen < dist - (VIEW_TOL + VIEW_TOL_PER_M * dist)
+    return (inside & ~hidden).mean(axis=1)
 
 
 def persisting(lines: Sequence[Any], next_lines: Sequence[Any]) -> np.ndarray:
@@ -150,15 +211,19 @@ def evaluate_sequence(
     method: str = "",
     static_tol: float = STATIC_TOL,
 ) -> RealResult:
-    """Segment ``scans`` (``(ranges, angles)`` in stream order) with ``segment`` and count lines
-    per scan and persistence over the static pairs, and where lines did not persist."""
+    """Segment ``scans`` (``(ranges, angles)`` or ``(ranges, angles, pose)`` in stream order,
+    ``pose`` a :data:`Pose` or ``None``) with ``segment`` and count lines per scan, persistence
+    over the static pairs and where lines did not persist, and persistence in motion over the
+    other pairs whose scans both have a pose."""
     n = lines = pairs = static = 0
-    prev: tuple[np.ndarray, Sequence[Any]] | None = None
+    moving = moving_compared = moving_persisted = 0
+    prev: tuple[np.ndarray, Sequence[Any], Pose | None] | None = None
     mids: list[np.ndarray] = []  # per compared line: midpoint, length, scan index, persisted
     lengths: list[float] = []
     where: list[int] = []
     kept: list[np.ndarray] = []
-    for ranges, angles in scans:
+    for ranges, angles, *more in scans:
+        pose = more[0] if more else None
         out = segment(ranges, angles)
         n += 1
         lines += len(out)
@@ -172,7 +237,12 @@ def evaluate_sequence(
                     lengths.extend(np.hypot(*(ends[:, 1] - ends[:, 0]).T))
                     where.extend([n - 2] * len(prev[1]))  # the index of the earlier scan
                     kept.append(persisting(prev[1], out))
-        prev = (ranges, out)
+            elif prev[2] is not None and pose is not None:
+                moving += 1
+                seen = _moved_into_view(prev[1], prev[2], pose, ranges, angles)
+                moving_compared += len(seen)
+                moving_persisted += int(persisting(seen, out).sum())
+        prev = (ranges, out, pose)
     flags = np.concatenate(kept) if kept else np.zeros(0, dtype=bool)
     places = (
         unstable_places(np.concatenate(mids), np.array(lengths), np.array(where), flags)
@@ -180,26 +250,69 @@ def evaluate_sequence(
         else ()
     )
     compared, persisted = len(flags), int(flags.sum())
-    return RealResult(file, method, n, lines, pairs, static, compared, persisted, places)
+    return RealResult(
+        file,
+        method,
+        n,
+        lines,
+        pairs,
+        static,
+        compared,
+        persisted,
+        places,
+        moving,
+        moving_compared,
+        moving_persisted,
+    )
+
+
+@dataclass(frozen=True)
+class _Segment:
+    """A line's end points only (m), all the matching rule reads."""
+
+    start: tuple[float, float]
+    end: tuple[float, float]
+
+
+def _moved_into_view(
+    lines: Sequence[Any], pose: Pose, other: Pose, ranges: np.ndarray, angles: np.ndarray
+) -> list[_Segment]:
+    """``lines`` of a scan taken at ``pose``, in the frame of the scan at ``other``
+    (``ranges``, ``angles``), those of them that scan has in view (:func:`share_in_view`)."""
+    if not lines:
+        return []
+    ends = in_frame(np.array([(ln.start, ln.end) for ln in lines], np.float64), pose, other)
+    keep = share_in_view(ends, np.asarray(ranges, np.float64), np.asarray(angles)) >= IN_VIEW
+    return [_Segment(tuple(e[0]), tuple(e[1])) for e in ends[keep].tolist()]
 
 
 def format_real(results: Sequence[RealResult]) -> str:
     """The real-data table: per capture and method, lines per scan and persistence."""
+    motion = any(r.moving_pairs for r in results)
     head = (
         f"{'method':<12} {'scans':>5} {'lines/scan':>10} {'static pairs':>12} "
-        f"{'persistence':>11}  capture"
+        f"{'persistence':>11}" + (f" {'in motion':>9}" if motion else "") + "  capture"
     )
     rows = [
         "real captures (no ground truth): lines per scan; persistence = share of lines that the "
         "next scan has again (3 deg, 6 cm, 50 % overlap), over static pairs of scans",
         head,
     ]
+    if motion:
+        rows.insert(
+            1,
+            "in motion: the same over the other pairs, lines moved by the logged poses, those "
+            "the next scan has in view",
+        )
+
+    def fmt(v: float, digits: int) -> str:
+        return "-" if math.isnan(v) else f"{v:.{digits}f}"
+
     for r in results:
-        pers = "-" if math.isnan(r.persistence) else f"{r.persistence:.3f}"
-        lps = "-" if math.isnan(r.lines_per_scan) else f"{r.lines_per_scan:.2f}"
+        more = f" {fmt(r.persistence_moving, 3):>9}" if motion else ""
         rows.append(
-            f"{r.method:<12} {r.scans:>5} {lps:>10} {f'{r.static_pairs}/{r.pairs}':>12} "
-            f"{pers:>11}  {r.file}"
+            f"{r.method:<12} {r.scans:>5} {fmt(r.lines_per_scan, 2):>10} "
+            f"{f'{r.static_pairs}/{r.pairs}':>12} {fmt(r.persistence, 3):>11}{more}  {r.file}"
         )
     for r in results:
         if r.unstable:

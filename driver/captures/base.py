@@ -30,6 +30,8 @@ class LaserScan:
     epoch for most formats; since the first packet in pcapng.json; ``None`` when the file has
     no times); ``intensities`` ``(N,)`` float32 as the file gives them, or ``None``. ``source``
     says where in the file the scan came from (a topic, a CARMEN message name, ``LMDscandata``).
+    ``pose``: ``(x m, y m, heading rad)`` of the sensor in the file's world frame when the file
+    logs one with the scan (a CARMEN laser line's laser pose), else ``None``.
     """
 
     ranges: np.ndarray
@@ -37,6 +39,7 @@ class LaserScan:
     stamp: float | None = None
     intensities: np.ndarray | None = None
     source: str = ""
+    pose: tuple[float, float, float] | None = None
 
     @property
     def n_beams(self) -> int:

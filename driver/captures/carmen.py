@@ -3,18 +3,21 @@
 One message per line, fields separated by spaces; ``#`` lines are comments. Laser messages:
 
 * ``FLASER`` / ``RLASER`` (front / rear laser, the old format): ``n r_1 .. r_n x y theta odom_x
-  odom_y odom_theta ipc_timestamp hostname logger_timestamp``. The line carries no angles: as
-  CARMEN does, the geometry is guessed from ``n``: 180 or 360 beams at 1 or 0.5 deg, 181 or 361
-  beams at 1 or 0.5 deg from -90 to 90 deg, any other ``n`` over 180 deg; beams centred on the
-  forward axis, counter-clockwise from the right. Nor does it carry the maximum range: the
-  log's ``PARAM robot_front_laser_max`` / ``robot_rear_laser_max`` lines give it when they come
-  before the laser lines, and ranges at or beyond it are no echo (a SICK LMS2xx writes 81.83 m
-  for no return);
+  odom_y odom_theta ipc_timestamp hostname logger_timestamp`` (``x y theta``: the laser's
+  pose). The line carries no angles: as CARMEN does, the geometry is guessed from ``n``: 180
+  or 360 beams at 1 or 0.5 deg, 181 or 361 beams at 1 or 0.5 deg from -90 to 90 deg, any other
+  ``n`` over 180 deg; beams centred on the forward axis, counter-clockwise from the right. Nor
+  does it carry the maximum range: the log's ``PARAM robot_front_laser_max`` /
+  ``robot_rear_laser_max`` lines give it when they come before the laser lines, and ranges at
+  or beyond it are no echo (a SICK LMS2xx writes 81.83 m for no return);
 * ``ROBOTLASER1`` / ``ROBOTLASER2`` and ``RAWLASER1`` .. ``RAWLASER4``: ``laser_type start_angle
   fov angular_resolution maximum_range accuracy remission_mode n r_1 .. r_n n_remissions
   remissions ...``, then (ROBOTLASER) laser and robot poses, velocities and safety distances, then
   ``ipc_timestamp hostname logger_timestamp``; beam ``i`` at ``start_angle + i *
   angular_resolution`` rad; ranges at or beyond ``maximum_range`` are no echo (NaN).
+
+The laser pose (m, m, rad, the log's world frame) becomes :attr:`LaserScan.pose` (``None`` when
+it does not parse).
 
 Ranges are in metres; 0 or less is no echo. ``stamp``: the ipc timestamp, s. One message kind is
 read: ``topic`` (e.g. ``"RLASER"``) or else the first laser kind of the log (logs often carry the
@@ -122,7 +125,8 @@ class _Parser:
             )
             rest = tokens[2 + n :]
             stamp = float(rest[6]) if len(rest) > 6 else None
-            return LaserScan(ranges, self._geometry(n, *old_geometry(n)), stamp, None, name)
+            angles = self._geometry(n, *old_geometry(n))
+            return LaserScan(ranges, angles, stamp, None, name, _pose(rest))
         start, _fov, inc, max_range = (float(t) for t in tokens[2:6])
         n = int(tokens[8])
         if n < 1 or len(tokens) < 10 + n:
@@ -136,7 +140,18 @@ class _Parser:
         intensities = np.array(rem, dtype=np.float32) if n_rem == n and len(rem) == n else None
         tail = tokens[10 + n + n_rem :]
         stamp = float(tail[-3]) if len(tail) >= 3 else None
-        return LaserScan(ranges, self._geometry(n, start, inc), stamp, intensities, name)
+        pose = _pose(tail) if name.startswith("ROBOTLASER") else None
+        return LaserScan(ranges, self._geometry(n, start, inc), stamp, intensities, name, pose)
+
+
+def _pose(tokens: list[str]) -> tuple[float, float, float] | None:
+    """``(x, y, theta)`` from the first three of ``tokens``, or ``None`` when they are not three
+    finite numbers."""
+    try:
+        pose = (float(tokens[0]), float(tokens[1]), float(tokens[2]))
+    except (ValueError, IndexError):
+        return None
+    return pose if all(map(math.isfinite, pose)) else None
 
 
 def read_carmen_scans(

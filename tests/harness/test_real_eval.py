@@ -16,8 +16,10 @@ from harness.real_eval import (
     UnstablePlace,
     evaluate_sequence,
     format_real,
+    in_frame,
     is_static,
     persisted_lines,
+    share_in_view,
     unstable_places,
 )
 from segmenter import make_segmenter
@@ -109,6 +111,89 @@ def test_persistence_over_a_synthetic_sequence():
     assert res.to_dict()["unstable"] == [dataclasses.asdict(place)]
     text = format_real([res])
     assert "where lines come and go (m, x):" in text and "3 of " in text and "scan 1)" in text
+    # no poses: nothing in motion, and the table has no column for it
+    assert res.moving_pairs == res.moving_compared == 0 and "in motion" not in text
+    assert res.to_dict()["persistence_moving"] is None
+
+
+def test_points_move_between_the_frames_of_two_poses():
+    pts = np.array([[1.0, 0.0], [0.0, 2.0]])
+    # a sensor 1 m further along x and turned 90 deg left sees (1, 0) at (0, 0), (0, 2) at (2, 1)
+    moved = in_frame(pts, (0.0, 0.0, 0.0), (1.0, 0.0, math.pi / 2))
+    np.testing.assert_allclose(moved, [[0.0, 0.0], [2.0, 1.0]], atol=1e-12)
+    a, b = (0.3, -1.2, 0.7), (2.0, 0.5, -2.9)
+    np.testing.assert_allclose(in_frame(in_frame(pts, a, b), b, a), pts, atol=1e-12)
+
+
+def test_a_line_is_in_view_unless_outside_the_field_of_view_or_hidden():
+    angles = np.radians(np.arange(-90.0, 90.5, 0.5))  # 361 beams, -90 to 90 deg
+    ranges = np.full(angles.shape, np.nan)
+    front = np.abs(angles) < 1.2
+    ranges[front] = 2.0 / np.cos(angles[front])  # a wall at x = 2 m
+    wall = np.array([[[2.0, -1.0], [2.0, 1.0]]])
+    assert share_in_view(wall, ranges, angles) == pytest.approx([1.0])
+    behind = np.array([[[-2.0, -1.0], [-2.0, 1.0]]])  # outside the field of view
+    farther = np.array([[[3.0, -1.0], [3.0, 1.0]]])  # hidden behind the wall at x = 2
+    nearer = np.array([[[1.0, -0.5], [1.0, 0.5]]])  # the beams pass it: in view (and not there)
+    dark = np.array([[[0.3, 1.5], [0.2, 1.8]]])  # beams without echo hide nothing
+    assert share_in_view(np.concatenate([behind, farther, nearer, dark]), ranges, angles) == (
+        pytest.approx([0.0, 0.0, 1.0, 1.0])
+    )
+    hidden = ranges.copy()
+    hidden[angles > 0] = 1.0  # something nearer on the left half
+    assert share_in_view(wall, hidden, angles)[0] == pytest.approx(6 / 11)  # 5 of 11 hidden
+    # the same scan mounted upside down (descending angles) sees the same
+    assert share_in_view(wall, hidden[::-1], angles[::-1])[0] == pytest.approx(6 / 11)
+    assert share_in_view(wall[:0], ranges, angles).shape == (0,)
+
+
+def _moving_office(steps: int) -> tuple[list, list]:
+    """An office seen from a sensor moving 5 cm and turning 0.6 deg per scan: scans, poses."""
+    sim = SceneSimulator(
+        builtin_scene("office"), BeamGeometry.lms100(0.5), MeasurementModel(), seed=3
+    )
+    p = sim.pose_at(0)
+    poses = [
+        Pose(
+            p.x + 0.05 * k * math.cos(p.theta),
+            p.y + 0.05 * k * math.sin(p.theta),
+            p.theta + 0.01 * k,
+        )
+        for k in range(steps)
+    ]
+    return [sim.scan_at(q, k) for k, q in enumerate(poses)], poses
+
+
+def test_persistence_in_motion_moves_the_lines_by_the_logged_poses():
+    scans, poses = _moving_office(20)
+    walls = {  # each scan's true walls, those of 10 beams or more
+        id(s.ranges): [line(t.start, t.end) for t in s.truth if t.n_beams >= 10] for s in scans
+    }
+
+    def truth(ranges, angles):  # a segmenter that returns them
+        return walls[id(ranges)]
+
+    def run(logged):
+        items = (
+            (s.ranges, s.angles, (q.x, q.y, q.theta)) for s, q in zip(scans, logged, strict=True)
+        )
+        return evaluate_sequence(items, truth, file="office", method="truth")
+
+    res = run(poses)
+    assert res.static_pairs == 0 and res.moving_pairs == 19 and res.compared == 0
+    assert res.moving_compared > 10 * 19  # most walls stay in view from scan to scan
+    assert res.persistence_moving > 0.95 and res.to_dict()["persistence_moving"] > 0.95
+    text = format_real([res])
+    assert "in motion" in text and f"{res.persistence_moving:.3f}" in text
+    # poses off by 0.3 m sideways in every other scan: the moved walls no longer line up
+    off = [Pose(q.x, q.y + 0.3 * (k % 2), q.theta) for k, q in enumerate(poses)]
+    assert run(off).persistence_moving < 0.5
+    # the real segmenter on the same scans
+    hybrid = evaluate_sequence(
+        ((s.ranges, s.angles, (q.x, q.y, q.theta)) for s, q in zip(scans, poses, strict=True)),
+        make_segmenter("hybrid"),
+    )
+    assert hybrid.moving_compared > 0 and hybrid.persistence_moving > 0.9
 
 
 def test_lost_lines_are_grouped_by_place_most_lost_first():

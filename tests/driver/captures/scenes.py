@@ -34,12 +34,14 @@ def flaser_line(kind: str, ranges: np.ndarray, t: float) -> str:
 
 
 def robotlaser_line(ranges: np.ndarray, start: float, inc: float, t: float, rmax: float) -> str:
-    """One ROBOTLASER1 line with remissions 0..n-1."""
+    """One ROBOTLASER1 line with remissions 0..n-1; the laser at (1.5, -0.5) m heading 0.25 rad
+    (the robot at (1.4, -0.6) m, 0.2 rad)."""
     values = " ".join(f"{r:.3f}" for r in ranges)
     rem = " ".join(str(i) for i in range(ranges.size))
     return (
         f"ROBOTLASER1 0 {start:.6f} {inc * (ranges.size - 1):.6f} {inc:.8f} {rmax} 0.01 0 "
-        f"{ranges.size} {values} {ranges.size} {rem} 0 0 0 0 0 0 0 0 0.5 0.3 0 {t:.6f} pc "
+        f"{ranges.size} {values} {ranges.size} {rem} 1.5 -0.5 0.25 1.4 -0.6 0.2 0 0 0.5 0.3 0 "
+        f"{t:.6f} pc "
         f"{t + 0.01:.6f}"
     )
 

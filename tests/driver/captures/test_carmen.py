@@ -35,6 +35,7 @@ def test_flaser_geometry_ranges_and_stamps(tmp_path, beams, step_deg, name):
         assert s.angles[0] == pytest.approx(-math.pi / 2)
     np.testing.assert_allclose(s.ranges, room_ranges(carmen_geometry(beams)), atol=6e-4)
     assert [x.stamp for x in scans] == pytest.approx([1000.0 + 0.04 * k for k in range(5)])
+    assert s.pose == (1.0, 2.0, 0.1)  # the laser pose of the line
 
 
 def test_damaged_lines_are_skipped_and_counted(tmp_path):
@@ -52,6 +53,7 @@ def test_damaged_lines_are_skipped_and_counted(tmp_path):
     assert stats.skipped == 2 and len(scans) == 5
     assert "line 9 " in stats.reasons[0] and "180 beams announced" in stats.reasons[0]
     assert scans[-1].stamp == pytest.approx(2000.0)
+    assert scans[3].pose is None and scans[-1].pose == (1.0, 2.0, 0.1)  # "x y z": no pose
 
 
 def test_the_logs_laser_max_params_make_no_return_readings_nan(tmp_path):
@@ -86,6 +88,7 @@ def test_robotlaser_with_its_own_geometry_max_range_and_remissions(tmp_path):
     np.testing.assert_allclose(s.angles, angles, atol=1e-5)  # 6 decimals in the log
     assert np.isnan(s.ranges[100]) and np.isfinite(s.ranges[:100]).all()
     assert s.intensities is not None and s.intensities[7] == 7.0
+    assert s.pose == (1.5, -0.5, 0.25)  # the laser pose, not the robot's
 
 
 def test_one_laser_kind_is_read_and_topic_picks_another(tmp_path):
