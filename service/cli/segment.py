@@ -11,11 +11,13 @@ angles). Ranges in m, angles in rad, sensor frame (x forward, y left).
 
 ``--step`` keeps every n-th beam (the step must be a whole multiple of the file's own step).
 ``--format jsonl`` prints one object per scan: ``{"scan": i, "stamp": s or null, "beams": N,
-"lines": [...]}`` with each line's ``start``/``end`` ``[x, y]`` (m), ``rho`` (m), ``alpha``
-(rad), ``covariance``, ``n_inliers``, ``rms`` (m), ``first_beam``/``last_beam`` (indices into the
-scan as segmented) and ``length`` (m). ``--format csv`` prints a header and one row per line
-(:data:`CSV_COLUMNS`). At the end a summary goes to stderr: scans, the format read, damaged
-records skipped, seconds and scans/s. A file without a scan is an error (exit status 1).
+"pose": [x, y, heading] or null, "lines": [...]}`` (``pose``: m, m, rad, the sensor in the
+file's world frame, when the file logs it: CARMEN logs) with each line's ``start``/``end``
+``[x, y]`` (m), ``rho`` (m), ``alpha`` (rad), ``covariance``, ``n_inliers``, ``rms`` (m),
+``first_beam``/``last_beam`` (indices into the scan as segmented) and ``length`` (m).
+``--format csv`` prints a header and one row per line (:data:`CSV_COLUMNS`). At the end a
+summary goes to stderr: scans, the format read, damaged records skipped, seconds and scans/s. A
+file without a scan is an error (exit status 1).
 """
 
 from __future__ import annotations
@@ -177,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
                 "scan": i,
                 "stamp": scan.stamp,
                 "beams": int(ranges.shape[0]),
+                "pose": None if scan.pose is None else list(scan.pose),
                 "lines": [ln.to_dict() for ln in lines],
             }
             out.write(json.dumps(row) + "\n")

@@ -32,6 +32,11 @@ def test_segment_carmen_log_as_csv(tmp_path, capsys):
     assert float(rows[0]["stamp"]) == pytest.approx(1000.0)
     assert float(rows[0]["length"]) > 0.5
     assert "6 scans (CARMEN log (FLASER))" in err and "scans/s" in err
+    # jsonl carries the laser pose the log gives with each scan (world frame: m, m, rad)
+    assert main(["segment", str(log), "--format", "jsonl"]) == 0
+    scans = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert len(scans) == 6 and all(s["pose"] == [1.0, 2.0, 0.1] for s in scans)
+    assert len(scans[0]["lines"]) == per_scan[0]
 
 
 def test_segment_kam3k_json_as_jsonl_and_step(tmp_path, capsys):
@@ -43,6 +48,7 @@ def test_segment_kam3k_json_as_jsonl_and_step(tmp_path, capsys):
     assert main(["segment", str(path), "--format", "jsonl"]) == 0
     (row,) = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
     assert row["scan"] == 0 and row["beams"] == 541 and row["stamp"] is None
+    assert row["pose"] is None  # the file logs none
     assert len(row["lines"]) >= 3
     assert main(["segment", str(path), "--step", "1"]) == 0
     assert capsys.readouterr().out.startswith("scan 0: 271 beams, ")
