@@ -70,6 +70,12 @@ NAME = "bench"
 SETTLE_S = 1.0
 #: s after a lines message before the subscriber decodes what came (scans are 20 ms apart)
 DRAIN_DELAY_S = 0.006
+#: what serve logs once its kernels are compiled, before it asks the sensor for scans
+READY_MARK = b"lines packer ready"
+#: s serve may spend compiling its kernels (a cold numba cache) before the first lines are due
+COMPILE_CAP_S = 900.0
+#: s of compiling after which the bench says what it is waiting for
+COMPILE_NOTICE_S = 5.0
 
 _M = TypeVar("_M")
 
@@ -104,7 +110,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run serve with --cpu-latency-us US (default: without; see serve --help)",
     )
     parser.add_argument(
-        "--warmup", type=float, default=60.0, metavar="S", help="s to wait for the first lines"
+        "--warmup",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="s to wait for the first lines once serve has compiled its kernels (default 60)",
     )
     parser.add_argument(
         "--replay",
@@ -320,6 +330,60 @@ def rss_growth_mb_per_h(samples: list[int], period_s: float = 1.0) -> float | No
 # --- processes --------------------------------------------------------------------------------
 
 
+def _serve_ready(f: IO[bytes]) -> bool:
+    """Whether serve has logged :data:`READY_MARK` on its stderr ``f``, read without moving the
+    file offset that the child writes at (the two share it)."""
+    fd = f.fileno()
+    return READY_MARK in os.pread(fd, os.fstat(fd).st_size, 0)
+
+
+def _wait_first_lines(
+    serve: subprocess.Popen[bytes],
+    serve_err: IO[bytes],
+    collectors: Any,
+    warmup: float,
+    started: float,
+) -> float:
+    """Wait until every collector has its first lines message -> the s from ``started`` (serve's
+    spawn, ``time.monotonic()``) until serve said its kernels were ready. serve first compiles
+    them (or loads them from numba's cache), which on the first run after an install or an edit
+    of the sources can take longer than the whole measurement: up to :data:`COMPILE_CAP_S`, then
+    ``warmup`` s for the first lines.
+    :class:`ScansegError` when serve exits or a wait runs out."""
+    ready_at: float | None = None
+    told = False
+    while not all(c.first.wait(0.1) for c in collectors):
+        if serve.poll() is not None:
+            raise ScansegError(
+                f"scanseg serve exited with status {serve.returncode}: {_tail(serve_err)}"
+            )
+        now = time.monotonic()
+        if ready_at is None and _serve_ready(serve_err):
+            ready_at = now
+        if ready_at is None:
+            if now - started > COMPILE_CAP_S:
+                raise ScansegError(
+                    f"scanseg serve did not compile its kernels within {COMPILE_CAP_S:g} s: "
+                    f"{_tail(serve_err)}"
+                )
+            if not told and now - started > COMPILE_NOTICE_S:
+                told = True
+                print(
+                    "bench pipeline: scanseg serve is compiling its kernels (numba; once after "
+                    "an install or an edit of the sources), the measurement starts after",
+                    file=sys.stderr,
+                    flush=True,
+                )
+        elif now - ready_at > warmup:
+            raise ScansegError(
+                f"no lines from scanseg serve within {warmup:g} s of its kernels being ready: "
+                f"{_tail(serve_err)}"
+            )
+    if ready_at is None:  # ready and the first lines within one poll
+        ready_at = time.monotonic() if _serve_ready(serve_err) else math.nan
+    return ready_at - started
+
+
 def _tail(f: IO[bytes], n: int = 6) -> str:
     f.flush()
     f.seek(0)
@@ -445,7 +509,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
         session = None
         serve = None
         consumer = threading.Thread(target=consume, name="bench decode", daemon=True)
-        stop_s = math.nan
+        stop_s = ready_s = math.nan
         floor = None
         try:
             url = args.sensor
@@ -481,6 +545,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
                 argv = ["serve", "--config", conf.name, "--listen", ep]
             if args.cpu_latency_us is not None:
                 argv += ["--cpu-latency-us", str(args.cpu_latency_us)]
+            spawned = time.monotonic()
             serve = spawn_scanseg(argv, stdout=subprocess.DEVNULL, stderr=serve_err)
             session = open_session(ZenohSettings(connect=(ep,)), "echo")
             cb = zenoh.handlers.Callback
@@ -492,16 +557,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
                     session.declare_subscriber(f"{prefix}/{k}", cb(handlers[k])) for k in kinds
                 ]
             consumer.start()
-            deadline = time.monotonic() + args.warmup
-            while not all(c.first.wait(0.1) for c in collectors.values()):
-                if serve.poll() is not None:
-                    raise ScansegError(
-                        f"scanseg serve exited with status {serve.returncode}: {_tail(serve_err)}"
-                    )
-                if time.monotonic() > deadline:
-                    raise ScansegError(
-                        f"no lines from scanseg serve within {args.warmup:g} s: {_tail(serve_err)}"
-                    )
+            ready_s = _wait_first_lines(serve, serve_err, collectors.values(), args.warmup, spawned)
             time.sleep(SETTLE_S)
             if getattr(args, "floor", "none") == "beside":
                 from harness.bench.floor import Floor
@@ -600,6 +656,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
             "max": max(rss) / 2**20,
             "growth_mb_per_h": rss_growth_mb_per_h(rss),
         },
+        "ready_s": ready_s,
         "stop_s": stop_s,
         "daemon_warnings": warnings,
     }
@@ -785,6 +842,7 @@ def table(r: dict[str, Any]) -> str:
             f"telegram -> published p50 {pp.get('p50', math.nan):.2f} "
             f"p99 {pp.get('p99', math.nan):.2f} ms"
         )
+    rows.append(f"  serve start -> ready {r['ready_s']:.2f} s (kernels compiled or loaded)")
     rows.append(f"  SIGTERM -> exit      {r['stop_s'] * 1e3:.0f} ms")
     for w in r.get("daemon_warnings", []):
         rows.append(f"  daemon said          {w}")

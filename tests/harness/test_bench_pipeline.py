@@ -7,9 +7,23 @@ import json
 import math
 import subprocess
 import sys
+import tempfile
+import threading
+import time
+from typing import IO
+
+import pytest
 
 from harness.bench.floor import FloorSample, paired_overhead_ms
-from harness.bench.pipeline import Received, loss, rss_growth_mb_per_h
+from harness.bench.pipeline import (
+    READY_MARK,
+    Received,
+    _serve_ready,
+    _wait_first_lines,
+    loss,
+    rss_growth_mb_per_h,
+)
+from scanseg.errors import ScansegError
 
 
 def bench_pipeline_json(*flags: str) -> dict:
@@ -40,6 +54,7 @@ def test_bench_pipeline_json_over_the_fake_sensor():
     assert 10 < rss["first"] <= rss["max"] and rss["last"] <= rss["max"] < 4096
     assert r["daemon"]["scans_in"] >= r["lines_msgs"] and r["daemon"]["reconnects"] >= 0
     assert math.isfinite(r["stop_s"]) and r["stop_s"] < 5
+    assert 0 < r["ready_s"] < 120  # serve's own log line said its kernels were ready
     assert isinstance(r["daemon_warnings"], list)
     assert r["sensors"] == 1 and r["reordered"] == 0 and r["lines_bytes"] > 100
     # the floor, beside the chain over its window, with the payload sizes of its first second
@@ -173,3 +188,47 @@ def test_the_floor_streams_keep_the_sensors_phases():
     assert len(gaps) >= 15
     assert abs(statistics.median(gaps) - 0.020) < 0.005
     assert floor.result()["lost"] == 0
+
+
+class _NoLines:
+    first = threading.Event()  # never set: no lines message comes
+
+
+def _child(script: str, err: IO[bytes]) -> subprocess.Popen[bytes]:
+    return subprocess.Popen([sys.executable, "-c", script], stderr=err, stdout=subprocess.DEVNULL)
+
+
+def test_the_first_lines_are_awaited_from_the_end_of_serves_compile() -> None:
+    """A serve that takes 1 s to compile and then sends nothing: the 0.3 s for the first lines
+    start at its ready line, and reading its stderr on the way does not move where it writes."""
+    mark = READY_MARK.decode()
+    script = (
+        "import sys, time; sys.stderr.write('compiling\\n'); sys.stderr.flush(); time.sleep(1.0);"
+        f" sys.stderr.write('{mark} in 1.00 s\\n'); sys.stderr.flush(); time.sleep(0.5);"
+        " sys.stderr.write('asked for scans\\n'); sys.stderr.flush(); time.sleep(30)"
+    )
+    with tempfile.TemporaryFile() as err:
+        t0 = time.monotonic()
+        child = _child(script, err)
+        try:
+            assert not _serve_ready(err)
+            with pytest.raises(ScansegError, match=r"within 0\.3 s of its kernels being ready"):
+                _wait_first_lines(child, err, [_NoLines()], 0.3, t0)
+            assert time.monotonic() - t0 >= 1.3
+            time.sleep(0.5)
+            assert _serve_ready(err)
+        finally:
+            child.kill()
+            child.wait()
+        err.seek(0)
+        lines = err.read().decode().splitlines()
+    assert lines == ["compiling", f"{mark} in 1.00 s", "asked for scans"]
+
+
+def test_a_serve_that_exits_while_compiling_is_reported_at_once() -> None:
+    with tempfile.TemporaryFile() as err:
+        t0 = time.monotonic()
+        child = _child("import sys; sys.stderr.write('no numba here\\n'); sys.exit(3)", err)
+        with pytest.raises(ScansegError, match="status 3: no numba here"):
+            _wait_first_lines(child, err, [_NoLines()], 60.0, t0)
+        assert time.monotonic() - t0 < 30
