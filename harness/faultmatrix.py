@@ -221,6 +221,7 @@ def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) ->
     arrivals: list[float] = []
     lock = threading.Lock()
     first = threading.Event()
+    first_scan = threading.Event()  # the window needs a scan counter to start from
 
     def on_lines(_sample: zenoh.Sample) -> None:  # hand-off only: the time of arrival
         with lock:
@@ -233,6 +234,7 @@ def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) ->
         c = int(msgpack.unpackb(sample.payload.to_bytes(), raw=False)["scan_counter"])
         with lock:
             counters.append((time.monotonic(), c))
+        first_scan.set()
 
     client.declare_subscriber("scanseg/fm/lines", zenoh.handlers.Callback(on_lines))
     client.declare_subscriber("scanseg/fm/scan", zenoh.handlers.Callback(on_scan))
@@ -243,8 +245,11 @@ def run_fault(name: str, duration: float = 6.0, warmup_timeout: float = 20.0) ->
         sampler.__enter__()
         started = time.monotonic()
         pipeline.start()
-        if not first.wait(warmup_timeout):
-            raise RuntimeError(f"{name}: no lines within {warmup_timeout:g} s")
+        # the lines of a scan are published before its scan message: wait for both, so that
+        # the window starts from a known device counter (else what is in flight at its end
+        # cannot be waited for, and counts as lost)
+        if not (first.wait(warmup_timeout) and first_scan.wait(warmup_timeout)):
+            raise RuntimeError(f"{name}: no lines and scans within {warmup_timeout:g} s")
         with lock:
             start_index = len(arrivals)
             window_start = arrivals[0]

@@ -4,7 +4,9 @@ A child runs ``python -m service.cli.main ARGV`` with stdin closed and without t
 ``SCANSEG_*`` environment (a developer's settings must not change what a benchmark measures).
 :func:`fakesensor_port` reads the port from the line a ``scanseg fakesensor --port 0`` child
 prints once it listens; :func:`stop_process` stops any child without hanging (SIGTERM, then
-SIGKILL).
+SIGKILL). :func:`wait_serve_ready` waits for a ``scanseg serve`` child to have its kernels
+compiled (numba; once after an install or an edit of the sources that can take longer than a
+whole measurement), so that a benchmark's clock starts when serve can take scans.
 """
 
 from __future__ import annotations
@@ -17,8 +19,17 @@ import time
 from collections.abc import Sequence
 from typing import IO, Any
 
+from scanseg.errors import ScansegError
+
 #: what the fake sensor prints once it listens: ``... port(s) N, CoLa-A``
 _PORTS_RE = re.compile(r"port\(s\) (\d+)")
+#: what ``scanseg serve`` logs once its kernels are compiled or loaded from numba's cache, before
+#: it asks its sensors for scans
+SERVE_READY_MARK = b"lines packer ready"
+#: s serve may spend compiling its kernels (an empty numba cache: 80 s on the 2-core test machine)
+SERVE_COMPILE_CAP_S = 900.0
+#: s of compiling after which :func:`wait_serve_ready` says on stderr what it waits for
+SERVE_NOTICE_S = 5.0
 
 
 def scanseg_env() -> dict[str, str]:
@@ -65,3 +76,52 @@ def stop_process(proc: subprocess.Popen[Any], timeout: float = 5.0) -> float:
             proc.kill()
             proc.wait()
     return time.monotonic() - t0
+
+
+def stderr_tail(f: IO[bytes], n: int = 6) -> str:
+    """The last ``n`` non-blank lines of a child's stderr file ``f``, joined by `` | ``."""
+    f.flush()
+    f.seek(0)
+    lines = [x.strip() for x in f.read().decode(errors="replace").splitlines() if x.strip()]
+    return " | ".join(lines[-n:]) or "(nothing on stderr)"
+
+
+def serve_ready(f: IO[bytes]) -> bool:
+    """Whether a serve child has logged :data:`SERVE_READY_MARK` on its stderr file ``f``, read
+    without moving the file offset that the child writes at (the two share it)."""
+    fd = f.fileno()
+    return SERVE_READY_MARK in os.pread(fd, os.fstat(fd).st_size, 0)
+
+
+def wait_serve_ready(
+    serve: subprocess.Popen[Any],
+    err: IO[bytes],
+    started: float,
+    who: str,
+    cap_s: float = SERVE_COMPILE_CAP_S,
+) -> float:
+    """Block until ``serve`` (its stderr going to the file ``err``) has logged
+    :data:`SERVE_READY_MARK` -> the s from ``started`` (its spawn, ``time.monotonic()``) until
+    then. After :data:`SERVE_NOTICE_S` s of compiling, says once on stderr, as ``who``, what it
+    waits for. :class:`ScansegError` when serve exits first or takes over ``cap_s`` s."""
+    told = False
+    while not serve_ready(err):
+        if serve.poll() is not None:
+            raise ScansegError(
+                f"scanseg serve exited with status {serve.returncode}: {stderr_tail(err)}"
+            )
+        waited = time.monotonic() - started
+        if waited > cap_s:
+            raise ScansegError(
+                f"scanseg serve did not compile its kernels within {cap_s:g} s: {stderr_tail(err)}"
+            )
+        if not told and waited > SERVE_NOTICE_S:
+            told = True
+            print(
+                f"{who}: scanseg serve is compiling its kernels (numba; once after an install or "
+                "an edit of the sources), the measurement starts after",
+                file=sys.stderr,
+                flush=True,
+            )
+        time.sleep(0.05)
+    return time.monotonic() - started

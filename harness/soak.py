@@ -41,13 +41,21 @@ from typing import IO, Any
 import numpy as np
 
 from harness.bench import pipeline as bench
-from harness.procs import fakesensor_port, spawn_scanseg, stop_process
+from harness.procs import (
+    fakesensor_port,
+    spawn_scanseg,
+    stderr_tail,
+    stop_process,
+    wait_serve_ready,
+)
 from scanseg.errors import ConfigError, ScansegError
 from service import schema
 from service.cli.demo import free_port
 from service.config import add_duration_argument
 
 NAME = "soak"
+#: s after serve's kernels are ready within which its first lines must come
+FIRST_LINES_S = 60.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -73,12 +81,6 @@ def threads(pid: int) -> int:
 
 def fds(pid: int) -> int:
     return len(os.listdir(f"/proc/{pid}/fd"))
-
-
-def _tail(f: IO[bytes]) -> str:
-    f.flush()
-    f.seek(0)
-    return " | ".join(f.read().decode(errors="replace").strip().splitlines()[-4:])
 
 
 @contextlib.contextmanager
@@ -123,8 +125,9 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
         port = fakesensor_port(fake.stdout.readline())
         if port is None:
             stop_process(fake)
-            raise ScansegError(f"scanseg fakesensor did not start: {_tail(fake_err)}")
+            raise ScansegError(f"scanseg fakesensor did not start: {stderr_tail(fake_err)}")
         ep = f"tcp/127.0.0.1:{free_port()}"
+        spawned = time.monotonic()
         serve = spawn_scanseg(
             ["serve", "--sensor", f"tcp://127.0.0.1:{port}", "--listen", ep,
              "--name", NAME, "--step", f"{args.step:g}", "--frequency", f"{args.frequency:g}",
@@ -142,10 +145,11 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
             session.declare_subscriber(f"{prefix}/scan", cb(col.on_scan))
             session.declare_subscriber(f"{prefix}/status", cb(col.on_status))
             stack.enter_context(_draining(col))
-            deadline = time.monotonic() + 60.0
+            wait_serve_ready(serve, serve_err, spawned, "bench soak")
+            deadline = time.monotonic() + FIRST_LINES_S
             while not col.first.wait(0.1):
                 if serve.poll() is not None or time.monotonic() > deadline:
-                    raise ScansegError(f"no lines from scanseg serve: {_tail(serve_err)}")
+                    raise ScansegError(f"no lines from scanseg serve: {stderr_tail(serve_err)}")
             time.sleep(bench.SETTLE_S)
             t_start = time.time()
             cpu0, wall0 = bench.cpu_seconds(serve.pid), time.monotonic()
@@ -154,7 +158,7 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
             while (now := time.monotonic()) < end:
                 time.sleep(min(1.0, end - now))
                 if serve.poll() is not None:
-                    raise ScansegError(f"scanseg serve died: {_tail(serve_err)}")
+                    raise ScansegError(f"scanseg serve died: {stderr_tail(serve_err)}")
                 t = time.monotonic() - wall0
                 samples.append((t, bench.rss_bytes(serve.pid), threads(serve.pid), fds(serve.pid)))
                 if not args.json and time.monotonic() >= next_report + args.interval:

@@ -6,7 +6,8 @@ server on 127.0.0.1 (:class:`JunkServer`) that sends, on every connection, rando
 0x02 (so never a frame start; ``--never-ending``: one STX first, then printable bytes only, a
 CoLa-A frame that never ends) as fast as the reader takes them (or at ``--rate``) until
 ``--megabytes`` are out in all, then nothing. ``scanseg serve`` connects to it; every status
-message of ``--duration`` seconds is printed: the state, the junk counted so far
+message of ``--duration`` seconds, counted from serve having its kernels ready (``t_s``, s since
+then), is printed: the state, the junk counted so far
 (``garbage_bytes``, ``unframed_bytes``, ``corrupt_telegrams``), ``timeouts``, ``reconnects`` and
 ``error``.
 """
@@ -18,11 +19,12 @@ import json
 import random
 import socket
 import subprocess
-import sys
+import tempfile
 import threading
 import time
 from typing import Any
 
+from harness.procs import spawn_scanseg, stop_process, wait_serve_ready
 from scanseg.errors import ConfigError
 
 #: bytes of junk per send
@@ -123,12 +125,17 @@ def run(args: argparse.Namespace) -> int:
     chunk = b"1" * CHUNK if args.never_ending else random_junk(CHUNK)
     first = b"\x02sRA " if args.never_ending else b""
     limit = int(args.megabytes * 2**20)
-    t0 = time.monotonic()
-    with JunkServer(chunk, pause, first, limit) as srv:
+    with JunkServer(chunk, pause, first, limit) as srv, tempfile.TemporaryFile() as serve_err:
         ep = f"tcp/127.0.0.1:{free_port()}"
-        argv = [sys.executable, "-m", "service.cli.main", "serve", "--sensor", srv.url]
-        argv += ["--name", "junk", "--listen", ep]
-        serve = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        argv = ["serve", "--sensor", srv.url, "--name", "junk", "--listen", ep]
+        spawned = time.monotonic()
+        serve = spawn_scanseg(argv, stdout=subprocess.DEVNULL, stderr=serve_err)
+        try:
+            wait_serve_ready(serve, serve_err, spawned, "bench junk")
+        except BaseException:
+            stop_process(serve)
+            raise
+        t0 = time.monotonic()
         session = open_session(ZenohSettings(connect=(ep,)), "echo")
         lock = threading.Lock()
 
@@ -163,12 +170,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             time.sleep(args.duration)
         finally:
-            serve.terminate()
-            try:
-                serve.wait(5)
-            except subprocess.TimeoutExpired:
-                serve.kill()
-                serve.wait()
+            stop_process(serve)
             sub.undeclare()
             session.close()
     return 0

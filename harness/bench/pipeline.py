@@ -57,7 +57,13 @@ from typing import IO, Any, TypeVar
 
 import numpy as np
 
-from harness.procs import fakesensor_port, spawn_scanseg, stop_process
+from harness.procs import (
+    fakesensor_port,
+    spawn_scanseg,
+    stderr_tail,
+    stop_process,
+    wait_serve_ready,
+)
 from scanseg.errors import ConfigError, ScansegError
 from service import schema
 from service.cli.demo import free_port
@@ -70,12 +76,6 @@ NAME = "bench"
 SETTLE_S = 1.0
 #: s after a lines message before the subscriber decodes what came (scans are 20 ms apart)
 DRAIN_DELAY_S = 0.006
-#: what serve logs once its kernels are compiled, before it asks the sensor for scans
-READY_MARK = b"lines packer ready"
-#: s serve may spend compiling its kernels (a cold numba cache) before the first lines are due
-COMPILE_CAP_S = 900.0
-#: s of compiling after which the bench says what it is waiting for
-COMPILE_NOTICE_S = 5.0
 
 _M = TypeVar("_M")
 
@@ -330,13 +330,6 @@ def rss_growth_mb_per_h(samples: list[int], period_s: float = 1.0) -> float | No
 # --- processes --------------------------------------------------------------------------------
 
 
-def _serve_ready(f: IO[bytes]) -> bool:
-    """Whether serve has logged :data:`READY_MARK` on its stderr ``f``, read without moving the
-    file offset that the child writes at (the two share it)."""
-    fd = f.fileno()
-    return READY_MARK in os.pread(fd, os.fstat(fd).st_size, 0)
-
-
 def _wait_first_lines(
     serve: subprocess.Popen[bytes],
     serve_err: IO[bytes],
@@ -344,51 +337,23 @@ def _wait_first_lines(
     warmup: float,
     started: float,
 ) -> float:
-    """Wait until every collector has its first lines message -> the s from ``started`` (serve's
-    spawn, ``time.monotonic()``) until serve said its kernels were ready. serve first compiles
-    them (or loads them from numba's cache), which on the first run after an install or an edit
-    of the sources can take longer than the whole measurement: up to :data:`COMPILE_CAP_S`, then
-    ``warmup`` s for the first lines.
-    :class:`ScansegError` when serve exits or a wait runs out."""
-    ready_at: float | None = None
-    told = False
+    """Wait for serve's kernels (:func:`~harness.procs.wait_serve_ready`), then ``warmup`` s at
+    most until every collector has its first lines message -> the s from ``started`` (serve's
+    spawn, ``time.monotonic()``) until the kernels were ready. :class:`ScansegError` when serve
+    exits or a wait runs out."""
+    ready_s = wait_serve_ready(serve, serve_err, started, "bench pipeline")
+    deadline = time.monotonic() + warmup
     while not all(c.first.wait(0.1) for c in collectors):
         if serve.poll() is not None:
             raise ScansegError(
-                f"scanseg serve exited with status {serve.returncode}: {_tail(serve_err)}"
+                f"scanseg serve exited with status {serve.returncode}: {stderr_tail(serve_err)}"
             )
-        now = time.monotonic()
-        if ready_at is None and _serve_ready(serve_err):
-            ready_at = now
-        if ready_at is None:
-            if now - started > COMPILE_CAP_S:
-                raise ScansegError(
-                    f"scanseg serve did not compile its kernels within {COMPILE_CAP_S:g} s: "
-                    f"{_tail(serve_err)}"
-                )
-            if not told and now - started > COMPILE_NOTICE_S:
-                told = True
-                print(
-                    "bench pipeline: scanseg serve is compiling its kernels (numba; once after "
-                    "an install or an edit of the sources), the measurement starts after",
-                    file=sys.stderr,
-                    flush=True,
-                )
-        elif now - ready_at > warmup:
+        if time.monotonic() > deadline:
             raise ScansegError(
                 f"no lines from scanseg serve within {warmup:g} s of its kernels being ready: "
-                f"{_tail(serve_err)}"
+                f"{stderr_tail(serve_err)}"
             )
-    if ready_at is None:  # ready and the first lines within one poll
-        ready_at = time.monotonic() if _serve_ready(serve_err) else math.nan
-    return ready_at - started
-
-
-def _tail(f: IO[bytes], n: int = 6) -> str:
-    f.flush()
-    f.seek(0)
-    lines = [x.strip() for x in f.read().decode(errors="replace").splitlines() if x.strip()]
-    return " | ".join(lines[-n:]) or "(nothing on stderr)"
+    return ready_s
 
 
 def _warnings(f: IO[bytes], n: int = 8) -> list[str]:
@@ -426,7 +391,8 @@ def _start_fakesensor(
     port = fakesensor_port(line)
     if port is None:
         stop_process(proc)
-        raise ScansegError(f"scanseg fakesensor did not start: {line.strip() or _tail(stderr)}")
+        why = line.strip() or stderr_tail(stderr)
+        raise ScansegError(f"scanseg fakesensor did not start: {why}")
     return proc, port
 
 
@@ -583,7 +549,7 @@ def measure_chain(args: argparse.Namespace) -> dict[str, Any]:
                 if serve.poll() is not None:
                     raise ScansegError(
                         f"scanseg serve died during the run (status {serve.returncode}): "
-                        f"{_tail(serve_err)}"
+                        f"{stderr_tail(serve_err)}"
                     )
                 rss.append(rss_bytes(serve.pid))
             cpu1, wall1 = cpu_seconds(serve.pid), time.monotonic()

@@ -34,4 +34,5 @@ def test_junk_is_counted_in_the_status_as_it_comes():
 
 def test_a_frame_that_never_ends_is_dropped_at_its_bound_and_counted():
     rows = _run("--megabytes", "1", "--never-ending")
-    assert rows[0]["garbage_bytes"] >= 65536 and rows[0]["corrupt_telegrams"] >= 1
+    last = rows[-1]  # the counters only grow; the first status may come before the junk
+    assert last["garbage_bytes"] >= 65536 and last["corrupt_telegrams"] >= 1

@@ -10,19 +10,12 @@ import sys
 import tempfile
 import threading
 import time
-from typing import IO
 
 import pytest
 
 from harness.bench.floor import FloorSample, paired_overhead_ms
-from harness.bench.pipeline import (
-    READY_MARK,
-    Received,
-    _serve_ready,
-    _wait_first_lines,
-    loss,
-    rss_growth_mb_per_h,
-)
+from harness.bench.pipeline import Received, _wait_first_lines, loss, rss_growth_mb_per_h
+from harness.procs import SERVE_READY_MARK
 from scanseg.errors import ScansegError
 
 
@@ -194,41 +187,20 @@ class _NoLines:
     first = threading.Event()  # never set: no lines message comes
 
 
-def _child(script: str, err: IO[bytes]) -> subprocess.Popen[bytes]:
-    return subprocess.Popen([sys.executable, "-c", script], stderr=err, stdout=subprocess.DEVNULL)
-
-
 def test_the_first_lines_are_awaited_from_the_end_of_serves_compile() -> None:
     """A serve that takes 1 s to compile and then sends nothing: the 0.3 s for the first lines
-    start at its ready line, and reading its stderr on the way does not move where it writes."""
-    mark = READY_MARK.decode()
+    start at its ready line."""
     script = (
-        "import sys, time; sys.stderr.write('compiling\\n'); sys.stderr.flush(); time.sleep(1.0);"
-        f" sys.stderr.write('{mark} in 1.00 s\\n'); sys.stderr.flush(); time.sleep(0.5);"
-        " sys.stderr.write('asked for scans\\n'); sys.stderr.flush(); time.sleep(30)"
+        f"import sys, time; time.sleep(1.0); sys.stderr.write('{SERVE_READY_MARK.decode()}\\n');"
+        " sys.stderr.flush(); time.sleep(30)"
     )
     with tempfile.TemporaryFile() as err:
         t0 = time.monotonic()
-        child = _child(script, err)
+        child = subprocess.Popen([sys.executable, "-c", script], stderr=err)
         try:
-            assert not _serve_ready(err)
             with pytest.raises(ScansegError, match=r"within 0\.3 s of its kernels being ready"):
                 _wait_first_lines(child, err, [_NoLines()], 0.3, t0)
             assert time.monotonic() - t0 >= 1.3
-            time.sleep(0.5)
-            assert _serve_ready(err)
         finally:
             child.kill()
             child.wait()
-        err.seek(0)
-        lines = err.read().decode().splitlines()
-    assert lines == ["compiling", f"{mark} in 1.00 s", "asked for scans"]
-
-
-def test_a_serve_that_exits_while_compiling_is_reported_at_once() -> None:
-    with tempfile.TemporaryFile() as err:
-        t0 = time.monotonic()
-        child = _child("import sys; sys.stderr.write('no numba here\\n'); sys.exit(3)", err)
-        with pytest.raises(ScansegError, match="status 3: no numba here"):
-            _wait_first_lines(child, err, [_NoLines()], 60.0, t0)
-        assert time.monotonic() - t0 < 30
