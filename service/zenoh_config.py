@@ -11,6 +11,12 @@ priorities it publishes on (zenoh's default is 2). A DROP publisher drops a mess
 batch is free within ``wait_before_drop`` (1 ms): with 2 batches, a writer thread kept off the
 CPU for 100 ms (a busy host) lost 74 lines messages in 40 s, silently; with 16, none. A frozen
 subscriber still costs each put at most that 1 ms once the queue is full.
+
+``serve`` sends over its links only, without zenoh's shared memory (:data:`SERVE_SHM_KEY`): with
+it, the first message of 3072 bytes or more to a subscriber on the same host (a 1081-beam scan,
+a lines message of a cluttered room) maps a pool into the daemon while it streams, with two
+watchdog threads. Measured (`bench pipeline`, 1081 beams, three runs each in turn): RSS 195.7
+against 168.7 MB, CPU 4.05 against 3.65 % of a core, over p50 and p99 alike.
 """
 
 from __future__ import annotations
@@ -34,6 +40,8 @@ Role = Literal["serve", "echo"]
 #: message is express (a batch of its own), so 16 ride out a writer stalled for 320 ms at 50 Hz
 TX_QUEUE_BATCHES = 16
 TX_QUEUE_KEYS = ("transport/link/tx/queue/size/data_high", "transport/link/tx/queue/size/data")
+#: turned off in serve's config (see the module docstring); ``extra`` may turn it back on
+SERVE_SHM_KEY = "transport/shared_memory/enabled"
 
 
 @dataclass(frozen=True)
@@ -107,6 +115,7 @@ def build_config(settings: ZenohSettings, role: Role) -> zenoh.Config:
         if role == "serve":
             for key in TX_QUEUE_KEYS:
                 conf.insert_json5(key, json.dumps(TX_QUEUE_BATCHES))
+            conf.insert_json5(SERVE_SHM_KEY, "false")
         for key, value in settings.extra.items():
             conf.insert_json5(key, json.dumps(value))
     except zenoh.ZError as exc:

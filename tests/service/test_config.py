@@ -13,6 +13,7 @@ from service import config
 from service.cli.main import build_parser
 from service.zenoh_config import (
     DEFAULT_ENDPOINT,
+    SERVE_SHM_KEY,
     TX_QUEUE_BATCHES,
     TX_QUEUE_KEYS,
     ZenohSettings,
@@ -188,6 +189,13 @@ def test_serve_gets_deeper_transmit_queues_for_its_drop_publishers():
     assert echo["size"]["data_high"] == 2  # zenoh's default: echo publishes nothing
     mine = ZenohSettings(extra={"transport/link/tx/queue/size/data_high": 4})
     assert json.loads(build_config(mine, "serve").get_json(TX_QUEUE_KEYS[0])) == 4
+
+
+def test_serve_sends_without_shared_memory_unless_told():
+    assert json.loads(build_config(ZenohSettings(), "serve").get_json(SERVE_SHM_KEY)) is False
+    assert json.loads(build_config(ZenohSettings(), "echo").get_json(SERVE_SHM_KEY)) is True
+    mine = ZenohSettings(extra={SERVE_SHM_KEY: True})
+    assert json.loads(build_config(mine, "serve").get_json(SERVE_SHM_KEY)) is True
 
 
 def test_zenoh_config_file_is_used_as_is(tmp_path):

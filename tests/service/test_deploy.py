@@ -135,7 +135,9 @@ def test_tls_and_access_control_config(tmp_path):
     text = text.replace("/etc/scanseg/tls", str(tmp_path))
     text = text.replace("tls/0.0.0.0:7447", f"tls/127.0.0.1:{port}")
     (tmp_path / "daemon.json5").write_text(text)
-    daemon = zenoh.open(zenoh.Config.from_file(str(tmp_path / "daemon.json5")))
+    conf = zenoh.Config.from_file(str(tmp_path / "daemon.json5"))
+    assert json.loads(conf.get_json("transport/shared_memory/enabled")) is False  # as serve's
+    daemon = zenoh.open(conf)
     sessions = [daemon]
     pub = None
     try:
