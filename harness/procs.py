@@ -16,7 +16,7 @@ import re
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import IO, Any
 
 from scanseg.errors import ScansegError
@@ -125,3 +125,22 @@ def wait_serve_ready(
             )
         time.sleep(0.05)
     return time.monotonic() - started
+
+
+def wait_first_lines(
+    serve: subprocess.Popen[Any], err: IO[bytes], arrived: Callable[[float], bool], timeout: float
+) -> None:
+    """After :func:`wait_serve_ready`: wait ``timeout`` s at most for serve's first lines.
+    ``arrived(s)`` waits up to ``s`` and says whether they came. :class:`ScansegError` when serve
+    exits first or they do not come."""
+    deadline = time.monotonic() + timeout
+    while not arrived(0.1):
+        if serve.poll() is not None:
+            raise ScansegError(
+                f"scanseg serve exited with status {serve.returncode}: {stderr_tail(err)}"
+            )
+        if time.monotonic() > deadline:
+            raise ScansegError(
+                f"no lines from scanseg serve within {timeout:g} s of its kernels being ready: "
+                f"{stderr_tail(err)}"
+            )

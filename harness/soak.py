@@ -46,6 +46,7 @@ from harness.procs import (
     spawn_scanseg,
     stderr_tail,
     stop_process,
+    wait_first_lines,
     wait_serve_ready,
 )
 from scanseg.errors import ConfigError, ScansegError
@@ -146,10 +147,7 @@ def soak(args: argparse.Namespace, out: IO[str] = sys.stdout) -> dict[str, Any]:
             session.declare_subscriber(f"{prefix}/status", cb(col.on_status))
             stack.enter_context(_draining(col))
             wait_serve_ready(serve, serve_err, spawned, "bench soak")
-            deadline = time.monotonic() + FIRST_LINES_S
-            while not col.first.wait(0.1):
-                if serve.poll() is not None or time.monotonic() > deadline:
-                    raise ScansegError(f"no lines from scanseg serve: {stderr_tail(serve_err)}")
+            wait_first_lines(serve, serve_err, col.first.wait, FIRST_LINES_S)
             time.sleep(bench.SETTLE_S)
             t_start = time.time()
             cpu0, wall0 = bench.cpu_seconds(serve.pid), time.monotonic()

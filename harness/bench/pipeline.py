@@ -62,6 +62,7 @@ from harness.procs import (
     spawn_scanseg,
     stderr_tail,
     stop_process,
+    wait_first_lines,
     wait_serve_ready,
 )
 from scanseg.errors import ConfigError, ScansegError
@@ -342,17 +343,7 @@ def _wait_first_lines(
     spawn, ``time.monotonic()``) until the kernels were ready. :class:`ScansegError` when serve
     exits or a wait runs out."""
     ready_s = wait_serve_ready(serve, serve_err, started, "bench pipeline")
-    deadline = time.monotonic() + warmup
-    while not all(c.first.wait(0.1) for c in collectors):
-        if serve.poll() is not None:
-            raise ScansegError(
-                f"scanseg serve exited with status {serve.returncode}: {stderr_tail(serve_err)}"
-            )
-        if time.monotonic() > deadline:
-            raise ScansegError(
-                f"no lines from scanseg serve within {warmup:g} s of its kernels being ready: "
-                f"{stderr_tail(serve_err)}"
-            )
+    wait_first_lines(serve, serve_err, lambda s: all(c.first.wait(s) for c in collectors), warmup)
     return ready_s
 
 
