@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import abc
 import contextlib
+import math
 import socket
 from dataclasses import dataclass
 from typing import Self
@@ -218,6 +219,21 @@ class Transport(abc.ABC):
         return f"<{type(self).__name__} {self.url.describe()} {state}>"
 
 
+def whole_ms(timeout: float | None) -> float | None:
+    """``timeout`` (s; None: wait) rounded up to a whole millisecond, negative as 0.
+
+    A read's timeout is what is left of a deadline, so it differs in the last digits from one
+    read to the next; each change costs a syscall (a socket's ``settimeout``) or a termios
+    reconfiguration (pyserial), once per scan. Rounded up, it stays the same from scan to scan,
+    and the wait is what it was: CPython's socket wait (``poll(2)``) takes whole milliseconds,
+    rounded up, anyway."""
+    if timeout is None:
+        return None
+    if not timeout > 0.0:  # NaN too
+        return 0.0
+    return math.ceil(timeout * 1000.0 - 1e-6) / 1000.0  # (the float error of x.y ms: not up)
+
+
 class TcpTransport(Transport):
     """A plain TCP socket with ``TCP_NODELAY``; connect and write timeouts in seconds."""
 
@@ -253,8 +269,7 @@ class TcpTransport(Transport):
         self._timeout = False
 
     def _settimeout(self, sock: socket.socket, timeout: float | None) -> None:
-        if timeout is not None and timeout < 0:
-            timeout = 0.0
+        timeout = whole_ms(timeout)
         if timeout != self._timeout:
             sock.settimeout(timeout)
             self._timeout = timeout
@@ -367,11 +382,10 @@ class SerialTransport(Transport):
 
         if self._pending_error is not None:
             raise self._pending_error
-        if timeout is not None and timeout < 0:
-            timeout = 0.0
+        timeout = whole_ms(timeout)
         try:
             if timeout != self._timeout:
-                port.timeout = timeout
+                port.timeout = timeout  # pyserial reconfigures the port (termios) for this
                 self._timeout = timeout
             waiting = port.in_waiting
             data = port.read(min(max(waiting, 1), max_bytes))

@@ -18,6 +18,7 @@ from driver.transport import (
     output_interval_for_link,
     parse_sensor_url,
     scan_bytes_estimate,
+    whole_ms,
 )
 
 # --- URL parsing ---------------------------------------------------------------------------
@@ -142,6 +143,32 @@ def test_tcp_roundtrip_timeout_and_eof(server):
     t.close()  # idempotent
 
 
+def test_read_timeouts_are_whole_milliseconds_rounded_up():
+    assert whole_ms(None) is None
+    assert whole_ms(0.1) == 0.1
+    assert whole_ms(0.0999997) == 0.1  # what is left of a 0.1 s deadline
+    assert whole_ms(0.030000000000000002) == 0.03  # float error is not a millisecond more
+    assert whole_ms(0.0301) == 0.031
+    assert whole_ms(1e-9) == 0.001  # a wait stays a wait
+    assert whole_ms(0.0) == 0.0
+    assert whole_ms(-0.5) == 0.0
+    assert whole_ms(float("nan")) == 0.0
+
+
+def test_tcp_reads_against_a_deadline_keep_one_socket_timeout(server):
+    # each read gets what is left of the deadline; the socket's timeout (a syscall per change)
+    # stays the same from read to read
+    with make_transport(f"tcp://127.0.0.1:{server.port}") as t:
+        server.accept()
+        deadline = time.monotonic() + 0.02
+        seen = set()
+        for _ in range(3):
+            assert t.read(100, timeout=deadline - time.monotonic()) == b""
+            seen.add(t._sock.gettimeout())
+            deadline = time.monotonic() + 0.02
+        assert seen == {0.02}
+
+
 def test_tcp_read_after_close_raises(server):
     t = make_transport(f"tcp://127.0.0.1:{server.port}")
     with pytest.raises(TransportClosedError):
@@ -188,6 +215,8 @@ def test_serial_over_pty_reads_chunks():
         assert t.baudrate == 38400
         with t:
             assert t.read(100, timeout=0.05) == b""
+            assert t.read(100, timeout=0.0499999) == b""
+            assert t._port.timeout == 0.05  # not reconfigured for the last digits
             payload = b"\x02\x02\x02\x02" + bytes(range(256)) * 8
             os.write(master, payload)
             got = b""
