@@ -1,13 +1,14 @@
 """Pipeline end to end: fake sensor -> scanseg serve -> zenoh -> a subscriber in this process.
 
 ``scanseg bench pipeline [--duration S] [--frequency 50] [--resolution 0.5] [--step 0.5]
-[--sensor URL] [--sensors N [--phases aligned|spread|sweep]] [--handoff inline|thread] [--no-floor]
-[--subscribe all|lines] [--cpu-latency-us US] [--json]`` starts ``scanseg fakesensor`` (the
-office scene, walked; an OS-picked 127.0.0.1 port) and ``scanseg serve --sensor tcp://... --step
-0.5 --listen tcp/127.0.0.1:PORT`` on it, each in its own process (unless ``--sensor`` names a
-sensor for serve), and subscribes to ``<prefix>/lines``, ``<prefix>/scan`` and ``<prefix>/status``
-here; ``--subscribe lines`` leaves out ``<prefix>/scan``, as a localizer that takes only lines
-does (the daemon then packs and sends no scan messages; the floor sends none either).
+[--sensor URL] [--sensors N [--phases aligned|spread|sweep]] [--handoff inline|thread]
+[--floor beside|after|none] [--subscribe all|lines] [--cpu-latency-us US] [--runs N] [--json]``
+starts ``scanseg fakesensor`` (the office scene, walked; an OS-picked 127.0.0.1 port) and
+``scanseg serve --sensor tcp://... --step 0.5 --listen tcp/127.0.0.1:PORT`` on it, each in its
+own process (unless ``--sensor`` names a sensor for serve), and subscribes to
+``<prefix>/lines``, ``<prefix>/scan`` and ``<prefix>/status`` here; ``--subscribe lines`` leaves
+out ``<prefix>/scan``, as a localizer that takes only lines does (the daemon then packs and
+sends no scan messages; the floor sends none either).
 The zenoh callbacks only take the receive time and the bytes; a thread of their own decodes.
 Measured over ``--duration`` seconds after the first lines and one settling second:
 
@@ -36,6 +37,10 @@ with the chain's mean lines and scan payload sizes (from the settling second), i
 streams, over the same window as the chain (``--floor beside``, the default, so both see the
 same load; ``after``: once the chain is done). The difference of the two at p50 / p99 / max,
 and that less the daemon's segmentation p50, is the daemon's own overhead.
+
+``--runs N`` measures N times in a row (each with its own fake sensors, serve and floor) and
+adds the median, minimum and maximum of the figures a goal is set on (:data:`SUMMARY`), and the
+machine's load average as each run began: on a shared machine one run says little.
 """
 
 from __future__ import annotations
@@ -168,6 +173,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="what the subscriber here takes: lines, scans and status (default), or lines and "
         "status only, as a localizer does (the daemon then sends no scan messages, the floor "
         "no scan payloads)",
+    )
+    parser.add_argument(
+        "--runs",
+        type=int,
+        default=1,
+        metavar="N",
+        help="measure N times in a row and add the median (min to max) of the main figures "
+        "(default 1)",
     )
     parser.add_argument("--json", action="store_true", help="one JSON object instead of a table")
 
@@ -682,7 +695,11 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     if not sys.platform.startswith("linux"):
         raise ConfigError("bench pipeline reads /proc/<pid>: it runs on Linux only")
     sys.setswitchinterval(0.0005)  # callbacks here get the GIL within 0.5 ms, not 5 ms
+    started = time.time()
+    load = os.getloadavg()
     result = measure_chain(args)
+    result["started_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started))
+    result["load_average"] = list(load)  # 1, 5 and 15 minutes, as the run began
     result["daemon_cpu_pct_per_sensor"] = result["daemon_cpu_pct"] / result["sensors"]
     seg = (result.get("daemon") or {}).get("segment_ms", {}).get("p50", math.nan)
     # segmentation's share, estimated as its p50 times the scans segmented per second
@@ -820,7 +837,75 @@ def _growth(x: float | None) -> str:
     return "-" if x is None else f"{x:+.1f} MB/h"
 
 
+#: what ``--runs N`` summarises: (name, the path to the figure in a run's result, unit)
+SUMMARY: tuple[tuple[str, tuple[str, ...], str], ...] = (
+    ("over p50 less segmentation", ("overhead_ms", "p50_less_segment"), "ms"),
+    ("over p99 less segmentation", ("overhead_ms", "p99_less_segment"), "ms"),
+    ("chain p50", ("latency_ms", "p50"), "ms"),
+    ("chain p99", ("latency_ms", "p99"), "ms"),
+    ("floor p50", ("floor", "latency_ms", "p50"), "ms"),
+    ("floor p99", ("floor", "latency_ms", "p99"), "ms"),
+    ("daemon CPU per sensor", ("daemon_cpu_pct_per_sensor",), "%"),
+    ("decode stage p50", ("daemon", "stages_ms", "decode", "p50"), "ms"),
+    ("segment stage p50", ("daemon", "stages_ms", "segment", "p50"), "ms"),
+)
+
+
+def _figure(r: dict[str, Any], path: tuple[str, ...]) -> float | None:
+    """The finite number at ``path`` in the run ``r``, or None (missing, NaN)."""
+    x: Any = r
+    for key in path:
+        if not isinstance(x, dict) or key not in x:
+            return None
+        x = x[key]
+    return float(x) if isinstance(x, int | float) and math.isfinite(x) else None
+
+
+def summarize(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The median, min and max over ``runs`` of each :data:`SUMMARY` figure that the runs have,
+    and the totals of lines messages, lost and reordered scans; a JSON-ready map."""
+    figures: dict[str, Any] = {}
+    for name, path, unit in SUMMARY:
+        xs = [x for x in (_figure(r, path) for r in runs) if x is not None]
+        if xs:
+            figures[name] = {
+                "median": float(np.median(xs)),
+                "min": min(xs),
+                "max": max(xs),
+                "n": len(xs),
+                "unit": unit,
+            }
+    return {
+        "runs": len(runs),
+        "figures": figures,
+        "lines_msgs": sum(int(r["lines_msgs"]) for r in runs),
+        "lost_scans": sum(int(r["lost_scans"]) for r in runs),
+        "reordered": sum(int(r.get("reordered", 0)) for r in runs),
+        "load_average_1m": [r["load_average"][0] for r in runs if "load_average" in r],
+    }
+
+
+def summary_table(s: dict[str, Any]) -> str:
+    """:func:`summarize`'s map as text."""
+    loads = ", ".join(f"{x:.2f}" for x in s["load_average_1m"])
+    rows = [f"over {s['runs']} runs (load average as each began: {loads}), median (min to max):"]
+    for name, f in s["figures"].items():
+        sign = "+" if name.startswith("over") else ""
+        some = "" if f["n"] == s["runs"] else f" in {f['n']} runs"
+        rows.append(
+            f"  {name:<28} {f['median']:{sign}.2f} {f['unit']} ({f['min']:{sign}.2f} to "
+            f"{f['max']:{sign}.2f}){some}"
+        )
+    rows.append(
+        f"  lost / reordered scans       {s['lost_scans']} / {s['reordered']} of "
+        f"{s['lines_msgs']} lines messages"
+    )
+    return "\n".join(rows)
+
+
 def run(args: argparse.Namespace) -> int:
+    if not 1 <= args.runs <= 100:
+        raise ConfigError("--runs must be 1..100")
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigError("--duration must be a positive number of seconds")
     if not 1 <= args.sensors <= 16:
@@ -830,9 +915,23 @@ def run(args: argparse.Namespace) -> int:
     from service.cli.serve import make_segment
 
     make_segment(args.method)  # a bad method is a usage error here, not a dead daemon
-    r = measure(args)
+    if args.runs == 1:
+        r = measure(args)
+        if args.json:
+            print(json.dumps(schema.json_safe(r), allow_nan=False))
+        else:
+            print(table(r))
+        return 0
+    runs = []
+    for k in range(args.runs):
+        runs.append(measure(args))
+        if not args.json:
+            print(f"run {k + 1} of {args.runs}, {runs[-1]['started_utc']}:", flush=True)
+            print(table(runs[-1]), flush=True)
+    s = summarize(runs)
     if args.json:
-        print(json.dumps(schema.json_safe(r), allow_nan=False))
+        out = {"kind": "pipeline runs", "summary": s, "runs": runs}
+        print(json.dumps(schema.json_safe(out), allow_nan=False))
     else:
-        print(table(r))
+        print(summary_table(s))
     return 0

@@ -14,7 +14,14 @@ import time
 import pytest
 
 from harness.bench.floor import FloorSample, paired_overhead_ms
-from harness.bench.pipeline import Received, _wait_first_lines, loss, rss_growth_mb_per_h
+from harness.bench.pipeline import (
+    Received,
+    _wait_first_lines,
+    loss,
+    rss_growth_mb_per_h,
+    summarize,
+    summary_table,
+)
 from harness.procs import SERVE_READY_MARK
 from scanseg.errors import ScansegError
 
@@ -71,6 +78,58 @@ def test_bench_pipeline_json_over_the_fake_sensor():
         "encode",
         "put",
     }
+
+
+def test_bench_pipeline_runs_several_times_and_gives_medians():
+    out = bench_pipeline_json("--runs", "2", "--duration", "1", "--floor", "none")
+    assert out["kind"] == "pipeline runs" and len(out["runs"]) == 2
+    runs, s = out["runs"], out["summary"]
+    assert s["runs"] == 2 and s["lines_msgs"] == sum(r["lines_msgs"] for r in runs) > 0
+    assert s["lost_scans"] == sum(r["lost_scans"] for r in runs)
+    assert len(s["load_average_1m"]) == 2 and all(x >= 0 for x in s["load_average_1m"])
+    for r in runs:  # each run whole, with its own start time and the load as it began
+        assert r["kind"] == "pipeline" and r["lines_msgs"] > 0 and len(r["load_average"]) == 3
+        assert r["started_utc"].endswith("Z")
+    cpu = s["figures"]["daemon CPU per sensor"]
+    got = sorted(r["daemon_cpu_pct_per_sensor"] for r in runs)
+    assert (cpu["min"], cpu["max"], cpu["n"]) == (got[0], got[1], 2)
+    assert cpu["median"] == pytest.approx(sum(got) / 2)
+    assert "floor p50" not in s["figures"]  # no floor measured: no floor figure, no overhead
+    assert "over p50 less segmentation" not in s["figures"]
+
+
+def test_the_summary_of_runs_skips_what_a_run_lacks():
+    def run(over: float | None, cpu: float, lost: int) -> dict:
+        r = {"lines_msgs": 100, "lost_scans": lost, "reordered": 0, "load_average": [0.5, 0, 0]}
+        r["daemon_cpu_pct_per_sensor"] = cpu
+        if over is not None:
+            r["overhead_ms"] = {"p50_less_segment": over, "p99_less_segment": math.nan}
+        return r
+
+    s = summarize([run(0.2, 5.0, 0), run(None, 6.0, 1), run(0.4, 4.0, 0)])
+    assert s["runs"] == 3 and s["lines_msgs"] == 300 and s["lost_scans"] == 1
+    f = s["figures"]
+    over = f["over p50 less segmentation"]
+    assert over["median"] == pytest.approx(0.3) and (over["min"], over["max"]) == (0.2, 0.4)
+    assert (over["n"], over["unit"]) == (2, "ms")  # the run without a floor is left out
+    assert "over p99 less segmentation" not in f  # NaN in every run: nothing to summarise
+    assert (f["daemon CPU per sensor"]["median"], f["daemon CPU per sensor"]["n"]) == (5.0, 3)
+    text = summary_table(s)
+    assert "over 3 runs (load average as each began: 0.50, 0.50, 0.50)" in text
+    assert "over p50 less segmentation   +0.30 ms (+0.20 to +0.40) in 2 runs" in text
+    assert "daemon CPU per sensor        5.00 % (4.00 to 6.00)\n" in text
+    assert "lost / reordered scans       1 / 0 of 300 lines messages" in text
+
+
+def test_bench_pipeline_refuses_a_bad_number_of_runs():
+    proc = subprocess.run(
+        [sys.executable, "-m", "service.cli.main", "bench", "pipeline", "--runs", "0"],
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2 and "--runs must be 1..100" in proc.stderr
 
 
 def test_bench_pipeline_lines_only_takes_counters_from_the_lines():
