@@ -231,7 +231,7 @@ def whole_ms(timeout: float | None) -> float | None:
         return None
     if not timeout > 0.0:  # NaN too
         return 0.0
-    return math.ceil(timeout * 1000.0 - 1e-6) / 1000.0  # (the float error of x.y ms: not up)
+    return math.ceil(timeout * 1000.0 - 1e-6) / 1000.0  # 0.030000000000000002 s: 30 ms, not 31
 
 
 class TcpTransport(Transport):

@@ -156,16 +156,14 @@ def test_read_timeouts_are_whole_milliseconds_rounded_up():
 
 
 def test_tcp_reads_against_a_deadline_keep_one_socket_timeout(server):
-    # each read gets what is left of the deadline; the socket's timeout (a syscall per change)
-    # stays the same from read to read
+    # each read gets what is left of a deadline, different in the last digits; the socket's
+    # timeout (a syscall per change) stays the same from read to read
     with make_transport(f"tcp://127.0.0.1:{server.port}") as t:
         server.accept()
-        deadline = time.monotonic() + 0.02
         seen = set()
-        for _ in range(3):
-            assert t.read(100, timeout=deadline - time.monotonic()) == b""
+        for left in (0.02, 0.0199996, 0.0199991):
+            assert t.read(100, timeout=left) == b""
             seen.add(t._sock.gettimeout())
-            deadline = time.monotonic() + 0.02
         assert seen == {0.02}
 
 
