@@ -39,8 +39,9 @@ same load; ``after``: once the chain is done). The difference of the two at p50 
 and that less the daemon's segmentation p50, is the daemon's own overhead.
 
 ``--runs N`` measures N times in a row (each with its own fake sensors, serve and floor) and
-adds the median, minimum and maximum of the figures a goal is set on (:data:`SUMMARY`), and the
-machine's load average as each run began: on a shared machine one run says little.
+adds the median, minimum and maximum of the figures a goal is set on (:data:`SUMMARY`), the
+machine's load average as each run began (on a shared machine one run says little), and
+whether the medians meet issue 16's goals (:data:`GOALS`).
 """
 
 from __future__ import annotations
@@ -851,6 +852,14 @@ SUMMARY: tuple[tuple[str, tuple[str, ...], str], ...] = (
 )
 
 
+#: issue 16's goals on those medians: (figure, the largest value that meets it)
+GOALS: tuple[tuple[str, float], ...] = (
+    ("over p50 less segmentation", 0.3),
+    ("over p99 less segmentation", 1.0),
+    ("daemon CPU per sensor", 5.0),
+)
+
+
 def _figure(r: dict[str, Any], path: tuple[str, ...]) -> float | None:
     """The finite number at ``path`` in the run ``r``, or None (missing, NaN)."""
     x: Any = r
@@ -875,12 +884,23 @@ def summarize(runs: list[dict[str, Any]]) -> dict[str, Any]:
                 "n": len(xs),
                 "unit": unit,
             }
+    lost = sum(int(r["lost_scans"]) for r in runs)
+    reordered = sum(int(r.get("reordered", 0)) for r in runs)
+    goals = []
+    for name, bound in GOALS:
+        if name in figures:
+            x = figures[name]["median"]
+            unit = figures[name]["unit"]
+            goals.append({"goal": f"{name} <= {bound:g} {unit}", "value": x, "met": x <= bound})
+    bad = lost + reordered
+    goals.append({"goal": "no scan lost or reordered", "value": bad, "met": bad == 0})
     return {
         "runs": len(runs),
         "figures": figures,
+        "goals": goals,
         "lines_msgs": sum(int(r["lines_msgs"]) for r in runs),
-        "lost_scans": sum(int(r["lost_scans"]) for r in runs),
-        "reordered": sum(int(r.get("reordered", 0)) for r in runs),
+        "lost_scans": lost,
+        "reordered": reordered,
         "load_average_1m": [r["load_average"][0] for r in runs if "load_average" in r],
     }
 
@@ -900,6 +920,11 @@ def summary_table(s: dict[str, Any]) -> str:
         f"  lost / reordered scans       {s['lost_scans']} / {s['reordered']} of "
         f"{s['lines_msgs']} lines messages"
     )
+    rows.append("issue 16's goals, on the medians:")
+    for g in s["goals"]:
+        v = g["value"]
+        shown = f"{v:.3f}" if isinstance(v, float) else str(v)
+        rows.append(f"  {g['goal']:<40} {'met' if g['met'] else 'not met'} ({shown})")
     return "\n".join(rows)
 
 

@@ -106,19 +106,26 @@ def test_the_summary_of_runs_skips_what_a_run_lacks():
             r["overhead_ms"] = {"p50_less_segment": over, "p99_less_segment": math.nan}
         return r
 
-    s = summarize([run(0.2, 5.0, 0), run(None, 6.0, 1), run(0.4, 4.0, 0)])
+    s = summarize([run(0.2, 5.0, 0), run(None, 6.0, 1), run(0.5, 4.0, 0)])
     assert s["runs"] == 3 and s["lines_msgs"] == 300 and s["lost_scans"] == 1
     f = s["figures"]
     over = f["over p50 less segmentation"]
-    assert over["median"] == pytest.approx(0.3) and (over["min"], over["max"]) == (0.2, 0.4)
+    assert over["median"] == pytest.approx(0.35) and (over["min"], over["max"]) == (0.2, 0.5)
     assert (over["n"], over["unit"]) == (2, "ms")  # the run without a floor is left out
     assert "over p99 less segmentation" not in f  # NaN in every run: nothing to summarise
     assert (f["daemon CPU per sensor"]["median"], f["daemon CPU per sensor"]["n"]) == (5.0, 3)
     text = summary_table(s)
     assert "over 3 runs (load average as each began: 0.50, 0.50, 0.50)" in text
-    assert "over p50 less segmentation   +0.30 ms (+0.20 to +0.40) in 2 runs" in text
+    assert "over p50 less segmentation   +0.35 ms (+0.20 to +0.50) in 2 runs" in text
     assert "daemon CPU per sensor        5.00 % (4.00 to 6.00)\n" in text
     assert "lost / reordered scans       1 / 0 of 300 lines messages" in text
+    assert [(g["goal"], g["met"]) for g in s["goals"]] == [
+        ("over p50 less segmentation <= 0.3 ms", False),
+        ("daemon CPU per sensor <= 5 %", True),
+        ("no scan lost or reordered", False),
+    ]
+    assert "  daemon CPU per sensor <= 5 %             met (5.000)" in text
+    assert "  no scan lost or reordered                not met (1)" in text
 
 
 def test_bench_pipeline_refuses_a_bad_number_of_runs():
