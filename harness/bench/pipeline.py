@@ -872,7 +872,8 @@ def _figure(r: dict[str, Any], path: tuple[str, ...]) -> float | None:
 
 def summarize(runs: list[dict[str, Any]]) -> dict[str, Any]:
     """The median, min and max over ``runs`` of each :data:`SUMMARY` figure that the runs have,
-    and the totals of lines messages, lost and reordered scans; a JSON-ready map."""
+    the totals of lines messages, lost and reordered scans, and whether the medians meet
+    :data:`GOALS` (and no scan was lost or reordered); a JSON-ready map."""
     figures: dict[str, Any] = {}
     for name, path, unit in SUMMARY:
         xs = [x for x in (_figure(r, path) for r in runs) if x is not None]
