@@ -93,6 +93,13 @@ def serve_ready(f: IO[bytes]) -> bool:
     return SERVE_READY_MARK in os.pread(fd, os.fstat(fd).st_size, 0)
 
 
+def _raise_if_exited(serve: subprocess.Popen[Any], err: IO[bytes]) -> None:
+    """:class:`ScansegError` with serve's exit status and the tail of its stderr, once it ended."""
+    if serve.poll() is not None:
+        why = stderr_tail(err)
+        raise ScansegError(f"scanseg serve exited with status {serve.returncode}: {why}")
+
+
 def wait_serve_ready(
     serve: subprocess.Popen[Any],
     err: IO[bytes],
@@ -106,10 +113,7 @@ def wait_serve_ready(
     waits for. :class:`ScansegError` when serve exits first or takes over ``cap_s`` s."""
     told = False
     while not serve_ready(err):
-        if serve.poll() is not None:
-            raise ScansegError(
-                f"scanseg serve exited with status {serve.returncode}: {stderr_tail(err)}"
-            )
+        _raise_if_exited(serve, err)
         waited = time.monotonic() - started
         if waited > cap_s:
             raise ScansegError(
@@ -135,10 +139,7 @@ def wait_first_lines(
     exits first or they do not come."""
     deadline = time.monotonic() + timeout
     while not arrived(0.1):
-        if serve.poll() is not None:
-            raise ScansegError(
-                f"scanseg serve exited with status {serve.returncode}: {stderr_tail(err)}"
-            )
+        _raise_if_exited(serve, err)
         if time.monotonic() > deadline:
             raise ScansegError(
                 f"no lines from scanseg serve within {timeout:g} s of its kernels being ready: "

@@ -941,23 +941,16 @@ def run(args: argparse.Namespace) -> int:
     from service.cli.serve import make_segment
 
     make_segment(args.method)  # a bad method is a usage error here, not a dead daemon
-    if args.runs == 1:
-        r = measure(args)
-        if args.json:
-            print(json.dumps(schema.json_safe(r), allow_nan=False))
-        else:
-            print(table(r))
-        return 0
     runs = []
     for k in range(args.runs):
         runs.append(measure(args))
-        if not args.json:
+        if args.runs > 1 and not args.json:  # each run's table as it ends, the summary last
             print(f"run {k + 1} of {args.runs}, {runs[-1]['started_utc']}:", flush=True)
             print(table(runs[-1]), flush=True)
-    s = summarize(runs)
-    if args.json:
-        out = {"kind": "pipeline runs", "summary": s, "runs": runs}
-        print(json.dumps(schema.json_safe(out), allow_nan=False))
+    if args.runs == 1:
+        out, text = runs[0], table(runs[0])
     else:
-        print(summary_table(s))
+        s = summarize(runs)
+        out, text = {"kind": "pipeline runs", "summary": s, "runs": runs}, summary_table(s)
+    print(json.dumps(schema.json_safe(out), allow_nan=False) if args.json else text)
     return 0
